@@ -1,0 +1,35 @@
+# Every target sets itself up: a fresh machine needs only Python 3.11+ with venv.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: run test lint format demo clean
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+## run: the main job (the headless demo until the console lands)
+run: $(STAMP)
+	$(PY) -m app demo
+
+## test: lint, format check and the test suite
+test: $(STAMP)
+	$(PY) -m ruff check app tests
+	$(PY) -m ruff format --check app tests
+	$(PY) -m pytest
+
+lint: $(STAMP)
+	$(PY) -m ruff check app tests
+
+format: $(STAMP)
+	$(PY) -m ruff format app tests
+	$(PY) -m ruff check --fix app tests
+
+demo: run
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache

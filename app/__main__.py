@@ -1,0 +1,193 @@
+"""Command line: ``python -m app demo | check | scenario``.
+
+- ``demo [--out FILE] [--seed N] [--json] [--scenario FILE]``: the whole method on a scenario
+  (unassisted baseline, scripted demonstrations, learning, the six Table 1 assisted runs), saved as
+  a session, with one table row per run.
+- ``check FILE``: validate a session file and summarise it, or say what is wrong (exit 1).
+- ``scenario``: print the default scenario as JSON, a starting point for ``--scenario``.
+
+User errors end with a one-paragraph message and a non-zero exit, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from pydantic import ValidationError
+
+from app.config import Scenario, format_validation_error
+from app.session import Recording, Session, SessionFileError, SessionStore, read_session
+
+DEFAULT_OUT = Path("sessions") / "demo.json"
+
+
+class UserError(Exception):
+    """A problem with what the user asked for; printed without a traceback."""
+
+
+def _label(rec: Recording) -> str:
+    if rec.kind == "unassisted":
+        return "unassisted"
+    if rec.kind == "demonstration":
+        return f"demonstration {rec.id + 1}"
+    return rec.gains.preset or f"assisted {rec.id + 1}"
+
+
+def summary_rows(session: Session) -> list[dict]:
+    """One row per recording: the figures the demo table shows."""
+    recs = ([session.baseline] if session.baseline else []) + session.trials + session.runs
+    rows = []
+    for rec in recs:
+        m = rec.metrics
+        rows.append(
+            {
+                "run": _label(rec),
+                "kind": rec.kind,
+                "success": m.success,
+                "time_to_b_s": m.time_to_b,
+                "rms_dev_t_m": m.rms_dev_t,
+                "rms_dev_n_m": m.rms_dev_n,
+                "peak_f_child_n": m.peak_f_child,
+            }
+        )
+    return rows
+
+
+def format_table(rows: list[dict]) -> str:
+    """The rows as a fixed-width text table (deviations in mm)."""
+
+    def num(v: float | None, scale: float = 1.0, fmt: str = "{:.2f}") -> str:
+        return "-" if v is None else fmt.format(v * scale)
+
+    head = (
+        f"{'run':<16} {'success':>7} {'time to B [s]':>13} {'RMS T [mm]':>10} "
+        f"{'RMS N [mm]':>10} {'peak F_ch [N]':>13}"
+    )
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(
+            f"{r['run']:<16} {'yes' if r['success'] else 'no':>7} {num(r['time_to_b_s']):>13} "
+            f"{num(r['rms_dev_t_m'], 1e3):>10} {num(r['rms_dev_n_m'], 1e3):>10} "
+            f"{num(r['peak_f_child_n']):>13}"
+        )
+    return "\n".join(lines)
+
+
+def _load_scenario(path: str | None) -> Scenario:
+    if path is None:
+        return Scenario()
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as e:
+        raise UserError(f"{path}: cannot be read ({e.strerror})") from None
+    try:
+        return Scenario.model_validate_json(text)
+    except ValidationError as e:
+        raise UserError(f"{path}: invalid scenario\n{format_validation_error(e)}") from None
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """Run the whole pipeline and save the session."""
+    from app.pipeline import run_demo
+
+    out = Path(args.out)
+    if out.suffix != ".json":
+        raise UserError(f"--out {out}: the session file must end in .json")
+    store = SessionStore(out.parent if str(out.parent) else ".")
+    try:
+        store.path(out.stem)
+    except ValueError as e:
+        raise UserError(f"--out {out}: {e}") from None
+    scenario = _load_scenario(args.scenario)
+    progress = None if args.json else (lambda msg: print(f"  {msg} ...", file=sys.stderr))
+    session = run_demo(scenario, seed=args.seed, name=out.stem, store=store, progress=progress)
+    rows = summary_rows(session)
+    if args.json:
+        print(json.dumps({"session": str(store.path(out.stem)), "runs": rows}, indent=2))
+    else:
+        print(format_table(rows))
+        print(f"\nsession saved to {store.path(out.stem)}")
+    return 0
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    """Validate a session file and summarise it."""
+    session = read_session(args.file)
+    print(f"{args.file}: valid session (schema version {session.schema_version})")
+    print(
+        f"  name: {session.name}   child: {session.scenario.child.pseudonym}   "
+        f"created: {session.created}"
+    )
+    print(
+        f"  baseline: {'yes' if session.baseline else 'no'}   trials: {len(session.trials)}   "
+        f"runs: {len(session.runs)}"
+    )
+    if session.model is not None:
+        m = session.model
+        print(
+            f"  model: K = {m.n_components}, {len(m.trial_ids)} trials, duration "
+            f"{m.duration:.2f} s, log-likelihood {m.log_likelihood:.1f}, "
+            f"{'converged' if m.converged else 'NOT converged'} in {m.n_iter} iterations, "
+            f"covariance rule {m.covariance_rule}"
+        )
+    else:
+        print("  model: none")
+    rows = summary_rows(session)
+    if rows:
+        print(format_table(rows))
+    return 0
+
+
+def cmd_scenario(_args: argparse.Namespace) -> int:
+    """Print the default scenario."""
+    print(Scenario().model_dump_json(indent=2))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``python -m app``."""
+    parser = argparse.ArgumentParser(
+        prog="python -m app",
+        description="Robot-assisted play learnt from a therapist's demonstration (headless core).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    demo = sub.add_parser("demo", help="run baseline, demonstrations, learning and Table 1 runs")
+    demo.add_argument(
+        "--out", default=str(DEFAULT_OUT), help=f"session file (default {DEFAULT_OUT})"
+    )
+    demo.add_argument("--seed", type=int, default=0, help="seed of the scripted therapist")
+    demo.add_argument("--json", action="store_true", help="print the table as JSON")
+    demo.add_argument("--scenario", help="scenario JSON file (see `python -m app scenario`)")
+    demo.set_defaults(func=cmd_demo)
+    check = sub.add_parser("check", help="validate a session file and summarise it")
+    check.add_argument("file")
+    check.set_defaults(func=cmd_check)
+    scen = sub.add_parser("scenario", help="print the default scenario as JSON")
+    scen.set_defaults(func=cmd_scenario)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (UserError, SessionFileError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    except ValidationError as e:
+        print(f"error: invalid input\n{format_validation_error(e)}", file=sys.stderr)
+        return 1
+    except OSError as e:
+        print(f"error: {e.filename or ''}: {e.strerror}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

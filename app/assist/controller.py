@@ -1,0 +1,35 @@
+"""The assistance controller: the moving target mu_t from the GMR table plus the T-N impedance.
+
+Per control step: look up mu_t, its velocity and the frame heading (the GMR query of the loop),
+advance the deviation under the child's force (23)-(24), and return
+``x_des = mu_t + x~`` (29) with its velocity, which the master's PID tracks (Fig. 5).
+"""
+
+from __future__ import annotations
+
+from app.assist.impedance import TNImpedance
+from app.config import AssistGains
+from app.learn.gmr import GMRTable
+
+
+class TNAssistController:
+    """Implements the world's ``AssistController`` protocol."""
+
+    def __init__(self, table: GMRTable, gains: AssistGains) -> None:
+        self.table = table
+        self.gains = gains
+        self.impedance = TNImpedance(gains.tangential, gains.normal, table.dt)
+        self.duration = table.duration
+        self.theta = 0.0
+
+    def reset(self, x: float, y: float) -> None:
+        """Start with x_des at the handle (x, y): the deviation starts at x - mu_0 and the
+        impedance spring then pulls it onto the target, so the robot never jumps at the start."""
+        mx, my = self.table.rows[0][:2]
+        self.impedance.reset(x - mx, y - my)
+
+    def step(self, k: int, fx: float, fy: float) -> tuple[float, float, float, float, float, float]:
+        """x_des, its velocity and the target at step k under child force (fx, fy)."""
+        mx, my, mvx, mvy, c, s = self.table.row(k)
+        ex, ey, evx, evy = self.impedance.step(c, s, fx, fy)
+        return mx + ex, my + ey, mvx + evx, mvy + evy, mx, my

@@ -1,0 +1,326 @@
+"""Scenario configuration: the one schema for every tunable of the method.
+
+All quantities are SI (m, s, kg, N, rad) unless a description says otherwise. Positions are in the
+task frame: the play-field table is centred at the origin, X1 to the right, X2 away from the child.
+The master handle and the slave end-effector share this frame, as in (30) ``x_des,s = x_m``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
+
+
+def _finite_pair(v: tuple[float, float]) -> tuple[float, float]:
+    if not all(math.isfinite(c) for c in v):
+        raise ValueError("both coordinates must be finite numbers")
+    return v
+
+
+Vec2 = Annotated[tuple[float, float], AfterValidator(_finite_pair)]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class BoxConfig(_Model):
+    """A square box (tray) on the table."""
+
+    center: Vec2 = Field(description="centre of the box in the task frame [m]")
+    half_size: float = Field(gt=0.005, le=0.1, description="half the side of the square box [m]")
+
+    def contains(self, x: float, y: float, margin: float = 0.0) -> bool:
+        """True if (x, y) lies inside the box shrunk by ``margin`` on every side."""
+        h = self.half_size - margin
+        return abs(x - self.center[0]) <= h and abs(y - self.center[1]) <= h
+
+
+class FieldConfig(_Model):
+    """The 2-D play field: a table with boxes A (pick) and B (place) and a metal token."""
+
+    table_size: Vec2 = Field(
+        default=(0.30, 0.30), description="table width (X1) and depth (X2), centred at 0 [m]"
+    )
+    box_a: BoxConfig = Field(default=BoxConfig(center=(-0.10, -0.07), half_size=0.02))
+    box_b: BoxConfig = Field(default=BoxConfig(center=(0.10, -0.07), half_size=0.02))
+    token_radius: float = Field(default=0.008, gt=0.001, le=0.05, description="token radius [m]")
+    token_mass: float = Field(default=0.01, gt=0.0, le=1.0, description="token mass [kg]")
+    token_friction: float = Field(
+        default=20.0, gt=0.0, le=1e4, description="table's viscous drag on a loose token [N s/m]"
+    )
+
+    @model_validator(mode="after")
+    def _boxes_fit(self) -> FieldConfig:
+        w, d = self.table_size
+        if not (0.05 <= w <= 2.0 and 0.05 <= d <= 2.0):
+            raise ValueError("table_size: each side must be between 0.05 and 2.0 m")
+        for name in ("box_a", "box_b"):
+            box: BoxConfig = getattr(self, name)
+            cx, cy = box.center
+            if abs(cx) + box.half_size > w / 2 or abs(cy) + box.half_size > d / 2:
+                raise ValueError(
+                    f"{name}: the box (centre {box.center}, half size {box.half_size} m) lies "
+                    f"off the table (|x| <= {w / 2}, |y| <= {d / 2} m)"
+                )
+            if self.token_radius >= box.half_size:
+                raise ValueError(
+                    f"token_radius {self.token_radius} m must be smaller than {name}.half_size"
+                )
+        a, b = self.box_a, self.box_b
+        gap = max(abs(a.center[0] - b.center[0]), abs(a.center[1] - b.center[1]))
+        if gap < a.half_size + b.half_size:
+            raise ValueError("box_a and box_b overlap: move them apart")
+        return self
+
+
+class MasterConfig(_Model):
+    """Master robot: a planar 2-link arm (Quanser-Rehab-like) whose handle the child holds, (1)."""
+
+    base: Vec2 = Field(default=(0.0, -0.42), description="shoulder joint in the task frame [m]")
+    link_lengths: Vec2 = Field(default=(0.32, 0.30), description="link lengths l1, l2 [m]")
+    link_masses: Vec2 = Field(default=(1.0, 0.6), description="link masses m1, m2 [kg]")
+    joint_friction: Vec2 = Field(
+        default=(0.25, 0.25), description="viscous joint friction b1, b2 [N m s/rad]"
+    )
+    elbow: Literal["left", "right"] = Field(
+        default="right", description="elbow side of the initial inverse-kinematics solution"
+    )
+
+    @model_validator(mode="after")
+    def _positive(self) -> MasterConfig:
+        for name in ("link_lengths", "link_masses"):
+            if min(getattr(self, name)) <= 0:
+                raise ValueError(f"{name}: every entry must be > 0")
+        if min(self.link_lengths) < 0.05 or max(self.link_lengths) > 1.5:
+            raise ValueError("link_lengths: each link must be between 0.05 and 1.5 m")
+        if max(self.link_masses) > 50:
+            raise ValueError("link_masses: each link must be at most 50 kg")
+        if min(self.joint_friction) < 0 or max(self.joint_friction) > 50:
+            raise ValueError("joint_friction: each entry must be between 0 and 50 N m s/rad")
+        return self
+
+
+class SlaveConfig(_Model):
+    """Slave robot: a Phantom-Premium-like arm over the field; end-effector dynamics (2)."""
+
+    mass: float = Field(default=0.25, gt=0.0, le=20.0, description="end-effector mass [kg]")
+    friction: float = Field(
+        default=2.0, ge=0.0, le=500.0, description="viscous friction of the end-effector [N s/m]"
+    )
+    base: tuple[float, float, float] = Field(
+        default=(0.0, 0.30, 0.05), description="base (yaw axis) position for the 3-D view [m]"
+    )
+    link_lengths: Vec2 = Field(
+        default=(0.28, 0.30), description="upper-arm and forearm lengths for the 3-D view [m]"
+    )
+    coil_height: float = Field(
+        default=0.02, ge=0.0, le=0.2, description="height of the coil above the table [m]"
+    )
+
+
+class ChildConfig(_Model):
+    """The simulated child: a two-spring array on the master handle (Fig. 6c), plus tremor."""
+
+    pseudonym: str = Field(
+        default="child-1", min_length=1, max_length=40, description="never a real name"
+    )
+    stiffness: Vec2 = Field(default=(20.0, 22.0), description="spring stiffnesses K1, K2 [N/m]")
+    anchors: tuple[Vec2, Vec2] = Field(
+        default=((-0.21, 0.07), (0.24, 0.03)), description="fixed spring anchors [m]"
+    )
+    rest_lengths: Vec2 = Field(default=(0.12, 0.14), description="spring rest lengths [m]")
+    tremor_hz: float = Field(default=0.0, ge=0.0, le=20.0, description="tremor frequency [Hz]")
+    tremor_amplitude: float = Field(
+        default=0.0, ge=0.0, le=10.0, description="tremor force amplitude [N]"
+    )
+    tremor_direction: float = Field(
+        default=0.0, ge=-math.pi, le=math.pi, description="tremor force direction [rad]"
+    )
+
+    @model_validator(mode="after")
+    def _springs(self) -> ChildConfig:
+        if min(self.stiffness) < 0 or max(self.stiffness) > 2000:
+            raise ValueError("stiffness: K1 and K2 must be between 0 and 2000 N/m")
+        if sum(self.stiffness) <= 0:
+            raise ValueError("stiffness: at least one spring must have K > 0")
+        if min(self.rest_lengths) < 0 or max(self.rest_lengths) > 2:
+            raise ValueError("rest_lengths: each must be between 0 and 2 m")
+        return self
+
+
+class TherapistConfig(_Model):
+    """The therapist's hand coupled to the slave by a virtual spring-damper; its force is F_th."""
+
+    coupling_stiffness: float = Field(default=400.0, gt=0.0, le=1e4, description="[N/m]")
+    coupling_damping: float = Field(default=12.0, ge=0.0, le=1e3, description="[N s/m]")
+    force_limit: float = Field(
+        default=20.0, gt=0.0, le=200.0, description="largest force a hand applies [N]"
+    )
+
+
+class ScriptConfig(_Model):
+    """The scripted therapist of the demonstrations (Fig. 9 behaviour, seeded variability)."""
+
+    duration: float = Field(default=6.0, gt=0.5, le=60.0, description="nominal A-to-B time [s]")
+    duration_sd: float = Field(default=0.4, ge=0.0, le=10.0, description="trial spread [s]")
+    via_offset: float = Field(
+        default=0.03,
+        ge=-0.2,
+        le=0.2,
+        description="sideways bend of the path at mid-way, towards the child's pull [m]",
+    )
+    via_offset_sd: float = Field(default=0.006, ge=0.0, le=0.1, description="trial spread [m]")
+    end_sd: float = Field(default=0.002, ge=0.0, le=0.02, description="spread of the aim at B [m]")
+    correction_time: float = Field(
+        default=0.25,
+        gt=0.01,
+        le=10.0,
+        description="time constant with which the therapist corrects the slave's lag [s]",
+    )
+
+
+class PIDGains(_Model):
+    """Cartesian PID gains of a position loop (the same in X1 and X2)."""
+
+    kp: float = Field(gt=0.0, le=1e5, description="proportional gain [N/m]")
+    ki: float = Field(ge=0.0, le=1e6, description="integral gain [N/(m s)]")
+    kd: float = Field(ge=0.0, le=1e4, description="derivative gain [N s/m]")
+
+
+class ImpedanceGains(_Model):
+    """One direction's virtual mass-damper-spring of (23)/(24)."""
+
+    m: float = Field(gt=0.0, le=1e4, description="virtual mass [kg]")
+    c: float = Field(gt=0.0, le=1e5, description="virtual damping [N s/m]")
+    k: float = Field(gt=0.0, le=1e5, description="virtual stiffness [N/m]")
+
+    @property
+    def damping_ratio(self) -> float:
+        """xi = c / (2 sqrt(m k)), (31)."""
+        return self.c / (2.0 * math.sqrt(self.m * self.k))
+
+    @property
+    def natural_frequency(self) -> float:
+        """omega_n = sqrt(k / m) [rad/s], (32)."""
+        return math.sqrt(self.k / self.m)
+
+
+class AssistGains(_Model):
+    """The T-N impedance of the assistance phase, (23)-(24)."""
+
+    tangential: ImpedanceGains
+    normal: ImpedanceGains
+    preset: str | None = Field(default=None, description="Table 1 preset name, if any")
+
+
+class ControlConfig(_Model):
+    """Low-level loops and limits."""
+
+    rate_hz: float = Field(default=1000.0, ge=100.0, le=10000.0, description="control rate [Hz]")
+    master_pid: PIDGains = Field(default=PIDGains(kp=3000.0, ki=20000.0, kd=80.0))
+    slave_pid: PIDGains = Field(default=PIDGains(kp=1500.0, ki=5000.0, kd=30.0))
+    force_reflection: float = Field(
+        default=1.0, ge=0.0, le=5.0, description="DFR scale from F_th to the master (Fig. 2) [-]"
+    )
+    master_force_limit: float = Field(
+        default=25.0, gt=0.0, le=500.0, description="saturation of the master's command [N]"
+    )
+    slave_force_limit: float = Field(
+        default=25.0, gt=0.0, le=500.0, description="saturation of the slave's command [N]"
+    )
+    heading_speed: float = Field(
+        default=0.005,
+        gt=0.0,
+        le=1.0,
+        description="below this GMR-mean speed the T-N heading is held [m/s]",
+    )
+
+    @property
+    def dt(self) -> float:
+        """Sampling period [s]."""
+        return 1.0 / self.rate_hz
+
+
+class LearnConfig(_Model):
+    """GMM/GMR learning of the demonstrations, (5)-(16)."""
+
+    n_components: int = Field(default=6, ge=1, le=30, description="number of Gaussians K")
+    fit_rate_hz: float = Field(
+        default=100.0, ge=10.0, le=10000.0, description="rate of the common time base [Hz]"
+    )
+    reg_position: float = Field(
+        default=1e-3, gt=0.0, le=0.1, description="std floor added to position variances [m]"
+    )
+    reg_time: float = Field(
+        default=1e-2, gt=0.0, le=10.0, description="std floor added to the time variance [s]"
+    )
+    max_iter: int = Field(default=300, ge=1, le=10000, description="EM iterations at most")
+    tol: float = Field(default=1e-5, gt=0.0, le=1.0, description="EM stop: mean log-lik change")
+    covariance_rule: Literal["exact", "paper_w2"] = Field(
+        default="exact", description="GMR covariance: exact mixture, or the paper's sum w_i^2 S_i"
+    )
+    tube_sigma: float = Field(default=2.0, gt=0.0, le=5.0, description="tube half-width [sigma]")
+
+
+class TrialConfig(_Model):
+    """When trials and runs end."""
+
+    time_limit: float = Field(
+        default=12.0, gt=0.5, le=600.0, description="a trial or run ends at this time [s]"
+    )
+    hold_time: float = Field(
+        default=0.5,
+        ge=0.0,
+        le=10.0,
+        description="after the token is placed (and the target stopped), keep recording [s]",
+    )
+
+
+class Scenario(_Model):
+    """Everything that defines a simulated session."""
+
+    field: FieldConfig = Field(default_factory=FieldConfig)
+    master: MasterConfig = Field(default_factory=MasterConfig)
+    slave: SlaveConfig = Field(default_factory=SlaveConfig)
+    child: ChildConfig = Field(default_factory=ChildConfig)
+    therapist: TherapistConfig = Field(default_factory=TherapistConfig)
+    script: ScriptConfig = Field(default_factory=ScriptConfig)
+    control: ControlConfig = Field(default_factory=ControlConfig)
+    learn: LearnConfig = Field(default_factory=LearnConfig)
+    trial: TrialConfig = Field(default_factory=TrialConfig)
+    n_demonstrations: int = Field(default=5, ge=1, le=50, description="M, the number of trials")
+
+    @model_validator(mode="after")
+    def _reachable(self) -> Scenario:
+        l1, l2 = self.master.link_lengths
+        bx, by = self.master.base
+        w, d = self.field.table_size
+        reach_max, reach_min = l1 + l2, abs(l1 - l2)
+        for name in ("box_a", "box_b"):
+            box: BoxConfig = getattr(self.field, name)
+            r = math.hypot(box.center[0] - bx, box.center[1] - by)
+            if not reach_min < r < reach_max:
+                raise ValueError(
+                    f"master.{name}: the master handle cannot reach {name} "
+                    f"({r:.3f} m from the base; reach {reach_min:.3f}..{reach_max:.3f} m)"
+                )
+        return self
+
+
+def format_validation_error(error: Exception) -> str:
+    """One line per problem, ``field.path: message (got value)``, for users, not tracebacks."""
+    from pydantic import ValidationError
+
+    if not isinstance(error, ValidationError):
+        return str(error)
+    lines = []
+    for item in error.errors():
+        loc = ".".join(str(p) for p in item["loc"]) or "(top level)"
+        msg = item["msg"].removeprefix("Value error, ")
+        got = item.get("input")
+        shown = "" if isinstance(got, dict | list) else f" (got {got!r})"
+        lines.append(f"{loc}: {msg}{shown}")
+    return "\n".join(lines)

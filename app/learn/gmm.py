@@ -1,0 +1,96 @@
+"""GMM of the demonstrations over [x1, x2, t], (6)-(9), fitted by EM with scikit-learn.
+
+Regularisation is given in physical units: a position std floor (m) and a time std floor (s).
+scikit-learn adds one scalar ``reg_covar`` to every diagonal entry, so the data are fitted in units
+of those floors (x / reg_position, t / reg_time) with ``reg_covar = 1``, and the parameters are
+mapped back. Initialisation is deterministic: the time axis is cut into K equal slices and each
+component starts at its slice's mean and covariance (the usual start for trajectory GMMs).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.mixture import GaussianMixture
+
+from app.learn.dataset import LearningInputError
+
+
+class TrajectoryGMM:
+    """K-component full-covariance GMM on rows [x1, x2, t] (estimator shape: ``fit`` returns self).
+
+    Learned attributes: ``priors_`` (K,) h_i of (9), ``means_`` (K, 3), ``covariances_`` (K, 3, 3),
+    ``log_likelihood_`` (total over the data, physical units), ``converged_``, ``n_iter_``.
+    """
+
+    def __init__(
+        self,
+        n_components: int = 6,
+        reg_position: float = 1e-3,
+        reg_time: float = 1e-2,
+        max_iter: int = 300,
+        tol: float = 1e-5,
+    ) -> None:
+        self.n_components = n_components
+        self.reg_position = reg_position
+        self.reg_time = reg_time
+        self.max_iter = max_iter
+        self.tol = tol
+
+    def _scale(self) -> np.ndarray:
+        return np.array([self.reg_position, self.reg_position, self.reg_time])
+
+    def _time_slices(self, z: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        edges = np.linspace(z[:, 2].min(), z[:, 2].max(), k + 1)
+        idx = np.clip(np.searchsorted(edges, z[:, 2], side="right") - 1, 0, k - 1)
+        weights, means, precisions = np.empty(k), np.empty((k, 3)), np.empty((k, 3, 3))
+        for i in range(k):
+            zi = z[idx == i]
+            weights[i] = max(len(zi), 1) / len(z)
+            means[i] = zi.mean(axis=0)
+            cov = np.cov(zi.T) if len(zi) > 1 else np.zeros((3, 3))
+            precisions[i] = np.linalg.inv(cov + np.eye(3))
+        return weights / weights.sum(), means, precisions
+
+    def fit(self, data: np.ndarray) -> TrajectoryGMM:
+        """EM on D (rows [x1, x2, t])."""
+        data = np.asarray(data, dtype=float)
+        if data.ndim != 2 or data.shape[1] != 3:
+            raise LearningInputError(f"D must have rows [x1, x2, t], got shape {data.shape}")
+        if not np.all(np.isfinite(data)):
+            raise LearningInputError("D contains NaN or infinity")
+        k = int(self.n_components)
+        n_times = len(np.unique(data[:, 2]))
+        if k < 1:
+            raise LearningInputError(f"K must be >= 1, got {k}")
+        if k > n_times // 2:
+            raise LearningInputError(
+                f"K = {k} is too large for {n_times} time samples: use K <= {max(1, n_times // 2)}"
+            )
+        scale = self._scale()
+        z = data / scale
+        weights, means, precisions = self._time_slices(z, k)
+        gm = GaussianMixture(
+            n_components=k,
+            covariance_type="full",
+            reg_covar=1.0,
+            max_iter=self.max_iter,
+            tol=self.tol,
+            weights_init=weights,
+            means_init=means,
+            precisions_init=precisions,
+            init_params="random_from_data",  # unused: every initial parameter is given
+            random_state=0,
+        )
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            gm.fit(z)
+        self.priors_ = gm.weights_.copy()
+        self.means_ = gm.means_ * scale
+        self.covariances_ = gm.covariances_ * np.outer(scale, scale)
+        self.log_likelihood_ = float(gm.score(z) * len(z) - len(z) * np.log(scale).sum())
+        self.converged_ = bool(gm.converged_)
+        self.n_iter_ = int(gm.n_iter_)
+        return self

@@ -1,0 +1,304 @@
+"""Session schema and the atomic JSON store.
+
+A session is one JSON file: the scenario, the unassisted ``baseline``, the demonstration
+``trials``, the learnt ``model`` with its ``tube``, and the assisted ``runs``. Arrays are stored
+as described in :mod:`app.arrays`. Files are written atomically (temporary file, fsync, rename), so
+a crash leaves either the old or the new file, never half of one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import tempfile
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from app.arrays import (
+    Covariances2,
+    Covariances3,
+    Planar,
+    Series,
+    SignalPlanar,
+    SignalSeries,
+    Vector3,
+)
+from app.config import AssistGains, Scenario, format_validation_error
+from app.metrics import Metrics
+
+SCHEMA_VERSION = 1
+MAX_FILE_BYTES = 100 * 1024 * 1024  # a default demo session is ~4 MB
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+
+
+class SessionFileError(ValueError):
+    """A session file cannot be read; the message says which file and what is wrong."""
+
+
+class _Base(BaseModel):
+    model_config = ConfigDict(extra="forbid", arbitrary_types_allowed=True, allow_inf_nan=False)
+
+
+class Recording(_Base):
+    """One baseline, demonstration trial or assisted run, sampled at the control rate."""
+
+    id: int = Field(ge=0, description="index within its list")
+    kind: Literal["unassisted", "demonstration", "assisted"]
+    created: str = Field(description="ISO 8601 time the recording finished")
+    seed: int | None = Field(default=None, description="seed of a scripted demonstration")
+    t: SignalSeries = Field(description="sample times [s]")
+    master_xy: SignalPlanar = Field(description="master handle position [m]")
+    slave_xy: SignalPlanar = Field(description="slave end-effector position [m]")
+    f_child_xy: SignalPlanar = Field(description="child's force on the master, F_ch [N]")
+    f_master_xy: SignalPlanar = Field(description="master actuator command F_m [N]")
+    handle_xy: SignalPlanar | None = Field(
+        default=None, description="therapist's hand position [m]"
+    )
+    f_therapist_xy: SignalPlanar | None = Field(
+        default=None, description="therapist's force F_th [N]"
+    )
+    target_xy: SignalPlanar | None = Field(default=None, description="moving target mu_t [m]")
+    x_des_xy: SignalPlanar | None = Field(default=None, description="desired master position [m]")
+    dev_tn: SignalPlanar | None = Field(default=None, description="master minus mu_t in T-N [m]")
+    f_child_tn: SignalPlanar | None = Field(default=None, description="F_ch in T-N [N]")
+    f_therapist_tn: SignalPlanar | None = Field(default=None, description="F_th in T-N [N]")
+    pick_time: float | None = Field(default=None, description="token picked in A [s]")
+    drop_time: float | None = Field(default=None, description="token dropped in B [s]")
+    gains: AssistGains | None = Field(default=None, description="T-N impedance of a run")
+    metrics: Metrics
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Recording:
+        n = len(self.t)
+        if n < 2:
+            raise ValueError(f"t: a recording needs at least 2 samples, has {n}")
+        if np.any(np.diff(self.t) <= 0):
+            raise ValueError("t: sample times must increase")
+        for name in Recording.model_fields:
+            value = getattr(self, name)
+            if isinstance(value, np.ndarray) and len(value) != n:
+                raise ValueError(f"{name}: has {len(value)} samples, t has {n}")
+        needs = {
+            "demonstration": ("handle_xy", "f_therapist_xy"),
+            "assisted": ("target_xy", "x_des_xy", "gains"),
+            "unassisted": (),
+        }[self.kind]
+        for name in needs:
+            if getattr(self, name) is None:
+                raise ValueError(f"{name}: required for a recording of kind '{self.kind}'")
+        return self
+
+
+class Tube(_Base):
+    """GMR mean and covariance on the model's time grid (the variability tube, Fig. 8c)."""
+
+    t: Series = Field(description="time on the model's time base [s]")
+    mean: Planar = Field(description="GMR mean (16) [m]")
+    cov: Covariances2 = Field(description="GMR covariance (16) [m^2]")
+
+    @model_validator(mode="after")
+    def _lengths(self) -> Tube:
+        if not len(self.t) == len(self.mean) == len(self.cov):
+            raise ValueError("tube: t, mean and cov must have the same length")
+        return self
+
+
+class ModelRecord(_Base):
+    """The learnt GMM (6)-(9) and its GMR tube."""
+
+    n_components: int = Field(ge=1, le=30, description="K")
+    priors: Series = Field(description="h_i, summing to 1 (9)")
+    means: Vector3 = Field(description="mu_i over [x1 m, x2 m, t s]")
+    covariances: Covariances3 = Field(description="Sigma_i over [x1, x2, t]")
+    time_base: Literal["normalised"] = Field(
+        default="normalised", description="trials linearly time-normalised to the mean duration"
+    )
+    duration: float = Field(gt=0, description="length of the time base [s]")
+    trial_ids: list[int] = Field(description="ids of the trials learnt from")
+    log_likelihood: float = Field(description="total log-likelihood of D (physical units)")
+    converged: bool
+    n_iter: int = Field(ge=0)
+    covariance_rule: Literal["exact", "paper_w2"]
+    heading_speed: float = Field(gt=0, description="speed below which the heading is held [m/s]")
+    tube: Tube
+
+    @model_validator(mode="after")
+    def _shapes(self) -> ModelRecord:
+        k = self.n_components
+        if len(self.priors) != k or len(self.means) != k or len(self.covariances) != k:
+            raise ValueError(f"priors, means and covariances must each have K = {k} entries")
+        if np.any(self.priors <= 0) or abs(self.priors.sum() - 1) > 1e-6:
+            raise ValueError("priors: each must be > 0 and they must sum to 1 (9)")
+        if not np.allclose(self.covariances, np.swapaxes(self.covariances, 1, 2)):
+            raise ValueError("covariances: must be symmetric")
+        if np.any(np.linalg.eigvalsh(self.covariances) <= 0):
+            raise ValueError("covariances: must be positive definite")
+        return self
+
+
+class Session(_Base):
+    """Everything recorded in one session with one child."""
+
+    schema_version: int = Field(
+        description=f"file format version; this program writes {SCHEMA_VERSION}"
+    )
+    name: str = Field(description="file name stem in the session store")
+    created: str = Field(description="ISO 8601 creation time")
+    scenario: Scenario
+    baseline: Recording | None = None
+    trials: list[Recording] = Field(default_factory=list)
+    model: ModelRecord | None = None
+    runs: list[Recording] = Field(default_factory=list)
+
+    @field_validator("schema_version")
+    @classmethod
+    def _version(cls, v: int) -> int:
+        if v != SCHEMA_VERSION:
+            raise ValueError(
+                f"schema version {v} is not supported (this program reads version {SCHEMA_VERSION})"
+            )
+        return v
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, v: str) -> str:
+        return check_name(v)
+
+    @model_validator(mode="after")
+    def _kinds(self) -> Session:
+        if self.baseline is not None and self.baseline.kind != "unassisted":
+            raise ValueError("baseline: must be a recording of kind 'unassisted'")
+        for label, items, kind in (
+            ("trials", self.trials, "demonstration"),
+            ("runs", self.runs, "assisted"),
+        ):
+            for i, r in enumerate(items):
+                if r.kind != kind:
+                    raise ValueError(f"{label}.{i}: must be of kind '{kind}', is '{r.kind}'")
+        return self
+
+    @classmethod
+    def new(cls, name: str, scenario: Scenario) -> Session:
+        """An empty session."""
+        return cls(schema_version=SCHEMA_VERSION, name=name, created=now_iso(), scenario=scenario)
+
+
+def replace(record: _Base, /, **changes) -> _Base:
+    """A validated copy of a session model with some fields changed.
+
+    Unlike ``model_copy(update=...)`` this runs the validators, so new arrays are checked and
+    rounded to their stored precision (the file then round-trips exactly).
+    """
+    return type(record).model_validate({**dict(record), **changes})
+
+
+def now_iso() -> str:
+    """The current UTC time, ISO 8601 to the second."""
+    return datetime.now(UTC).replace(microsecond=0).isoformat()
+
+
+def check_name(name: str) -> str:
+    """A session name is a plain file stem: letters, digits, '_', '-', '.'; no paths."""
+    if not isinstance(name, str) or not _NAME.fullmatch(name):
+        raise ValueError(
+            f"session name {name!r} is not allowed: use 1-64 letters, digits, '_', '-' or '.', "
+            "starting with a letter or digit"
+        )
+    return name
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write text to path via a temporary file in the same folder, fsync, then rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    try:
+        dir_fd = os.open(path.parent, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def parse_session(text: str | bytes, source: str = "session") -> Session:
+    """Validate a session from JSON text; raises SessionFileError with a readable reason."""
+    if len(text) > MAX_FILE_BYTES:
+        raise SessionFileError(f"{source}: larger than the {MAX_FILE_BYTES // 2**20} MB limit")
+    try:
+        raw = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise SessionFileError(
+            f"{source}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})"
+        ) from None
+    except (UnicodeDecodeError, RecursionError) as e:
+        raise SessionFileError(f"{source}: not a readable JSON text ({type(e).__name__})") from None
+    if not isinstance(raw, dict):
+        raise SessionFileError(
+            f"{source}: a session file holds a JSON object, not {type(raw).__name__}"
+        )
+    if "schema_version" not in raw:
+        raise SessionFileError(f"{source}: no schema_version: this is not a session file")
+    try:
+        return Session.model_validate(raw)
+    except ValidationError as e:
+        raise SessionFileError(f"{source}: invalid session\n{format_validation_error(e)}") from None
+    except RecursionError:
+        raise SessionFileError(f"{source}: nested too deeply") from None
+
+
+def read_session(path: str | Path) -> Session:
+    """Load and validate a session file."""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise SessionFileError(
+                f"{path}: {size} bytes, over the {MAX_FILE_BYTES // 2**20} MB limit"
+            )
+        text = path.read_bytes()
+    except OSError as e:
+        raise SessionFileError(f"{path}: cannot be read ({e.strerror})") from None
+    return parse_session(text, str(path))
+
+
+class SessionStore:
+    """One JSON file per session in a folder (default ``sessions/``)."""
+
+    def __init__(self, directory: str | Path = "sessions") -> None:
+        self.directory = Path(directory)
+
+    def path(self, name: str) -> Path:
+        """The file of session ``name``."""
+        return self.directory / f"{check_name(name)}.json"
+
+    def save(self, session: Session) -> Path:
+        """Write the session atomically; returns its path."""
+        path = self.path(session.name)
+        write_atomic(path, session.model_dump_json())
+        return path
+
+    def load(self, name: str) -> Session:
+        """Read a session by name."""
+        return read_session(self.path(name))
+
+    def names(self) -> list[str]:
+        """Names of the sessions in the store, sorted."""
+        if not self.directory.is_dir():
+            return []
+        return sorted(p.stem for p in self.directory.glob("*.json") if _NAME.fullmatch(p.stem))

@@ -1,0 +1,136 @@
+"""The play field: table, boxes A and B with walls, the metal token, and the coil on the slave.
+
+The coil is charged when the end-effector is over box A and near the token: the token is then lifted
+off the table and moves with the end-effector, adding its mass to the slave's. The coil is
+discharged when the end-effector is over box B: the token drops there with the end-effector's
+velocity and stays, held by the box walls (pymunk contacts) and the table's drag.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import StrEnum
+
+import pymunk
+
+from app.config import BoxConfig, FieldConfig
+
+WALL_CATEGORY = 0b01
+TOKEN_CATEGORY = 0b10
+_WALL_THICKNESS = 0.002
+
+
+class TokenState(StrEnum):
+    """Where the token is in the pick-and-place game."""
+
+    READY = "ready"  # resting in box A
+    CARRIED = "carried"  # held by the charged coil
+    PLACED = "placed"  # dropped inside box B
+    DROPPED = "dropped"  # dropped anywhere else (only if the coil is released by hand)
+
+
+def _box_walls(space: pymunk.Space, box: BoxConfig) -> None:
+    cx, cy = box.center
+    h = box.half_size
+    corners = [(cx - h, cy - h), (cx + h, cy - h), (cx + h, cy + h), (cx - h, cy + h)]
+    for a, b in zip(corners, corners[1:] + corners[:1], strict=True):
+        seg = pymunk.Segment(space.static_body, a, b, _WALL_THICKNESS)
+        seg.filter = pymunk.ShapeFilter(categories=WALL_CATEGORY)
+        seg.friction = 0.5
+        space.add(seg)
+
+
+class PlayField:
+    """Boxes, table edges and token in a pymunk space; the coil logic runs once per step."""
+
+    def __init__(self, space: pymunk.Space, config: FieldConfig, coil_body: pymunk.Body) -> None:
+        self.config = config
+        self.space = space
+        self._coil_body = coil_body
+        w, d = config.table_size
+        table = [(-w / 2, -d / 2), (w / 2, -d / 2), (w / 2, d / 2), (-w / 2, d / 2)]
+        for a, b in zip(table, table[1:] + table[:1], strict=True):
+            seg = pymunk.Segment(space.static_body, a, b, _WALL_THICKNESS)
+            seg.filter = pymunk.ShapeFilter(categories=WALL_CATEGORY)
+            space.add(seg)
+        _box_walls(space, config.box_a)
+        _box_walls(space, config.box_b)
+        r = config.token_radius
+        self.token = pymunk.Body(
+            config.token_mass, pymunk.moment_for_circle(config.token_mass, 0, r)
+        )
+        self._token_shape = pymunk.Circle(self.token, r)
+        self._token_shape.friction = 0.5
+        self._token_shape.elasticity = 0.1
+        self._token_shape.filter = pymunk.ShapeFilter(categories=TOKEN_CATEGORY, mask=WALL_CATEGORY)
+        space.add(self.token, self._token_shape)
+        drag = config.token_friction
+
+        def table_drag(body: pymunk.Body, gravity: pymunk.Vec2d, damping: float, dt: float):
+            # A loose token slides on the table with viscous drag.
+            decay = math.exp(-drag / body.mass * dt)
+            body.velocity = body.velocity * decay
+            body.angular_velocity *= decay
+            pymunk.Body.update_velocity(body, gravity, damping, dt)
+
+        self.token.velocity_func = table_drag
+        self._carried = False
+        self._a_zone = (config.box_a.center, config.box_a.half_size - r)
+        self._b_zone = (config.box_b.center, config.box_b.half_size - r)
+        self.state = TokenState.READY
+        self.pick_time: float | None = None
+        self.drop_time: float | None = None
+        self.reset()
+
+    def reset(self) -> None:
+        """Token at rest in the centre of box A, coil discharged."""
+        self._release()
+        self.token.position = self.config.box_a.center
+        self.token.velocity = (0.0, 0.0)
+        self.token.angular_velocity = 0.0
+        self.state = TokenState.READY
+        self.pick_time = None
+        self.drop_time = None
+
+    def _attach(self) -> None:
+        self.space.remove(self.token, self._token_shape)
+        self._coil_body.mass = self._coil_body.mass + self.config.token_mass
+        self._carried = True
+
+    def _release(self) -> None:
+        if not self._carried:
+            return
+        self._coil_body.mass = self._coil_body.mass - self.config.token_mass
+        self.token.position = self._coil_body.position
+        self.token.velocity = self._coil_body.velocity
+        self.token.angular_velocity = 0.0
+        self.space.add(self.token, self._token_shape)
+        self._carried = False
+
+    def update_coil(self, x: float, y: float, t: float) -> None:
+        """Charge the coil over box A near the token, discharge it over box B."""
+        if self.state is TokenState.READY:
+            (cx, cy), h = self._a_zone
+            if abs(x - cx) <= h and abs(y - cy) <= h:
+                tp = self.token.position
+                if math.hypot(x - tp.x, y - tp.y) <= self.config.token_radius:
+                    self._attach()
+                    self.state = TokenState.CARRIED
+                    self.pick_time = t
+        elif self.state is TokenState.CARRIED:
+            (cx, cy), h = self._b_zone
+            if abs(x - cx) <= h and abs(y - cy) <= h:
+                self._release()
+                self.state = TokenState.PLACED
+                self.drop_time = t
+
+    @property
+    def token_position(self) -> tuple[float, float]:
+        """Token centre [m]; a carried token is under the coil."""
+        p = self._coil_body.position if self._carried else self.token.position
+        return p.x, p.y
+
+    def token_in_box_b(self) -> bool:
+        """True if the token lies within box B's walls."""
+        x, y = self.token_position
+        return self.config.box_b.contains(x, y, margin=0.0)

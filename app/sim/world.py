@@ -1,0 +1,241 @@
+"""The 1 kHz world: master arm, slave and token in pymunk, the spring child, the therapist.
+
+One :class:`World` runs one trial or run at a time in one of three modes:
+
+- ``unassisted``: the child alone moves the master, whose actuators are off; the slave follows the
+  master (unilateral, (30)). This is the baseline of Fig. 7.
+- ``demonstration``: direct force reflection (Fig. 2). The slave PID-tracks the master; the
+  therapist's hand pulls the slave through the coupling, and F_th is reflected to the master.
+- ``assisted``: unilateral teleoperation (Fig. 5). An assistance controller turns the child's
+  force into x_des (the T-N impedance); the master PID-tracks x_des, the slave tracks the master.
+
+``step()`` advances one control period; ``run()`` steps until the trial ends and returns its
+:class:`RunRecord`. The world is deterministic: the same inputs give the same samples.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal, Protocol
+
+import numpy as np
+import pymunk
+
+from app.config import Scenario
+from app.sim.child import SpringChild
+from app.sim.field import PlayField, TokenState
+from app.sim.master import PlanarArm
+from app.sim.slave import SlaveRobot
+from app.sim.teleop import CartesianPID
+from app.sim.therapist import TherapistCoupling
+
+Mode = Literal["unassisted", "demonstration", "assisted"]
+
+COMMON = ("t", "mx", "my", "sx", "sy", "fcx", "fcy", "fmx", "fmy")
+EXTRA: dict[str, tuple[str, ...]] = {
+    "unassisted": (),
+    "demonstration": ("hx", "hy", "ftx", "fty"),
+    "assisted": ("tx", "ty", "dx", "dy"),
+}
+
+
+class HandSource(Protocol):
+    """Where the therapist's hand is: a script, or the browser drag."""
+
+    finished_at: float
+
+    def hand(self, t: float, sx: float, sy: float, dt: float) -> tuple[float, float, float, float]:
+        """Hand position and velocity at time t given the slave position."""
+        ...
+
+
+class AssistController(Protocol):
+    """Turns the child's force into the master's desired position (the T-N impedance)."""
+
+    duration: float
+
+    def reset(self, x: float, y: float) -> None:
+        """Start of a run with the handle at (x, y): no jump of x_des (bumpless start)."""
+        ...
+
+    def step(self, k: int, fx: float, fy: float) -> tuple[float, float, float, float, float, float]:
+        """Step k: returns x_des (x, y), its velocity (x, y) and the target mu_t (x, y)."""
+        ...
+
+
+@dataclass
+class RunRecord:
+    """Samples and events of one trial or run, all at the control rate."""
+
+    mode: Mode
+    dt: float
+    signals: dict[str, np.ndarray]
+    pick_time: float | None
+    drop_time: float | None
+    token_in_b: bool
+    stopped: str  # "placed" or "time_limit"
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def t(self) -> np.ndarray:
+        """Sample times [s]."""
+        return self.signals["t"]
+
+    @property
+    def duration(self) -> float:
+        """Time of the last sample [s]."""
+        return float(self.signals["t"][-1])
+
+    def xy(self, name: str) -> np.ndarray:
+        """An (N, 2) signal by its stored name: master, slave, f_child, f_master, handle, ..."""
+        return self.signals[name]
+
+
+_PAIRS = {
+    "master_xy": ("mx", "my"),
+    "slave_xy": ("sx", "sy"),
+    "f_child_xy": ("fcx", "fcy"),
+    "f_master_xy": ("fmx", "fmy"),
+    "handle_xy": ("hx", "hy"),
+    "f_therapist_xy": ("ftx", "fty"),
+    "target_xy": ("tx", "ty"),
+    "x_des_xy": ("dx", "dy"),
+}
+
+
+class World:
+    """Everything that moves, advanced at the control rate."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self.dt = scenario.control.dt
+        self.space = pymunk.Space()
+        self.space.iterations = 10
+        self.master = PlanarArm(scenario.master)
+        self.slave = SlaveRobot(self.space, scenario.slave)
+        self.field = PlayField(self.space, scenario.field, self.slave.body)
+        self.child = SpringChild(scenario.child)
+        self.coupling = TherapistCoupling(scenario.therapist)
+        ctl = scenario.control
+        self.master_pid = CartesianPID(ctl.master_pid, ctl.master_force_limit)
+        self.slave_pid = CartesianPID(ctl.slave_pid, ctl.slave_force_limit)
+        self.reflection = ctl.force_reflection
+        self.mode: Mode = "unassisted"
+        self.hand_source: HandSource | None = None
+        self.controller: AssistController | None = None
+        self.reset()
+
+    # --- set-up -----------------------------------------------------------------------------
+    def reset(
+        self,
+        mode: Mode = "unassisted",
+        hand: HandSource | None = None,
+        controller: AssistController | None = None,
+    ) -> None:
+        """Child pulled to box A and released at t = 0, token in A, loops cleared."""
+        if mode == "demonstration" and hand is None:
+            raise ValueError("a demonstration needs the therapist's hand")
+        if mode == "assisted" and controller is None:
+            raise ValueError("an assisted run needs an assistance controller")
+        self.mode, self.hand_source, self.controller = mode, hand, controller
+        ax, ay = self.scenario.field.box_a.center
+        self.master.reset_at(ax, ay)
+        self.slave.reset_at(ax, ay)
+        self.field.reset()
+        self.master_pid.reset()
+        self.slave_pid.reset()
+        if controller is not None:
+            controller.reset(ax, ay)
+        self.k = 0
+        self.t = 0.0
+        self.hand = (ax, ay, 0.0, 0.0)
+        self.f_child = self.f_master = self.f_therapist = (0.0, 0.0)
+        self.target = self.x_des = (ax, ay)
+        self.placed_at: float | None = None
+        self._rows: list[float] = []
+        self._columns = COMMON + EXTRA[mode]
+        self.field.update_coil(ax, ay, 0.0)
+
+    # --- the control period -----------------------------------------------------------------
+    def step(self) -> None:
+        """Advance one control period and record its sample."""
+        dt, t = self.dt, self.t
+        m, s = self.master, self.slave
+        mx, my, mvx, mvy = m.x, m.y, m.vx, m.vy
+        sx, sy = s.position
+        svx, svy = s.velocity
+        fcx, fcy = self.child.force(mx, my, t)  # F_ch on the master, (3)
+        # Slave tracks the master in every mode: x_des,s = x_m (30)
+        fsx, fsy = self.slave_pid.command(mx - sx, my - sy, mvx - svx, mvy - svy, dt)
+        mode = self.mode
+        if mode == "demonstration":
+            hx, hy, hvx, hvy = self.hand_source.hand(t, sx, sy, dt)
+            ftx, fty = self.coupling.force(hx, hy, hvx, hvy, sx, sy, svx, svy)
+            fmx, fmy = self.reflection * ftx, self.reflection * fty  # DFR, Fig. 2
+            s.apply(fsx + ftx, fsy + fty, svx, svy)  # F_ext,s = F_th (physical sign), (4)
+            extra = (hx, hy, ftx, fty)
+            self.hand, self.f_therapist = (hx, hy, hvx, hvy), (ftx, fty)
+        elif mode == "assisted":
+            dx, dy, dvx, dvy, tx, ty = self.controller.step(self.k, fcx, fcy)
+            fmx, fmy = self.master_pid.command(dx - mx, dy - my, dvx - mvx, dvy - mvy, dt)
+            s.apply(fsx, fsy, svx, svy)
+            extra = (tx, ty, dx, dy)
+            self.target, self.x_des = (tx, ty), (dx, dy)
+        else:
+            fmx = fmy = 0.0
+            s.apply(fsx, fsy, svx, svy)
+            extra = ()
+        self._rows.extend((t, mx, my, sx, sy, fcx, fcy, fmx, fmy, *extra))
+        self.f_child, self.f_master = (fcx, fcy), (fmx, fmy)
+        m.step(fmx + fcx, fmy + fcy, dt)  # (1) with F_ext,m = F_ch
+        self.space.step(dt)  # (2) for the slave and the token
+        self.k += 1
+        self.t = self.k * dt
+        px, py = s.position
+        self.field.update_coil(px, py, self.t)
+        if self.placed_at is None and self.field.state is TokenState.PLACED:
+            self.placed_at = self.t
+
+    # --- trial logic ------------------------------------------------------------------------
+    def _ready_to_stop(self) -> bool:
+        if self.placed_at is None:
+            return False
+        trial = self.scenario.trial
+        if self.mode == "demonstration":
+            settle_from = max(self.placed_at, self.hand_source.finished_at)
+        elif self.mode == "assisted":
+            settle_from = max(self.placed_at, self.controller.duration)
+        else:
+            settle_from = self.placed_at
+        return self.t >= settle_from + trial.hold_time
+
+    @property
+    def done(self) -> bool:
+        """True once the token is placed and settled, or at the time limit."""
+        return self._ready_to_stop() or self.t >= self.scenario.trial.time_limit - 1e-12
+
+    def run(self) -> RunRecord:
+        """Step until done, then return the record."""
+        while not self.done:
+            self.step()
+        return self.record()
+
+    def record(self) -> RunRecord:
+        """The samples so far as a :class:`RunRecord`."""
+        cols = self._columns
+        data = np.array(self._rows, dtype=float).reshape(-1, len(cols))
+        col = {name: data[:, i] for i, name in enumerate(cols)}
+        signals = {"t": col["t"]}
+        for name, (a, b) in _PAIRS.items():
+            if a in col:
+                signals[name] = np.column_stack([col[a], col[b]])
+        placed = self.field.state is TokenState.PLACED and self.field.token_in_box_b()
+        return RunRecord(
+            mode=self.mode,
+            dt=self.dt,
+            signals=signals,
+            pick_time=self.field.pick_time,
+            drop_time=self.field.drop_time,
+            token_in_b=placed,
+            stopped="placed" if self._ready_to_stop() else "time_limit",
+        )

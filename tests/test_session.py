@@ -1,0 +1,197 @@
+"""Session files: exact JSON round trip, array encoding, atomic writes, clear errors."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from app import arrays
+from app.session import (
+    SCHEMA_VERSION,
+    Session,
+    SessionFileError,
+    SessionStore,
+    parse_session,
+    read_session,
+    write_atomic,
+)
+
+
+def _assert_same(a, b, path="session"):
+    """Recursive equality of dumped models, arrays compared exactly."""
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        assert isinstance(a, np.ndarray) and isinstance(b, np.ndarray), path
+        assert a.shape == b.shape and np.array_equal(a, b), path
+    elif isinstance(a, dict):
+        assert a.keys() == b.keys(), path
+        for k in a:
+            _assert_same(a[k], b[k], f"{path}.{k}")
+    elif isinstance(a, list | tuple):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _assert_same(x, y, f"{path}[{i}]")
+    else:
+        assert a == b, path
+
+
+def test_demo_session_round_trips_exactly(demo_session, tmp_path):
+    store = SessionStore(tmp_path)
+    path = store.save(demo_session)
+    assert path == tmp_path / "demo.json"
+    loaded = store.load("demo")
+    _assert_same(demo_session.model_dump(), loaded.model_dump())
+    # and the file written again is byte-identical
+    assert loaded.model_dump_json() == path.read_text()
+    assert store.names() == ["demo"]
+
+
+def test_session_holds_what_the_issue_lists(demo_session):
+    d = json.loads(demo_session.model_dump_json())
+    assert d["schema_version"] == SCHEMA_VERSION
+    for key in ("scenario", "baseline", "trials", "model", "runs"):
+        assert key in d
+    for key in (
+        "n_components",
+        "priors",
+        "means",
+        "covariances",
+        "duration",
+        "log_likelihood",
+        "converged",
+        "covariance_rule",
+        "tube",
+    ):
+        assert key in d["model"]
+    assert set(d["model"]["tube"]) == {"t", "mean", "cov"}
+    trial, run = d["trials"][0], d["runs"][0]
+    for key in (
+        "t",
+        "master_xy",
+        "slave_xy",
+        "f_child_xy",
+        "handle_xy",
+        "f_therapist_xy",
+        "dev_tn",
+        "f_child_tn",
+        "metrics",
+    ):
+        assert trial[key] is not None, key
+    for key in (
+        "t",
+        "master_xy",
+        "slave_xy",
+        "f_child_xy",
+        "target_xy",
+        "x_des_xy",
+        "dev_tn",
+        "f_child_tn",
+        "gains",
+        "metrics",
+    ):
+        assert run[key] is not None, key
+    assert run["gains"]["preset"] == "T<N ST=1"
+    # full 1 kHz
+    t = demo_session.runs[0].t
+    assert np.allclose(np.diff(t), 1e-3, atol=1e-6)
+
+
+def test_float32_signals_are_rounded_on_entry_so_the_file_is_exact():
+    x = np.array([0.1, 1 / 3, np.pi])
+    enc = arrays.encode(x, "<f4")
+    back = arrays.decode(enc)
+    assert np.array_equal(back, x.astype(np.float32).astype(float))
+    assert np.array_equal(arrays.decode(arrays.encode(x)), x)  # float64 is exact
+
+
+def test_plain_lists_are_accepted_and_bad_arrays_refused():
+    assert np.array_equal(arrays.decode([[1, 2], [3, 4]]), np.array([[1.0, 2], [3, 4]]))
+    with pytest.raises(ValueError, match="NaN"):
+        arrays.decode([1.0, float("nan")])
+    with pytest.raises(ValueError, match="rectangular"):
+        arrays.decode([[1, 2], [3]])
+    enc = arrays.encode(np.arange(6.0))
+    with pytest.raises(ValueError, match="needs"):
+        arrays.decode(enc | {"shape": [7]})
+    with pytest.raises(ValueError, match="corrupt"):
+        arrays.decode(enc | {"data": "!!!"})
+    with pytest.raises(ValueError, match="unsupported"):
+        arrays.decode(enc | {"dtype": "<i8"})
+    with pytest.raises(ValueError, match="exceeds"):
+        arrays.decode(enc | {"shape": [10**9]})
+
+
+def test_atomic_write_leaves_no_temporary_files_and_keeps_the_old_file_on_failure(
+    tmp_path, monkeypatch
+):
+    path = tmp_path / "s.json"
+    write_atomic(path, "old")
+    assert path.read_text() == "old" and os.listdir(tmp_path) == ["s.json"]
+
+    def broken_replace(src, dst):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", broken_replace)
+    with pytest.raises(OSError):
+        write_atomic(path, "new")
+    assert path.read_text() == "old" and os.listdir(tmp_path) == ["s.json"]
+
+
+def _dump(demo_session) -> dict:
+    return json.loads(demo_session.model_dump_json())
+
+
+@pytest.mark.parametrize(
+    "mutate, match",
+    [
+        (lambda d: d.update(schema_version=99), "schema version 99 is not supported"),
+        (lambda d: d.pop("schema_version"), "not a session file"),
+        (
+            lambda d: d["trials"][0].update(master_xy=[[0, 0]] * 3),
+            "trials.0: master_xy: has 3 samples, t has",
+        ),
+        (lambda d: d["scenario"]["slave"].update(mass=-1), "scenario.slave.mass"),
+        (lambda d: d["model"].update(priors=[0.5] * 6), "priors"),
+        (lambda d: d.update(name="../../etc/passwd"), "name"),
+        (lambda d: d["runs"][0].update(kind="demonstration"), "runs.0"),
+        (lambda d: d["baseline"]["t"].update(data="AAAA"), "baseline.t"),
+        (lambda d: d.update(extra_field=1), "extra_field"),
+    ],
+)
+def test_invalid_sessions_say_what_is_wrong(demo_session, mutate, match):
+    d = _dump(demo_session)
+    mutate(d)
+    with pytest.raises(SessionFileError, match=match):
+        parse_session(json.dumps(d), "f.json")
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ('{"schema_version": 1,', "not valid JSON \\(line 1"),
+        ("[1, 2, 3]", "JSON object, not list"),
+        ("", "not valid JSON"),
+        (b"\xff\xfe\x00", "not"),
+        ("[" * 100_000 + "]" * 100_000, "not"),
+    ],
+)
+def test_corrupt_or_foreign_files(text, match):
+    with pytest.raises(SessionFileError, match=match):
+        parse_session(text, "f.json")
+
+
+def test_missing_file_and_bad_names(tmp_path):
+    with pytest.raises(SessionFileError, match="cannot be read"):
+        read_session(tmp_path / "nope.json")
+    store = SessionStore(tmp_path)
+    for bad in ("../x", "/etc/passwd", "a b", "", ".hidden", "x" * 65):
+        with pytest.raises(ValueError, match="not allowed"):
+            store.path(bad)
+
+
+def test_new_session_is_valid_and_saves(tmp_path, scenario):
+    s = Session.new("child-1_2026-12-13", scenario)
+    path = SessionStore(tmp_path).save(s)
+    assert read_session(path).trials == []

@@ -1,0 +1,103 @@
+"""The 1 kHz world: determinism, the coil and token, DFR transparency, command limits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.assist.presets import table1
+from app.config import ControlConfig, Scenario
+from app.pipeline import learn, record_assisted, record_baseline, record_scripted_trial
+from app.sim.child import SpringChild
+from app.sim.field import TokenState
+from app.sim.therapist import minimum_jerk, scripted_therapist
+from app.sim.world import World
+
+
+def test_same_inputs_give_the_same_samples(scenario):
+    a = record_scripted_trial(scenario, seed=3, index=1)
+    b = record_scripted_trial(scenario, seed=3, index=1)
+    for name in a.signals:
+        assert np.array_equal(a.signals[name], b.signals[name])
+    c = record_scripted_trial(scenario, seed=4, index=1)
+    assert not np.array_equal(a.signals["master_xy"][-1], c.signals["master_xy"][-1])
+
+
+def test_unassisted_child_drifts_to_its_equilibrium_and_misses_b(scenario):
+    rec = record_baseline(scenario)
+    assert rec.stopped == "time_limit" and not rec.token_in_b
+    assert np.all(rec.signals["f_master_xy"] == 0)  # no robot help at all
+    eq = SpringChild(scenario.child).equilibrium()
+    assert rec.signals["master_xy"][-1] == pytest.approx(eq, abs=3e-3)
+    b = np.array(scenario.field.box_b.center)
+    assert np.min(np.linalg.norm(rec.signals["slave_xy"] - b, axis=1)) > 0.05
+    # the path curves: it leaves the straight line from A to the equilibrium
+    a = np.array(scenario.field.box_a.center)
+    u = (np.array(eq) - a) / np.linalg.norm(np.array(eq) - a)
+    rel = rec.signals["master_xy"] - a
+    off_line = np.abs(rel[:, 0] * u[1] - rel[:, 1] * u[0])
+    assert off_line.max() > 0.005
+
+
+def test_demonstration_is_direct_force_reflection(scenario):
+    rec = record_scripted_trial(scenario, seed=0, index=0)
+    s = rec.signals
+    assert rec.token_in_b and rec.stopped == "placed"
+    # F_th is reflected to the master unchanged (scale 1, Fig. 2)
+    assert np.array_equal(s["f_master_xy"], s["f_therapist_xy"])
+    # the slave tracks the master closely (transparency)
+    lag = np.linalg.norm(s["master_xy"] - s["slave_xy"], axis=1)
+    assert lag.max() < 0.005
+    # the hand's spring-damper force is what the slave feels
+    k = scenario.therapist.coupling_stiffness
+    stretch = s["handle_xy"] - s["slave_xy"]
+    assert np.median(np.linalg.norm(s["f_therapist_xy"] - k * stretch, axis=1)) < 0.5
+
+
+def test_coil_picks_in_a_and_drops_in_b_where_the_token_stays(scenario):
+    world = World(scenario)
+    world.reset("demonstration", hand=scripted_therapist(scenario, 0, 0).new_hand())
+    assert world.field.state is TokenState.CARRIED and world.field.pick_time == 0.0
+    box_b = scenario.field.box_b
+    while world.field.state is TokenState.CARRIED:
+        assert not box_b.contains(*world.slave.position, margin=scenario.field.token_radius)
+        world.step()
+    assert world.field.state is TokenState.PLACED
+    for _ in range(1500):
+        world.step()
+    assert world.field.token_in_box_b()
+    tx, ty = world.field.token_position
+    assert box_b.contains(tx, ty, margin=scenario.field.token_radius * 0.5)
+
+
+def test_assisted_run_starts_without_a_jump_and_respects_the_force_limit(scenario, demo_session):
+    model = learn(scenario, demo_session.trials)
+    rec = record_assisted(scenario, model, table1("T<N", 2))
+    s = rec.signals
+    assert s["x_des_xy"][0] == pytest.approx(scenario.field.box_a.center, abs=1e-4)
+    limit = scenario.control.master_force_limit
+    assert np.linalg.norm(s["f_master_xy"], axis=1).max() <= limit + 1e-9
+    tight = scenario.model_copy(update={"control": ControlConfig(master_force_limit=1.0)})
+    rec = record_assisted(tight, model, table1("T<N", 3))
+    assert np.linalg.norm(rec.signals["f_master_xy"], axis=1).max() <= 1.0 + 1e-9
+
+
+def test_another_control_rate_works():
+    s = Scenario(control=ControlConfig(rate_hz=500))
+    rec = record_scripted_trial(s, seed=0, index=0)
+    assert rec.dt == pytest.approx(2e-3) and rec.token_in_b
+    assert np.allclose(np.diff(rec.signals["t"]), 2e-3)
+
+
+def test_reset_requires_its_inputs(scenario):
+    world = World(scenario)
+    with pytest.raises(ValueError, match="hand"):
+        world.reset("demonstration")
+    with pytest.raises(ValueError, match="controller"):
+        world.reset("assisted")
+
+
+def test_minimum_jerk_phase():
+    assert minimum_jerk(0.0) == (0.0, 0.0) and minimum_jerk(1.0) == (1.0, 0.0)
+    s, ds = minimum_jerk(0.5)
+    assert s == pytest.approx(0.5) and ds == pytest.approx(1.875)
