@@ -258,7 +258,12 @@ class LearnConfig(_Model):
         default=1e-2, gt=0.0, le=10.0, description="std floor added to the time variance [s]"
     )
     max_iter: int = Field(default=300, ge=1, le=10000, description="EM iterations at most")
-    tol: float = Field(default=1e-5, gt=0.0, le=1.0, description="EM stop: mean log-lik change")
+    tol: float = Field(
+        default=1e-4,
+        gt=0.0,
+        le=1.0,
+        description="EM stops when the mean log-likelihood per sample changes less than this",
+    )
     covariance_rule: Literal["exact", "paper_w2"] = Field(
         default="exact", description="GMR covariance: exact mixture, or the paper's sum w_i^2 S_i"
     )

@@ -20,7 +20,7 @@ class TNAssistController:
         self.gains = gains
         self.impedance = TNImpedance(gains.tangential, gains.normal, table.dt)
         self.duration = table.duration
-        self.theta = 0.0
+        self._rows, self._n, self._hold = table.rows, len(table.rows), table.row(len(table.rows))
 
     def reset(self, x: float, y: float) -> None:
         """Start with x_des at the handle (x, y): the deviation starts at x - mu_0 and the
@@ -30,6 +30,7 @@ class TNAssistController:
 
     def step(self, k: int, fx: float, fy: float) -> tuple[float, float, float, float, float, float]:
         """x_des, its velocity and the target at step k under child force (fx, fy)."""
-        mx, my, mvx, mvy, c, s = self.table.row(k)
+        rows = self._rows
+        mx, my, mvx, mvy, c, s = rows[k] if k < self._n else self._hold
         ex, ey, evx, evy = self.impedance.step(c, s, fx, fy)
         return mx + ex, my + ey, mvx + evx, mvy + evy, mx, my

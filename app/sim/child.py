@@ -27,19 +27,13 @@ class SpringChild:
         self._tremor_y = config.tremor_amplitude * math.sin(config.tremor_direction)
 
     def spring_force(self, x: float, y: float) -> tuple[float, float]:
-        """Force of the two springs at handle position (x, y) [N]."""
-        fx = fy = 0.0
-        for px, py, k, rest in (
-            (self.p1x, self.p1y, self.k1, self.l1),
-            (self.p2x, self.p2y, self.k2, self.l2),
-        ):
-            dx, dy = px - x, py - y
-            d = math.hypot(dx, dy)
-            if d > 1e-12:
-                pull = k * (d - rest) / d
-                fx += pull * dx
-                fy += pull * dy
-        return fx, fy
+        """Force of the two springs at handle position (x, y) [N]: sum K_i (d_i - L_i) u_i."""
+        dx1, dy1 = self.p1x - x, self.p1y - y
+        dx2, dy2 = self.p2x - x, self.p2y - y
+        d1, d2 = math.hypot(dx1, dy1), math.hypot(dx2, dy2)
+        pull1 = self.k1 * (d1 - self.l1) / d1 if d1 > 1e-12 else 0.0
+        pull2 = self.k2 * (d2 - self.l2) / d2 if d2 > 1e-12 else 0.0
+        return pull1 * dx1 + pull2 * dx2, pull1 * dy1 + pull2 * dy2
 
     def force(self, x: float, y: float, t: float) -> tuple[float, float]:
         """F_ch at time t: springs plus tremor [N]."""

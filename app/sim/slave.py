@@ -35,6 +35,12 @@ class SlaveRobot:
         v = self.body.velocity
         return v.x, v.y
 
+    def state(self) -> tuple[float, float, float, float]:
+        """Position and velocity (x, y, vx, vy) in one read."""
+        b = self.body
+        p, v = b.position, b.velocity
+        return p.x, p.y, v.x, v.y
+
     def reset_at(self, x: float, y: float) -> None:
         """Place the end-effector at rest."""
         self.body.position = (x, y)

@@ -152,6 +152,7 @@ class World:
         self.f_child = self.f_master = self.f_therapist = (0.0, 0.0)
         self.target = self.x_des = (ax, ay)
         self.placed_at: float | None = None
+        self._slave_state = self.slave.state()
         self._rows: list[float] = []
         self._columns = COMMON + EXTRA[mode]
         self.field.update_coil(ax, ay, 0.0)
@@ -162,8 +163,7 @@ class World:
         dt, t = self.dt, self.t
         m, s = self.master, self.slave
         mx, my, mvx, mvy = m.x, m.y, m.vx, m.vy
-        sx, sy = s.position
-        svx, svy = s.velocity
+        sx, sy, svx, svy = self._slave_state  # read once per step, after the physics step
         fcx, fcy = self.child.force(mx, my, t)  # F_ch on the master, (3)
         # Slave tracks the master in every mode: x_des,s = x_m (30)
         fsx, fsy = self.slave_pid.command(mx - sx, my - sy, mvx - svx, mvy - svy, dt)
@@ -173,26 +173,25 @@ class World:
             ftx, fty = self.coupling.force(hx, hy, hvx, hvy, sx, sy, svx, svy)
             fmx, fmy = self.reflection * ftx, self.reflection * fty  # DFR, Fig. 2
             s.apply(fsx + ftx, fsy + fty, svx, svy)  # F_ext,s = F_th (physical sign), (4)
-            extra = (hx, hy, ftx, fty)
+            self._rows.extend((t, mx, my, sx, sy, fcx, fcy, fmx, fmy, hx, hy, ftx, fty))
             self.hand, self.f_therapist = (hx, hy, hvx, hvy), (ftx, fty)
         elif mode == "assisted":
             dx, dy, dvx, dvy, tx, ty = self.controller.step(self.k, fcx, fcy)
             fmx, fmy = self.master_pid.command(dx - mx, dy - my, dvx - mvx, dvy - mvy, dt)
             s.apply(fsx, fsy, svx, svy)
-            extra = (tx, ty, dx, dy)
+            self._rows.extend((t, mx, my, sx, sy, fcx, fcy, fmx, fmy, tx, ty, dx, dy))
             self.target, self.x_des = (tx, ty), (dx, dy)
         else:
             fmx = fmy = 0.0
             s.apply(fsx, fsy, svx, svy)
-            extra = ()
-        self._rows.extend((t, mx, my, sx, sy, fcx, fcy, fmx, fmy, *extra))
+            self._rows.extend((t, mx, my, sx, sy, fcx, fcy, fmx, fmy))
         self.f_child, self.f_master = (fcx, fcy), (fmx, fmy)
         m.step(fmx + fcx, fmy + fcy, dt)  # (1) with F_ext,m = F_ch
         self.space.step(dt)  # (2) for the slave and the token
         self.k += 1
         self.t = self.k * dt
-        px, py = s.position
-        self.field.update_coil(px, py, self.t)
+        self._slave_state = state = s.state()
+        self.field.update_coil(state[0], state[1], self.t)
         if self.placed_at is None and self.field.state is TokenState.PLACED:
             self.placed_at = self.t
 
@@ -212,12 +211,17 @@ class World:
     @property
     def done(self) -> bool:
         """True once the token is placed and settled, or at the time limit."""
-        return self._ready_to_stop() or self.t >= self.scenario.trial.time_limit - 1e-12
+        n_max = int(round(self.scenario.trial.time_limit / self.dt))
+        return self.k >= n_max or self._ready_to_stop()
 
     def run(self) -> RunRecord:
         """Step until done, then return the record."""
-        while not self.done:
-            self.step()
+        step = self.step
+        n_max = int(round(self.scenario.trial.time_limit / self.dt))
+        while self.k < n_max:
+            step()
+            if self.placed_at is not None and self._ready_to_stop():
+                break
         return self.record()
 
     def record(self) -> RunRecord:
