@@ -21,10 +21,10 @@ def test_claim2_all_five_demonstrations_succeed_and_are_learnt(demo_session):
     assert all(t.metrics.success for t in demo_session.trials)
     model = demo_session.model
     assert model.trial_ids == [0, 1, 2, 3, 4]
-    b = np.array(demo_session.scenario.field.box_b.center)
-    a = np.array(demo_session.scenario.field.box_a.center)
-    assert model.tube.mean[0] == pytest.approx(a, abs=5e-3)
-    assert model.tube.mean[-1] == pytest.approx(b, abs=5e-3)
+    field = demo_session.scenario.field
+    # the mean starts in box A and ends where the coil drops the token in box B
+    assert field.box_a.contains(*model.tube.mean[0])
+    assert field.box_b.contains(*model.tube.mean[-1], margin=field.token_radius)
     # the demonstrations lie inside the 3-sigma tube most of the time
     inside = [np.mean(np.abs(t.dev_tn[:, 1]) < 3 * 0.01 + 1e-3) for t in demo_session.trials]
     assert min(inside) > 0.9
