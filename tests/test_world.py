@@ -101,3 +101,32 @@ def test_minimum_jerk_phase():
     assert minimum_jerk(0.0) == (0.0, 0.0) and minimum_jerk(1.0) == (1.0, 0.0)
     s, ds = minimum_jerk(0.5)
     assert s == pytest.approx(0.5) and ds == pytest.approx(1.875)
+
+
+def test_pose_exposes_both_robots_joint_angles(scenario):
+    from app.sim.slave import phantom_points
+
+    world = World(scenario)
+    world.reset("demonstration", hand=scripted_therapist(scenario, 0, 0).new_hand())
+    for _ in range(2000):
+        world.step()
+    pose = world.pose()
+    assert pose.t == pytest.approx(2.0)
+    # master: forward kinematics of its joint angles is the handle
+    assert world.master.forward_kinematics(*pose.master_joints) == pytest.approx(pose.handle)
+    # slave: the Phantom-like arm's tip is the coil, at the coil height
+    tip = phantom_points(scenario.slave, *pose.slave_joints)[-1]
+    assert tip == pytest.approx((*pose.slave, scenario.slave.coil_height), abs=1e-9)
+    assert pose.token == pytest.approx(pose.slave) and pose.token_state is TokenState.CARRIED
+    assert pose.f_master == pose.f_therapist  # DFR
+
+
+def test_phantom_arm_reaches_every_table_point(scenario):
+    from app.sim.slave import phantom_joint_angles, phantom_points
+
+    w, d = scenario.field.table_size
+    for x in np.linspace(-w / 2, w / 2, 5):
+        for y in np.linspace(-d / 2, d / 2, 5):
+            q = phantom_joint_angles(scenario.slave, x, y)
+            tip = phantom_points(scenario.slave, *q)[-1]
+            assert tip == pytest.approx((x, y, scenario.slave.coil_height), abs=1e-9)

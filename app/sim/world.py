@@ -63,6 +63,27 @@ class AssistController(Protocol):
         ...
 
 
+@dataclass(frozen=True)
+class Pose:
+    """What the 3-D view draws at one instant: joint angles, points and forces."""
+
+    t: float
+    mode: Mode
+    master_joints: tuple[float, float]  # shoulder, elbow [rad]
+    master_elbow: tuple[float, float]  # elbow joint position [m]
+    handle: tuple[float, float]  # master handle [m]
+    slave_joints: tuple[float, float, float]  # yaw, shoulder, elbow of the Phantom-like arm [rad]
+    slave: tuple[float, float]  # slave end-effector (coil) [m]
+    token: tuple[float, float]  # token centre [m]
+    token_state: TokenState
+    hand: tuple[float, float]  # therapist's hand (demonstrations) [m]
+    target: tuple[float, float]  # moving target mu_t (assisted runs) [m]
+    x_des: tuple[float, float]  # desired master position (assisted runs) [m]
+    f_child: tuple[float, float]  # [N]
+    f_therapist: tuple[float, float]  # [N]
+    f_master: tuple[float, float]  # [N]
+
+
 @dataclass
 class RunRecord:
     """Samples and events of one trial or run, all at the control rate."""
@@ -194,6 +215,27 @@ class World:
         self.field.update_coil(state[0], state[1], self.t)
         if self.placed_at is None and self.field.state is TokenState.PLACED:
             self.placed_at = self.t
+
+    def pose(self) -> Pose:
+        """The current state for drawing both robots, the token and the forces."""
+        sx, sy = self._slave_state[:2]
+        return Pose(
+            t=self.t,
+            mode=self.mode,
+            master_joints=(self.master.q1, self.master.q2),
+            master_elbow=self.master.elbow_position(),
+            handle=(self.master.x, self.master.y),
+            slave_joints=self.slave.joint_angles(),
+            slave=(sx, sy),
+            token=self.field.token_position,
+            token_state=self.field.state,
+            hand=self.hand[:2],
+            target=self.target,
+            x_des=self.x_des,
+            f_child=self.f_child,
+            f_therapist=self.f_therapist,
+            f_master=self.f_master,
+        )
 
     # --- trial logic ------------------------------------------------------------------------
     def _ready_to_stop(self) -> bool:
