@@ -10,16 +10,15 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Vec2 = tuple[float, float]  # finite: every model sets allow_inf_nan=False
 
 
-def _finite_pair(v: tuple[float, float]) -> tuple[float, float]:
-    if not all(math.isfinite(c) for c in v):
-        raise ValueError("both coordinates must be finite numbers")
-    return v
-
-
-Vec2 = Annotated[tuple[float, float], AfterValidator(_finite_pair)]
+def Pair(**bounds: float):  # noqa: N802 - used as a type
+    """Two floats, each within ``bounds`` (gt, ge, lt, le): errors name the entry and the bound."""
+    item = Annotated[float, Field(allow_inf_nan=False, **bounds)]
+    return tuple[item, item]
 
 
 class _Model(BaseModel):
@@ -41,7 +40,7 @@ class BoxConfig(_Model):
 class FieldConfig(_Model):
     """The 2-D play field: a table with boxes A (pick) and B (place) and a metal token."""
 
-    table_size: Vec2 = Field(
+    table_size: Pair(ge=0.05, le=2.0) = Field(
         default=(0.30, 0.30), description="table width (X1) and depth (X2), centred at 0 [m]"
     )
     box_a: BoxConfig = Field(default=BoxConfig(center=(-0.10, -0.07), half_size=0.02))
@@ -55,8 +54,6 @@ class FieldConfig(_Model):
     @model_validator(mode="after")
     def _boxes_fit(self) -> FieldConfig:
         w, d = self.table_size
-        if not (0.05 <= w <= 2.0 and 0.05 <= d <= 2.0):
-            raise ValueError("table_size: each side must be between 0.05 and 2.0 m")
         for name in ("box_a", "box_b"):
             box: BoxConfig = getattr(self, name)
             cx, cy = box.center
@@ -80,27 +77,18 @@ class MasterConfig(_Model):
     """Master robot: a planar 2-link arm (Quanser-Rehab-like) whose handle the child holds, (1)."""
 
     base: Vec2 = Field(default=(0.0, -0.42), description="shoulder joint in the task frame [m]")
-    link_lengths: Vec2 = Field(default=(0.32, 0.30), description="link lengths l1, l2 [m]")
-    link_masses: Vec2 = Field(default=(1.0, 0.6), description="link masses m1, m2 [kg]")
-    joint_friction: Vec2 = Field(
+    link_lengths: Pair(ge=0.05, le=1.5) = Field(
+        default=(0.32, 0.30), description="link lengths l1, l2 [m]"
+    )
+    link_masses: Pair(gt=0.0, le=50.0) = Field(
+        default=(1.0, 0.6), description="link masses m1, m2 [kg]"
+    )
+    joint_friction: Pair(ge=0.0, le=50.0) = Field(
         default=(0.25, 0.25), description="viscous joint friction b1, b2 [N m s/rad]"
     )
     elbow: Literal["left", "right"] = Field(
         default="right", description="elbow side of the initial inverse-kinematics solution"
     )
-
-    @model_validator(mode="after")
-    def _positive(self) -> MasterConfig:
-        for name in ("link_lengths", "link_masses"):
-            if min(getattr(self, name)) <= 0:
-                raise ValueError(f"{name}: every entry must be > 0")
-        if min(self.link_lengths) < 0.05 or max(self.link_lengths) > 1.5:
-            raise ValueError("link_lengths: each link must be between 0.05 and 1.5 m")
-        if max(self.link_masses) > 50:
-            raise ValueError("link_masses: each link must be at most 50 kg")
-        if min(self.joint_friction) < 0 or max(self.joint_friction) > 50:
-            raise ValueError("joint_friction: each entry must be between 0 and 50 N m s/rad")
-        return self
 
 
 class SlaveConfig(_Model):
@@ -113,7 +101,7 @@ class SlaveConfig(_Model):
     base: tuple[float, float, float] = Field(
         default=(0.0, 0.30, 0.05), description="base (yaw axis) position for the 3-D view [m]"
     )
-    link_lengths: Vec2 = Field(
+    link_lengths: Pair(ge=0.05, le=1.5) = Field(
         default=(0.28, 0.30), description="upper-arm and forearm lengths for the 3-D view [m]"
     )
     coil_height: float = Field(
@@ -127,11 +115,15 @@ class ChildConfig(_Model):
     pseudonym: str = Field(
         default="child-1", min_length=1, max_length=40, description="never a real name"
     )
-    stiffness: Vec2 = Field(default=(20.0, 22.0), description="spring stiffnesses K1, K2 [N/m]")
+    stiffness: Pair(ge=0.0, le=2000.0) = Field(
+        default=(20.0, 22.0), description="spring stiffnesses K1, K2 [N/m]"
+    )
     anchors: tuple[Vec2, Vec2] = Field(
         default=((-0.21, 0.07), (0.24, 0.03)), description="fixed spring anchors [m]"
     )
-    rest_lengths: Vec2 = Field(default=(0.12, 0.14), description="spring rest lengths [m]")
+    rest_lengths: Pair(ge=0.0, le=2.0) = Field(
+        default=(0.12, 0.14), description="spring rest lengths [m]"
+    )
     tremor_hz: float = Field(default=0.0, ge=0.0, le=20.0, description="tremor frequency [Hz]")
     tremor_amplitude: float = Field(
         default=0.0, ge=0.0, le=10.0, description="tremor force amplitude [N]"
@@ -142,12 +134,8 @@ class ChildConfig(_Model):
 
     @model_validator(mode="after")
     def _springs(self) -> ChildConfig:
-        if min(self.stiffness) < 0 or max(self.stiffness) > 2000:
-            raise ValueError("stiffness: K1 and K2 must be between 0 and 2000 N/m")
         if sum(self.stiffness) <= 0:
             raise ValueError("stiffness: at least one spring must have K > 0")
-        if min(self.rest_lengths) < 0 or max(self.rest_lengths) > 2:
-            raise ValueError("rest_lengths: each must be between 0 and 2 m")
         return self
 
 
@@ -323,9 +311,9 @@ def format_validation_error(error: Exception) -> str:
         return str(error)
     lines = []
     for item in error.errors():
-        loc = ".".join(str(p) for p in item["loc"]) or "(top level)"
+        loc = ".".join(str(p) for p in item["loc"])
         msg = item["msg"].removeprefix("Value error, ")
         got = item.get("input")
-        shown = "" if isinstance(got, dict | list) else f" (got {got!r})"
-        lines.append(f"{loc}: {msg}{shown}")
+        shown = "" if isinstance(got, dict | list | BaseModel) else f" (got {got!r})"
+        lines.append(f"{loc}: {msg}{shown}" if loc else msg)
     return "\n".join(lines)

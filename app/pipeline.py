@@ -119,38 +119,28 @@ def learn(scenario: Scenario, trials: Sequence[Recording]) -> TrajectoryModel:
     )
 
 
+_SHARED_MODEL_FIELDS = (
+    "priors", "means", "covariances", "duration", "log_likelihood", "converged", "n_iter",
+    "covariance_rule", "heading_speed",
+)  # fmt: skip
+
+
 def model_record(model: TrajectoryModel, trial_ids: Sequence[int]) -> ModelRecord:
     """The session form of a learnt model, with its tube."""
     tube = model.tube()
     return ModelRecord(
+        **{name: getattr(model, name) for name in _SHARED_MODEL_FIELDS},
         n_components=model.n_components,
-        priors=model.priors,
-        means=model.means,
-        covariances=model.covariances,
-        duration=model.duration,
         trial_ids=list(trial_ids),
-        log_likelihood=model.log_likelihood,
-        converged=model.converged,
-        n_iter=model.n_iter,
-        covariance_rule=model.covariance_rule,
-        heading_speed=model.heading_speed,
         tube=Tube(t=tube.t, mean=tube.mean, cov=tube.covariance),
     )
 
 
-def model_from_record(rec: ModelRecord, tube_rate_hz: float) -> TrajectoryModel:
-    """The core model of a stored one."""
+def model_from_record(rec: ModelRecord) -> TrajectoryModel:
+    """The core model of a stored one (its tube grid gives the tube rate)."""
     return TrajectoryModel(
-        priors=rec.priors,
-        means=rec.means,
-        covariances=rec.covariances,
-        duration=rec.duration,
-        log_likelihood=rec.log_likelihood,
-        converged=rec.converged,
-        n_iter=rec.n_iter,
-        covariance_rule=rec.covariance_rule,
-        heading_speed=rec.heading_speed,
-        tube_rate_hz=tube_rate_hz,
+        **{name: getattr(rec, name) for name in _SHARED_MODEL_FIELDS},
+        tube_rate_hz=(len(rec.tube.t) - 1) / rec.duration,
     )
 
 

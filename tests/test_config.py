@@ -41,7 +41,7 @@ def test_negative_mass_names_the_field_and_the_bound():
 def test_negative_link_mass_of_the_master():
     with pytest.raises(ValidationError) as e:
         MasterConfig(link_masses=(1.0, -0.5))
-    assert "link_masses" in _message(e) and "> 0" in _message(e)
+    assert _message(e) == "link_masses.1: Input should be greater than 0 (got -0.5)"
 
 
 def test_k_below_one():

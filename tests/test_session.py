@@ -195,3 +195,15 @@ def test_new_session_is_valid_and_saves(tmp_path, scenario):
     s = Session.new("child-1_2026-12-13", scenario)
     path = SessionStore(tmp_path).save(s)
     assert read_session(path).trials == []
+
+
+def test_stored_model_rebuilds_the_same_regression(demo_session):
+    from app.pipeline import model_from_record
+
+    rec = demo_session.model
+    model = model_from_record(rec)
+    tube = model.tube()
+    assert np.array_equal(tube.t, rec.tube.t)
+    assert tube.mean == pytest.approx(rec.tube.mean, abs=1e-15)
+    assert tube.covariance == pytest.approx(rec.tube.cov, abs=1e-18)
+    assert model.n_components == rec.n_components
