@@ -19,6 +19,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from app.config import Scenario, format_validation_error
+from app.learn.dataset import LearningInputError
 from app.session import Recording, Session, SessionFileError, SessionStore, read_session
 
 DEFAULT_OUT = Path("sessions") / "demo.json"
@@ -180,6 +181,9 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     except ValidationError as e:
         print(f"error: invalid input\n{format_validation_error(e)}", file=sys.stderr)
+        return 1
+    except LearningInputError as e:
+        print(f"error: cannot learn from these demonstrations: {e}", file=sys.stderr)
         return 1
     except OSError as e:
         print(f"error: {e.filename or ''}: {e.strerror}", file=sys.stderr)

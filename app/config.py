@@ -207,7 +207,13 @@ class AssistGains(_Model):
 class ControlConfig(_Model):
     """Low-level loops and limits."""
 
-    rate_hz: float = Field(default=1000.0, ge=100.0, le=10000.0, description="control rate [Hz]")
+    rate_hz: float = Field(
+        default=1000.0,
+        ge=250.0,
+        le=10000.0,
+        description="control rate [Hz]; the default loops are tuned for 1 kHz and lose "
+        "stability below 250 Hz",
+    )
     master_pid: PIDGains = Field(default=PIDGains(kp=3000.0, ki=20000.0, kd=80.0))
     slave_pid: PIDGains = Field(default=PIDGains(kp=1500.0, ki=5000.0, kd=30.0))
     force_reflection: float = Field(

@@ -58,7 +58,7 @@ def test_bad_scenario_file_names_the_field(tmp_path, capsys):
     scen.write_text(json.dumps({"control": {"rate_hz": 0}}))
     assert main(["demo", "--scenario", str(scen), "--out", str(tmp_path / "o.json")]) == 1
     err = capsys.readouterr().err
-    assert "control.rate_hz" in err and "greater than or equal to 100" in err
+    assert "control.rate_hz" in err and "greater than or equal to 250" in err
 
 
 def test_bad_output_name(tmp_path, capsys):

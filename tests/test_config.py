@@ -62,7 +62,7 @@ def test_rate_of_zero():
     with pytest.raises(ValidationError) as e:
         ControlConfig(rate_hz=0)
     msg = _message(e)
-    assert msg.startswith("rate_hz:") and "greater than or equal to 100" in msg
+    assert msg.startswith("rate_hz:") and "greater than or equal to 250" in msg
 
 
 def test_nan_is_refused():
