@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -20,7 +21,8 @@ from pydantic import ValidationError
 
 from app.config import Scenario, format_validation_error
 from app.learn.dataset import LearningInputError
-from app.session import Recording, Session, SessionFileError, SessionStore, read_session
+from app.session import Recording, Session
+from app.store import SessionFileError, SessionStore, read_session
 
 DEFAULT_OUT = Path("sessions") / "demo.json"
 
@@ -84,6 +86,8 @@ def _load_scenario(path: str | None) -> Scenario:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as e:
         raise UserError(f"{path}: cannot be read ({e.strerror})") from None
+    except UnicodeDecodeError:
+        raise UserError(f"{path}: not a UTF-8 text file (a scenario is JSON)") from None
     try:
         return Scenario.model_validate_json(text)
     except ValidationError as e:
@@ -95,22 +99,29 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from app.pipeline import run_demo
 
     out = Path(args.out)
-    if out.suffix != ".json":
+    if not out.name.endswith(".json"):
         raise UserError(f"--out {out}: the session file must end in .json")
-    store = SessionStore(out.parent if str(out.parent) else ".")
+    name = out.name.removesuffix(".json")
+    store = SessionStore(out.parent)
     try:
-        store.path(out.stem)
+        store.path(name)
     except ValueError as e:
         raise UserError(f"--out {out}: {e}") from None
     scenario = _load_scenario(args.scenario)
+    try:  # fail now, not after the simulation, if the file cannot be written
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(f"--out {out}: cannot create folder {out.parent} ({e.strerror})") from None
+    if not os.access(out.parent, os.W_OK):
+        raise UserError(f"--out {out}: folder {out.parent} is not writable")
     progress = None if args.json else (lambda msg: print(f"  {msg} ...", file=sys.stderr))
-    session = run_demo(scenario, seed=args.seed, name=out.stem, store=store, progress=progress)
+    session = run_demo(scenario, seed=args.seed, name=name, store=store, progress=progress)
     rows = summary_rows(session)
     if args.json:
-        print(json.dumps({"session": str(store.path(out.stem)), "runs": rows}, indent=2))
+        print(json.dumps({"session": str(store.path(name)), "runs": rows}, indent=2))
     else:
         print(format_table(rows))
-        print(f"\nsession saved to {store.path(out.stem)}")
+        print(f"\nsession saved to {store.path(name)}")
     return 0
 
 
@@ -148,6 +159,16 @@ def cmd_scenario(_args: argparse.Namespace) -> int:
     return 0
 
 
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if not 0 <= value < 2**63:
+        raise argparse.ArgumentTypeError(f"{value} is out of range: use 0 <= seed < 2**63")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``python -m app``."""
     parser = argparse.ArgumentParser(
@@ -159,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument(
         "--out", default=str(DEFAULT_OUT), help=f"session file (default {DEFAULT_OUT})"
     )
-    demo.add_argument("--seed", type=int, default=0, help="seed of the scripted therapist")
+    demo.add_argument("--seed", type=_seed, default=0, help="seed of the scripted therapist (>= 0)")
     demo.add_argument("--json", action="store_true", help="print the table as JSON")
     demo.add_argument("--scenario", help="scenario JSON file (see `python -m app scenario`)")
     demo.set_defaults(func=cmd_demo)

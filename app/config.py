@@ -246,10 +246,16 @@ class LearnConfig(_Model):
         default=100.0, ge=10.0, le=10000.0, description="rate of the common time base [Hz]"
     )
     reg_position: float = Field(
-        default=1e-3, gt=0.0, le=0.1, description="std floor added to position variances [m]"
+        default=1e-3,
+        gt=0.0,
+        le=0.1,
+        description="regularisation: its square is added to each position variance [m]",
     )
     reg_time: float = Field(
-        default=1e-2, gt=0.0, le=10.0, description="std floor added to the time variance [s]"
+        default=1e-2,
+        gt=0.0,
+        le=10.0,
+        description="regularisation: its square is added to the time variance [s]",
     )
     max_iter: int = Field(default=300, ge=1, le=10000, description="EM iterations at most")
     tol: float = Field(
@@ -261,7 +267,6 @@ class LearnConfig(_Model):
     covariance_rule: Literal["exact", "paper_w2"] = Field(
         default="exact", description="GMR covariance: exact mixture, or the paper's sum w_i^2 S_i"
     )
-    tube_sigma: float = Field(default=2.0, gt=0.0, le=5.0, description="tube half-width [sigma]")
 
 
 class TrialConfig(_Model):
@@ -303,8 +308,8 @@ class Scenario(_Model):
             r = math.hypot(box.center[0] - bx, box.center[1] - by)
             if not reach_min < r < reach_max:
                 raise ValueError(
-                    f"master.{name}: the master handle cannot reach {name} "
-                    f"({r:.3f} m from the base; reach {reach_min:.3f}..{reach_max:.3f} m)"
+                    f"field.{name} is out of the master's reach: its centre is {r:.3f} m from "
+                    f"master.base, the handle reaches {reach_min:.3f}..{reach_max:.3f} m"
                 )
         return self
 

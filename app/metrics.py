@@ -1,19 +1,19 @@
 """Metrics of every trial and run: task success, timing, deviation and force in T-N, work.
 
 T-N quantities are taken in the frame of the learnt GMR mean (the controller's frame, Fig. 11) at
-each sample's model time; without a model they are None. ``model_time`` maps sample times to the
-model's time base: the identity (clamped at the end) for the baseline and assisted runs, and the
-linear time normalisation of the data set for demonstrations.
+each sample's model time; without a model they are None. The model time of a sample is its own
+time (held at the end) for the baseline and assisted runs, and the linear time normalisation of
+the data set (5) for demonstrations.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from app.assist.frame import to_tn_vector
+from app.assist.reference import ReferenceTrajectory
 from app.config import FieldConfig
-from app.learn.model import TrajectoryModel
 
 
 class Metrics(BaseModel):
@@ -46,13 +46,23 @@ class Metrics(BaseModel):
         description="slave path length over the straight distance from A's to B's centre [-]"
     )
 
+    @model_validator(mode="after")
+    def _timing(self) -> Metrics:
+        if self.success != (self.time_to_b is not None):
+            raise ValueError("time_to_b: must be given exactly when success is true")
+        return self
+
 
 def tn_signals(
-    model: TrajectoryModel, model_time: np.ndarray, master_xy: np.ndarray, force_xy: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Deviation of the master from mu_t, and a force, in the T-N frame: (N, 2) each."""
-    mean, theta = model.reference(model_time)
-    return to_tn_vector(theta, master_xy - mean), to_tn_vector(theta, force_xy)
+    reference: ReferenceTrajectory,
+    model_time: np.ndarray,
+    master_xy: np.ndarray,
+    forces_xy: dict[str, np.ndarray],
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Deviation of the master from mu_t (22) and each force (21) in the T-N frame, (N, 2) each."""
+    mean, theta = reference.at(model_time)
+    forces = {name: to_tn_vector(theta, f) for name, f in forces_xy.items()}
+    return to_tn_vector(theta, master_xy - mean), forces
 
 
 def _rms(a: np.ndarray) -> float:

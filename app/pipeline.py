@@ -6,94 +6,18 @@ console run the same steps. ``run_demo`` chains them and saves the session after
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-
-import numpy as np
+from collections.abc import Callable
 
 from app.assist.controller import TNAssistController
 from app.assist.presets import table1_presets
+from app.assist.reference import ReferenceTrajectory
 from app.config import AssistGains, Scenario
-from app.learn.model import TrajectoryModel, learn_trajectory
-from app.metrics import compute_metrics, tn_signals
-from app.session import ModelRecord, Recording, Session, SessionStore, Tube, now_iso, replace
+from app.learn.model import TrajectoryModel
+from app.records import learn, model_record, to_recording, with_model
+from app.session import Recording, Session, replace
 from app.sim.therapist import scripted_therapist
 from app.sim.world import RunRecord, World
-
-
-def to_recording(
-    scenario: Scenario,
-    record: RunRecord,
-    index: int,
-    *,
-    seed: int | None = None,
-    gains: AssistGains | None = None,
-    model: TrajectoryModel | None = None,
-) -> Recording:
-    """A session recording of a simulated run, with its T-N signals and metrics."""
-    s = record.signals
-    rec = Recording(
-        id=index,
-        kind=record.mode,
-        created=now_iso(),
-        seed=seed,
-        t=s["t"],
-        master_xy=s["master_xy"],
-        slave_xy=s["slave_xy"],
-        f_child_xy=s["f_child_xy"],
-        f_master_xy=s["f_master_xy"],
-        handle_xy=s.get("handle_xy"),
-        f_therapist_xy=s.get("f_therapist_xy"),
-        target_xy=s.get("target_xy"),
-        x_des_xy=s.get("x_des_xy"),
-        pick_time=record.pick_time,
-        drop_time=record.drop_time,
-        gains=gains,
-        metrics=compute_metrics(
-            t=s["t"],
-            master_xy=s["master_xy"],
-            slave_xy=s["slave_xy"],
-            f_child_xy=s["f_child_xy"],
-            f_master_xy=s["f_master_xy"],
-            success=record.token_in_b,
-            drop_time=record.drop_time,
-            field=scenario.field,
-            f_therapist_xy=s.get("f_therapist_xy"),
-        ),
-    )
-    return with_model(scenario, rec, model) if model is not None else rec
-
-
-def model_time(rec: Recording, model: TrajectoryModel) -> np.ndarray:
-    """Sample times on the model's time base: normalised for trials, clamped real time else."""
-    if rec.kind == "demonstration":
-        return (rec.t - rec.t[0]) * (model.duration / (rec.t[-1] - rec.t[0]))
-    return np.clip(rec.t, 0.0, model.duration)
-
-
-def with_model(scenario: Scenario, rec: Recording, model: TrajectoryModel | None) -> Recording:
-    """The recording with its T-N signals and T-N metrics taken against ``model`` (or cleared)."""
-    update: dict = {"dev_tn": None, "f_child_tn": None, "f_therapist_tn": None}
-    dev = f_child = None
-    if model is not None:
-        tm = model_time(rec, model)
-        dev, f_child = tn_signals(model, tm, rec.master_xy, rec.f_child_xy)
-        update |= {"dev_tn": dev, "f_child_tn": f_child}
-        if rec.f_therapist_xy is not None:
-            update["f_therapist_tn"] = tn_signals(model, tm, rec.master_xy, rec.f_therapist_xy)[1]
-    metrics = compute_metrics(
-        t=rec.t,
-        master_xy=rec.master_xy,
-        slave_xy=rec.slave_xy,
-        f_child_xy=rec.f_child_xy,
-        f_master_xy=rec.f_master_xy,
-        success=rec.metrics.success,
-        drop_time=rec.drop_time,
-        field=scenario.field,
-        dev_tn=dev,
-        f_child_tn=f_child,
-        f_therapist_xy=rec.f_therapist_xy,
-    )
-    return replace(rec, **update, metrics=metrics)
+from app.store import SessionStore
 
 
 def record_baseline(scenario: Scenario, world: World | None = None) -> RunRecord:
@@ -112,44 +36,13 @@ def record_scripted_trial(
     return world.run()
 
 
-def learn(scenario: Scenario, trials: Sequence[Recording]) -> TrajectoryModel:
-    """GMM/GMR from the trials' master positions."""
-    return learn_trajectory(
-        [(r.t, r.master_xy) for r in trials], scenario.learn, scenario.control.heading_speed
-    )
-
-
-_SHARED_MODEL_FIELDS = (
-    "priors", "means", "covariances", "duration", "log_likelihood", "converged", "n_iter",
-    "covariance_rule", "heading_speed",
-)  # fmt: skip
-
-
-def model_record(model: TrajectoryModel, trial_ids: Sequence[int]) -> ModelRecord:
-    """The session form of a learnt model, with its tube."""
-    tube = model.tube()
-    return ModelRecord(
-        **{name: getattr(model, name) for name in _SHARED_MODEL_FIELDS},
-        n_components=model.n_components,
-        trial_ids=list(trial_ids),
-        tube=Tube(t=tube.t, mean=tube.mean, cov=tube.covariance),
-    )
-
-
-def model_from_record(rec: ModelRecord) -> TrajectoryModel:
-    """The core model of a stored one (its tube grid gives the tube rate)."""
-    return TrajectoryModel(
-        **{name: getattr(rec, name) for name in _SHARED_MODEL_FIELDS},
-        tube_rate_hz=(len(rec.tube.t) - 1) / rec.duration,
-    )
-
-
 def record_assisted(
     scenario: Scenario, model: TrajectoryModel, gains: AssistGains, world: World | None = None
 ) -> RunRecord:
     """One assisted run (Fig. 5) with the T-N impedance ``gains``."""
     world = world or World(scenario)
-    world.reset("assisted", controller=TNAssistController(model.table(world.dt), gains))
+    table = ReferenceTrajectory(model, scenario.control.heading_speed).table(world.dt)
+    world.reset("assisted", controller=TNAssistController(table, gains))
     return world.run()
 
 

@@ -1,23 +1,18 @@
-"""Session schema and the atomic JSON store.
+"""Session schema: the one format of session files (see :mod:`app.store` for reading and writing).
 
 A session is one JSON file: the scenario, the unassisted ``baseline``, the demonstration
 ``trials``, the learnt ``model`` with its ``tube``, and the assisted ``runs``. Arrays are stored
-as described in :mod:`app.arrays`. Files are written atomically (temporary file, fsync, rename), so
-a crash leaves either the old or the new file, never half of one.
+as described in :mod:`app.arrays`.
 """
 
 from __future__ import annotations
 
-import json
-import os
 import re
-import tempfile
 from datetime import UTC, datetime
-from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from app.arrays import (
     Covariances2,
@@ -28,16 +23,11 @@ from app.arrays import (
     SignalSeries,
     Vector3,
 )
-from app.config import AssistGains, Scenario, format_validation_error
+from app.config import AssistGains, Scenario
 from app.metrics import Metrics
 
 SCHEMA_VERSION = 1
-MAX_FILE_BYTES = 100 * 1024 * 1024  # a default demo session is ~4 MB
-_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
-
-
-class SessionFileError(ValueError):
-    """A session file cannot be read; the message says which file and what is wrong."""
+NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
 
 class _Base(BaseModel):
@@ -124,7 +114,6 @@ class ModelRecord(_Base):
     converged: bool
     n_iter: int = Field(ge=0)
     covariance_rule: Literal["exact", "paper_w2"]
-    heading_speed: float = Field(gt=0, description="speed below which the heading is held [m/s]")
     tube: Tube
 
     @model_validator(mode="after")
@@ -170,7 +159,7 @@ class Session(_Base):
         return check_name(v)
 
     @model_validator(mode="after")
-    def _kinds(self) -> Session:
+    def _consistent(self) -> Session:
         if self.baseline is not None and self.baseline.kind != "unassisted":
             raise ValueError("baseline: must be a recording of kind 'unassisted'")
         for label, items, kind in (
@@ -180,6 +169,13 @@ class Session(_Base):
             for i, r in enumerate(items):
                 if r.kind != kind:
                     raise ValueError(f"{label}.{i}: must be of kind '{kind}', is '{r.kind}'")
+            ids = [r.id for r in items]
+            if len(set(ids)) != len(ids):
+                raise ValueError(f"{label}: ids must be unique, got {ids}")
+        if self.model is not None:
+            missing = sorted(set(self.model.trial_ids) - {t.id for t in self.trials})
+            if missing:
+                raise ValueError(f"model.trial_ids: trials {missing} are not in the session")
         return self
 
     @classmethod
@@ -204,101 +200,9 @@ def now_iso() -> str:
 
 def check_name(name: str) -> str:
     """A session name is a plain file stem: letters, digits, '_', '-', '.'; no paths."""
-    if not isinstance(name, str) or not _NAME.fullmatch(name):
+    if not isinstance(name, str) or not NAME_PATTERN.fullmatch(name):
         raise ValueError(
             f"session name {name!r} is not allowed: use 1-64 letters, digits, '_', '-' or '.', "
             "starting with a letter or digit"
         )
     return name
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write text to path via a temporary file in the same folder, fsync, then rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    try:
-        dir_fd = os.open(path.parent, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
-
-
-def parse_session(text: str | bytes, source: str = "session") -> Session:
-    """Validate a session from JSON text; raises SessionFileError with a readable reason."""
-    if len(text) > MAX_FILE_BYTES:
-        raise SessionFileError(f"{source}: larger than the {MAX_FILE_BYTES // 2**20} MB limit")
-    try:
-        raw = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise SessionFileError(
-            f"{source}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})"
-        ) from None
-    except (UnicodeDecodeError, RecursionError) as e:
-        raise SessionFileError(f"{source}: not a readable JSON text ({type(e).__name__})") from None
-    if not isinstance(raw, dict):
-        raise SessionFileError(
-            f"{source}: a session file holds a JSON object, not {type(raw).__name__}"
-        )
-    if "schema_version" not in raw:
-        raise SessionFileError(f"{source}: no schema_version: this is not a session file")
-    try:
-        return Session.model_validate(raw)
-    except ValidationError as e:
-        raise SessionFileError(f"{source}: invalid session\n{format_validation_error(e)}") from None
-    except RecursionError:
-        raise SessionFileError(f"{source}: nested too deeply") from None
-
-
-def read_session(path: str | Path) -> Session:
-    """Load and validate a session file."""
-    path = Path(path)
-    try:
-        size = path.stat().st_size
-        if size > MAX_FILE_BYTES:
-            raise SessionFileError(
-                f"{path}: {size} bytes, over the {MAX_FILE_BYTES // 2**20} MB limit"
-            )
-        text = path.read_bytes()
-    except OSError as e:
-        raise SessionFileError(f"{path}: cannot be read ({e.strerror})") from None
-    return parse_session(text, str(path))
-
-
-class SessionStore:
-    """One JSON file per session in a folder (default ``sessions/``)."""
-
-    def __init__(self, directory: str | Path = "sessions") -> None:
-        self.directory = Path(directory)
-
-    def path(self, name: str) -> Path:
-        """The file of session ``name``."""
-        return self.directory / f"{check_name(name)}.json"
-
-    def save(self, session: Session) -> Path:
-        """Write the session atomically; returns its path."""
-        path = self.path(session.name)
-        write_atomic(path, session.model_dump_json())
-        return path
-
-    def load(self, name: str) -> Session:
-        """Read a session by name."""
-        return read_session(self.path(name))
-
-    def names(self) -> list[str]:
-        """Names of the sessions in the store, sorted."""
-        if not self.directory.is_dir():
-            return []
-        return sorted(p.stem for p in self.directory.glob("*.json") if _NAME.fullmatch(p.stem))

@@ -7,7 +7,7 @@ import subprocess
 import sys
 
 from app.__main__ import format_table, main, summary_rows
-from app.session import SessionStore
+from app.store import SessionStore
 
 
 def test_demo_json_and_check(tmp_path, capsys):

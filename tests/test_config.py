@@ -86,7 +86,7 @@ def test_unknown_field_is_refused():
 def test_unreachable_box_for_the_master():
     with pytest.raises(ValidationError) as e:
         Scenario(master=MasterConfig(base=(0.0, -2.0)))
-    assert "cannot reach" in _message(e)
+    assert "out of the master's reach" in _message(e)
 
 
 def test_overlapping_boxes():

@@ -6,7 +6,10 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
-from app.learn.gmr import GMRTable, gmr, heading
+from app.assist.frame import heading
+from app.assist.reference import ReferenceTrajectory
+from app.learn.gmr import gmr
+from app.learn.model import TrajectoryModel
 
 
 def _spd(rng, scale):
@@ -115,7 +118,18 @@ def test_heading_is_held_at_standstill():
 
 def test_table_matches_gmr_on_its_grid_and_holds_after_the_end(mixture):
     priors, means, covs = mixture
-    table = GMRTable(priors, means, covs, duration=4.0, dt=1e-3, min_speed=1e-3)
+    model = TrajectoryModel(
+        priors,
+        means,
+        covs,
+        duration=4.0,
+        log_likelihood=0.0,
+        converged=True,
+        n_iter=1,
+        covariance_rule="exact",
+    )
+    reference = ReferenceTrajectory(model, heading_speed=1e-3)
+    table = reference.table(1e-3)
     assert len(table) == 4001
     res = gmr(priors, means, covs, np.array([0.0, 1.234, 4.0]))
     for k, i in ((0, 0), (1234, 1), (4000, 2)):
@@ -125,3 +139,8 @@ def test_table_matches_gmr_on_its_grid_and_holds_after_the_end(mixture):
         assert row[4] ** 2 + row[5] ** 2 == pytest.approx(1.0)
     held = table.row(10_000)
     assert held[:2] == table.row(4000)[:2] and held[2:4] == (0.0, 0.0)
+    # the reference at the grid's times is exactly the table (same frame for metrics)
+    mean, theta = reference.at(table.t)
+    assert np.array_equal(mean, table.mean) and np.array_equal(theta, table.theta)
+    # past the end the model's target is at rest
+    assert model.regress(np.array([5.0])).velocity[0] == pytest.approx([0.0, 0.0])

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
+from app.assist.reference import ReferenceTrajectory
 from app.config import LearnConfig
 from app.learn.dataset import LearningInputError, common_time_base
 from app.learn.gmm import TrajectoryGMM
@@ -98,7 +99,7 @@ def test_too_many_components_is_refused():
 
 def test_learnt_model_follows_the_demonstrations():
     trials = [_trial(5.5, bend=0.02), _trial(6.0, bend=0.03), _trial(6.5, bend=0.04)]
-    model = learn_trajectory(trials, LearnConfig(n_components=5), heading_speed=0.005)
+    model = learn_trajectory(trials, LearnConfig(n_components=5))
     res = model.regress(np.array([0.0, 3.0, 6.0]))
     assert res.mean[1] == pytest.approx([0.0, -0.07 + 0.03], abs=2e-3)
     tube = model.tube()
@@ -106,6 +107,6 @@ def test_learnt_model_follows_the_demonstrations():
     assert np.all(np.linalg.eigvalsh(tube.covariance) > 0)
     ell = model.ellipses(n_sigma=2.0, n_points=32)
     assert ell.shape == (5, 32, 2)
-    left, right = model.tube_borders(2.0)
+    left, right = ReferenceTrajectory(model, heading_speed=0.005).tube_borders(2.0)
     width = np.linalg.norm(left - right, axis=1)
     assert np.all(width > 0) and np.all(np.isfinite(width))

@@ -9,15 +9,8 @@ import numpy as np
 import pytest
 
 from app import arrays
-from app.session import (
-    SCHEMA_VERSION,
-    Session,
-    SessionFileError,
-    SessionStore,
-    parse_session,
-    read_session,
-    write_atomic,
-)
+from app.session import SCHEMA_VERSION, Session
+from app.store import SessionFileError, SessionStore, parse_session, read_session, write_atomic
 
 
 def _assert_same(a, b, path="session"):
@@ -198,7 +191,7 @@ def test_new_session_is_valid_and_saves(tmp_path, scenario):
 
 
 def test_stored_model_rebuilds_the_same_regression(demo_session):
-    from app.pipeline import model_from_record
+    from app.records import model_from_record
 
     rec = demo_session.model
     model = model_from_record(rec)

@@ -7,7 +7,8 @@ import pytest
 
 from app.assist.presets import table1
 from app.config import ControlConfig, Scenario
-from app.pipeline import learn, record_assisted, record_baseline, record_scripted_trial
+from app.pipeline import record_assisted, record_baseline, record_scripted_trial
+from app.records import learn
 from app.sim.child import SpringChild
 from app.sim.field import TokenState
 from app.sim.therapist import minimum_jerk, scripted_therapist

@@ -1,26 +1,26 @@
 """The assistance controller: the moving target mu_t from the GMR table plus the T-N impedance.
 
 Per control step: look up mu_t, its velocity and the frame heading (the GMR query of the loop),
-advance the deviation under the child's force (23)-(24), and return
-``x_des = mu_t + x~`` (29) with its velocity, which the master's PID tracks (Fig. 5).
+return ``x_des = mu_t + x~`` (29) with its velocity, which the master's PID tracks (Fig. 5), and
+advance the deviation x~ under the child's force (23)-(24).
 """
 
 from __future__ import annotations
 
 from app.assist.impedance import TNImpedance
+from app.assist.reference import TargetTable
 from app.config import AssistGains
-from app.learn.gmr import GMRTable
 
 
 class TNAssistController:
     """Implements the world's ``AssistController`` protocol."""
 
-    def __init__(self, table: GMRTable, gains: AssistGains) -> None:
+    def __init__(self, table: TargetTable, gains: AssistGains) -> None:
         self.table = table
         self.gains = gains
         self.impedance = TNImpedance(gains.tangential, gains.normal, table.dt)
         self.duration = table.duration
-        self._rows, self._n, self._hold = table.rows, len(table.rows), table.row(len(table.rows))
+        self._rows, self._n, self._hold = table.rows, len(table.rows), table.hold
 
     def reset(self, x: float, y: float) -> None:
         """Start with x_des at the handle (x, y): the deviation starts at x - mu_0 and the
@@ -29,8 +29,14 @@ class TNAssistController:
         self.impedance.reset(x - mx, y - my)
 
     def step(self, k: int, fx: float, fy: float) -> tuple[float, float, float, float, float, float]:
-        """x_des, its velocity and the target at step k under child force (fx, fy)."""
+        """x_des at time k dt, its velocity and the target; then advance under force (fx, fy).
+
+        x_des(t_k) uses the deviation reached with the forces up to step k-1 (causal), and the
+        child's force measured now drives the deviation over the coming period.
+        """
         rows = self._rows
         mx, my, mvx, mvy, c, s = rows[k] if k < self._n else self._hold
-        ex, ey, evx, evy = self.impedance.step(c, s, fx, fy)
-        return mx + ex, my + ey, mvx + evx, mvy + evy, mx, my
+        imp = self.impedance
+        ex, ey, evx, evy = imp.ex, imp.ey, imp.vx, imp.vy
+        imp.step(c, s, fx, fy)  # (23)-(24) in the frame R_t of (19)
+        return mx + ex, my + ey, mvx + evx, mvy + evy, mx, my  # (29): x_des = mu_t + x~

@@ -45,3 +45,21 @@ def to_tn_point(theta: np.ndarray, origin: np.ndarray, x: np.ndarray) -> np.ndar
 def from_tn_point(theta: np.ndarray, origin: np.ndarray, x_tn: np.ndarray) -> np.ndarray:
     """Points T-N -> X1-X2 with H_t^-1 = [[R_t^T, mu_t], [0, 0, 1]], (29)."""
     return np.asarray(origin, float) + from_tn_vector(theta, x_tn)
+
+
+def heading(velocity: np.ndarray, min_speed: float) -> np.ndarray:
+    """Heading theta_t = atan2(v2, v1) of (18) along a path, held while slower than ``min_speed``.
+
+    Samples (in time order) before the first one fast enough take its heading; a path that never
+    moves gets 0.
+    """
+    velocity = np.asarray(velocity, dtype=float)
+    speed = np.hypot(velocity[:, 0], velocity[:, 1])
+    theta = np.arctan2(velocity[:, 1], velocity[:, 0])  # four-quadrant arctan of (18)
+    ok = speed >= min_speed
+    if not ok.any():
+        return np.zeros(len(velocity))
+    idx = np.where(ok, np.arange(len(velocity)), 0)
+    np.maximum.accumulate(idx, out=idx)
+    idx[: np.argmax(ok)] = np.argmax(ok)
+    return theta[idx]

@@ -1,9 +1,10 @@
 """GMM of the demonstrations over [x1, x2, t], (6)-(9), fitted by EM with scikit-learn.
 
-Regularisation is given in physical units: a position std floor (m) and a time std floor (s).
-scikit-learn adds one scalar ``reg_covar`` to every diagonal entry, so the data are fitted in units
-of those floors (x / reg_position, t / reg_time) with ``reg_covar = 1``, and the parameters are
-mapped back. Initialisation is deterministic: the time axis is cut into K equal slices and each
+Regularisation is given in physical units: ``reg_position**2`` (m^2) is added to each position
+variance and ``reg_time**2`` (s^2) to the time variance of every component. scikit-learn adds one
+scalar ``reg_covar`` to every diagonal entry, so the data are fitted in units of those scales
+(x / reg_position, t / reg_time) with ``reg_covar = 1``, and the parameters are mapped back.
+Initialisation is deterministic: the time axis is cut into K equal slices and each
 component starts at its slice's mean and covariance (the usual start for trajectory GMMs).
 """
 
@@ -31,7 +32,7 @@ class TrajectoryGMM:
         reg_position: float = 1e-3,
         reg_time: float = 1e-2,
         max_iter: int = 300,
-        tol: float = 1e-5,
+        tol: float = 1e-4,
     ) -> None:
         self.n_components = n_components
         self.reg_position = reg_position

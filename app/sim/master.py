@@ -118,7 +118,7 @@ class PlanarArm:
         m12 = self._d + self._b * c2
         m22 = self._d
         det = m11 * m22 - m12 * m12
-        ddq1 = (m22 * t1 - m12 * t2) / det
+        ddq1 = (m22 * t1 - m12 * t2) / det  # q'' = M(q)^-1 (tau - C q' - B q'), (1)
         ddq2 = (m11 * t2 - m12 * t1) / det
         self.dq1 = dq1 + ddq1 * dt
         self.dq2 = dq2 + ddq2 * dt

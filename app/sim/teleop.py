@@ -15,7 +15,9 @@ from app.config import PIDGains
 class CartesianPID:
     """``F = kp e + ki integral(e) + kd e'`` in X1 and X2, saturated in magnitude.
 
-    The integral is frozen while the output saturates (anti-windup).
+    Anti-windup by conditional integration: while the output is clipped, the integral is not
+    advanced by errors that would push further into the limit (``e . F > 0``); errors that unwind
+    it are integrated. ``saturated`` tells whether the last command was clipped.
     """
 
     def __init__(self, gains: PIDGains, force_limit: float) -> None:
@@ -37,14 +39,9 @@ class CartesianPID:
         fx = self.kp * ex + self.ki * ix + self.kd * dex
         fy = self.kp * ey + self.ki * iy + self.kd * dey
         n = math.hypot(fx, fy)
-        if n > self.limit:
-            self.saturated = True
-            fx = self.kp * ex + self.ki * self.ix + self.kd * dex
-            fy = self.kp * ey + self.ki * self.iy + self.kd * dey
-            n = math.hypot(fx, fy)
-            if n > self.limit:
-                fx, fy = fx * self.limit / n, fy * self.limit / n
-        else:
-            self.saturated = False
+        self.saturated = n > self.limit
+        if not self.saturated or ex * fx + ey * fy <= 0.0:
             self.ix, self.iy = ix, iy
+        if self.saturated:
+            fx, fy = fx * self.limit / n, fy * self.limit / n
         return fx, fy

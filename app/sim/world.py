@@ -107,10 +107,6 @@ class RunRecord:
         """Time of the last sample [s]."""
         return float(self.signals["t"][-1])
 
-    def xy(self, name: str) -> np.ndarray:
-        """An (N, 2) signal by its stored name: master, slave, f_child, f_master, handle, ..."""
-        return self.signals[name]
-
 
 _PAIRS = {
     "master_xy": ("mx", "my"),
@@ -173,6 +169,7 @@ class World:
         self.f_child = self.f_master = self.f_therapist = (0.0, 0.0)
         self.target = self.x_des = (ax, ay)
         self.placed_at: float | None = None
+        self._n_max = int(round(self.scenario.trial.time_limit / self.dt))
         self._slave_state = self.slave.state()
         self._rows: list[float] = []
         self._columns = COMMON + EXTRA[mode]
@@ -253,13 +250,11 @@ class World:
     @property
     def done(self) -> bool:
         """True once the token is placed and settled, or at the time limit."""
-        n_max = int(round(self.scenario.trial.time_limit / self.dt))
-        return self.k >= n_max or self._ready_to_stop()
+        return self.k >= self._n_max or self._ready_to_stop()
 
     def run(self) -> RunRecord:
         """Step until done, then return the record."""
-        step = self.step
-        n_max = int(round(self.scenario.trial.time_limit / self.dt))
+        step, n_max = self.step, self._n_max
         while self.k < n_max:
             step()
             if self.placed_at is not None and self._ready_to_stop():

@@ -1,0 +1,115 @@
+"""From simulated runs and learnt models to session records, with their T-N signals and metrics."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from app.assist.reference import ReferenceTrajectory
+from app.config import AssistGains, Scenario
+from app.learn.model import TrajectoryModel, learn_trajectory
+from app.metrics import compute_metrics, tn_signals
+from app.session import ModelRecord, Recording, Tube, now_iso, replace
+from app.sim.world import RunRecord
+
+_SIGNALS = ("master_xy", "slave_xy", "f_child_xy", "f_master_xy", "handle_xy", "f_therapist_xy",
+            "target_xy", "x_des_xy")  # fmt: skip
+_SHARED_MODEL_FIELDS = ("priors", "means", "covariances", "duration", "log_likelihood",
+                        "converged", "n_iter", "covariance_rule")  # fmt: skip
+
+
+def model_time(kind: str, t: np.ndarray, model: TrajectoryModel) -> np.ndarray:
+    """Sample times on the model's time base: normalised for trials (5), real time otherwise."""
+    if kind == "demonstration":
+        return (t - t[0]) * (model.duration / (t[-1] - t[0]))
+    return np.asarray(t, float)
+
+
+def _evaluate(
+    scenario: Scenario, kind: str, fields: Mapping[str, Any], model: TrajectoryModel | None
+) -> dict[str, Any]:
+    """T-N signals against ``model`` (None without one) and the metrics of a recording."""
+    out: dict[str, Any] = {"dev_tn": None, "f_child_tn": None, "f_therapist_tn": None}
+    if model is not None:
+        forces = {"f_child_tn": fields["f_child_xy"]}
+        if fields.get("f_therapist_xy") is not None:
+            forces["f_therapist_tn"] = fields["f_therapist_xy"]
+        reference = ReferenceTrajectory(model, scenario.control.heading_speed)
+        tm = model_time(kind, fields["t"], model)
+        out["dev_tn"], tn = tn_signals(reference, tm, fields["master_xy"], forces)
+        out |= tn
+    out["metrics"] = compute_metrics(
+        t=fields["t"],
+        master_xy=fields["master_xy"],
+        slave_xy=fields["slave_xy"],
+        f_child_xy=fields["f_child_xy"],
+        f_master_xy=fields["f_master_xy"],
+        success=fields["success"],
+        drop_time=fields["drop_time"],
+        field=scenario.field,
+        dev_tn=out["dev_tn"],
+        f_child_tn=out["f_child_tn"],
+        f_therapist_xy=fields.get("f_therapist_xy"),
+    )
+    return out
+
+
+def to_recording(
+    scenario: Scenario,
+    record: RunRecord,
+    index: int,
+    *,
+    seed: int | None = None,
+    gains: AssistGains | None = None,
+    model: TrajectoryModel | None = None,
+) -> Recording:
+    """A session recording of a simulated run, with its T-N signals and metrics."""
+    fields = {name: record.signals.get(name) for name in _SIGNALS} | {
+        "t": record.signals["t"],
+        "success": record.token_in_b,
+        "drop_time": record.drop_time if record.token_in_b else None,
+    }
+    derived = _evaluate(scenario, record.mode, fields, model)
+    fields.pop("success")
+    return Recording(
+        id=index,
+        kind=record.mode,
+        created=now_iso(),
+        seed=seed,
+        pick_time=record.pick_time,
+        gains=gains,
+        **fields,
+        **derived,
+    )
+
+
+def with_model(scenario: Scenario, rec: Recording, model: TrajectoryModel | None) -> Recording:
+    """The recording with its T-N signals and metrics taken against ``model`` (or cleared)."""
+    fields = dict(rec) | {"success": rec.metrics.success}
+    return replace(rec, **_evaluate(scenario, rec.kind, fields, model))
+
+
+def learn(scenario: Scenario, trials: Sequence[Recording]) -> TrajectoryModel:
+    """GMM/GMR from the trials' master positions."""
+    return learn_trajectory([(r.t, r.master_xy) for r in trials], scenario.learn)
+
+
+def model_record(model: TrajectoryModel, trial_ids: Sequence[int]) -> ModelRecord:
+    """The session form of a learnt model, with its tube."""
+    tube = model.tube()
+    return ModelRecord(
+        **{name: getattr(model, name) for name in _SHARED_MODEL_FIELDS},
+        n_components=model.n_components,
+        trial_ids=list(trial_ids),
+        tube=Tube(t=tube.t, mean=tube.mean, cov=tube.covariance),
+    )
+
+
+def model_from_record(rec: ModelRecord) -> TrajectoryModel:
+    """The core model of a stored one (its tube grid gives the tube rate)."""
+    return TrajectoryModel(
+        **{name: getattr(rec, name) for name in _SHARED_MODEL_FIELDS},
+        tube_rate_hz=(len(rec.tube.t) - 1) / rec.duration,
+    )
