@@ -12,7 +12,7 @@ from datetime import UTC, datetime
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator, model_validator
 
 from app.arrays import (
     Covariances2,
@@ -133,7 +133,7 @@ class ModelRecord(_Base):
 class Session(_Base):
     """Everything recorded in one session with one child."""
 
-    schema_version: int = Field(
+    schema_version: StrictInt = Field(
         description=f"file format version; this program writes {SCHEMA_VERSION}"
     )
     name: str = Field(description="file name stem in the session store")

@@ -15,7 +15,7 @@ from app.assist.frame import (
     to_tn_point,
     to_tn_vector,
 )
-from app.assist.impedance import TNImpedance
+from app.assist.impedance import TNImpedance, zoh_transition
 from app.assist.presets import design, table1, table1_presets
 from app.config import ImpedanceGains
 from app.learn.geometry import component_ellipses, tube_outline
@@ -137,3 +137,50 @@ def test_tube_half_width_is_n_sigma_normal():
     left, right = tube_outline(mean, cov, np.zeros(3), n_sigma=2.0)  # heading +X1: normal +X2
     assert left == pytest.approx(np.tile([0, 0.02], (3, 1)))
     assert right == pytest.approx(np.tile([0, -0.02], (3, 1)))
+
+
+def test_rotating_frame_matches_the_ode_with_rotated_matrices():
+    """Unequal T and N gains, a frame turning at 0.5 rad/s: the deviation obeys
+    R^T diag(m) R x'' + R^T diag(c) R x' + R^T diag(k) R x = F in X1-X2 (method.md)."""
+    from scipy.integrate import solve_ivp
+
+    gt, gn = ImpedanceGains(m=50, c=140, k=200), ImpedanceGains(m=100, c=280, k=400)
+    omega, force = 0.5, np.array([2.0, -1.0])
+
+    def mats(t):
+        r = rotation(np.array(omega * t))
+        return tuple(r.T @ np.diag(v) @ r for v in ((gt.m, gn.m), (gt.c, gn.c), (gt.k, gn.k)))
+
+    def rhs(t, y):
+        m, c, k = mats(t)
+        return np.r_[y[2:], np.linalg.solve(m, force - c @ y[2:] - k @ y[:2])]
+
+    t_end, dt = 4.0, 1e-3
+    ode = solve_ivp(rhs, (0, t_end), np.zeros(4), rtol=1e-10, atol=1e-12, dense_output=True)
+    imp = TNImpedance(gt, gn, dt)
+    errs = []
+    for i in range(int(t_end / dt)):
+        th = omega * (i + 0.5) * dt  # the frame at mid-period
+        ex, ey, _, _ = imp.step(math.cos(th), math.sin(th), *force)
+        errs.append(np.hypot(*(np.array([ex, ey]) - ode.sol((i + 1) * dt)[:2])))
+    scale = np.linalg.norm(force) / gt.k
+    assert max(errs) < 2e-3 * scale
+    # keeping the T-N components as the state, not rotating them with the frame, is far off
+    a_t, a_n = zoh_transition(gt, dt), zoh_transition(gn, dt)
+    state = np.zeros(4)  # x~_T, v_T, x~_N, v_N
+    for i in range(int(t_end / dt)):
+        ft, fn = rotation(np.array(omega * (i + 0.5) * dt)) @ force
+        for j, (a, f) in enumerate(((a_t, ft), (a_n, fn))):
+            x, v = state[2 * j : 2 * j + 2]
+            state[2 * j : 2 * j + 2] = (
+                a[0] * x + a[1] * v + a[4] * f,
+                a[2] * x + a[3] * v + a[5] * f,
+            )
+    wrong = rotation(np.array(omega * t_end)).T @ state[[0, 2]]
+    assert np.hypot(*(wrong - ode.sol(t_end)[:2])) > 0.1 * scale
+
+
+@pytest.mark.parametrize("mass", [0.5, 50.0, 150.0, 3000.0])
+def test_design_rule_for_any_mass(mass):
+    g = design(0.7, 2.0, mass)
+    assert g.damping_ratio == pytest.approx(0.7) and g.natural_frequency == pytest.approx(2.0)

@@ -6,6 +6,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from app.__main__ import format_table, main, summary_rows
 from app.store import SessionStore
 
@@ -91,3 +93,42 @@ def test_store_of_demo_sessions_lists_them(tmp_path, demo_session):
     store = SessionStore(tmp_path)
     store.save(demo_session)
     assert store.names() == ["demo"]
+
+
+@pytest.mark.parametrize("seed", ["-1", "abc", str(2**64)])
+def test_bad_seed_is_refused_by_the_parser(seed, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["demo", "--seed", seed])
+    assert e.value.code == 2
+    assert "--seed" in capsys.readouterr().err
+
+
+def test_scenario_that_is_not_text(tmp_path, capsys):
+    scen = tmp_path / "s.json"
+    scen.write_bytes(b"\xff\xfe\x00")
+    assert main(["demo", "--scenario", str(scen), "--out", str(tmp_path / "o.json")]) == 1
+    assert "not a UTF-8 text file" in capsys.readouterr().err
+
+
+def test_output_names_and_folders_are_checked_before_simulating(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path / ".json")]) == 1
+    assert "not allowed" in capsys.readouterr().err
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    assert main(["demo", "--out", str(afile / "x.json")]) == 1
+    assert "cannot create folder" in capsys.readouterr().err
+
+
+def test_learning_error_is_reported(tmp_path, capsys):
+    scen = tmp_path / "s.json"
+    scen.write_text(
+        json.dumps({"learn": {"fit_rate_hz": 10, "n_components": 30}, "trial": {"time_limit": 1.0}})
+    )
+    out = tmp_path / "o.json"
+    assert main(["demo", "--scenario", str(scen), "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "cannot learn" in err and "K = 30 is too large" in err
+    # what was recorded before learning failed is kept
+    from app.store import read_session
+
+    assert len(read_session(out).trials) == 5

@@ -47,7 +47,7 @@ def test_impedance_settles_at_force_over_stiffness_for_any_gains(m, c, k, f, the
 
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 10_000), k=st.integers(1, 6))
-def test_gmr_covariance_is_positive_semidefinite_and_weights_sum_to_one(seed, k):
+def test_gmr_mean_is_finite_and_covariance_positive_semidefinite(seed, k):
     rng = np.random.default_rng(seed)
     priors = rng.dirichlet(np.ones(k))
     means = np.column_stack([rng.normal(0, 0.1, (k, 2)), rng.uniform(0, 10, k)])

@@ -200,3 +200,47 @@ def test_stored_model_rebuilds_the_same_regression(demo_session):
     assert tube.mean == pytest.approx(rec.tube.mean, abs=1e-15)
     assert tube.covariance == pytest.approx(rec.tube.cov, abs=1e-18)
     assert model.n_components == rec.n_components
+
+
+def test_run_demo_saves_after_every_completed_step(tmp_path, scenario, monkeypatch):
+    from app.pipeline import run_demo
+
+    saved = []
+    original = SessionStore.save
+
+    def spy(self, session):
+        path = original(self, session)
+        back = read_session(path)  # every intermediate file is a valid session
+        saved.append(
+            (back.baseline is not None, len(back.trials), back.model is not None, len(back.runs))
+        )
+        return path
+
+    monkeypatch.setattr(SessionStore, "save", spy)
+    run_demo(scenario, seed=0, name="live", store=SessionStore(tmp_path))
+    assert saved[0] == (True, 0, False, 0)
+    assert [s[1] for s in saved[1:6]] == [1, 2, 3, 4, 5]
+    assert saved[6] == (True, 5, True, 0)
+    assert [s[3] for s in saved[7:]] == [1, 2, 3, 4, 5, 6]
+
+
+@pytest.mark.parametrize(
+    "mutate, match",
+    [
+        (lambda d: d["model"].update(trial_ids=[0, 99]), "trials \\[99\\] are not in the session"),
+        (lambda d: d["runs"][0]["metrics"].update(success=True), "time_to_b"),
+        (lambda d: d.update(schema_version="1"), "schema_version"),
+        (lambda d: d.update(schema_version=True), "schema_version"),
+        (lambda d: d["trials"][1].update(id=0), "ids must be unique"),
+    ],
+)
+def test_inconsistent_sessions_are_refused(demo_session, mutate, match):
+    d = _dump(demo_session)
+    mutate(d)
+    with pytest.raises(SessionFileError, match=match):
+        parse_session(json.dumps(d), "f.json")
+
+
+def test_session_files_are_private_to_their_owner(tmp_path, demo_session):
+    path = SessionStore(tmp_path).save(demo_session)
+    assert path.stat().st_mode & 0o077 == 0

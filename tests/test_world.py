@@ -131,3 +131,16 @@ def test_phantom_arm_reaches_every_table_point(scenario):
             q = phantom_joint_angles(scenario.slave, x, y)
             tip = phantom_points(scenario.slave, *q)[-1]
             assert tip == pytest.approx((x, y, scenario.slave.coil_height), abs=1e-9)
+
+
+def test_master_follows_the_moving_target_when_the_child_pulls_nothing(demo_session):
+    from app.config import ChildConfig
+
+    weak = demo_session.scenario.model_copy(update={"child": ChildConfig(stiffness=(1e-9, 0.0))})
+    model = learn(weak, demo_session.trials)
+    rec = record_assisted(weak, model, table1("T<N", 2))
+    s = rec.signals
+    # x_des -> mu_t (the start offset decays), and the PID with velocity feed-forward tracks it
+    assert np.linalg.norm(s["master_xy"] - s["x_des_xy"], axis=1).max() < 5e-4
+    late = s["t"] > 3.0
+    assert np.linalg.norm(s["x_des_xy"][late] - s["target_xy"][late], axis=1).max() < 2e-3
