@@ -144,3 +144,20 @@ def test_master_follows_the_moving_target_when_the_child_pulls_nothing(demo_sess
     assert np.linalg.norm(s["master_xy"] - s["x_des_xy"], axis=1).max() < 5e-4
     late = s["t"] > 3.0
     assert np.linalg.norm(s["x_des_xy"][late] - s["target_xy"][late], axis=1).max() < 2e-3
+
+
+def test_box_walls_hold_a_token_thrown_against_them(scenario):
+    world = World(scenario)  # the coil holds the token from t = 0
+    field = world.field
+    assert field.state is TokenState.CARRIED
+    bx, by = scenario.field.box_b.center
+    world.slave.x, world.slave.y = bx, by
+    world.slave.vx = 2.0  # a fast flick towards B's right wall
+    field.update_coil(bx, by, 0.0)
+    assert field.state is TokenState.PLACED
+    for _ in range(3000):
+        field.step(1e-3)
+    x, y = field.token_position
+    h = scenario.field.box_b.half_size
+    assert abs(x - bx) < h and abs(y - by) < h  # stopped by the wall, at rest inside
+    assert np.hypot(*field.token.velocity) < 1e-3

@@ -27,7 +27,7 @@ class TargetTable:
         n = max(1, int(round(reference.model.duration / dt)))
         self.dt, self.duration = dt, n * dt
         self.t = np.arange(n + 1) * dt
-        res = reference.model.regress(self.t)
+        res = reference.model.regress(self.t, covariance=False)
         self.mean, self.velocity = res.mean, res.velocity
         self.theta = heading(res.velocity, reference.heading_speed)
         cols = np.column_stack([self.mean, self.velocity, np.cos(self.theta), np.sin(self.theta)])
@@ -56,7 +56,7 @@ class ReferenceTrajectory:
 
         At the control grid's times this is exactly what :class:`TargetTable` holds.
         """
-        res = self.model.regress(t)
+        res = self.model.regress(t, covariance=False)
         return res.mean, heading(res.velocity, self.heading_speed)
 
     def table(self, dt: float) -> TargetTable:

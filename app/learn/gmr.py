@@ -24,11 +24,11 @@ CovarianceRule = Literal["exact", "paper_w2"]
 
 @dataclass(frozen=True)
 class GMRResult:
-    """GMR at query times: mean (n, 2), covariance (n, 2, 2), mean's time derivative (n, 2)."""
+    """GMR at query times: mean (n, 2), covariance (n, 2, 2) or None, mean's derivative (n, 2)."""
 
     t: np.ndarray
     mean: np.ndarray
-    covariance: np.ndarray
+    covariance: np.ndarray | None
     velocity: np.ndarray
 
 
@@ -48,9 +48,12 @@ def gmr(
     means: np.ndarray,
     covariances: np.ndarray,
     t: np.ndarray,
-    rule: CovarianceRule = "exact",
+    rule: CovarianceRule | None = "exact",
 ) -> GMRResult:
-    """Conditional distribution of position given time at times ``t`` (vectorised)."""
+    """Conditional distribution of position given time at times ``t`` (vectorised).
+
+    ``rule=None`` skips the covariance (the control loop needs only the mean and its derivative).
+    """
     priors, means, covs = (np.asarray(a, dtype=float) for a in (priors, means, covariances))
     t = np.atleast_1d(np.asarray(t, dtype=float))
     w, d, var_t = _responsibilities(priors, means, covs, t)
@@ -60,15 +63,20 @@ def gmr(
         covs[:, :2, :2]
         - np.einsum("ka,kb->kab", covs[:, :2, 2], covs[:, 2, :2]) / var_t[:, None, None]
     )  # (13) fixed
-    mean = np.einsum("nk,nka->na", w, mu_i)  # (16) mean
-    if rule == "exact":
+    mean = (w[:, :, None] * mu_i).sum(axis=1)  # (16) mean
+    k = len(priors)
+    if rule is None:
+        cov = None
+    elif rule == "exact":
         spread = mu_i - mean[:, None, :]  # (16) exact: sum w_i (S_i + (mu_i - mu)(mu_i - mu)^T)
-        cov = np.einsum("nk,kab->nab", w, s_i) + np.einsum("nk,nka,nkb->nab", w, spread, spread)
+        cov = (w @ s_i.reshape(k, 4)).reshape(-1, 2, 2) + np.einsum(
+            "nka,nkb->nab", w[:, :, None] * spread, spread
+        )
     elif rule == "paper_w2":
-        cov = np.einsum("nk,kab->nab", w**2, s_i)  # (16) as printed
+        cov = ((w**2) @ s_i.reshape(k, 4)).reshape(-1, 2, 2)  # (16) as printed
     else:
         raise ValueError(f"covariance rule must be 'exact' or 'paper_w2', got {rule!r}")
     g = -d / var_t[None, :]  # d/dt log N(t | mu_i^t, S_i^t)
     dw = w * (g - (w * g).sum(axis=1, keepdims=True))  # d w_i / dt from (14)
-    velocity = np.einsum("nk,nka->na", dw, mu_i) + w @ b  # d mu / dt of (16)
+    velocity = (dw[:, :, None] * mu_i).sum(axis=1) + w @ b  # d mu / dt of (16)
     return GMRResult(t, mean, cov, velocity)

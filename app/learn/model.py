@@ -38,15 +38,16 @@ class TrajectoryModel:
         """K."""
         return len(self.priors)
 
-    def regress(self, t: np.ndarray) -> GMRResult:
-        """GMR at times t with this model's covariance rule.
+    def regress(self, t: np.ndarray, covariance: bool = True) -> GMRResult:
+        """GMR at times t with this model's covariance rule (or without covariance).
 
         Outside the time base the trajectory is at rest at its end point: times are clamped to
         [0, duration] and the velocity there is zero.
         """
         t = np.atleast_1d(np.asarray(t, float))
         tq = np.clip(t, 0.0, self.duration)
-        res = gmr(self.priors, self.means, self.covariances, tq, self.covariance_rule)
+        rule = self.covariance_rule if covariance else None
+        res = gmr(self.priors, self.means, self.covariances, tq, rule)
         outside = tq != t
         if outside.any():
             res.velocity[outside] = 0.0

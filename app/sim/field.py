@@ -1,9 +1,11 @@
 """The play field: table, boxes A and B with walls, the metal token, and the coil on the slave.
 
-The coil is charged when the end-effector is over box A and near the token: the token is then lifted
-off the table and moves with the end-effector, adding its mass to the slave's. The coil is
-discharged when the end-effector is over box B: the token drops there with the end-effector's
-velocity and stays, held by the box walls (pymunk contacts) and the table's drag.
+pymunk holds the table edges and box walls (static segments) and the token (a dynamic disc with
+the table's viscous drag). The coil is charged when the end-effector is over box A and near the
+token: the token is lifted out of the space and moves with the end-effector, adding its mass to
+the slave's. The coil is discharged when the end-effector is over box B: the token drops back into
+the space with the end-effector's velocity and stays, held by the walls (pymunk contacts) and the
+drag. The space is stepped only while the token is loose on the table.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from enum import StrEnum
 import pymunk
 
 from app.config import BoxConfig, FieldConfig
+from app.sim.slave import SlaveRobot
 
 WALL_CATEGORY = 0b01
 TOKEN_CATEGORY = 0b10
@@ -25,8 +28,7 @@ class TokenState(StrEnum):
 
     READY = "ready"  # resting in box A
     CARRIED = "carried"  # held by the charged coil
-    PLACED = "placed"  # dropped inside box B
-    DROPPED = "dropped"  # dropped anywhere else (only if the coil is released by hand)
+    PLACED = "placed"  # dropped over box B
 
 
 def _box_walls(space: pymunk.Space, box: BoxConfig) -> None:
@@ -43,10 +45,10 @@ def _box_walls(space: pymunk.Space, box: BoxConfig) -> None:
 class PlayField:
     """Boxes, table edges and token in a pymunk space; the coil logic runs once per step."""
 
-    def __init__(self, space: pymunk.Space, config: FieldConfig, coil_body: pymunk.Body) -> None:
+    def __init__(self, config: FieldConfig, slave: SlaveRobot) -> None:
         self.config = config
-        self.space = space
-        self._coil_body = coil_body
+        self.space = space = pymunk.Space()
+        self._slave = slave
         w, d = config.table_size
         table = [(-w / 2, -d / 2), (w / 2, -d / 2), (w / 2, d / 2), (-w / 2, d / 2)]
         for a, b in zip(table, table[1:] + table[:1], strict=True):
@@ -94,15 +96,15 @@ class PlayField:
 
     def _attach(self) -> None:
         self.space.remove(self.token, self._token_shape)
-        self._coil_body.mass = self._coil_body.mass + self.config.token_mass
+        self._slave.mass += self.config.token_mass
         self._carried = True
 
     def _release(self) -> None:
         if not self._carried:
             return
-        self._coil_body.mass = self._coil_body.mass - self.config.token_mass
-        self.token.position = self._coil_body.position
-        self.token.velocity = self._coil_body.velocity
+        self._slave.mass -= self.config.token_mass
+        self.token.position = self._slave.position
+        self.token.velocity = self._slave.velocity
         self.token.angular_velocity = 0.0
         self.space.add(self.token, self._token_shape)
         self._carried = False
@@ -127,8 +129,15 @@ class PlayField:
     @property
     def token_position(self) -> tuple[float, float]:
         """Token centre [m]; a carried token is under the coil."""
-        p = self._coil_body.position if self._carried else self.token.position
+        if self._carried:
+            return self._slave.position
+        p = self.token.position
         return p.x, p.y
+
+    def step(self, dt: float) -> None:
+        """Advance the loose token (contacts with the walls, table drag)."""
+        if not self._carried:
+            self.space.step(dt)
 
     def token_in_box_b(self) -> bool:
         """True if the token lies within box B's walls."""

@@ -1,58 +1,54 @@
 """Slave robot: the end-effector of a Phantom-Premium-like arm over the play field.
 
 Its dynamics (2) are those of a planar point mass with viscous friction,
-``m_s x_s'' + b_s x_s' = F_s + F_ext,s``, integrated by pymunk together with the token it carries.
-Joint angles of a 3-link arm (base yaw, shoulder, elbow) are derived for the 3-D view.
+``m_s x_s'' + b_s x_s' = F_s + F_ext,s``, integrated with semi-implicit Euler (the scheme pymunk
+uses) in plain floats: the end-effector moves above the table and touches nothing, so it needs no
+contact solver; the token it carries adds its mass. Joint angles of a 3-link arm (base yaw,
+shoulder, elbow) are derived for the 3-D view.
 """
 
 from __future__ import annotations
 
 import math
 
-import pymunk
-
 from app.config import SlaveConfig
 
 
 class SlaveRobot:
-    """The slave end-effector as a pymunk body; forces are applied once per step."""
+    """The slave end-effector's state and dynamics."""
 
-    def __init__(self, space: pymunk.Space, config: SlaveConfig) -> None:
+    def __init__(self, config: SlaveConfig) -> None:
         self.config = config
-        self.body = pymunk.Body(config.mass, math.inf)
-        space.add(self.body)
-        self._friction = config.friction
+        self.mass = config.mass
+        self.friction = config.friction
+        self.x = self.y = self.vx = self.vy = 0.0
 
     @property
     def position(self) -> tuple[float, float]:
         """End-effector position [m]."""
-        p = self.body.position
-        return p.x, p.y
+        return self.x, self.y
 
     @property
     def velocity(self) -> tuple[float, float]:
         """End-effector velocity [m/s]."""
-        v = self.body.velocity
-        return v.x, v.y
-
-    def state(self) -> tuple[float, float, float, float]:
-        """Position and velocity (x, y, vx, vy) in one read."""
-        b = self.body
-        p, v = b.position, b.velocity
-        return p.x, p.y, v.x, v.y
+        return self.vx, self.vy
 
     def reset_at(self, x: float, y: float) -> None:
-        """Place the end-effector at rest."""
-        self.body.position = (x, y)
-        self.body.velocity = (0.0, 0.0)
+        """Place the end-effector at rest, carrying nothing."""
+        self.x, self.y, self.vx, self.vy = x, y, 0.0, 0.0
+        self.mass = self.config.mass
 
-    def apply(self, fx: float, fy: float, vx: float, vy: float) -> None:
-        """Set this step's actuator plus external force; viscous friction is added here, (2)."""
-        self.body.force = (fx - self._friction * vx, fy - self._friction * vy)
+    def step(self, fx: float, fy: float, dt: float) -> None:
+        """Advance one period under actuator plus external force (fx, fy), (2)."""
+        inv_m = dt / self.mass
+        self.vx += (fx - self.friction * self.vx) * inv_m
+        self.vy += (fy - self.friction * self.vy) * inv_m
+        self.x += self.vx * dt
+        self.y += self.vy * dt
 
     def joint_angles(self) -> tuple[float, float, float]:
         """(yaw, shoulder pitch, elbow) of a Phantom-like arm reaching the coil position [rad]."""
-        return phantom_joint_angles(self.config, *self.position)
+        return phantom_joint_angles(self.config, self.x, self.y)
 
 
 def phantom_joint_angles(config: SlaveConfig, x: float, y: float) -> tuple[float, float, float]:

@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
 import numpy as np
-import pymunk
 
 from app.config import Scenario
 from app.sim.child import SpringChild
@@ -126,11 +125,9 @@ class World:
     def __init__(self, scenario: Scenario) -> None:
         self.scenario = scenario
         self.dt = scenario.control.dt
-        self.space = pymunk.Space()
-        self.space.iterations = 10
         self.master = PlanarArm(scenario.master)
-        self.slave = SlaveRobot(self.space, scenario.slave)
-        self.field = PlayField(self.space, scenario.field, self.slave.body)
+        self.slave = SlaveRobot(scenario.slave)
+        self.field = PlayField(scenario.field, self.slave)
         self.child = SpringChild(scenario.child)
         self.coupling = TherapistCoupling(scenario.therapist)
         ctl = scenario.control
@@ -170,7 +167,6 @@ class World:
         self.target = self.x_des = (ax, ay)
         self.placed_at: float | None = None
         self._n_max = int(round(self.scenario.trial.time_limit / self.dt))
-        self._slave_state = self.slave.state()
         self._rows: list[float] = []
         self._columns = COMMON + EXTRA[mode]
         self.field.update_coil(ax, ay, 0.0)
@@ -181,7 +177,7 @@ class World:
         dt, t = self.dt, self.t
         m, s = self.master, self.slave
         mx, my, mvx, mvy = m.x, m.y, m.vx, m.vy
-        sx, sy, svx, svy = self._slave_state  # read once per step, after the physics step
+        sx, sy, svx, svy = s.x, s.y, s.vx, s.vy
         fcx, fcy = self.child.force(mx, my, t)  # F_ch on the master, (3)
         # Slave tracks the master in every mode: x_des,s = x_m (30)
         fsx, fsy = self.slave_pid.command(mx - sx, my - sy, mvx - svx, mvy - svy, dt)
@@ -190,32 +186,30 @@ class World:
             hx, hy, hvx, hvy = self.hand_source.hand(t, sx, sy, dt)
             ftx, fty = self.coupling.force(hx, hy, hvx, hvy, sx, sy, svx, svy)
             fmx, fmy = self.reflection * ftx, self.reflection * fty  # DFR, Fig. 2
-            s.apply(fsx + ftx, fsy + fty, svx, svy)  # F_ext,s = F_th (physical sign), (4)
+            fsx, fsy = fsx + ftx, fsy + fty  # F_ext,s = F_th (physical sign), (4)
             self._rows.extend((t, mx, my, sx, sy, fcx, fcy, fmx, fmy, hx, hy, ftx, fty))
             self.hand, self.f_therapist = (hx, hy, hvx, hvy), (ftx, fty)
         elif mode == "assisted":
             dx, dy, dvx, dvy, tx, ty = self.controller.step(self.k, fcx, fcy)
             fmx, fmy = self.master_pid.command(dx - mx, dy - my, dvx - mvx, dvy - mvy, dt)
-            s.apply(fsx, fsy, svx, svy)
             self._rows.extend((t, mx, my, sx, sy, fcx, fcy, fmx, fmy, tx, ty, dx, dy))
             self.target, self.x_des = (tx, ty), (dx, dy)
         else:
             fmx = fmy = 0.0
-            s.apply(fsx, fsy, svx, svy)
             self._rows.extend((t, mx, my, sx, sy, fcx, fcy, fmx, fmy))
         self.f_child, self.f_master = (fcx, fcy), (fmx, fmy)
         m.step(fmx + fcx, fmy + fcy, dt)  # (1) with F_ext,m = F_ch
-        self.space.step(dt)  # (2) for the slave and the token
+        s.step(fsx, fsy, dt)  # (2)
+        self.field.step(dt)  # the token, when it lies loose on the table
         self.k += 1
         self.t = self.k * dt
-        self._slave_state = state = s.state()
-        self.field.update_coil(state[0], state[1], self.t)
+        self.field.update_coil(s.x, s.y, self.t)
         if self.placed_at is None and self.field.state is TokenState.PLACED:
             self.placed_at = self.t
 
     def pose(self) -> Pose:
         """The current state for drawing both robots, the token and the forces."""
-        sx, sy = self._slave_state[:2]
+        sx, sy = self.slave.position
         return Pose(
             t=self.t,
             mode=self.mode,
