@@ -161,3 +161,36 @@ def test_box_walls_hold_a_token_thrown_against_them(scenario):
     h = scenario.field.box_b.half_size
     assert abs(x - bx) < h and abs(y - by) < h  # stopped by the wall, at rest inside
     assert np.hypot(*field.token.velocity) < 1e-3
+
+
+def test_the_carried_token_adds_its_mass_and_leaves_with_it():
+    s = Scenario.model_validate({"slave": {"mass": 0.05}, "field": {"token_mass": 0.2}})
+    world = World(s)
+    assert world.field.state is TokenState.CARRIED
+    assert world.slave.mass == pytest.approx(0.25)
+    rec = record_scripted_trial(s, seed=0, index=0, world=world)
+    assert rec.token_in_b and world.slave.mass == pytest.approx(0.05)
+    assert np.all(np.abs(rec.signals["slave_xy"]) < 0.5)  # no blow-up after the drop
+    world.reset("unassisted")
+    assert world.slave.mass == pytest.approx(0.25)
+
+
+def test_a_reused_world_gives_the_same_trial_as_a_fresh_one(scenario):
+    world = World(scenario)
+    record_scripted_trial(scenario, seed=0, index=0, world=world)
+    again = record_scripted_trial(scenario, seed=0, index=1, world=world)
+    fresh = record_scripted_trial(scenario, seed=0, index=1)
+    for name in fresh.signals:
+        assert np.array_equal(again.signals[name], fresh.signals[name])
+
+
+def test_reflected_force_is_clipped_at_the_master_limit():
+    s = Scenario.model_validate(
+        {"control": {"force_reflection": 5.0, "master_force_limit": 3.0}}
+    )
+    rec = record_scripted_trial(s, seed=0, index=0)
+    f_m = np.linalg.norm(rec.signals["f_master_xy"], axis=1)
+    f_th = np.linalg.norm(rec.signals["f_therapist_xy"], axis=1)
+    assert f_m.max() <= 3.0 + 1e-12 and (5 * f_th).max() > 3.0
+    small = 5 * f_th < 3.0
+    assert f_m[small] == pytest.approx(5 * f_th[small])

@@ -96,13 +96,13 @@ class PlayField:
 
     def _attach(self) -> None:
         self.space.remove(self.token, self._token_shape)
-        self._slave.mass += self.config.token_mass
+        self._slave.mass = self._slave.config.mass + self.config.token_mass
         self._carried = True
 
     def _release(self) -> None:
         if not self._carried:
             return
-        self._slave.mass -= self.config.token_mass
+        self._slave.mass = self._slave.config.mass
         self.token.position = self._slave.position
         self.token.velocity = self._slave.velocity
         self.token.angular_velocity = 0.0

@@ -1,4 +1,4 @@
-"""The 1 kHz world: master arm, slave and token in pymunk, the spring child, the therapist.
+"""The 1 kHz world: master arm, slave, the play field (token in pymunk), spring child, therapist.
 
 One :class:`World` runs one trial or run at a time in one of three modes:
 
@@ -15,6 +15,7 @@ One :class:`World` runs one trial or run at a time in one of three modes:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
@@ -134,6 +135,7 @@ class World:
         self.master_pid = CartesianPID(ctl.master_pid, ctl.master_force_limit)
         self.slave_pid = CartesianPID(ctl.slave_pid, ctl.slave_force_limit)
         self.reflection = ctl.force_reflection
+        self.master_force_limit = ctl.master_force_limit
         self.mode: Mode = "unassisted"
         self.hand_source: HandSource | None = None
         self.controller: AssistController | None = None
@@ -186,6 +188,9 @@ class World:
             hx, hy, hvx, hvy = self.hand_source.hand(t, sx, sy, dt)
             ftx, fty = self.coupling.force(hx, hy, hvx, hvy, sx, sy, svx, svy)
             fmx, fmy = self.reflection * ftx, self.reflection * fty  # DFR, Fig. 2
+            n = math.hypot(fmx, fmy)
+            if n > self.master_force_limit:  # the master never pushes harder than allowed
+                fmx, fmy = fmx * self.master_force_limit / n, fmy * self.master_force_limit / n
             fsx, fsy = fsx + ftx, fsy + fty  # F_ext,s = F_th (physical sign), (4)
             self._rows.extend((t, mx, my, sx, sy, fcx, fcy, fmx, fmy, hx, hy, ftx, fty))
             self.hand, self.f_therapist = (hx, hy, hvx, hvy), (ftx, fty)
