@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import base64
 import binascii
+import math
 import zlib
 from typing import Annotated, Any
 
@@ -44,7 +45,7 @@ def decode(obj: Any) -> np.ndarray:
     elif isinstance(obj, list):
         try:
             a = np.asarray(obj, dtype=float)
-        except (ValueError, TypeError) as e:
+        except (ValueError, TypeError, OverflowError) as e:
             raise ValueError(f"not a rectangular list of numbers ({e})") from None
     elif isinstance(obj, dict):
         a = _decode_dict(obj)
@@ -64,7 +65,7 @@ def _decode_dict(obj: dict) -> np.ndarray:
     if unknown:
         raise ValueError(f"unknown keys in an encoded array: {sorted(unknown)}")
     dtype = obj.get("dtype")
-    if dtype not in _DTYPES or obj.get("encoding") != ENCODING:
+    if not isinstance(dtype, str) or dtype not in _DTYPES or obj.get("encoding") != ENCODING:
         raise ValueError(
             f"unsupported array format: dtype must be '<f4' or '<f8' and encoding '{ENCODING}'"
         )
@@ -72,7 +73,7 @@ def _decode_dict(obj: dict) -> np.ndarray:
     shape = obj.get("shape")
     if not (isinstance(shape, list) and all(isinstance(s, int) and s >= 0 for s in shape)):
         raise ValueError("shape must be a list of non-negative integers")
-    count = int(np.prod(shape)) if shape else 1
+    count = math.prod(shape)
     if count > MAX_ELEMENTS:
         raise ValueError(f"array of {count} elements exceeds the limit of {MAX_ELEMENTS}")
     data = obj.get("data")
@@ -118,7 +119,6 @@ def ArrayField(ndim: int, *tail: int, dtype: str = "<f8"):  # noqa: N802 - used 
     ]
 
 
-SignalSeries = ArrayField(1, dtype="<f4")  # sampled signal (N,)
 SignalPlanar = ArrayField(2, 2, dtype="<f4")  # sampled signal (N, 2)
 Series = ArrayField(1)  # (N,)
 Planar = ArrayField(2, 2)  # (N, 2)

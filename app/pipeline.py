@@ -6,14 +6,14 @@ console run the same steps. ``run_demo`` chains them and saves the session after
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from app.assist.controller import TNAssistController
 from app.assist.presets import table1_presets
 from app.assist.reference import ReferenceTrajectory
 from app.config import AssistGains, Scenario
 from app.learn.model import TrajectoryModel
-from app.records import learn, model_record, to_recording, with_model
+from app.records import learn, model_from_record, model_record, to_recording, with_model
 from app.session import Recording, Session, replace
 from app.sim.therapist import scripted_therapist
 from app.sim.world import RunRecord, World
@@ -46,6 +46,76 @@ def record_assisted(
     return world.run()
 
 
+def next_id(records: Sequence[Recording]) -> int:
+    """An id not used in ``records`` (ids are kept when recordings are discarded)."""
+    return max((r.id for r in records), default=-1) + 1
+
+
+def current_model(session: Session) -> TrajectoryModel | None:
+    """The session's learnt model as a core object, or None."""
+    return None if session.model is None else model_from_record(session.model)
+
+
+def set_baseline(session: Session, record: RunRecord) -> Session:
+    """The session with ``record`` as its unassisted baseline."""
+    rec = to_recording(session.scenario, record, 0, model=current_model(session))
+    return replace(session, baseline=rec)
+
+
+def add_trial(session: Session, record: RunRecord, seed: int | None = None) -> Session:
+    """The session with one more demonstration (T-N signals against the current model, if any)."""
+    rec = to_recording(
+        session.scenario, record, next_id(session.trials), seed=seed, model=current_model(session)
+    )
+    return replace(session, trials=[*session.trials, rec])
+
+
+def relearn(session: Session) -> Session:
+    """Learn from all the session's trials; the model's version goes up by one.
+
+    The baseline and the trials are re-evaluated against the new model. Assisted runs keep their
+    signals and metrics, which refer to the model version they followed (``model_version``): a run
+    older than the model is stale. Without trials the model is removed.
+    """
+    scenario = session.scenario
+    if not session.trials:
+        model, record = None, None
+    else:
+        model = learn(scenario, session.trials)
+        version = session.model.version + 1 if session.model is not None else 1
+        record = model_record(model, [t.id for t in session.trials], version)
+    baseline = session.baseline and with_model(scenario, session.baseline, model)
+    trials = [with_model(scenario, t, model) for t in session.trials]
+    return replace(session, model=record, baseline=baseline, trials=trials)
+
+
+def discard_trial(session: Session, trial_id: int) -> Session:
+    """The session without trial ``trial_id``; re-learnt if the model was learnt from it."""
+    trials = [t for t in session.trials if t.id != trial_id]
+    if len(trials) == len(session.trials):
+        raise ValueError(f"there is no trial with id {trial_id}")
+    session = replace(session, trials=trials)
+    if session.model is not None and trial_id in session.model.trial_ids:
+        session = relearn(session)
+    return session
+
+
+def add_run(session: Session, record: RunRecord, gains: AssistGains) -> Session:
+    """The session with one more assisted run, recorded with the session's current model."""
+    model = current_model(session)
+    if model is None:
+        raise ValueError("an assisted run needs a learnt model: learn from the trials first")
+    rec = to_recording(
+        session.scenario,
+        record,
+        next_id(session.runs),
+        gains=gains,
+        model=model,
+        model_version=session.model.version,
+    )
+    return replace(session, runs=[*session.runs, rec])
+
+
 def run_demo(
     scenario: Scenario,
     seed: int = 0,
@@ -63,30 +133,18 @@ def run_demo(
             store.save(session)
 
     say("unassisted baseline")
-    session = replace(session, baseline=to_recording(scenario, record_baseline(scenario, world), 0))
+    session = set_baseline(session, record_baseline(scenario, world))
     save()
-    trials: list[Recording] = []
     for i in range(scenario.n_demonstrations):
         say(f"demonstration {i + 1} of {scenario.n_demonstrations}")
-        trials.append(
-            to_recording(scenario, record_scripted_trial(scenario, seed, i, world), i, seed=seed)
-        )
-        session = replace(session, trials=list(trials))
+        session = add_trial(session, record_scripted_trial(scenario, seed, i, world), seed=seed)
         save()
     say("learning")
-    model = learn(scenario, trials)
-    session = replace(
-        session,
-        model=model_record(model, [t.id for t in trials]),
-        baseline=with_model(scenario, session.baseline, model),
-        trials=[with_model(scenario, t, model) for t in trials],
-    )
+    session = relearn(session)
     save()
-    runs: list[Recording] = []
-    for i, (preset, gains) in enumerate(table1_presets().items()):
+    model = current_model(session)
+    for preset, gains in table1_presets().items():
         say(f"assisted run {preset}")
-        rec = record_assisted(scenario, model, gains, world)
-        runs.append(to_recording(scenario, rec, i, gains=gains, model=model))
-        session = replace(session, runs=list(runs))
+        session = add_run(session, record_assisted(scenario, model, gains, world), gains)
         save()
     return session

@@ -14,8 +14,8 @@ from app.metrics import compute_metrics, tn_signals
 from app.session import ModelRecord, Recording, Tube, now_iso, replace
 from app.sim.world import RunRecord
 
-_SIGNALS = ("master_xy", "slave_xy", "f_child_xy", "f_master_xy", "handle_xy", "f_therapist_xy",
-            "target_xy", "x_des_xy")  # fmt: skip
+_SIGNALS = ("master_xy", "slave_xy", "token_xy", "f_child_xy", "f_master_xy", "handle_xy",
+            "f_therapist_xy", "target_xy", "x_des_xy")  # fmt: skip
 _SHARED_MODEL_FIELDS = ("priors", "means", "covariances", "duration", "log_likelihood",
                         "converged", "n_iter", "covariance_rule")  # fmt: skip
 
@@ -64,8 +64,12 @@ def to_recording(
     seed: int | None = None,
     gains: AssistGains | None = None,
     model: TrajectoryModel | None = None,
+    model_version: int | None = None,
 ) -> Recording:
-    """A session recording of a simulated run, with its T-N signals and metrics."""
+    """A session recording of a simulated run, with its T-N signals and metrics.
+
+    An assisted run gives the model it followed and that model's version in the session.
+    """
     fields = {name: record.signals.get(name) for name in _SIGNALS} | {
         "t": record.signals["t"],
         "success": record.token_in_b,
@@ -80,6 +84,7 @@ def to_recording(
         seed=seed,
         pick_time=record.pick_time,
         gains=gains,
+        model_version=model_version,
         **fields,
         **derived,
     )
@@ -96,12 +101,13 @@ def learn(scenario: Scenario, trials: Sequence[Recording]) -> TrajectoryModel:
     return learn_trajectory([(r.t, r.master_xy) for r in trials], scenario.learn)
 
 
-def model_record(model: TrajectoryModel, trial_ids: Sequence[int]) -> ModelRecord:
+def model_record(model: TrajectoryModel, trial_ids: Sequence[int], version: int = 1) -> ModelRecord:
     """The session form of a learnt model, with its tube."""
     tube = model.tube()
     return ModelRecord(
         **{name: getattr(model, name) for name in _SHARED_MODEL_FIELDS},
         n_components=model.n_components,
+        version=version,
         trial_ids=list(trial_ids),
         tube=Tube(t=tube.t, mean=tube.mean, cov=tube.covariance),
     )

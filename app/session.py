@@ -9,10 +9,18 @@ from __future__ import annotations
 
 import re
 from datetime import UTC, datetime
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictInt,
+    field_validator,
+    model_validator,
+)
 
 from app.arrays import (
     Covariances2,
@@ -20,7 +28,6 @@ from app.arrays import (
     Planar,
     Series,
     SignalPlanar,
-    SignalSeries,
     Vector3,
 )
 from app.config import AssistGains, Scenario
@@ -28,6 +35,18 @@ from app.metrics import Metrics
 
 SCHEMA_VERSION = 1
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+MIN_EIGENVALUE = 1e-14  # GMM covariances: far below any regularisation, far above 0/0 in GMR
+
+
+def _iso_time(v: str) -> str:
+    try:
+        datetime.fromisoformat(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"not an ISO 8601 time: {v!r}") from None
+    return v
+
+
+IsoTime = Annotated[str, AfterValidator(_iso_time)]
 
 
 class _Base(BaseModel):
@@ -37,13 +56,14 @@ class _Base(BaseModel):
 class Recording(_Base):
     """One baseline, demonstration trial or assisted run, sampled at the control rate."""
 
-    id: int = Field(ge=0, description="index within its list")
+    id: int = Field(ge=0, description="unique within its list; kept when others are discarded")
     kind: Literal["unassisted", "demonstration", "assisted"]
-    created: str = Field(description="ISO 8601 time the recording finished")
+    created: IsoTime = Field(description="ISO 8601 time the recording finished")
     seed: int | None = Field(default=None, description="seed of a scripted demonstration")
-    t: SignalSeries = Field(description="sample times [s]")
+    t: Series = Field(description="sample times [s] (float64: exact at any length)")
     master_xy: SignalPlanar = Field(description="master handle position [m]")
     slave_xy: SignalPlanar = Field(description="slave end-effector position [m]")
+    token_xy: SignalPlanar = Field(description="token centre (under the coil while carried) [m]")
     f_child_xy: SignalPlanar = Field(description="child's force on the master, F_ch [N]")
     f_master_xy: SignalPlanar = Field(description="master actuator command F_m [N]")
     handle_xy: SignalPlanar | None = Field(
@@ -60,6 +80,9 @@ class Recording(_Base):
     pick_time: float | None = Field(default=None, description="token picked in A [s]")
     drop_time: float | None = Field(default=None, description="token dropped in B [s]")
     gains: AssistGains | None = Field(default=None, description="T-N impedance of a run")
+    model_version: int | None = Field(
+        default=None, ge=1, description="version of the model an assisted run followed"
+    )
     metrics: Metrics
 
     @model_validator(mode="after")
@@ -81,6 +104,14 @@ class Recording(_Base):
         for name in needs:
             if getattr(self, name) is None:
                 raise ValueError(f"{name}: required for a recording of kind '{self.kind}'")
+        t0, t1 = float(self.t[0]), float(self.t[-1])
+        for name in ("pick_time", "drop_time"):
+            v = getattr(self, name)
+            if v is not None and not t0 <= v <= t1 + 1.0:
+                raise ValueError(f"{name}: {v} s lies outside the recording ({t0}..{t1} s)")
+        m = self.metrics
+        if m.success and (self.drop_time is None or abs(m.time_to_b - self.drop_time) > 1e-9):
+            raise ValueError("metrics.time_to_b: a success needs time_to_b equal to drop_time")
         return self
 
 
@@ -93,8 +124,14 @@ class Tube(_Base):
 
     @model_validator(mode="after")
     def _lengths(self) -> Tube:
-        if not len(self.t) == len(self.mean) == len(self.cov):
-            raise ValueError("tube: t, mean and cov must have the same length")
+        if not len(self.t) == len(self.mean) == len(self.cov) or len(self.t) < 2:
+            raise ValueError("tube: t, mean and cov must have the same length, at least 2")
+        if np.any(np.diff(self.t) <= 0) or self.t[0] < 0:
+            raise ValueError("tube.t: times must start at >= 0 and increase")
+        if not np.allclose(self.cov, np.swapaxes(self.cov, 1, 2), rtol=1e-9, atol=1e-15):
+            raise ValueError("tube.cov: must be symmetric")
+        if np.any(np.linalg.eigvalsh(self.cov) < -1e-15):
+            raise ValueError("tube.cov: must be positive semi-definite")
         return self
 
 
@@ -109,7 +146,8 @@ class ModelRecord(_Base):
         default="normalised", description="trials linearly time-normalised to the mean duration"
     )
     duration: float = Field(gt=0, description="length of the time base [s]")
-    trial_ids: list[int] = Field(description="ids of the trials learnt from")
+    version: int = Field(default=1, ge=1, description="raised by one at every re-learning")
+    trial_ids: list[int] = Field(min_length=1, description="ids of the trials learnt from")
     log_likelihood: float = Field(description="total log-likelihood of D (physical units)")
     converged: bool
     n_iter: int = Field(ge=0)
@@ -125,8 +163,14 @@ class ModelRecord(_Base):
             raise ValueError("priors: each must be > 0 and they must sum to 1 (9)")
         if not np.allclose(self.covariances, np.swapaxes(self.covariances, 1, 2)):
             raise ValueError("covariances: must be symmetric")
-        if np.any(np.linalg.eigvalsh(self.covariances) <= 0):
-            raise ValueError("covariances: must be positive definite")
+        if np.any(np.linalg.eigvalsh(self.covariances) < MIN_EIGENVALUE):
+            raise ValueError(
+                f"covariances: must be positive definite (every eigenvalue >= {MIN_EIGENVALUE})"
+            )
+        if len(set(self.trial_ids)) != len(self.trial_ids):
+            raise ValueError(f"trial_ids: must be unique, got {self.trial_ids}")
+        if self.tube.t[-1] > self.duration * (1 + 1e-9):
+            raise ValueError("tube.t: runs past the model's duration")
         return self
 
 
@@ -137,7 +181,7 @@ class Session(_Base):
         description=f"file format version; this program writes {SCHEMA_VERSION}"
     )
     name: str = Field(description="file name stem in the session store")
-    created: str = Field(description="ISO 8601 creation time")
+    created: IsoTime = Field(description="ISO 8601 creation time")
     scenario: Scenario
     baseline: Recording | None = None
     trials: list[Recording] = Field(default_factory=list)
@@ -176,7 +220,24 @@ class Session(_Base):
             missing = sorted(set(self.model.trial_ids) - {t.id for t in self.trials})
             if missing:
                 raise ValueError(f"model.trial_ids: trials {missing} are not in the session")
+        for i, r in enumerate(self.runs):
+            latest = self.model.version if self.model is not None else 0
+            if r.model_version is not None and r.model_version > latest:
+                raise ValueError(f"runs.{i}.model_version: newer than the session's model")
+        dt = self.scenario.control.dt
+        for label, rec in self.recordings():
+            step = np.diff(rec.t)
+            if np.any(np.abs(step - dt) > 1e-6 * dt):
+                raise ValueError(
+                    f"{label}.t: samples must be {dt * 1e3:g} ms apart (scenario.control.rate_hz)"
+                )
         return self
+
+    def recordings(self) -> list[tuple[str, Recording]]:
+        """Every recording with its place in the file: baseline, trials.i, runs.i."""
+        out = [("baseline", self.baseline)] if self.baseline is not None else []
+        out += [(f"trials.{i}", r) for i, r in enumerate(self.trials)]
+        return out + [(f"runs.{i}", r) for i, r in enumerate(self.runs)]
 
     @classmethod
     def new(cls, name: str, scenario: Scenario) -> Session:

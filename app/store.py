@@ -73,6 +73,8 @@ def parse_session(text: str | bytes, source: str = "session") -> Session:
         raise SessionFileError(f"{source}: invalid session\n{format_validation_error(e)}") from None
     except RecursionError:
         raise SessionFileError(f"{source}: nested too deeply") from None
+    except Exception as e:  # the file's content is at fault whatever failed: never crash a caller
+        raise SessionFileError(f"{source}: invalid session ({type(e).__name__}: {e})") from None
 
 
 def read_session(path: str | Path) -> Session:
@@ -107,8 +109,14 @@ class SessionStore:
         return path
 
     def load(self, name: str) -> Session:
-        """Read a session by name."""
-        return read_session(self.path(name))
+        """Read a session by name; the file must hold the session of that name."""
+        path = self.path(name)
+        session = read_session(path)
+        if session.name != name:
+            raise SessionFileError(
+                f"{path}: holds session {session.name!r}, not {name!r} (renamed by hand?)"
+            )
+        return session
 
     def names(self) -> list[str]:
         """Names of the sessions in the store, sorted."""

@@ -185,9 +185,7 @@ def test_a_reused_world_gives_the_same_trial_as_a_fresh_one(scenario):
 
 
 def test_reflected_force_is_clipped_at_the_master_limit():
-    s = Scenario.model_validate(
-        {"control": {"force_reflection": 5.0, "master_force_limit": 3.0}}
-    )
+    s = Scenario.model_validate({"control": {"force_reflection": 5.0, "master_force_limit": 3.0}})
     rec = record_scripted_trial(s, seed=0, index=0)
     f_m = np.linalg.norm(rec.signals["f_master_xy"], axis=1)
     f_th = np.linalg.norm(rec.signals["f_therapist_xy"], axis=1)

@@ -31,7 +31,7 @@ from app.sim.therapist import TherapistCoupling
 
 Mode = Literal["unassisted", "demonstration", "assisted"]
 
-COMMON = ("t", "mx", "my", "sx", "sy", "fcx", "fcy", "fmx", "fmy")
+COMMON = ("t", "mx", "my", "sx", "sy", "kx", "ky", "fcx", "fcy", "fmx", "fmy")
 EXTRA: dict[str, tuple[str, ...]] = {
     "unassisted": (),
     "demonstration": ("hx", "hy", "ftx", "fty"),
@@ -111,6 +111,7 @@ class RunRecord:
 _PAIRS = {
     "master_xy": ("mx", "my"),
     "slave_xy": ("sx", "sy"),
+    "token_xy": ("kx", "ky"),
     "f_child_xy": ("fcx", "fcy"),
     "f_master_xy": ("fmx", "fmy"),
     "handle_xy": ("hx", "hy"),
@@ -180,6 +181,7 @@ class World:
         m, s = self.master, self.slave
         mx, my, mvx, mvy = m.x, m.y, m.vx, m.vy
         sx, sy, svx, svy = s.x, s.y, s.vx, s.vy
+        kx, ky = self.field.token_position
         fcx, fcy = self.child.force(mx, my, t)  # F_ch on the master, (3)
         # Slave tracks the master in every mode: x_des,s = x_m (30)
         fsx, fsy = self.slave_pid.command(mx - sx, my - sy, mvx - svx, mvy - svy, dt)
@@ -192,16 +194,16 @@ class World:
             if n > self.master_force_limit:  # the master never pushes harder than allowed
                 fmx, fmy = fmx * self.master_force_limit / n, fmy * self.master_force_limit / n
             fsx, fsy = fsx + ftx, fsy + fty  # F_ext,s = F_th (physical sign), (4)
-            self._rows.extend((t, mx, my, sx, sy, fcx, fcy, fmx, fmy, hx, hy, ftx, fty))
+            self._rows.extend((t, mx, my, sx, sy, kx, ky, fcx, fcy, fmx, fmy, hx, hy, ftx, fty))
             self.hand, self.f_therapist = (hx, hy, hvx, hvy), (ftx, fty)
         elif mode == "assisted":
             dx, dy, dvx, dvy, tx, ty = self.controller.step(self.k, fcx, fcy)
             fmx, fmy = self.master_pid.command(dx - mx, dy - my, dvx - mvx, dvy - mvy, dt)
-            self._rows.extend((t, mx, my, sx, sy, fcx, fcy, fmx, fmy, tx, ty, dx, dy))
+            self._rows.extend((t, mx, my, sx, sy, kx, ky, fcx, fcy, fmx, fmy, tx, ty, dx, dy))
             self.target, self.x_des = (tx, ty), (dx, dy)
         else:
             fmx = fmy = 0.0
-            self._rows.extend((t, mx, my, sx, sy, fcx, fcy, fmx, fmy))
+            self._rows.extend((t, mx, my, sx, sy, kx, ky, fcx, fcy, fmx, fmy))
         self.f_child, self.f_master = (fcx, fcy), (fmx, fmy)
         m.step(fmx + fcx, fmy + fcy, dt)  # (1) with F_ext,m = F_ch
         s.step(fsx, fsy, dt)  # (2)
