@@ -70,23 +70,26 @@ def add_trial(session: Session, record: RunRecord, seed: int | None = None) -> S
     return replace(session, trials=[*session.trials, rec])
 
 
-def relearn(session: Session) -> Session:
-    """Learn from all the session's trials; the model's version goes up by one.
+def relearn(session: Session, trials: Sequence[Recording] | None = None) -> Session:
+    """Learn from the session's trials (or from ``trials``, which then replace them).
 
-    The baseline and the trials are re-evaluated against the new model. Assisted runs keep their
-    signals and metrics, which refer to the model version they followed (``model_version``): a run
-    older than the model is stale. Without trials the model is removed.
+    The model's version goes up by one; the baseline and the trials are re-evaluated against the
+    new model. Assisted runs keep their signals and metrics, which refer to the model version
+    they followed (``model_version``): a run older than the model is stale. Without trials the
+    model is removed.
     """
     scenario = session.scenario
-    if not session.trials:
+    trials = list(session.trials if trials is None else trials)
+    version = session.models_learnt
+    if not trials:
         model, record = None, None
     else:
-        model = learn(scenario, session.trials)
-        version = session.model.version + 1 if session.model is not None else 1
-        record = model_record(model, [t.id for t in session.trials], version)
+        model = learn(scenario, trials)
+        version += 1
+        record = model_record(model, [t.id for t in trials], version)
     baseline = session.baseline and with_model(scenario, session.baseline, model)
-    trials = [with_model(scenario, t, model) for t in session.trials]
-    return replace(session, model=record, baseline=baseline, trials=trials)
+    trials = [with_model(scenario, t, model) for t in trials]
+    return replace(session, model=record, models_learnt=version, baseline=baseline, trials=trials)
 
 
 def discard_trial(session: Session, trial_id: int) -> Session:
@@ -94,10 +97,9 @@ def discard_trial(session: Session, trial_id: int) -> Session:
     trials = [t for t in session.trials if t.id != trial_id]
     if len(trials) == len(session.trials):
         raise ValueError(f"there is no trial with id {trial_id}")
-    session = replace(session, trials=trials)
     if session.model is not None and trial_id in session.model.trial_ids:
-        session = relearn(session)
-    return session
+        return relearn(session, trials)
+    return replace(session, trials=trials)
 
 
 def add_run(session: Session, record: RunRecord, gains: AssistGains) -> Session:

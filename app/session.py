@@ -186,6 +186,11 @@ class Session(_Base):
     baseline: Recording | None = None
     trials: list[Recording] = Field(default_factory=list)
     model: ModelRecord | None = None
+    models_learnt: int = Field(
+        default=0,
+        ge=0,
+        description="how many models were learnt in this session (the last one's version)",
+    )
     runs: list[Recording] = Field(default_factory=list)
 
     @field_validator("schema_version")
@@ -220,10 +225,11 @@ class Session(_Base):
             missing = sorted(set(self.model.trial_ids) - {t.id for t in self.trials})
             if missing:
                 raise ValueError(f"model.trial_ids: trials {missing} are not in the session")
+        if self.model is not None and self.model.version > self.models_learnt:
+            raise ValueError("model.version: larger than models_learnt")
         for i, r in enumerate(self.runs):
-            latest = self.model.version if self.model is not None else 0
-            if r.model_version is not None and r.model_version > latest:
-                raise ValueError(f"runs.{i}.model_version: newer than the session's model")
+            if r.model_version is not None and r.model_version > self.models_learnt:
+                raise ValueError(f"runs.{i}.model_version: newer than any model of the session")
         dt = self.scenario.control.dt
         for label, rec in self.recordings():
             step = np.diff(rec.t)

@@ -232,6 +232,21 @@ def test_run_demo_saves_after_every_completed_step(tmp_path, scenario, monkeypat
         (lambda d: d.update(schema_version="1"), "schema_version"),
         (lambda d: d.update(schema_version=True), "schema_version"),
         (lambda d: d["trials"][1].update(id=0), "ids must be unique"),
+        (lambda d: d["model"].update(trial_ids=[0, 0, 1]), "trial_ids: must be unique"),
+        (lambda d: d["model"].update(trial_ids=[]), "trial_ids"),
+        (lambda d: d["runs"][1]["metrics"].update(time_to_b=-3.0), "time_to_b"),
+        (lambda d: d["runs"][1].update(drop_time=-3.0), "drop_time"),
+        (lambda d: d["trials"][0].update(created="yesterday-ish"), "not an ISO 8601 time"),
+        (lambda d: d.update(created="soon"), "not an ISO 8601 time"),
+        (lambda d: d["scenario"]["control"].update(rate_hz=500.0), "ms apart"),
+        (lambda d: d["runs"][0].update(model_version=5), "newer than"),
+        (lambda d: d["model"]["tube"].update(t=list(np.linspace(0, 100, 10))), "tube"),
+        (
+            lambda d: d["model"].update(covariances=[np.diag([1e-300] * 3).tolist()] * 6),
+            "eigenvalue",
+        ),
+        (lambda d: d["trials"][0].update(t=[10**400] + [1.0] * 10), "not a rectangular"),
+        (lambda d: d["trials"][0]["t"].update(dtype=["<f4"]), "unsupported array format"),
     ],
 )
 def test_inconsistent_sessions_are_refused(demo_session, mutate, match):
@@ -239,6 +254,22 @@ def test_inconsistent_sessions_are_refused(demo_session, mutate, match):
     mutate(d)
     with pytest.raises(SessionFileError, match=match):
         parse_session(json.dumps(d), "f.json")
+
+
+def test_negative_tube_covariance_is_refused(demo_session):
+    d = _dump(demo_session)
+    tube = demo_session.model.tube
+    d["model"]["tube"]["cov"] = (-tube.cov).tolist()
+    with pytest.raises(SessionFileError, match="positive semi-definite"):
+        parse_session(json.dumps(d), "f.json")
+
+
+def test_a_renamed_file_is_not_loaded_as_another_session(tmp_path, demo_session):
+    store = SessionStore(tmp_path)
+    path = store.save(demo_session)
+    path.rename(tmp_path / "someone-else.json")
+    with pytest.raises(SessionFileError, match="holds session 'demo'"):
+        store.load("someone-else")
 
 
 def test_session_files_are_private_to_their_owner(tmp_path, demo_session):

@@ -1,0 +1,71 @@
+"""Session operations: trials added and discarded, re-learning with model versions, runs."""
+
+from __future__ import annotations
+
+import pytest
+
+from app.assist.presets import table1
+from app.pipeline import (
+    add_run,
+    add_trial,
+    current_model,
+    discard_trial,
+    record_assisted,
+    record_scripted_trial,
+    relearn,
+)
+from app.session import Session
+
+
+@pytest.fixture(scope="module")
+def three_trials(scenario):
+    session = Session.new("ops", scenario)
+    for i in range(3):
+        session = add_trial(session, record_scripted_trial(scenario, 0, i), seed=0)
+    return session
+
+
+def test_trials_get_ids_and_learning_versions_the_model(three_trials):
+    assert [t.id for t in three_trials.trials] == [0, 1, 2]
+    assert three_trials.model is None and three_trials.trials[0].dev_tn is None
+    learnt = relearn(three_trials)
+    assert learnt.model.version == 1 and learnt.model.trial_ids == [0, 1, 2]
+    assert all(t.dev_tn is not None for t in learnt.trials)
+    assert relearn(learnt).model.version == 2
+
+
+def test_discarding_a_learnt_trial_relearns_and_keeps_the_other_ids(three_trials):
+    learnt = relearn(three_trials)
+    after = discard_trial(learnt, 1)
+    assert [t.id for t in after.trials] == [0, 2]
+    assert after.model.trial_ids == [0, 2] and after.model.version == 2
+    added = add_trial(after, record_scripted_trial(after.scenario, 0, 3), seed=0)
+    assert [t.id for t in added.trials] == [0, 2, 3]
+    assert added.trials[-1].dev_tn is not None  # evaluated against the current model
+    assert added.model.trial_ids == [0, 2]  # not learnt from until the next relearn
+    with pytest.raises(ValueError, match="no trial with id 7"):
+        discard_trial(added, 7)
+
+
+def test_discarding_every_trial_removes_the_model_but_keeps_the_runs(three_trials):
+    session = relearn(three_trials)
+    model = current_model(session)
+    gains = table1("T<N", 2)
+    session = add_run(session, record_assisted(session.scenario, model, gains), gains)
+    assert session.runs[0].model_version == 1
+    for tid in (0, 1, 2):
+        session = discard_trial(session, tid)
+    assert session.model is None and session.trials == []
+    assert len(session.runs) == 1 and session.runs[0].metrics.success
+    with pytest.raises(ValueError, match="needs a learnt model"):
+        add_run(session, record_assisted(session.scenario, model, gains), gains)
+
+
+def test_runs_older_than_the_model_are_told_apart(three_trials):
+    session = relearn(three_trials)
+    gains = table1("T<N", 3)
+    session = add_run(
+        session, record_assisted(session.scenario, current_model(session), gains), gains
+    )
+    session = relearn(session)
+    assert session.runs[0].model_version < session.model.version
