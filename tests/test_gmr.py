@@ -144,3 +144,24 @@ def test_table_matches_gmr_on_its_grid_and_holds_after_the_end(mixture):
     assert np.array_equal(mean, table.mean) and np.array_equal(theta, table.theta)
     # past the end the model's target is at rest
     assert model.regress(np.array([5.0])).velocity[0] == pytest.approx([0.0, 0.0])
+
+
+def test_heading_does_not_depend_on_how_it_is_queried(mixture):
+    priors, means, covs = mixture
+    model = TrajectoryModel(
+        priors,
+        means,
+        covs,
+        duration=4.0,
+        log_likelihood=0.0,
+        converged=True,
+        n_iter=1,
+        covariance_rule="exact",
+    )
+    reference = ReferenceTrajectory(model, heading_speed=0.02)
+    table = reference.table(1e-3)
+    for t in (0.0, 0.3, 2.0, 3.9):
+        alone = reference.heading_at(np.array([t]))[0]
+        assert alone == pytest.approx(table.theta[round(t * 1000)], abs=1e-12)
+    coarse = reference.heading_at(np.linspace(0, 4, 41))
+    assert coarse == pytest.approx(table.theta[::100], abs=1e-12)

@@ -29,7 +29,7 @@ class TargetTable:
         self.t = np.arange(n + 1) * dt
         res = reference.model.regress(self.t, covariance=False)
         self.mean, self.velocity = res.mean, res.velocity
-        self.theta = heading(res.velocity, reference.heading_speed)
+        self.theta = reference.heading_at(self.t)
         cols = np.column_stack([self.mean, self.velocity, np.cos(self.theta), np.sin(self.theta)])
         self.rows: list[tuple[float, ...]] = [tuple(r) for r in cols.tolist()]
         last = self.rows[-1]
@@ -45,19 +45,33 @@ class TargetTable:
 
 
 class ReferenceTrajectory:
-    """The learnt trajectory as the controller sees it: target and T-N frame at any time."""
+    """The learnt trajectory as the controller sees it: target and T-N frame at any time.
+
+    The held heading depends on the whole time course of the mean, so it is computed once on a
+    1 kHz grid over the time base and looked up (interpolated) at the times asked for: the same
+    time always gets the same heading, however it is queried.
+    """
+
+    HEADING_GRID_HZ = 1000.0
 
     def __init__(self, model: TrajectoryModel, heading_speed: float) -> None:
         self.model = model
         self.heading_speed = heading_speed
+        n = max(2, int(round(model.duration * self.HEADING_GRID_HZ)) + 1)
+        self._grid = np.arange(n) / self.HEADING_GRID_HZ
+        velocity = model.regress(self._grid, covariance=False).velocity
+        self._theta = np.unwrap(heading(velocity, heading_speed))
+
+    def heading_at(self, t: np.ndarray) -> np.ndarray:
+        """The held heading theta_t of (18) at times t (any order) [rad]."""
+        return np.interp(np.asarray(t, float), self._grid, self._theta)
 
     def at(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Target mu_t (n, 2) and heading theta_t (n,) at ascending times t.
+        """Target mu_t (n, 2) and heading theta_t (n,) at times t.
 
         At the control grid's times this is exactly what :class:`TargetTable` holds.
         """
-        res = self.model.regress(t, covariance=False)
-        return res.mean, heading(res.velocity, self.heading_speed)
+        return self.model.regress(t, covariance=False).mean, self.heading_at(t)
 
     def table(self, dt: float) -> TargetTable:
         """The per-step table for a control loop of period dt."""
@@ -66,6 +80,4 @@ class ReferenceTrajectory:
     def tube_borders(self, n_sigma: float) -> tuple[np.ndarray, np.ndarray]:
         """Left and right borders of the tube at n_sigma along the mean's normal (Fig. 8c)."""
         res = self.model.tube()
-        return tube_outline(
-            res.mean, res.covariance, heading(res.velocity, self.heading_speed), n_sigma
-        )
+        return tube_outline(res.mean, res.covariance, self.heading_at(res.t), n_sigma)
