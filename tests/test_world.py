@@ -192,3 +192,26 @@ def test_reflected_force_is_clipped_at_the_master_limit():
     assert f_m.max() <= 3.0 + 1e-12 and (5 * f_th).max() > 3.0
     small = 5 * f_th < 3.0
     assert f_m[small] == pytest.approx(5 * f_th[small])
+
+
+def test_live_samples_and_the_frame_for_the_view(scenario, demo_session):
+    from app.assist.controller import TNAssistController
+    from app.assist.reference import ReferenceTrajectory
+
+    model = learn(scenario, demo_session.trials)
+    reference = ReferenceTrajectory(model, scenario.control.heading_speed)
+    world = World(scenario)
+    world.reset(
+        "assisted", controller=TNAssistController(reference.table(world.dt), table1("T<N", 2))
+    )
+    for _ in range(1500):
+        world.step()
+    first = world.samples()
+    for _ in range(500):
+        world.step()
+    tail = world.samples(start=world.n_samples - 500)
+    assert world.n_samples == 2000 and len(first["t"]) == 1500 and len(tail["t"]) == 500
+    assert tail["t"][0] == pytest.approx(1.5)
+    assert set(tail) >= {"master_xy", "slave_xy", "token_xy", "target_xy", "x_des_xy"}
+    pose = world.pose()
+    assert pose.heading == pytest.approx(reference.heading_at(np.array([1.999]))[0])

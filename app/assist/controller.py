@@ -7,6 +7,8 @@ advance the deviation x~ under the child's force (23)-(24).
 
 from __future__ import annotations
 
+import math
+
 from app.assist.impedance import TNImpedance
 from app.assist.reference import TargetTable
 from app.config import AssistGains
@@ -22,11 +24,17 @@ class TNAssistController:
         self.duration = table.duration
         self._rows, self._n, self._hold = table.rows, len(table.rows), table.hold
 
+    @property
+    def heading(self) -> float:
+        """Angle theta_t of the T-N frame used in the last step [rad]."""
+        return math.atan2(self._frame[1], self._frame[0])
+
     def reset(self, x: float, y: float) -> None:
         """Start with x_des at the handle (x, y): the deviation starts at x - mu_0 and the
         impedance spring then pulls it onto the target, so the robot never jumps at the start."""
-        mx, my = self.table.rows[0][:2]
+        mx, my, _, _, c, s = self.table.rows[0]
         self.impedance.reset(x - mx, y - my)
+        self._frame = (c, s)
 
     def step(self, k: int, fx: float, fy: float) -> tuple[float, float, float, float, float, float]:
         """x_des at time k dt, its velocity and the target; then advance under force (fx, fy).
@@ -39,4 +47,5 @@ class TNAssistController:
         imp = self.impedance
         ex, ey, evx, evy = imp.ex, imp.ey, imp.vx, imp.vy
         imp.step(c, s, fx, fy)  # (23)-(24) in the frame R_t of (19)
+        self._frame = (c, s)
         return mx + ex, my + ey, mvx + evx, mvy + evy, mx, my  # (29): x_des = mu_t + x~

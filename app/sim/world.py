@@ -53,6 +53,7 @@ class AssistController(Protocol):
     """Turns the child's force into the master's desired position (the T-N impedance)."""
 
     duration: float
+    heading: float  # the T-N frame angle used in the last step [rad]
 
     def reset(self, x: float, y: float) -> None:
         """Start of a run with the handle at (x, y): no jump of x_des (bumpless start)."""
@@ -78,6 +79,7 @@ class Pose:
     token_state: TokenState
     hand: tuple[float, float]  # therapist's hand (demonstrations) [m]
     target: tuple[float, float]  # moving target mu_t (assisted runs) [m]
+    heading: float  # T-N frame angle theta_t at the target (assisted runs) [rad]
     x_des: tuple[float, float]  # desired master position (assisted runs) [m]
     f_child: tuple[float, float]  # [N]
     f_therapist: tuple[float, float]  # [N]
@@ -229,6 +231,7 @@ class World:
             token_state=self.field.state,
             hand=self.hand[:2],
             target=self.target,
+            heading=self.controller.heading if self.controller is not None else 0.0,
             x_des=self.x_des,
             f_child=self.f_child,
             f_therapist=self.f_therapist,
@@ -262,15 +265,30 @@ class World:
                 break
         return self.record()
 
-    def record(self) -> RunRecord:
-        """The samples so far as a :class:`RunRecord`."""
+    @property
+    def n_samples(self) -> int:
+        """Samples recorded so far in this trial or run."""
+        return self.k
+
+    def samples(self, start: int = 0) -> dict[str, np.ndarray]:
+        """Signals from sample ``start`` on (e.g. for live traces), by their session names.
+
+        Safe to call from another thread while the world steps: whole samples only.
+        """
         cols = self._columns
-        data = np.array(self._rows, dtype=float).reshape(-1, len(cols))
+        width = len(cols)
+        end = len(self._rows) // width * width
+        data = np.array(self._rows[start * width : end], dtype=float).reshape(-1, width)
         col = {name: data[:, i] for i, name in enumerate(cols)}
         signals = {"t": col["t"]}
         for name, (a, b) in _PAIRS.items():
             if a in col:
                 signals[name] = np.column_stack([col[a], col[b]])
+        return signals
+
+    def record(self) -> RunRecord:
+        """The samples so far as a :class:`RunRecord`."""
+        signals = self.samples()
         placed = self.field.state is TokenState.PLACED and self.field.token_in_box_b()
         return RunRecord(
             mode=self.mode,
