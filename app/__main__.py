@@ -114,8 +114,17 @@ def cmd_demo(args: argparse.Namespace) -> int:
         raise UserError(f"--out {out}: cannot create folder {out.parent} ({e.strerror})") from None
     if not os.access(out.parent, os.W_OK):
         raise UserError(f"--out {out}: folder {out.parent} is not writable")
+    if out.is_dir():
+        raise UserError(f"--out {out}: is a folder, not a file")
     progress = None if args.json else (lambda msg: print(f"  {msg} ...", file=sys.stderr))
     session = run_demo(scenario, seed=args.seed, name=name, store=store, progress=progress)
+    failed = [t.id + 1 for t in session.trials if not t.metrics.success]
+    if failed:
+        print(
+            f"warning: demonstrations {failed} did not place the token; the model learnt "
+            "from them too",
+            file=sys.stderr,
+        )
     rows = summary_rows(session)
     if args.json:
         print(json.dumps({"session": str(store.path(name)), "runs": rows}, indent=2))

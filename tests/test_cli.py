@@ -132,3 +132,16 @@ def test_learning_error_is_reported(tmp_path, capsys):
     from app.store import read_session
 
     assert len(read_session(out).trials) == 5
+
+
+def test_output_that_is_a_folder(tmp_path, capsys):
+    (tmp_path / "x.json").mkdir()
+    assert main(["demo", "--out", str(tmp_path / "x.json")]) == 1
+    assert "is a folder" in capsys.readouterr().err
+
+
+def test_failed_demonstrations_are_warned_about(tmp_path, capsys):
+    scen = tmp_path / "s.json"
+    scen.write_text(json.dumps({"trial": {"time_limit": 2.0}, "n_demonstrations": 2}))
+    assert main(["demo", "--scenario", str(scen), "--out", str(tmp_path / "o.json")]) == 0
+    assert "warning: demonstrations [1, 2] did not place the token" in capsys.readouterr().err

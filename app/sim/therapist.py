@@ -1,4 +1,4 @@
-"""The therapist: a hand coupled to the slave by a virtual spring-damper, and a scripted hand.
+"""The therapist: a hand coupled to the slave by a spring-damper; a scripted or a dragged hand.
 
 F_th is the force the therapist's hand applies to the slave,
 ``F_th = k_c (x_hand - x_s) + c_c (v_hand - v_s)``, limited in magnitude. The paper's (4) writes the
@@ -9,11 +9,13 @@ we keep the physical sign (a push in +T is +F_th,T), the one in which Fig. 9 is 
 from __future__ import annotations
 
 import math
+import threading
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
-from app.config import Scenario, TherapistConfig
+from app.config import FieldConfig, Scenario, TherapistConfig
 
 
 class TherapistCoupling:
@@ -144,3 +146,69 @@ def scripted_therapist(scenario: Scenario, seed: int, index: int) -> ScriptedThe
         duration=float(duration),
         correction_time=sc.correction_time,
     )
+
+
+class DraggedHand:
+    """The therapist's hand from a pointer drag: sparse samples, followed smoothly at 1 kHz.
+
+    Drag positions arrive at ~20 Hz from another thread (``set``); the control loop asks for the
+    hand at every step (``hand``). The hand runs ``delay`` seconds behind the newest sample and
+    moves linearly between samples, so its velocity is defined and the coupling feels no steps.
+    Positions are clamped to the workspace; NaN or infinite ones are refused.
+    """
+
+    finished_at = 0.0  # a human hand has no plan: the trial ends when the token is placed
+
+    def __init__(
+        self,
+        start: tuple[float, float],
+        bounds: tuple[float, float, float, float],
+        delay: float = 0.05,
+    ) -> None:
+        self.bounds = bounds
+        self.delay = delay
+        self._lock = threading.Lock()
+        x, y = self._clamp(*start)
+        self._samples: deque[tuple[float, float, float]] = deque([(0.0, x, y)], maxlen=16)
+
+    @classmethod
+    def over_table(
+        cls, field: FieldConfig, start: tuple[float, float], delay: float = 0.05
+    ) -> DraggedHand:
+        """A hand limited to the play table."""
+        w, d = field.table_size
+        return cls(start, (-w / 2, w / 2, -d / 2, d / 2), delay)
+
+    def _clamp(self, x: float, y: float) -> tuple[float, float]:
+        x0, x1, y0, y1 = self.bounds
+        return min(max(x, x0), x1), min(max(y, y0), y1)
+
+    def set(self, x: float, y: float, t: float) -> tuple[float, float]:
+        """A new drag position at simulation time t; returns it as clamped to the workspace."""
+        if not all(math.isfinite(v) for v in (x, y, t)):
+            raise ValueError(f"hand position must be finite numbers, got ({x}, {y}) at {t}")
+        x, y = self._clamp(float(x), float(y))
+        with self._lock:
+            if t < self._samples[-1][0]:
+                t = self._samples[-1][0]  # out-of-order arrivals keep time monotonic
+            self._samples.append((float(t), x, y))
+        return x, y
+
+    def hand(self, t: float, sx: float, sy: float, dt: float) -> tuple[float, float, float, float]:
+        """Hand position and velocity at time t (the slave position is not used)."""
+        tq = t - self.delay
+        with self._lock:
+            samples = list(self._samples)
+        t_new, x_new, y_new = samples[-1]
+        if tq >= t_new:
+            return x_new, y_new, 0.0, 0.0
+        for (ta, xa, ya), (tb, xb, yb) in zip(samples[-2::-1], samples[:0:-1], strict=True):
+            if tq >= ta:
+                span = tb - ta
+                if span <= 0.0:
+                    return xb, yb, 0.0, 0.0
+                u = (tq - ta) / span
+                vx, vy = (xb - xa) / span, (yb - ya) / span
+                return xa + u * (xb - xa), ya + u * (yb - ya), vx, vy
+        _, x0, y0 = samples[0]
+        return x0, y0, 0.0, 0.0
