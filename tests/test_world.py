@@ -215,3 +215,31 @@ def test_live_samples_and_the_frame_for_the_view(scenario, demo_session):
     assert set(tail) >= {"master_xy", "slave_xy", "token_xy", "target_xy", "x_des_xy"}
     pose = world.pose()
     assert pose.heading == pytest.approx(reference.heading_at(np.array([1.999]))[0])
+
+
+def test_a_stored_recording_replays_the_live_pose(scenario, demo_session):
+    from app.assist.controller import TNAssistController
+    from app.assist.reference import ReferenceTrajectory
+    from app.records import pose_at, to_recording
+
+    model = learn(scenario, demo_session.trials)
+    reference = ReferenceTrajectory(model, scenario.control.heading_speed)
+    world = World(scenario)
+    world.reset(
+        "assisted", controller=TNAssistController(reference.table(world.dt), table1("T<N", 2))
+    )
+    while not world.done:
+        if world.k == 3000:
+            live = world.pose()
+        world.step()
+    rec = to_recording(scenario, world.record(), 0, gains=table1("T<N", 2), model=model)
+    # sample i holds the positions the live pose shows before step i, and the target and frame
+    # of step i; a live pose shows the target and frame of the last step taken (i - 1)
+    replay = pose_at(scenario, rec, 3000, reference)
+    assert replay.master_joints == pytest.approx(live.master_joints, abs=1e-5)
+    assert replay.slave_joints == pytest.approx(live.slave_joints, abs=1e-5)
+    before = pose_at(scenario, rec, 2999, reference)
+    assert before.target == pytest.approx(live.target, abs=1e-6)
+    assert before.heading == pytest.approx(live.heading, abs=1e-6)
+    assert replay.token_state is TokenState.CARRIED
+    assert pose_at(scenario, rec, len(rec.t) - 1).token_state is TokenState.PLACED

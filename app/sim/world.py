@@ -66,7 +66,11 @@ class AssistController(Protocol):
 
 @dataclass(frozen=True)
 class Pose:
-    """What the 3-D view draws at one instant: joint angles, points and forces."""
+    """What the 3-D view draws at one instant: joint angles, points and forces.
+
+    Positions are those at time ``t``; forces, target, x_des and frame are those of the last
+    control period (they are computed at the start of a period and act over it).
+    """
 
     t: float
     mode: Mode
