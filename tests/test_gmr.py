@@ -116,18 +116,15 @@ def test_heading_is_held_at_standstill():
     assert np.all(heading(np.zeros((4, 2)), 0.01) == 0)
 
 
+def _model(mixture) -> TrajectoryModel:
+    priors, means, covs = mixture
+    return TrajectoryModel(priors, means, covs, duration=4.0, log_likelihood=0.0,
+                           converged=True, n_iter=1, covariance_rule="exact")  # fmt: skip
+
+
 def test_table_matches_gmr_on_its_grid_and_holds_after_the_end(mixture):
     priors, means, covs = mixture
-    model = TrajectoryModel(
-        priors,
-        means,
-        covs,
-        duration=4.0,
-        log_likelihood=0.0,
-        converged=True,
-        n_iter=1,
-        covariance_rule="exact",
-    )
+    model = _model(mixture)
     reference = ReferenceTrajectory(model, heading_speed=1e-3)
     table = reference.table(1e-3)
     assert len(table) == 4001
@@ -147,17 +144,7 @@ def test_table_matches_gmr_on_its_grid_and_holds_after_the_end(mixture):
 
 
 def test_heading_does_not_depend_on_how_it_is_queried(mixture):
-    priors, means, covs = mixture
-    model = TrajectoryModel(
-        priors,
-        means,
-        covs,
-        duration=4.0,
-        log_likelihood=0.0,
-        converged=True,
-        n_iter=1,
-        covariance_rule="exact",
-    )
+    model = _model(mixture)
     reference = ReferenceTrajectory(model, heading_speed=0.02)
     table = reference.table(1e-3)
     for t in (0.0, 0.3, 2.0, 3.9):

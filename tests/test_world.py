@@ -194,16 +194,21 @@ def test_reflected_force_is_clipped_at_the_master_limit():
     assert f_m[small] == pytest.approx(5 * f_th[small])
 
 
-def test_live_samples_and_the_frame_for_the_view(scenario, demo_session):
+def _assisted_world(scenario, demo_session):
+    """A world ready for an assisted T<N ST=2 run on the demo's model."""
     from app.assist.controller import TNAssistController
     from app.assist.reference import ReferenceTrajectory
 
     model = learn(scenario, demo_session.trials)
     reference = ReferenceTrajectory(model, scenario.control.heading_speed)
     world = World(scenario)
-    world.reset(
-        "assisted", controller=TNAssistController(reference.table(world.dt), table1("T<N", 2))
-    )
+    table = reference.table(world.dt)
+    world.reset("assisted", controller=TNAssistController(table, table1("T<N", 2)))
+    return world, model, reference
+
+
+def test_live_samples_and_the_frame_for_the_view(scenario, demo_session):
+    world, model, reference = _assisted_world(scenario, demo_session)
     for _ in range(1500):
         world.step()
     first = world.samples()
@@ -218,16 +223,9 @@ def test_live_samples_and_the_frame_for_the_view(scenario, demo_session):
 
 
 def test_a_stored_recording_replays_the_live_pose(scenario, demo_session):
-    from app.assist.controller import TNAssistController
-    from app.assist.reference import ReferenceTrajectory
     from app.records import pose_at, to_recording
 
-    model = learn(scenario, demo_session.trials)
-    reference = ReferenceTrajectory(model, scenario.control.heading_speed)
-    world = World(scenario)
-    world.reset(
-        "assisted", controller=TNAssistController(reference.table(world.dt), table1("T<N", 2))
-    )
+    world, model, reference = _assisted_world(scenario, demo_session)
     while not world.done:
         if world.k == 3000:
             live = world.pose()
