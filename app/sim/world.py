@@ -16,7 +16,7 @@ One :class:`World` runs one trial or run at a time in one of three modes:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal, Protocol
 
 import numpy as np
@@ -100,8 +100,7 @@ class RunRecord:
     pick_time: float | None
     drop_time: float | None
     token_in_b: bool
-    stopped: str  # "placed" or "time_limit"
-    meta: dict = field(default_factory=dict)
+    stopped: Literal["placed", "time_limit"]
 
     @property
     def t(self) -> np.ndarray:
