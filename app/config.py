@@ -247,13 +247,13 @@ class LearnConfig(_Model):
     )
     reg_position: float = Field(
         default=1e-3,
-        gt=0.0,
+        ge=1e-5,  # (10 um)^2 keeps every covariance well-conditioned for GMR
         le=0.1,
         description="regularisation: its square is added to each position variance [m]",
     )
     reg_time: float = Field(
         default=1e-2,
-        gt=0.0,
+        ge=1e-4,
         le=10.0,
         description="regularisation: its square is added to the time variance [s]",
     )

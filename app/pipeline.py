@@ -70,35 +70,49 @@ def add_trial(session: Session, record: RunRecord, seed: int | None = None) -> S
     return replace(session, trials=[*session.trials, rec])
 
 
-def relearn(session: Session, trials: Sequence[Recording] | None = None) -> Session:
-    """Learn from the session's trials (or from ``trials``, which then replace them).
+def relearn(
+    session: Session,
+    trial_ids: Sequence[int] | None = None,
+    trials: Sequence[Recording] | None = None,
+) -> Session:
+    """Learn from the trials ``trial_ids`` (default: all of them) of the session.
 
-    The model's version goes up by one; the baseline and the trials are re-evaluated against the
-    new model. Assisted runs keep their signals and metrics, which refer to the model version
-    they followed (``model_version``): a run older than the model is stale. Without trials the
+    ``trials`` replaces the session's trials first (used by ``discard_trial``). The model's
+    version goes up by one; the baseline and the trials are re-evaluated against the new model.
+    Assisted runs keep their signals and metrics, which refer to the model version they followed
+    (``model_version``): a run older than the model is stale. With no trial to learn from the
     model is removed.
     """
     scenario = session.scenario
     trials = list(session.trials if trials is None else trials)
+    ids = [t.id for t in trials] if trial_ids is None else list(trial_ids)
+    unknown = sorted(set(ids) - {t.id for t in trials})
+    if unknown:
+        raise ValueError(f"there are no trials with ids {unknown}")
     version = session.models_learnt
-    if not trials:
+    if not ids:
         model, record = None, None
     else:
-        model = learn(scenario, trials)
+        model = learn(scenario, [t for t in trials if t.id in ids])
         version += 1
-        record = model_record(model, [t.id for t in trials], version)
+        record = model_record(model, sorted(ids), version)
     baseline = session.baseline and with_model(scenario, session.baseline, model)
     trials = [with_model(scenario, t, model) for t in trials]
     return replace(session, model=record, models_learnt=version, baseline=baseline, trials=trials)
 
 
 def discard_trial(session: Session, trial_id: int) -> Session:
-    """The session without trial ``trial_id``; re-learnt if the model was learnt from it."""
+    """The session without trial ``trial_id``.
+
+    If the model was learnt from it, it is re-learnt from the model's other trials only (trials
+    recorded since stay out until the next ``relearn``).
+    """
     trials = [t for t in session.trials if t.id != trial_id]
     if len(trials) == len(session.trials):
         raise ValueError(f"there is no trial with id {trial_id}")
     if session.model is not None and trial_id in session.model.trial_ids:
-        return relearn(session, trials)
+        keep = [i for i in session.model.trial_ids if i != trial_id]
+        return relearn(session, keep, trials)
     return replace(session, trials=trials)
 
 

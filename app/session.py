@@ -193,6 +193,21 @@ class Session(_Base):
     )
     runs: list[Recording] = Field(default_factory=list)
 
+    @model_validator(mode="before")
+    @classmethod
+    def _count_models(cls, data):
+        # files written before models_learnt existed: the newest version seen is the count
+        if isinstance(data, dict) and "models_learnt" not in data:
+            versions = [0]
+            model = data.get("model")
+            if isinstance(model, dict) and isinstance(model.get("version", 1), int):
+                versions.append(model.get("version", 1))
+            for run in data.get("runs") or []:
+                if isinstance(run, dict) and isinstance(run.get("model_version"), int):
+                    versions.append(run["model_version"])
+            data = {**data, "models_learnt": max(versions)}
+        return data
+
     @field_validator("schema_version")
     @classmethod
     def _version(cls, v: int) -> int:

@@ -93,3 +93,11 @@ def test_overlapping_boxes():
     with pytest.raises(ValidationError) as e:
         FieldConfig(box_b=BoxConfig(center=(-0.09, -0.07), half_size=0.02))
     assert "overlap" in _message(e)
+
+
+def test_regularisation_below_ten_micrometres_is_refused():
+    with pytest.raises(ValidationError) as e:
+        LearnConfig(reg_position=1e-9)
+    assert (
+        _message(e) == "reg_position: Input should be greater than or equal to 0.00001 (got 1e-09)"
+    )

@@ -69,3 +69,12 @@ def test_runs_older_than_the_model_are_told_apart(three_trials):
     )
     session = relearn(session)
     assert session.runs[0].model_version < session.model.version
+
+
+def test_discarding_relearns_from_the_models_own_trials_only(three_trials):
+    session = relearn(three_trials, trial_ids=[0, 1])
+    assert session.model.trial_ids == [0, 1]
+    session = discard_trial(session, 0)
+    assert session.model.trial_ids == [1] and [t.id for t in session.trials] == [1, 2]
+    with pytest.raises(ValueError, match="no trials with ids \\[9\\]"):
+        relearn(session, trial_ids=[9])

@@ -275,3 +275,10 @@ def test_a_renamed_file_is_not_loaded_as_another_session(tmp_path, demo_session)
 def test_session_files_are_private_to_their_owner(tmp_path, demo_session):
     path = SessionStore(tmp_path).save(demo_session)
     assert path.stat().st_mode & 0o077 == 0
+
+
+def test_a_file_without_models_learnt_counts_its_versions(demo_session):
+    d = _dump(demo_session)
+    d.pop("models_learnt")
+    d["model"]["version"] = 3
+    assert parse_session(json.dumps(d), "f.json").models_learnt == 3

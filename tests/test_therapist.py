@@ -14,7 +14,7 @@ from app.sim.world import World
 
 
 def test_dragged_hand_follows_sparse_samples_smoothly():
-    hand = DraggedHand((0.0, 0.0), bounds=(-1, 1, -1, 1), delay=0.05)
+    hand = DraggedHand((0.0, 0.0), bounds=(-1, 1, -1, 1), delay=0.05)  # one 20 Hz period
     hand.set(0.05, 0.0, 0.05)  # 20 Hz samples moving at 1 m/s along X1
     hand.set(0.10, 0.0, 0.10)
     x, y, vx, vy = hand.hand(0.125, 0.0, 0.0, 1e-3)  # 75 ms: between the samples at 50, 100 ms
@@ -35,11 +35,21 @@ def test_dragged_hand_clamps_and_refuses_nan():
     assert hand.hand(1.0, 0, 0, 1e-3)[:2] == (0.15, -0.15)  # the bad sample left no trace
 
 
-def test_out_of_order_samples_keep_time_monotonic():
+def test_a_stale_sample_is_dropped():
     hand = DraggedHand((0.0, 0.0), bounds=(-1, 1, -1, 1), delay=0.0)
-    hand.set(0.1, 0.0, 0.2)
-    hand.set(0.2, 0.0, 0.1)  # arrived late: taken as now
+    hand.set(0.1, 0.0, 0.1)
+    hand.set(0.2, 0.0, 0.2)
+    hand.set(0.15, 0.0, 0.15)  # arrived after the newer one
+    assert hand.hand(0.19, 0, 0, 1e-3)[0] == pytest.approx(0.19)
     assert hand.hand(0.3, 0, 0, 1e-3)[:2] == (0.2, 0.0)
+
+
+def test_fast_samples_are_kept_back_to_the_delay():
+    hand = DraggedHand((0.0, 0.0), bounds=(-1, 1, -1, 1), delay=0.05)
+    for k in range(1, 201):  # 1 kHz samples moving at 0.1 m/s
+        hand.set(1e-4 * k, 0.0, 1e-3 * k)
+    x, _, vx, _ = hand.hand(0.199, 0, 0, 1e-3)
+    assert x == pytest.approx(0.0149) and vx == pytest.approx(0.1)
 
 
 def test_a_dragged_demonstration_places_the_token_from_another_thread():

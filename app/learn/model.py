@@ -18,6 +18,8 @@ from app.learn.geometry import component_ellipses
 from app.learn.gmm import TrajectoryGMM
 from app.learn.gmr import CovarianceRule, GMRResult, gmr
 
+TUBE_RATE_HZ = 100.0  # the stored tube: finer than any figure needs, small in the file
+
 
 @dataclass(frozen=True)
 class TrajectoryModel:
@@ -88,5 +90,5 @@ def learn_trajectory(
         converged=gmm.converged_,
         n_iter=gmm.n_iter_,
         covariance_rule=config.covariance_rule,
-        tube_rate_hz=config.fit_rate_hz,
+        tube_rate_hz=min(config.fit_rate_hz, TUBE_RATE_HZ),
     )

@@ -153,8 +153,10 @@ class DraggedHand:
 
     Drag positions arrive at ~20 Hz from another thread (``set``); the control loop asks for the
     hand at every step (``hand``). The hand runs ``delay`` seconds behind the newest sample and
-    moves linearly between samples, so its velocity is defined and the coupling feels no steps.
-    Positions are clamped to the workspace; NaN or infinite ones are refused.
+    moves linearly between samples, so its velocity is defined and the coupling feels no steps;
+    the default delay of two drag periods absorbs late messages. Samples are kept back to twice
+    the delay before the newest, whatever their rate; one older than the newest is stale and is
+    dropped. Positions are clamped to the workspace; NaN or infinite ones are refused.
     """
 
     finished_at = 0.0  # a human hand has no plan: the trial ends when the token is placed
@@ -163,17 +165,17 @@ class DraggedHand:
         self,
         start: tuple[float, float],
         bounds: tuple[float, float, float, float],
-        delay: float = 0.05,
+        delay: float = 0.1,
     ) -> None:
         self.bounds = bounds
         self.delay = delay
         self._lock = threading.Lock()
         x, y = self._clamp(*start)
-        self._samples: deque[tuple[float, float, float]] = deque([(0.0, x, y)], maxlen=16)
+        self._samples: deque[tuple[float, float, float]] = deque([(0.0, x, y)], maxlen=100_000)
 
     @classmethod
     def over_table(
-        cls, field: FieldConfig, start: tuple[float, float], delay: float = 0.05
+        cls, field: FieldConfig, start: tuple[float, float], delay: float = 0.1
     ) -> DraggedHand:
         """A hand limited to the play table."""
         w, d = field.table_size
@@ -189,9 +191,12 @@ class DraggedHand:
             raise ValueError(f"hand position must be finite numbers, got ({x}, {y}) at {t}")
         x, y = self._clamp(float(x), float(y))
         with self._lock:
-            if t < self._samples[-1][0]:
-                t = self._samples[-1][0]  # out-of-order arrivals keep time monotonic
-            self._samples.append((float(t), x, y))
+            samples = self._samples
+            if t < samples[-1][0]:
+                return x, y  # stale: a newer position is already known
+            samples.append((float(t), x, y))
+            while len(samples) > 2 and samples[1][0] <= t - 2.0 * self.delay:
+                samples.popleft()  # keep what a query up to a delay late may still need
         return x, y
 
     def hand(self, t: float, sx: float, sy: float, dt: float) -> tuple[float, float, float, float]:
