@@ -18,16 +18,16 @@ run: $(STAMP)
 
 ## test: lint, format check and the test suite
 test: $(STAMP)
-	$(PY) -m ruff check app tests
-	$(PY) -m ruff format --check app tests
+	$(PY) -m ruff check app tests bench
+	$(PY) -m ruff format --check app tests bench
 	$(PY) -m pytest
 
 lint: $(STAMP)
-	$(PY) -m ruff check app tests
+	$(PY) -m ruff check app tests bench
 
 format: $(STAMP)
-	$(PY) -m ruff format app tests
-	$(PY) -m ruff check --fix app tests
+	$(PY) -m ruff format app tests bench
+	$(PY) -m ruff check --fix app tests bench
 
 demo: run
 
