@@ -10,7 +10,7 @@ from collections.abc import Callable, Sequence
 
 from app.assist.controller import TNAssistController
 from app.assist.presets import table1_presets
-from app.assist.reference import ReferenceTrajectory
+from app.assist.reference import reference_for
 from app.config import AssistGains, Scenario
 from app.learn.model import TrajectoryModel
 from app.records import learn, model_from_record, model_record, to_recording, with_model
@@ -41,7 +41,7 @@ def record_assisted(
 ) -> RunRecord:
     """One assisted run (Fig. 5) with the T-N impedance ``gains``."""
     world = world or World(scenario)
-    table = ReferenceTrajectory(model, scenario.control.heading_speed).table(world.dt)
+    table = reference_for(model, scenario.control.heading_speed).table(world.dt)
     world.reset("assisted", controller=TNAssistController(table, gains))
     return world.run()
 

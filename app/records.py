@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from app.assist.reference import ReferenceTrajectory
+from app.assist.reference import ReferenceTrajectory, reference_for
 from app.config import AssistGains, Scenario
 from app.learn.model import TrajectoryModel, learn_trajectory
 from app.metrics import compute_metrics, tn_signals
@@ -39,7 +39,7 @@ def _evaluate(
         forces = {"f_child_tn": fields["f_child_xy"]}
         if fields.get("f_therapist_xy") is not None:
             forces["f_therapist_tn"] = fields["f_therapist_xy"]
-        reference = ReferenceTrajectory(model, scenario.control.heading_speed)
+        reference = reference_for(model, scenario.control.heading_speed)
         tm = model_time(kind, fields["t"], model)
         out["dev_tn"], tn = tn_signals(reference, tm, fields["master_xy"], forces)
         out |= tn

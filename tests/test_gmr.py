@@ -152,3 +152,12 @@ def test_heading_does_not_depend_on_how_it_is_queried(mixture):
         assert alone == pytest.approx(table.theta[round(t * 1000)], abs=1e-12)
     coarse = reference.heading_at(np.linspace(0, 4, 41))
     assert coarse == pytest.approx(table.theta[::100], abs=1e-12)
+
+
+def test_reference_is_shared_for_one_model(mixture):
+    from app.assist.reference import reference_for
+
+    model = _model(mixture)
+    assert reference_for(model, 0.02) is reference_for(model, 0.02)
+    assert reference_for(model, 0.03) is not reference_for(model, 0.02)
+    assert reference_for(_model(mixture), 0.02).model is not model

@@ -81,3 +81,19 @@ class ReferenceTrajectory:
         """Left and right borders of the tube at n_sigma along the mean's normal (Fig. 8c)."""
         res = self.model.tube()
         return tube_outline(res.mean, res.covariance, self.heading_at(res.t), n_sigma)
+
+
+_last: ReferenceTrajectory | None = None
+
+
+def reference_for(model: TrajectoryModel, heading_speed: float) -> ReferenceTrajectory:
+    """The reference of ``model``, built once for a run of calls on the same model.
+
+    Re-learning evaluates every trial against one model and each assisted run is recorded and
+    then evaluated against it: they share one reference (its heading grid costs a few ms).
+    """
+    global _last
+    ref = _last
+    if ref is None or ref.model is not model or ref.heading_speed != heading_speed:
+        ref = _last = ReferenceTrajectory(model, heading_speed)
+    return ref
