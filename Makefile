@@ -12,8 +12,12 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-## run: the main job (the headless demo until the console lands)
+## run: the therapist's console on http://127.0.0.1:8080 (opens the browser)
 run: $(STAMP)
+	$(PY) -m app serve
+
+## demo: the whole method headless on the default scenario, printed as a table
+demo: $(STAMP)
 	$(PY) -m app demo
 
 ## test: lint, format check and the test suite
@@ -29,7 +33,6 @@ format: $(STAMP)
 	$(PY) -m ruff format app tests bench
 	$(PY) -m ruff check --fix app tests bench
 
-demo: run
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

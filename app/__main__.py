@@ -1,4 +1,7 @@
-"""Command line: ``python -m app demo | check | scenario``.
+"""Command line: ``python -m app serve | demo | check | scenario``.
+
+- ``serve [--host 127.0.0.1] [--port 8080] [--no-browser] [--session NAME] [--sessions DIR]``:
+  the therapist's console in the browser.
 
 - ``demo [--out FILE] [--seed N] [--json] [--scenario FILE]``: the whole method on a scenario
   (unassisted baseline, scripted demonstrations, learning, the six Table 1 assisted runs), saved as
@@ -21,7 +24,7 @@ from pydantic import ValidationError
 
 from app.config import Scenario, format_validation_error
 from app.learn.dataset import LearningInputError
-from app.session import Recording, Session
+from app.session import Recording, Session, check_name
 from app.store import SessionFileError, SessionStore, read_session
 
 DEFAULT_OUT = Path("sessions") / "demo.json"
@@ -178,13 +181,55 @@ def _seed(text: str) -> int:
     return value
 
 
+def _port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"a port is 0..65535, got {port}")
+    return port
+
+
+def _session_name(text: str) -> str:
+    try:
+        return check_name(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    """Start the console and block until Ctrl-C."""
+    from app.console.server import serve  # viser is imported only for the console
+
+    serve(
+        SessionStore(args.sessions),
+        session=args.session,
+        host=args.host,
+        port=args.port,
+        open_browser=not args.no_browser,
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``python -m app``."""
     parser = argparse.ArgumentParser(
         prog="python -m app",
-        description="Robot-assisted play learnt from a therapist's demonstration (headless core).",
+        description="Robot-assisted play learnt from a therapist's demonstration.",
     )
     sub = parser.add_subparsers(dest="command", required=True)
+    serve = sub.add_parser("serve", help="start the therapist's console (viser, in the browser)")
+    serve.add_argument(
+        "--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine)"
+    )
+    serve.add_argument("--port", type=_port, default=8080, help="port (default 8080; 0 = any free)")
+    serve.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    serve.add_argument("--session", type=_session_name, help="session to open or create by name")
+    serve.add_argument(
+        "--sessions", default="sessions", help="folder of session files (default sessions/)"
+    )
+    serve.set_defaults(func=cmd_serve)
     demo = sub.add_parser("demo", help="run baseline, demonstrations, learning and Table 1 runs")
     demo.add_argument(
         "--out", default=str(DEFAULT_OUT), help=f"session file (default {DEFAULT_OUT})"

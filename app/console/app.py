@@ -1,0 +1,199 @@
+"""The therapist console: one viser server, one shared session, five GUI folders.
+
+:class:`Console` wires the core to the GUI: the real-time loop draws poses into the scene, the
+panels turn GUI events into calls on :class:`~app.console.state.ConsoleState`, and every change of
+the session redraws what depends on it. All tabs of all browsers see the same state.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import viser
+
+from app.assist.reference import ReferenceTrajectory, reference_for
+from app.console.layers import ModelLayers
+from app.console.loop import RealTimeLoop
+from app.console.preview import PreviewResult, PreviewWorker
+from app.console.scene import RobotScene
+from app.console.state import BASELINE, MODEL, RUNS, SESSION, TRIALS, ConsoleState
+from app.sim.world import RunRecord, World
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Message:
+    """A notification shown to the user (kept for tests and logs)."""
+
+    title: str
+    body: str
+    kind: str  # "info", "success" or "error"
+
+
+COLORS = {"info": "blue", "success": "green", "error": "red"}
+
+
+class Console:
+    """The console on a viser server around one :class:`ConsoleState`."""
+
+    def __init__(self, server: viser.ViserServer, state: ConsoleState) -> None:
+        from app.console.panels.demonstrate import DemonstratePanel
+        from app.console.panels.gains import GainsPanel
+        from app.console.panels.learn import LearnPanel
+        from app.console.panels.replay import ReplayPanel
+        from app.console.panels.sessions import SessionsPanel
+
+        self.server = server
+        self.state = state
+        self.messages: list[Message] = []
+        server.gui.configure_theme(
+            show_share_button=False, control_width="large", dark_mode=False,
+            titlebar_content=None, show_logo=False,
+        )  # fmt: skip
+        server.gui.set_panel_label("Robot-assisted play")
+        self.scene = RobotScene(server, state.scenario)
+        self.layers = ModelLayers(server)
+        self.loop = RealTimeLoop(World(state.scenario), self.scene.draw_pose, self._run_finished)
+        self.preview = PreviewWorker(self._preview_ready)
+        self.sessions = SessionsPanel(self)
+        self.demonstrate = DemonstratePanel(self)
+        self.learn = LearnPanel(self)
+        self.gains = GainsPanel(self)
+        self.replay = ReplayPanel(self)
+        state.listeners.append(self.refresh)
+        self.refresh({SESSION})
+
+    # --- shared services for the panels ------------------------------------------------------
+    @property
+    def reference(self) -> ReferenceTrajectory | None:
+        """The moving target and frame of the session's model, or None before learning."""
+        model = self.state.model
+        if model is None:
+            return None
+        return reference_for(model, self.state.scenario.control.heading_speed)
+
+    def notify(
+        self, title: str, body: str, kind: str = "info", client: viser.ClientHandle | None = None
+    ) -> None:
+        """Show a notification to ``client``, or to every connected client."""
+        self.messages.append(Message(title, body, kind))
+        log.info("%s: %s", title, body)
+        clients = [client] if client is not None else list(self.server.get_clients().values())
+        for c in clients:
+            try:
+                c.add_notification(
+                    title, body, color=COLORS[kind], auto_close_seconds=None if kind == "error"
+                    else 5.0,
+                )  # fmt: skip
+            except Exception:  # the client left meanwhile
+                log.debug("notification to a gone client dropped")
+
+    def callback(self, fn: Callable[..., Any]) -> Callable[[Any], None]:
+        """A GUI event handler calling ``fn(client)``; any failure becomes a notification, so no
+        message from a client can stop the server or leave it half-changed."""
+
+        @functools.wraps(fn)
+        def handler(event: Any) -> None:
+            client = getattr(event, "client", None)
+            try:
+                fn(client)
+            except Exception as e:
+                self.report(e, client, getattr(fn, "__name__", "action"))
+
+        return handler
+
+    def report(self, error: Exception, client: viser.ClientHandle | None, action: str) -> None:
+        """An error as a notification: a user's mistake says what to do, a fault is logged."""
+        if isinstance(error, (ValueError, RuntimeError, OSError)):
+            self.notify("Not done", str(error), "error", client)
+        else:
+            log.exception("%s failed", action)
+            self.notify(
+                "Internal error", f"{action}: {type(error).__name__}: {error}", "error", client
+            )
+
+    def clamp_number(self, handle: Any, lo: float, hi: float, fallback: float) -> float:
+        """A GUI number kept within [lo, hi]: out-of-range values are clamped, NaN is refused
+        (``fallback`` is restored); the handle is corrected so every client sees the value used."""
+        value = handle.value
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            v = float("nan")
+        if v != v:  # NaN
+            v = fallback
+            self.notify("Value refused", f"{handle.label}: {value!r} is not a number", "error")
+        elif not lo <= v <= hi:
+            v = min(max(v, lo), hi)
+            self.notify(
+                "Value clamped", f"{handle.label}: {value!r} is outside {lo}..{hi}", "error"
+            )
+        if v != value:
+            handle.value = type(handle.value)(v) if isinstance(handle.value, int) else v
+        return v
+
+    # --- reacting to the core ----------------------------------------------------------------
+    def refresh(self, what: set[str]) -> None:
+        """Redraw what depends on the changed parts of the session."""
+        session = self.state.session
+        if SESSION in what:
+            self.scene.set_scenario(session.scenario)
+            if not self.loop.running and self.loop.world.scenario is not session.scenario:
+                self.loop.world = World(session.scenario)
+            self.scene.clear_traces()
+            self.layers.draw_preview(None)
+        if what & {SESSION, TRIALS}:
+            self.layers.draw_trials(session.trials)
+        if what & {SESSION, MODEL}:
+            self.layers.draw_model(self.reference)
+            self.request_preview()
+        for panel in (self.sessions, self.demonstrate, self.learn, self.gains, self.replay):
+            panel.refresh(what)
+
+    def request_preview(self) -> None:
+        """Simulate the assisted path for the current gains (if there is a model)."""
+        model = self.state.model
+        if model is None:
+            self.layers.draw_preview(None)
+            return
+        self.preview.request(self.state.scenario, model, self.state.gains)
+
+    def _preview_ready(self, result: PreviewResult) -> None:
+        if result.model is not self.state.model or result.gains != self.state.gains:
+            return  # superseded: a newer request is on its way
+        self.layers.draw_preview(result.record.signals["master_xy"])
+        self.replay.show_preview_metrics(result)
+
+    def _run_finished(self, record: RunRecord, tag: object) -> None:
+        """A run of the real-time loop ended: store it (in the loop's thread)."""
+        try:
+            kind, payload = tag
+            if kind == "trial":
+                self.state.add_trial(record, learn=self.learn.auto_learn)
+                n = len(self.state.session.trials)
+                placed = "token placed in B" if record.token_in_b else "token not in B"
+                self.notify(
+                    "Trial stored", f"trial {n}: {placed}, {record.duration:.1f} s", "success"
+                )
+            elif kind == "assisted":
+                self.state.add_run(record, payload)
+                self.notify("Assisted run stored", self.replay.summary(record), "success")
+            elif kind == "baseline":
+                self.state.set_baseline(record)
+                self.notify("Baseline stored", self.replay.summary(record), "success")
+        except Exception as e:
+            self.report(e, None, "storing the run")
+        finally:
+            self.scene.show_hand(False)
+            self.replay.refresh({RUNS, BASELINE})
+            self.demonstrate.refresh({TRIALS})
+
+    def close(self) -> None:
+        """Stop the workers (the server is the caller's)."""
+        self.loop.close()
+        self.preview.close()

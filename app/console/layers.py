@@ -1,0 +1,127 @@
+"""What the learning draws on the play table (Fig. 8): the demonstrated paths, the GMM ellipses
+(X1-X2 projection, 1 and 2 sigma), the GMR mean and its tube, and the assisted-path preview.
+
+Each layer is one scene node that can be shown or hidden; an empty layer is a hidden node.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import viser
+
+from app.assist.reference import ReferenceTrajectory
+from app.console.shapes import closed_outlines, decimate, lift, polyline, ribbon
+from app.session import Recording
+
+LAYERS = ("trials", "ellipses_1", "ellipses_2", "mean", "tube", "preview")
+LAYER_LABELS = {
+    "trials": "Demonstrated paths",
+    "ellipses_1": "GMM ellipses 1σ",
+    "ellipses_2": "GMM ellipses 2σ",
+    "mean": "GMR mean",
+    "tube": "GMR tube",
+    "preview": "Assisted path preview",
+}
+Z = {"trials": 0.001, "ellipses_1": 0.0015, "ellipses_2": 0.0014, "mean": 0.002, "tube": 0.0008}
+Z_PREVIEW = 0.0025
+COLORS = {
+    "trials": (110, 110, 110),
+    "ellipses_1": (30, 90, 200),
+    "ellipses_2": (120, 160, 230),
+    "mean": (20, 20, 160),
+    "tube": (120, 170, 255),
+    "preview": (230, 60, 170),
+}
+EMPTY = np.zeros((1, 2, 3))
+
+
+class ModelLayers:
+    """Scene nodes of the learnt model and the preview, with one visibility switch per layer."""
+
+    def __init__(self, server: viser.ViserServer) -> None:
+        self.server = server
+        scene = server.scene
+        self.wanted = dict.fromkeys(LAYERS, True)
+        self.has = dict.fromkeys(LAYERS, False)
+        self.nodes: dict[str, object] = {}
+        for name in ("trials", "ellipses_1", "ellipses_2", "mean", "preview"):
+            thick = {"mean": 0.003, "preview": 0.003}.get(name, 0.0015)
+            self.nodes[name] = scene.add_line_segments(
+                f"/model/{name}", EMPTY, COLORS[name], thickness=thick, visible=False
+            )
+        vertices = np.zeros((3, 3), np.float32)
+        self.tube_border = scene.add_line_segments(
+            "/model/tube_border", EMPTY, COLORS["tube"], thickness=0.0015, visible=False
+        )
+        self.nodes["tube"] = scene.add_mesh_simple(
+            "/model/tube", vertices, np.array([[0, 1, 2]], np.uint32), color=COLORS["tube"],
+            opacity=0.35, side="double", visible=False,
+        )  # fmt: skip
+        self.n_sigma = 2.0
+        self.preview_xy: np.ndarray | None = None
+
+    def set_visible(self, layer: str, visible: bool) -> None:
+        """The user's switch for one layer (an empty layer stays hidden)."""
+        if layer not in self.wanted:
+            raise ValueError(f"unknown layer {layer!r}: one of {LAYERS}")
+        self.wanted[layer] = bool(visible)
+        self._show(layer)
+
+    def visible(self, layer: str) -> bool:
+        return self.wanted[layer] and self.has[layer]
+
+    def _show(self, layer: str) -> None:
+        on = self.visible(layer)
+        self.nodes[layer].visible = on
+        if layer == "tube":
+            self.tube_border.visible = on
+
+    def _set_lines(self, layer: str, segments: np.ndarray | None) -> None:
+        self.has[layer] = segments is not None and len(segments) > 0
+        self.nodes[layer].points = segments if self.has[layer] else EMPTY
+        self._show(layer)
+
+    def draw_trials(self, trials: list[Recording]) -> None:
+        """The master path of every demonstration (Fig. 8a)."""
+        parts = [polyline(lift(decimate(r.master_xy, 0.002), Z["trials"])) for r in trials]
+        self._set_lines("trials", np.concatenate(parts) if parts else None)
+
+    def draw_model(self, reference: ReferenceTrajectory | None) -> None:
+        """Ellipses, mean and tube of the learnt model (Fig. 8b, 8c); None clears them."""
+        with self.server.atomic():
+            if reference is None:
+                for layer in ("ellipses_1", "ellipses_2", "mean"):
+                    self._set_lines(layer, None)
+                self.has["tube"] = False
+                self._show("tube")
+                return
+            model = reference.model
+            for layer, n in (("ellipses_1", 1.0), ("ellipses_2", 2.0)):
+                self._set_lines(layer, closed_outlines(model.ellipses(n, 48), Z[layer]))
+            tube = model.tube()
+            self._set_lines("mean", polyline(lift(tube.mean, Z["mean"])))
+            self._draw_tube(reference)
+
+    def set_tube_sigma(self, reference: ReferenceTrajectory | None, n_sigma: float) -> None:
+        self.n_sigma = float(n_sigma)
+        if reference is not None:
+            self._draw_tube(reference)
+
+    def _draw_tube(self, reference: ReferenceTrajectory) -> None:
+        left, right = reference.tube_borders(self.n_sigma)
+        vertices, faces = ribbon(left, right, Z["tube"])
+        node = self.nodes["tube"]
+        node.vertices, node.faces = vertices, faces
+        self.tube_border.points = np.concatenate(
+            [polyline(lift(left, Z["tube"])), polyline(lift(right, Z["tube"]))]
+        )
+        self.has["tube"] = True
+        self._show("tube")
+
+    def draw_preview(self, master_xy: np.ndarray | None) -> None:
+        """The master path of the assisted run the current gains would give."""
+        self.preview_xy = master_xy
+        segments = (
+            None if master_xy is None else polyline(lift(decimate(master_xy, 0.002), Z_PREVIEW))
+        )
+        self._set_lines("preview", segments)

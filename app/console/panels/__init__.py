@@ -1,0 +1,1 @@
+"""One module per GUI folder: session, demonstrate, learn, gains, replay."""

@@ -1,0 +1,200 @@
+"""Demonstrate: the child profile, trials dragged by the therapist, scripted trials, the list."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import viser
+
+from app.config import ChildConfig
+from app.console.scene import HAND_HEIGHT
+from app.console.state import SESSION, TRIALS
+from app.sim.therapist import DraggedHand
+
+if TYPE_CHECKING:
+    from app.console.app import Console
+
+NO_TRIAL = "(no trial)"
+
+
+def trial_label(trial_id: int) -> str:
+    """How the console names a trial (ids count from 0, people from 1)."""
+    return f"Trial {trial_id + 1}"
+
+
+class DemonstratePanel:
+    """Start, drag, finish or cancel a demonstration; scripted trials; discard a trial."""
+
+    def __init__(self, console: Console) -> None:
+        self.console = console
+        self.hand: DraggedHand | None = None
+        gui, cb = console.server.gui, console.callback
+        child = console.state.scenario.child
+        with gui.add_folder("Demonstrate"):
+            self.status = gui.add_markdown("")
+            with gui.add_folder("Child profile", expand_by_default=False):
+                self.k1 = gui.add_slider("Spring K1 [N/m]", 0.0, 200.0, 0.5, child.stiffness[0])
+                self.k2 = gui.add_slider("Spring K2 [N/m]", 0.0, 200.0, 0.5, child.stiffness[1])
+                self.tremor = gui.add_slider(
+                    "Tremor [N]", 0.0, 3.0, 0.05, min(child.tremor_amplitude, 3.0)
+                )
+                self.tremor_hz = gui.add_slider(
+                    "Tremor rate [Hz]", 0.0, 12.0, 0.5, min(child.tremor_hz, 12.0)
+                )
+                self.pseudonym = gui.add_text("Pseudonym (never a real name)", child.pseudonym)
+                self.apply_button = gui.add_button("Apply child profile")
+            self.start_button = gui.add_button("Start trial", color="green")
+            self.finish_button = gui.add_button("Finish trial", disabled=True)
+            self.cancel_button = gui.add_button("Cancel trial", disabled=True)
+            self.scripted_button = gui.add_button(
+                f"Scripted demonstrations ({console.state.scenario.n_demonstrations})",
+                hint="the scripted therapist records the trials for you",
+            )
+            self.trials_table = gui.add_markdown("")
+            self.pick = gui.add_dropdown("Trial", (NO_TRIAL,))
+            self.discard_button = gui.add_button("Discard trial", color="red")
+        self.apply_button.on_click(cb(self.apply_child))
+        self.start_button.on_click(cb(self.start_trial))
+        self.finish_button.on_click(cb(self.finish_trial))
+        self.cancel_button.on_click(cb(self.cancel_trial))
+        self.scripted_button.on_click(cb(self.scripted_demonstrations))
+        self.discard_button.on_click(cb(self.discard_trial))
+        control = console.scene.hand_control
+
+        @control.on_update
+        async def _dragged(event: viser.TransformControlsEvent) -> None:
+            # async: drag messages are handled in order on viser's loop (the work is tiny)
+            x, y, _ = event.target.position
+            try:
+                self.drag_to(x, y)
+            except Exception as e:
+                console.report(e, event.client, "drag")
+
+    # --- callbacks ----------------------------------------------------------------------------
+    def start_trial(self, client: viser.ClientHandle | None = None) -> None:
+        """Child released at A, token ready; the therapist's handle appears on the slave."""
+        console = self.console
+        field = console.state.scenario.field
+        if console.loop.running:
+            raise RuntimeError("a run is in progress: finish or stop it before a new trial")
+        self.hand = DraggedHand.over_table(field, field.box_a.center)
+        console.scene.clear_traces()
+        console.scene.show_assist(False)
+        console.scene.show_hand(True, at=field.box_a.center)
+        console.loop.start("demonstration", hand=self.hand, tag=("trial", None))
+        self.refresh({TRIALS})
+        n = len(console.state.session.trials) + 1
+        console.notify(
+            "Trial started", f"demonstration {n}: drag the pink handle from A to B", client=client
+        )
+
+    def drag_to(self, x: float, y: float) -> tuple[float, float] | None:
+        """A drag of the therapist's handle to (x, y); returns the position used (clamped to the
+        table), or None when no demonstration is running (the drag is ignored)."""
+        loop = self.console.loop
+        if self.hand is None or loop.mode != "demonstration":
+            return None
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ValueError(f"handle position must be finite, got ({x}, {y})")
+        cx, cy = self.hand.set(float(x), float(y), loop.sim_time())
+        if abs(cx - x) > 1e-9 or abs(cy - y) > 1e-9:  # clamped: show every client where it is
+            self.console.scene.hand_control.position = (cx, cy, HAND_HEIGHT)
+        return cx, cy
+
+    def finish_trial(self, client: viser.ClientHandle | None = None) -> None:
+        """End the running demonstration now and store it."""
+        if self.console.loop.mode != "demonstration":
+            raise RuntimeError("no demonstration is running")
+        self.console.loop.finish()
+
+    def cancel_trial(self, client: viser.ClientHandle | None = None) -> None:
+        """Drop the running demonstration without storing it."""
+        if self.console.loop.mode != "demonstration":
+            raise RuntimeError("no demonstration is running")
+        self.console.loop.cancel()
+        self.console.loop.wait_idle(2.0)
+        self.console.scene.show_hand(False)
+        self.refresh({TRIALS})
+        self.console.notify("Trial cancelled", "nothing was stored", client=client)
+
+    def scripted_demonstrations(self, client: viser.ClientHandle | None = None) -> None:
+        """Fill the session with the scripted therapist's trials (and learn, if automatic)."""
+        state = self.console.state
+        n = state.scenario.n_demonstrations
+        self.console.notify("Recording", f"{n} scripted demonstrations…", client=client)
+        state.add_scripted_trials(n, learn=self.console.learn.auto_learn)
+        self.console.notify("Done", f"{n} scripted demonstrations stored", "success", client)
+
+    def discard_trial(self, client: viser.ClientHandle | None = None) -> None:
+        """Remove the trial picked in the list (the model is re-learnt without it if needed)."""
+        label = self.pick.value
+        ids = {trial_label(t.id): t.id for t in self.console.state.session.trials}
+        if label not in ids:
+            raise ValueError("pick a trial to discard first")
+        self.console.state.discard_trial(ids[label])
+        self.console.notify("Trial discarded", f"{label} removed from the session", client=client)
+
+    def apply_child(self, client: viser.ClientHandle | None = None) -> None:
+        """Use the profile in the sliders; a session with recordings continues in a new one."""
+        c = self.console
+        old = c.state.scenario.child
+        k1 = c.clamp_number(self.k1, 0.0, 200.0, old.stiffness[0])
+        k2 = c.clamp_number(self.k2, 0.0, 200.0, old.stiffness[1])
+        amp = c.clamp_number(self.tremor, 0.0, 3.0, old.tremor_amplitude)
+        hz = c.clamp_number(self.tremor_hz, 0.0, 12.0, old.tremor_hz)
+        child = ChildConfig.model_validate(
+            {**old.model_dump(), "stiffness": (k1, k2), "tremor_amplitude": amp,
+             "tremor_hz": hz, "pseudonym": self.pseudonym.value.strip()}
+        )  # fmt: skip
+        if c.loop.running:
+            raise RuntimeError("a run is in progress: finish or stop it first")
+        if c.state.set_child(child):
+            c.notify("Child profile", "applied to this session", "success", client)
+        else:
+            c.notify(
+                "Child profile",
+                f"the recordings so far belong to the old profile: continuing in the new "
+                f"session {c.state.session.name!r}",
+                "info",
+                client,
+            )
+
+    # --- view ---------------------------------------------------------------------------------
+    def refresh(self, what: set[str]) -> None:
+        console = self.console
+        session = console.state.session
+        demonstrating = console.loop.mode == "demonstration"
+        self.start_button.disabled = console.loop.running
+        self.finish_button.disabled = self.cancel_button.disabled = not demonstrating
+        if demonstrating:
+            self.status.content = "**Trial running** — drag the pink handle over the slave to B."
+        else:
+            self.status.content = f"{len(session.trials)} trial(s) in this session."
+        if SESSION in what:
+            child = session.scenario.child
+            self.k1.value, self.k2.value = child.stiffness
+            self.tremor.value = min(child.tremor_amplitude, 3.0)
+            self.tremor_hz.value = min(child.tremor_hz, 12.0)
+            self.pseudonym.value = child.pseudonym
+        if what & {SESSION, TRIALS}:
+            self._list_trials()
+
+    def _list_trials(self) -> None:
+        session = self.console.state.session
+        learnt = set(session.model.trial_ids) if session.model else set()
+        rows = ["| trial | in B | time to B [s] | length [s] | RMS N [mm] | learnt |",
+                "|---|---|---|---|---|---|"]  # fmt: skip
+        for t in session.trials:
+            m = t.metrics
+            tb = f"{m.time_to_b:.2f}" if m.time_to_b is not None else "–"
+            rn = f"{m.rms_dev_n * 1e3:.1f}" if m.rms_dev_n is not None else "–"
+            rows.append(
+                f"| {t.id + 1} | {'yes' if m.success else 'no'} | {tb} | {float(t.t[-1]):.1f} "
+                f"| {rn} | {'✓' if t.id in learnt else ''} |"
+            )
+        self.trials_table.content = "\n".join(rows) if session.trials else "_No trials yet._"
+        labels = tuple(trial_label(t.id) for t in session.trials) or (NO_TRIAL,)
+        self.pick.options = labels
+        if self.pick.value not in labels:
+            self.pick.value = labels[-1]

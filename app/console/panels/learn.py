@@ -1,0 +1,114 @@
+"""Learn: K, the Learn button (also automatic after each trial), layers and fit diagnostics."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import viser
+
+from app.console.layers import LAYER_LABELS, LAYERS
+from app.console.state import MODEL, SESSION, TRIALS
+
+if TYPE_CHECKING:
+    from app.console.app import Console
+
+K_MAX = 15  # beyond this the ellipses crowd the table and EM needs more data than 5 trials give
+SIGMA_RANGE = (0.5, 3.0)
+
+
+class LearnPanel:
+    """GMM by EM and GMR: fit on the session's trials and show what was learnt (Fig. 8)."""
+
+    def __init__(self, console: Console) -> None:
+        self.console = console
+        gui, cb = console.server.gui, console.callback
+        k = min(console.state.scenario.learn.n_components, K_MAX)
+        with gui.add_folder("Learn"):
+            self.k = gui.add_slider("Components K", 1, K_MAX, 1, k)
+            self.auto = gui.add_checkbox("Learn after each new trial", True)
+            self.learn_button = gui.add_button("Learn", color="blue")
+            self.diagnostics = gui.add_markdown("")
+            with gui.add_folder("Layers"):
+                self.layer_boxes = {
+                    name: gui.add_checkbox(LAYER_LABELS[name], True) for name in LAYERS
+                }
+                self.sigma = gui.add_slider("Tube width [σ]", *SIGMA_RANGE, 0.5, 2.0)
+        self.learn_button.on_click(cb(self.learn_now))
+        self.k.on_update(cb(self.k_changed))
+        self.sigma.on_update(cb(self.sigma_changed))
+        for name, box in self.layer_boxes.items():
+            box.on_update(cb(lambda client, name=name: self.toggle_layer(name)))
+
+    @property
+    def auto_learn(self) -> bool:
+        return bool(self.auto.value)
+
+    # --- callbacks ----------------------------------------------------------------------------
+    def learn_now(self, client: viser.ClientHandle | None = None) -> None:
+        """Fit the GMM with the K of the slider on every trial; a notification while it fits."""
+        console = self.console
+        k = int(console.clamp_number(self.k, 1, K_MAX, console.state.scenario.learn.n_components))
+        busy = None
+        if client is not None:
+            busy = client.add_notification(
+                "Learning", f"fitting K = {k} Gaussians…", loading=True, with_close_button=False
+            )
+        try:
+            console.state.learn(k)
+        finally:
+            if busy is not None:
+                busy.remove()
+        model = console.state.session.model
+        console.notify(
+            "Model learnt",
+            f"K = {model.n_components} from {len(model.trial_ids)} trials, "
+            f"{'converged' if model.converged else 'NOT converged'} in {model.n_iter} iterations",
+            "success",
+            client,
+        )
+
+    def k_changed(self, client: viser.ClientHandle | None = None) -> None:
+        """A new K: re-learn at once when learning is automatic and there are trials."""
+        state = self.console.state
+        k = int(self.console.clamp_number(self.k, 1, K_MAX, state.scenario.learn.n_components))
+        if self.auto_learn and state.session.trials and k != state.scenario.learn.n_components:
+            self.learn_now(client)
+
+    def sigma_changed(self, client: viser.ClientHandle | None = None) -> None:
+        n = self.console.clamp_number(self.sigma, *SIGMA_RANGE, self.console.layers.n_sigma)
+        self.console.layers.set_tube_sigma(self.console.reference, n)
+
+    def toggle_layer(self, name: str) -> None:
+        self.console.layers.set_visible(name, bool(self.layer_boxes[name].value))
+
+    # --- view ---------------------------------------------------------------------------------
+    def refresh(self, what: set[str]) -> None:
+        if not what & {SESSION, MODEL, TRIALS}:
+            return
+        session = self.console.state.session
+        model = session.model
+        if SESSION in what:
+            self.k.value = min(session.scenario.learn.n_components, K_MAX)
+        if model is None:
+            n = len(session.trials)
+            self.diagnostics.content = (
+                f"_No model yet: {n} trial(s). Record trials, then Learn._"
+                if n else "_No model yet: record demonstrations first._"
+            )  # fmt: skip
+            return
+        stale = sorted({t.id for t in session.trials} - set(model.trial_ids))
+        lines = [
+            "| fit | |",
+            "|---|---|",
+            f"| components K | {model.n_components} |",
+            f"| trials | {', '.join(str(i + 1) for i in model.trial_ids)} |",
+            f"| log-likelihood | {model.log_likelihood:.1f} |",
+            f"| EM | {'converged' if model.converged else 'not converged'}, "
+            f"{model.n_iter} iterations |",
+            f"| covariance rule | {model.covariance_rule} |",
+            f"| duration | {model.duration:.2f} s |",
+            f"| model version | {model.version} |",
+        ]
+        if stale:
+            lines.append(f"\n_Trials {', '.join(str(i + 1) for i in stale)} are not learnt yet._")
+        self.diagnostics.content = "\n".join(lines)

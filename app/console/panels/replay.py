@@ -1,0 +1,248 @@
+"""Assisted replay: play the assistance phase (or the unassisted baseline) in real time, the
+preview's figures, the runs' metrics, and the uPlot panels of Fig. 9 and Fig. 11."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import viser
+
+from app.assist.controller import TNAssistController
+from app.console.loop import SPEEDS
+from app.console.panels.demonstrate import trial_label
+from app.console.state import BASELINE, MODEL, RUNS, SESSION, TRIALS
+from app.session import Recording
+from app.sim.world import RunRecord
+
+if TYPE_CHECKING:
+    from app.console.app import Console
+    from app.console.preview import PreviewResult
+
+SPEED_LABELS = {f"×{s:g}": s for s in SPEEDS}
+BASELINE_LABEL = "Unassisted baseline"
+NONE = "(none)"
+PLOT_RATE_HZ = 100.0  # samples drawn per second of a recording
+
+
+def run_label(rec: Recording) -> str:
+    if rec.kind == "unassisted":
+        return BASELINE_LABEL
+    return f"Run {rec.id + 1}: {rec.gains.preset or 'custom gains'}"
+
+
+def _series(label: str, color: str) -> dict:
+    return {"label": label, "stroke": color, "width": 1.5}
+
+
+def _thin(rec: Recording, *signals: np.ndarray | None) -> tuple[np.ndarray, ...]:
+    """Time and signals at PLOT_RATE_HZ (plots need no more; payloads stay small)."""
+    step = max(1, int(round(1.0 / (PLOT_RATE_HZ * float(rec.t[1] - rec.t[0])))))
+    out = [np.asarray(rec.t[::step], float)]
+    for s in signals:
+        out.append(np.zeros(len(out[0])) if s is None else np.asarray(s[::step], float))
+    return tuple(out)
+
+
+class ReplayPanel:
+    """Play, pause, restart; metrics; deviation and force plots in T-N."""
+
+    def __init__(self, console: Console) -> None:
+        self.console = console
+        self._last_start: tuple | None = None
+        gui, cb = console.server.gui, console.callback
+        empty = (np.zeros(2), np.zeros(2), np.zeros(2))
+        with gui.add_folder("Assisted replay"):
+            self.speed = gui.add_dropdown("Speed", tuple(SPEED_LABELS), initial_value="×1")
+            self.play_button = gui.add_button("Play assisted", color="green")
+            self.baseline_button = gui.add_button("Play unassisted baseline")
+            self.pause_button = gui.add_button("Pause", disabled=True)
+            self.restart_button = gui.add_button("Restart", disabled=True)
+            self.stop_button = gui.add_button("Stop", disabled=True)
+            self.preview_md = gui.add_markdown("")
+            self.metrics = gui.add_markdown("")
+            self.pick = gui.add_dropdown("Plot run", (NONE,))
+            self.plot_dev = gui.add_uplot(
+                empty, ({"label": "t [s]"}, _series("dev T [mm]", "red"),
+                        _series("dev N [mm]", "green")),
+                title="Deviation from the target in T and N (Fig. 11)", aspect=2.0,
+            )  # fmt: skip
+            self.plot_force = gui.add_uplot(
+                empty, ({"label": "t [s]"}, _series("F_ch T [N]", "red"),
+                        _series("F_ch N [N]", "green")),
+                title="Child's force in T and N (Fig. 11)", aspect=2.0,
+            )  # fmt: skip
+            self.trial_pick = gui.add_dropdown("Therapist force of", (NONE,))
+            self.plot_therapist = gui.add_uplot(
+                empty, ({"label": "t [s]"}, _series("F_th T [N]", "red"),
+                        _series("F_th N [N]", "green")),
+                title="Therapist's force in T and N (Fig. 9)", aspect=2.0,
+            )  # fmt: skip
+        self.play_button.on_click(cb(self.play_assisted))
+        self.baseline_button.on_click(cb(self.play_baseline))
+        self.pause_button.on_click(cb(self.toggle_pause))
+        self.restart_button.on_click(cb(self.restart))
+        self.stop_button.on_click(cb(self.stop))
+        self.speed.on_update(cb(self.speed_changed))
+        self.pick.on_update(cb(lambda client: self.plot_run()))
+        self.trial_pick.on_update(cb(lambda client: self.plot_trial()))
+
+    # --- callbacks ----------------------------------------------------------------------------
+    def play_assisted(self, client: viser.ClientHandle | None = None) -> None:
+        """The assistance phase with the simulated child and the current gains, in real time."""
+        console = self.console
+        reference = console.reference
+        if reference is None:
+            raise RuntimeError("no model yet: record demonstrations and learn first")
+        gains = console.state.gains
+        table = reference.table(console.loop.world.dt)
+        self._start("assisted", TNAssistController(table, gains), ("assisted", gains))
+
+    def play_baseline(self, client: viser.ClientHandle | None = None) -> None:
+        """The child alone with the robots' actuators off (Fig. 7), stored as the baseline."""
+        self._start("unassisted", None, ("baseline", None))
+
+    def _start(self, mode: str, controller, tag: tuple) -> None:
+        console = self.console
+        if console.loop.running:
+            raise RuntimeError("a run is in progress: stop it first")
+        console.scene.clear_traces()
+        console.scene.show_hand(False)
+        console.scene.show_assist(mode == "assisted")
+        self._last_start = (mode, tag)
+        console.loop.start(mode, controller=controller, speed=self._speed(), tag=tag)
+        self.refresh(set())
+
+    def toggle_pause(self, client: viser.ClientHandle | None = None) -> None:
+        loop = self.console.loop
+        if not loop.running or loop.mode == "demonstration":
+            raise RuntimeError("no replay is running")
+        loop.set_paused(not loop.paused)
+        self.refresh(set())
+
+    def restart(self, client: viser.ClientHandle | None = None) -> None:
+        """The same run again from its start (the current gains for an assisted run)."""
+        if self._last_start is None:
+            raise RuntimeError("nothing has been played yet")
+        loop = self.console.loop
+        if loop.running:
+            if loop.mode == "demonstration":
+                raise RuntimeError("a demonstration is running: finish or cancel it")
+            loop.cancel()
+            loop.wait_idle(2.0)
+        mode, _ = self._last_start
+        if mode == "assisted":
+            self.play_assisted(client)
+        else:
+            self.play_baseline(client)
+
+    def stop(self, client: viser.ClientHandle | None = None) -> None:
+        """End the replay without storing it."""
+        loop = self.console.loop
+        if not loop.running or loop.mode == "demonstration":
+            raise RuntimeError("no replay is running")
+        loop.cancel()
+        loop.wait_idle(2.0)
+        self.console.scene.show_assist(False)
+        self.refresh(set())
+
+    def speed_changed(self, client: viser.ClientHandle | None = None) -> None:
+        if self.speed.value not in SPEED_LABELS:
+            self.speed.value = "×1"
+            raise ValueError("speed must be one of " + ", ".join(SPEED_LABELS))
+        if self.console.loop.running and self.console.loop.mode != "demonstration":
+            self.console.loop.set_speed(self._speed())
+
+    def _speed(self) -> float:
+        return SPEED_LABELS.get(self.speed.value, 1.0)
+
+    # --- view ---------------------------------------------------------------------------------
+    @staticmethod
+    def summary(record: RunRecord) -> str:
+        placed = (
+            f"token in B at {record.drop_time:.2f} s" if record.token_in_b else "token not in B"
+        )
+        return f"{placed}, {record.duration:.1f} s"
+
+    def show_preview_metrics(self, result: PreviewResult) -> None:
+        rec = result.record
+        where = f"reaches B at {rec.drop_time:.2f} s" if rec.token_in_b else "does **not** reach B"
+        label = result.gains.preset or "custom gains"
+        self.preview_md.content = f"Preview ({label}): the child {where}."
+
+    def refresh(self, what: set[str]) -> None:
+        loop = self.console.loop
+        replaying = loop.running and loop.mode != "demonstration"
+        has_model = self.console.state.session.model is not None
+        self.play_button.disabled = loop.running or not has_model
+        self.baseline_button.disabled = loop.running
+        self.pause_button.disabled = self.stop_button.disabled = not replaying
+        self.pause_button.label = "Resume" if replaying and loop.paused else "Pause"
+        self.restart_button.disabled = self._last_start is None or loop.mode == "demonstration"
+        if not has_model:
+            self.preview_md.content = "_The preview appears once a model is learnt._"
+        if what & {SESSION, RUNS, BASELINE, MODEL}:
+            self._metrics_table()
+            self._runs_list()
+        if what & {SESSION, TRIALS, MODEL}:
+            self._trials_list()
+
+    def _recordings(self) -> list[Recording]:
+        s = self.console.state.session
+        return ([s.baseline] if s.baseline is not None else []) + list(s.runs)
+
+    def _metrics_table(self) -> None:
+        session = self.console.state.session
+        current = session.model.version if session.model else None
+        rows = ["| run | in B | time to B [s] | RMS T [mm] | RMS N [mm] | peak F_ch [N] |",
+                "|---|---|---|---|---|---|"]  # fmt: skip
+        for rec in self._recordings():
+            m = rec.metrics
+
+            def mm(v: float | None) -> str:
+                return "–" if v is None else f"{v * 1e3:.1f}"
+
+            name = run_label(rec)
+            if rec.kind == "assisted" and rec.model_version != current:
+                name += " (older model)"
+            tb = "–" if m.time_to_b is None else f"{m.time_to_b:.2f}"
+            rows.append(
+                f"| {name} | {'yes' if m.success else 'no'} | {tb} | {mm(m.rms_dev_t)} "
+                f"| {mm(m.rms_dev_n)} | {m.peak_f_child:.2f} |"
+            )
+        self.metrics.content = "\n".join(rows) if len(rows) > 2 else "_No runs yet._"
+
+    def _runs_list(self) -> None:
+        labels = tuple(run_label(r) for r in self._recordings()) or (NONE,)
+        self.pick.options = labels
+        self.pick.value = labels[-1]  # the newest run
+        self.plot_run()
+
+    def _trials_list(self) -> None:
+        labels = tuple(trial_label(t.id) for t in self.console.state.session.trials) or (NONE,)
+        self.trial_pick.options = labels
+        if self.trial_pick.value not in labels:
+            self.trial_pick.value = labels[0]
+        self.plot_trial()
+
+    def plot_run(self) -> None:
+        """Deviation and child force in T-N of the run picked (Fig. 11)."""
+        by_label = {run_label(r): r for r in self._recordings()}
+        rec = by_label.get(self.pick.value)
+        if rec is None or rec.dev_tn is None:
+            empty = (np.zeros(2),) * 3
+            self.plot_dev.data = self.plot_force.data = empty
+            return
+        t, dev, force = _thin(rec, rec.dev_tn, rec.f_child_tn)
+        self.plot_dev.data = (t, dev[:, 0] * 1e3, dev[:, 1] * 1e3)
+        self.plot_force.data = (t, force[:, 0], force[:, 1])
+
+    def plot_trial(self) -> None:
+        """The therapist's force in T-N of the trial picked (Fig. 9)."""
+        by_label = {trial_label(t.id): t for t in self.console.state.session.trials}
+        rec = by_label.get(self.trial_pick.value)
+        if rec is None or rec.f_therapist_tn is None:
+            self.plot_therapist.data = (np.zeros(2),) * 3
+            return
+        t, force = _thin(rec, rec.f_therapist_tn)
+        self.plot_therapist.data = (t, force[:, 0], force[:, 1])

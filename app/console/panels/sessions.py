@@ -1,0 +1,105 @@
+"""Session: which session is open, the picker over ``sessions/``, export and import."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import viser
+
+from app.console.state import IMPORT_LIMIT_BYTES
+from app.export import session_csv
+
+if TYPE_CHECKING:
+    from app.console.app import Console
+
+NO_FILES = "(no saved sessions)"
+
+
+class SessionsPanel:
+    """The open session; open another, start a new one, export JSON or CSV, import JSON."""
+
+    def __init__(self, console: Console) -> None:
+        self.console = console
+        gui, cb = console.server.gui, console.callback
+        with gui.add_folder("Session"):
+            self.info = gui.add_markdown("")
+            self.picker = gui.add_dropdown("Saved sessions", (NO_FILES,))
+            self.open_button = gui.add_button("Open")
+            self.new_button = gui.add_button("New session")
+            self.export_json_button = gui.add_button("Export session (JSON)")
+            self.export_csv_button = gui.add_button("Export samples (CSV)")
+            self.upload = gui.add_upload_button(
+                "Import session (JSON)", mime_type="application/json",
+                hint=f"a session file exported by this console, up to "
+                f"{IMPORT_LIMIT_BYTES // 2**20} MB",
+            )  # fmt: skip
+        self.open_button.on_click(cb(self.open_picked))
+        self.new_button.on_click(cb(self.new_session))
+        self.export_json_button.on_click(cb(self.export_json))
+        self.export_csv_button.on_click(cb(self.export_csv))
+
+        def _uploaded(event: viser.GuiEvent) -> None:
+            file = event.target.value
+            try:
+                self.import_file(file.name, file.content, event.client)
+            except Exception as e:
+                console.report(e, event.client, "import")
+
+        self.upload.on_upload(_uploaded)
+
+    # --- callbacks ----------------------------------------------------------------------------
+    def open_picked(self, client: viser.ClientHandle | None = None) -> None:
+        """Open the session picked in the list (a bad file is reported, nothing changes)."""
+        name = self.picker.value
+        if name == NO_FILES or name not in self.console.state.store.names():
+            raise ValueError("pick a saved session first")
+        self._idle()
+        self.console.state.load(name)
+        self.console.notify("Session opened", name, "success", client)
+
+    def new_session(self, client: viser.ClientHandle | None = None) -> None:
+        self._idle()
+        self.console.state.new_session()
+        self.console.notify("New session", self.console.state.session.name, "success", client)
+
+    def export_json(self, client: viser.ClientHandle | None = None) -> tuple[str, bytes]:
+        """The open session as its JSON file, sent to the client as a download."""
+        session = self.console.state.session
+        name, data = f"{session.name}.json", session.model_dump_json().encode()
+        if client is not None:
+            client.send_file_download(name, data)
+        return name, data
+
+    def export_csv(self, client: viser.ClientHandle | None = None) -> tuple[str, bytes]:
+        """Every sample of the session, one row each with its phase and id, as a download."""
+        session = self.console.state.session
+        name, data = f"{session.name}.csv", session_csv(session).encode()
+        if client is not None:
+            client.send_file_download(name, data)
+        return name, data
+
+    def import_file(
+        self, filename: str, content: bytes, client: viser.ClientHandle | None = None
+    ) -> str:
+        """Validate an uploaded session and open it; a bad file leaves the current one open."""
+        self._idle()
+        name = self.console.state.import_file(content, filename or "upload")
+        self.console.notify("Session imported", f"{filename} opened as {name!r}", "success", client)
+        return name
+
+    def _idle(self) -> None:
+        if self.console.loop.running:
+            raise RuntimeError("a run is in progress: finish or stop it before changing sessions")
+
+    # --- view ---------------------------------------------------------------------------------
+    def refresh(self, what: set[str]) -> None:
+        state = self.console.state
+        s = state.session
+        saved = "**not saved** (disk error)" if state.unsaved else "saved"
+        self.info.content = (
+            f"**{s.name}** — child *{s.scenario.child.pseudonym}* · {len(s.trials)} trial(s), "
+            f"{'a model' if s.model else 'no model'}, {len(s.runs)} run(s) · {saved}"
+        )
+        names = tuple(state.store.names()) or (NO_FILES,)
+        self.picker.options = names
+        self.picker.value = s.name if s.name in names else names[0]

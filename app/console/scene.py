@@ -1,0 +1,257 @@
+"""The 3-D scene: the play table with boxes A and B and the token, the master arm in its own area
+beside the field with the child's springs, the Phantom-like slave arm over the field, the
+therapist's draggable handle, live traces, and the moving target with its T-N frame.
+
+Field coordinates are the task frame of the core (metres, X1 right, X2 away from the child, z up,
+table top at z = 0). The master works in the same task coordinates; it is drawn shifted by
+``MASTER_OFFSET`` so that it stands beside the field instead of under it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import viser
+
+from app.config import Scenario
+from app.console.shapes import decimate, lift, link_pose, polyline, spring
+from app.sim.field import TokenState
+from app.sim.slave import phantom_points
+from app.sim.world import Pose
+
+MASTER_OFFSET = np.array([-0.62, 0.0])  # the master's own area, left of the play table [m]
+HAND_HEIGHT = 0.08  # the therapist's handle floats above the slave's coil [m]
+LINK_RADIUS = 0.012
+TRACE_SPACING = 0.002  # a live trace keeps a point every 2 mm of path
+
+WOOD, BOX_A, BOX_B = (205, 170, 125), (70, 130, 220), (60, 170, 90)
+TOKEN, METAL, MASTER, SLAVE = (200, 60, 50), (150, 150, 160), (240, 150, 40), (90, 90, 110)
+HAND, CHILD, TRACE_M, TRACE_S = (220, 50, 160), (120, 120, 255), (240, 150, 40), (40, 40, 40)
+TANGENTIAL, NORMAL, TARGET = (220, 40, 40), (40, 170, 60), (255, 200, 0)
+
+
+def to_master_area(xy) -> np.ndarray:
+    """Where a task-frame point of the master is drawn."""
+    return np.asarray(xy, float) + MASTER_OFFSET
+
+
+class RobotScene:
+    """Scene nodes of the field and both robots, posed from a :class:`Pose`."""
+
+    def __init__(self, server: viser.ViserServer, scenario: Scenario) -> None:
+        self.server = server
+        self.scenario = scenario
+        scene = server.scene
+        scene.set_up_direction("+z")
+        scene.configure_environment_map(hdri=None)  # software WebGL freezes on the default map
+        scene.add_light_ambient("/light/ambient", intensity=1.2)
+        scene.add_light_directional("/light/sun", intensity=1.5, position=(0.3, -0.5, 1.0))
+        server.initial_camera.position = (-0.25, -0.95, 0.75)
+        server.initial_camera.look_at = (-0.25, -0.05, 0.0)
+        self._build_field()
+        self._build_master()
+        self._build_slave()
+        self._build_hand()
+        self._trace_master: list[np.ndarray] = []
+        self._trace_slave: list[np.ndarray] = []
+        self.traces = scene.add_line_segments(
+            "/live/trace_master", polyline(np.zeros((2, 3))), TRACE_M, thickness=0.0025
+        )
+        self.traces_slave = scene.add_line_segments(
+            "/live/trace_slave", polyline(np.zeros((2, 3))), TRACE_S, thickness=0.0015
+        )
+        self.target = scene.add_icosphere("/live/target", radius=0.006, color=TARGET)
+        self.frame = scene.add_line_segments(
+            "/live/tn_frame",
+            np.zeros((2, 2, 3)),
+            np.array([[TANGENTIAL, TANGENTIAL], [NORMAL, NORMAL]], np.uint8),
+            thickness=0.003,
+        )
+        self.show_assist(False)
+
+    # --- building -----------------------------------------------------------------------------
+    def _build_field(self) -> None:
+        scene, f = self.server.scene, self.scenario.field
+        w, d = f.table_size
+        scene.add_grid("/ground", width=2.0, height=2.0, plane="xy", position=(0, 0, -0.03))
+        scene.add_box("/field/table", color=WOOD, dimensions=(w, d, 0.02), position=(0, 0, -0.01))
+        for name, box, color in (("A", f.box_a, BOX_A), ("B", f.box_b, BOX_B)):
+            cx, cy = box.center
+            h = box.half_size
+            scene.add_box(
+                f"/field/box_{name}/floor", color=color, dimensions=(2 * h, 2 * h, 0.001),
+                position=(cx, cy, 0.0005),
+            )  # fmt: skip
+            for i, (dx, dy, sx, sy) in enumerate(
+                ((h, 0, 0.003, 2 * h), (-h, 0, 0.003, 2 * h), (0, h, 2 * h, 0.003),
+                 (0, -h, 2 * h, 0.003))
+            ):  # fmt: skip
+                scene.add_box(
+                    f"/field/box_{name}/wall_{i}", color=color, dimensions=(sx, sy, 0.012),
+                    position=(cx + dx, cy + dy, 0.006),
+                )  # fmt: skip
+            scene.add_label(f"/field/box_{name}/label", name, position=(cx, cy - h - 0.015, 0.01))
+        self.token = scene.add_cylinder(
+            "/field/token", radius=f.token_radius, height=0.005, color=TOKEN,
+            position=(*f.box_a.center, 0.0025),
+        )  # fmt: skip
+
+    def _build_master(self) -> None:
+        scene, m = self.server.scene, self.scenario.master
+        bx, by = to_master_area(m.base)
+        scene.add_box(
+            "/master/plate", color=(225, 225, 230), dimensions=(0.5, 0.5, 0.01),
+            position=(bx, by + 0.3, -0.005),
+        )  # fmt: skip
+        scene.add_cylinder(
+            "/master/base", radius=0.04, height=0.04, color=METAL, position=(bx, by, 0.02)
+        )
+        l1, l2 = m.link_lengths
+        self.master_links = [
+            scene.add_cylinder(f"/master/link_{i}", radius=LINK_RADIUS, height=length, color=MASTER)
+            for i, length in enumerate((l1, l2))
+        ]
+        self.master_elbow = scene.add_cylinder(
+            "/master/elbow", radius=0.018, height=0.03, color=METAL
+        )
+        self.master_handle = scene.add_cylinder(
+            "/master/handle", radius=0.012, height=0.07, color=MASTER
+        )
+        self.master_knob = scene.add_icosphere("/master/knob", radius=0.02, color=MASTER)
+        self.springs = [
+            scene.add_line_segments(
+                f"/child/spring_{i}", polyline(np.zeros((2, 3))), CHILD, thickness=0.003
+            )
+            for i in range(2)
+        ]
+        self.anchors = [
+            scene.add_icosphere(f"/child/anchor_{i}", radius=0.01, color=CHILD) for i in range(2)
+        ]
+        scene.add_label("/master/label", "master (child)", position=(bx, by + 0.55, 0.01))
+        self._place_anchors()
+
+    def _place_anchors(self) -> None:
+        for handle, anchor in zip(self.anchors, self.scenario.child.anchors, strict=True):
+            handle.position = (*to_master_area(anchor), 0.05)
+
+    def _build_slave(self) -> None:
+        scene, s = self.server.scene, self.scenario.slave
+        bx, by, bz = s.base
+        scene.add_cylinder(
+            "/slave/base", radius=0.05, height=bz, color=SLAVE, position=(bx, by, bz / 2)
+        )
+        l1, l2 = s.link_lengths
+        self.slave_links = [
+            scene.add_cylinder(f"/slave/link_{i}", radius=0.009, height=length, color=SLAVE)
+            for i, length in enumerate((l1, l2))
+        ]
+        self.coil = scene.add_cylinder("/slave/coil", radius=0.012, height=0.012, color=METAL)
+        scene.add_label("/slave/label", "slave (field)", position=(bx + 0.12, by + 0.05, 0.02))
+
+    def _build_hand(self) -> None:
+        scene, f = self.server.scene, self.scenario.field
+        w, d = f.table_size
+        self.hand_control = scene.add_transform_controls(
+            "/therapist/hand", scale=0.08, active_axes=(True, True, False),
+            disable_rotations=True, disable_sliders=False,
+            translation_limits=((-w / 2, w / 2), (-d / 2, d / 2), (HAND_HEIGHT, HAND_HEIGHT)),
+            position=(*f.box_a.center, HAND_HEIGHT), visible=False,
+        )  # fmt: skip
+        self.hand_knob = scene.add_icosphere(
+            "/therapist/knob", radius=0.01, color=HAND, visible=False
+        )
+        self.coupling = scene.add_line_segments(
+            "/therapist/coupling", polyline(np.zeros((2, 3))), HAND, thickness=0.002, visible=False
+        )
+
+    # --- updating -----------------------------------------------------------------------------
+    def set_scenario(self, scenario: Scenario) -> None:
+        """A new child profile (anchors) or session; the geometry of the robots is the same."""
+        self.scenario = scenario
+        self._place_anchors()
+
+    def show_hand(self, visible: bool, at: tuple[float, float] | None = None) -> None:
+        """Show the therapist's handle (during a demonstration), optionally moved to ``at``."""
+        if at is not None:
+            self.hand_control.position = (*at, HAND_HEIGHT)
+        for node in (self.hand_control, self.hand_knob, self.coupling):
+            node.visible = visible
+
+    def show_assist(self, visible: bool) -> None:
+        """Show the moving target and the T-N frame (during an assisted run)."""
+        self.target.visible = visible
+        self.frame.visible = visible
+
+    def clear_traces(self) -> None:
+        self._trace_master, self._trace_slave = [], []
+        self.traces.points = polyline(np.zeros((2, 3)))
+        self.traces_slave.points = polyline(np.zeros((2, 3)))
+
+    def draw_pose(self, pose: Pose) -> None:
+        """Every moving node at one instant, sent to the clients as one batch."""
+        with self.server.atomic():
+            self._pose_master(pose)
+            self._pose_slave(pose)
+            self._pose_token(pose)
+            if pose.mode == "demonstration":
+                hand = (*pose.hand, HAND_HEIGHT)
+                self.hand_knob.position = hand
+                self.coupling.points = polyline(np.array([hand, (*pose.slave, 0.03)]))
+            if pose.mode == "assisted":
+                self._pose_frame(pose)
+            self._extend_traces(pose)
+
+    def _pose_master(self, pose: Pose) -> None:
+        base = np.array([*to_master_area(self.scenario.master.base), 0.03])
+        elbow = np.array([*to_master_area(pose.master_elbow), 0.03])
+        handle = np.array([*to_master_area(pose.handle), 0.03])
+        for node, (a, b) in zip(self.master_links, ((base, elbow), (elbow, handle)), strict=True):
+            node.position, node.wxyz = link_pose(a, b)
+        self.master_elbow.position = elbow
+        self.master_handle.position = handle + (0, 0, 0.035)
+        self.master_knob.position = handle + (0, 0, 0.075)
+        for node, anchor in zip(self.springs, self.scenario.child.anchors, strict=True):
+            node.points = spring((*to_master_area(anchor), 0.05), handle + (0, 0, 0.05))
+
+    def _pose_slave(self, pose: Pose) -> None:
+        base, elbow, coil = (
+            np.array(p) for p in phantom_points(self.scenario.slave, *pose.slave_joints)
+        )
+        for node, (a, b) in zip(self.slave_links, ((base, elbow), (elbow, coil)), strict=True):
+            node.position, node.wxyz = link_pose(a, b)
+        self.coil.position = coil
+
+    def _pose_token(self, pose: Pose) -> None:
+        z = 0.0025
+        if pose.token_state is TokenState.CARRIED:
+            z = self.scenario.slave.coil_height - 0.009
+        self.token.position = (*pose.token, z)
+
+    def _pose_frame(self, pose: Pose) -> None:
+        tx, ty = pose.target
+        c, s = math.cos(pose.heading), math.sin(pose.heading)
+        o = np.array([tx, ty, 0.004])
+        length = 0.03
+        self.target.position = o
+        self.frame.points = np.array(
+            [[o, o + (length * c, length * s, 0)], [o, o + (-length * s, length * c, 0)]]
+        )
+
+    def _extend_traces(self, pose: Pose) -> None:
+        for trace, node, xy, z in (
+            (self._trace_master, self.traces, to_master_area(pose.handle), 0.031),
+            (self._trace_slave, self.traces_slave, np.asarray(pose.slave), 0.002),
+        ):
+            point = lift(xy, z)[0]
+            if trace and np.hypot(*(point[:2] - trace[-1][:2])) < TRACE_SPACING:
+                continue
+            trace.append(point)
+            node.points = polyline(np.array(trace))
+
+    def draw_path(self, master_xy: np.ndarray, slave_xy: np.ndarray) -> None:
+        """Traces of a whole stored recording at once (e.g. when one is picked to review)."""
+        self._trace_master = list(lift(decimate(to_master_area(master_xy), TRACE_SPACING), 0.031))
+        self._trace_slave = list(lift(decimate(slave_xy, TRACE_SPACING), 0.002))
+        self.traces.points = polyline(np.array(self._trace_master))
+        self.traces_slave.points = polyline(np.array(self._trace_slave))

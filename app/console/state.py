@@ -1,0 +1,212 @@
+"""The console's state: one session shared by every browser tab, changed under one lock.
+
+Every change goes through :meth:`ConsoleState.apply`, which validates the new session, keeps it
+and saves it to the store at once, then tells the listeners (the panels and the scene) what
+changed. Nothing here imports viser: scripts and tests use it as they would the pipeline.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+
+from app.assist.presets import table1
+from app.config import AssistGains, ChildConfig, Scenario
+from app.learn.model import TrajectoryModel
+from app.pipeline import (
+    add_run,
+    add_trial,
+    current_model,
+    discard_trial,
+    record_scripted_trial,
+    relearn,
+    set_baseline,
+)
+from app.session import Session, now_iso, replace
+from app.sim.world import RunRecord, World
+from app.store import SessionFileError, SessionStore, parse_session
+
+log = logging.getLogger(__name__)
+
+# what changed, for the listeners
+SESSION, TRIALS, MODEL, RUNS, BASELINE = "session", "trials", "model", "runs", "baseline"
+IMPORT_LIMIT_BYTES = 50 * 1024 * 1024  # an uploaded session file; a default demo is ~5 MB
+
+
+class SaveError(RuntimeError):
+    """The session changed in memory but could not be written; the next change retries."""
+
+
+def default_session_name() -> str:
+    """A new session's name from the current time, e.g. ``session-20261213-191500``."""
+    stamp = now_iso().replace("-", "").replace(":", "").replace("T", "-")[:15]
+    return f"session-{stamp}"
+
+
+class ConsoleState:
+    """The open session, its learnt model and the store it is saved in."""
+
+    def __init__(self, store: SessionStore, session: Session) -> None:
+        self.store = store
+        self.lock = threading.RLock()
+        self.session = session
+        self.gains: AssistGains = table1("T<N", 2)
+        self.listeners: list[Callable[[set[str]], None]] = []
+        self._model: TrajectoryModel | None = None
+        self._model_of: object = None
+        self.unsaved = False
+
+    @classmethod
+    def open(cls, store: SessionStore, name: str | None = None) -> ConsoleState:
+        """The session ``name`` from the store (a new one if there is no such file)."""
+        name = name or default_session_name()
+        if name in store.names():
+            session = store.load(name)
+        else:
+            session = Session.new(name, Scenario())
+            store.save(session)
+        return cls(store, session)
+
+    # --- reading ------------------------------------------------------------------------------
+    @property
+    def scenario(self) -> Scenario:
+        return self.session.scenario
+
+    @property
+    def model(self) -> TrajectoryModel | None:
+        """The session's model as a core object (built once per learnt model)."""
+        with self.lock:
+            record = self.session.model
+            if record is not self._model_of:
+                self._model, self._model_of = current_model(self.session), record
+            return self._model
+
+    # --- changing -----------------------------------------------------------------------------
+    def apply(self, change: Callable[[Session], Session], *what: str) -> Session:
+        """Replace the session by ``change(session)``, save it, and tell the listeners."""
+        with self.lock:
+            new = change(self.session)
+            self.session = new
+            try:
+                self.store.save(new)
+                self.unsaved = False
+            except OSError as e:
+                self.unsaved = True
+                raise SaveError(
+                    f"session {new.name!r} could not be saved ({e.strerror or e}); it is kept "
+                    "in memory and saved again at the next change"
+                ) from None
+            finally:
+                self._tell(set(what))
+        return new
+
+    def _tell(self, what: set[str]) -> None:
+        for listener in list(self.listeners):
+            try:
+                listener(what)
+            except Exception:  # a broken view must not undo a saved change
+                log.exception("a console view failed to refresh")
+
+    def add_trial(self, record: RunRecord, seed: int | None = None, learn: bool = False) -> None:
+        """Store a finished demonstration; re-learn from all trials if ``learn``."""
+
+        def change(s: Session) -> Session:
+            s = add_trial(s, record, seed)
+            return relearn(s) if learn else s
+
+        self.apply(change, TRIALS, *((MODEL,) if learn else ()))
+
+    def add_scripted_trials(self, n: int, seed: int = 0, learn: bool = True) -> None:
+        """n demonstrations by the scripted therapist, then (optionally) one re-learning."""
+        with self.lock:
+            scenario = self.scenario
+            world = World(scenario)
+            first = len(self.session.trials)
+            records = [record_scripted_trial(scenario, seed, first + i, world) for i in range(n)]
+
+            def change(s: Session) -> Session:
+                for r in records:
+                    s = add_trial(s, r, seed)
+                return relearn(s) if learn else s
+
+            self.apply(change, TRIALS, *((MODEL,) if learn else ()))
+
+    def learn(self, n_components: int | None = None) -> None:
+        """Fit the GMM (with K = ``n_components`` if given) on all trials; raises if it cannot."""
+
+        def change(s: Session) -> Session:
+            if n_components is not None and n_components != s.scenario.learn.n_components:
+                learn_cfg = s.scenario.learn.model_copy(update={"n_components": n_components})
+                scenario = Scenario.model_validate(
+                    {**s.scenario.model_dump(), "learn": learn_cfg.model_dump()}
+                )
+                s = replace(s, scenario=scenario)
+            if not s.trials:
+                raise ValueError("there is no demonstration to learn from: record a trial first")
+            return relearn(s)
+
+        self.apply(change, MODEL, TRIALS)
+
+    def discard_trial(self, trial_id: int) -> None:
+        self.apply(lambda s: discard_trial(s, trial_id), TRIALS, MODEL)
+
+    def set_baseline(self, record: RunRecord) -> None:
+        self.apply(lambda s: set_baseline(s, record), BASELINE)
+
+    def add_run(self, record: RunRecord, gains: AssistGains) -> None:
+        self.apply(lambda s: add_run(s, record, gains), RUNS)
+
+    def set_child(self, child: ChildConfig) -> bool:
+        """Use this child profile. An empty session changes in place and True is returned;
+        a session with recordings is kept as it is and a new one is opened (False)."""
+        with self.lock:
+            s = self.session
+            scenario = Scenario.model_validate({**s.scenario.model_dump(), "child": child})
+            if s.baseline is None and not s.trials and not s.runs:
+                self.apply(lambda s: replace(s, scenario=scenario), SESSION)
+                return True
+            self.new_session(scenario=scenario)
+            return False
+
+    def new_session(self, name: str | None = None, scenario: Scenario | None = None) -> None:
+        """Open a new, empty session (same scenario unless given) and save it."""
+        with self.lock:
+            name = self._free_name(name or default_session_name())
+            session = Session.new(name, scenario or self.scenario)
+            self.apply(lambda _s: session, SESSION)
+
+    def load(self, name: str) -> None:
+        """Open a session from the store; on a bad file raises SessionFileError, nothing changes."""
+        session = self.store.load(name)
+        self.apply(lambda _s: session, SESSION)
+
+    def import_file(self, content: bytes, filename: str = "upload") -> str:
+        """Validate an uploaded session file and open it; returns the name it is stored under.
+
+        A bad file raises SessionFileError and the current session stays open. A session whose
+        name is taken in the store is stored under a free name.
+        """
+        if len(content) > IMPORT_LIMIT_BYTES:
+            raise SessionFileError(
+                f"{filename}: {len(content) / 2**20:.1f} MB is over the import limit of "
+                f"{IMPORT_LIMIT_BYTES // 2**20} MB"
+            )
+        session = parse_session(content, filename)
+        with self.lock:
+            name = self._free_name(session.name)
+            if name != session.name:
+                session = replace(session, name=name)
+            self.apply(lambda _s: session, SESSION)
+        return name
+
+    def _free_name(self, name: str) -> str:
+        """``name``, or ``name-2``, ``name-3``... if the store has a file of that name (an import
+        never overwrites a stored session, which may hold more than the uploaded copy)."""
+        taken = set(self.store.names())
+        i = 1
+        candidate = name
+        while candidate in taken:
+            i += 1
+            candidate = f"{name[: 64 - len(str(i)) - 1]}-{i}"
+        return candidate

@@ -1,0 +1,60 @@
+"""A session's samples as CSV: one row per sample, with the recording's phase and id.
+
+Researchers open it in a spreadsheet or pandas. Columns carry their unit in the name; a signal a
+recording does not have (the therapist's force in an assisted run, T-N signals before any model)
+is an empty cell. Signals are stored as float32, so 7 significant digits hold all they have.
+"""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+
+from app.session import Recording, Session
+
+# (column stem, recording field, axes, unit): every planar signal gives two columns
+_PLANAR = (
+    ("master", "master_xy", ("x", "y"), "m"),
+    ("slave", "slave_xy", ("x", "y"), "m"),
+    ("token", "token_xy", ("x", "y"), "m"),
+    ("f_child", "f_child_xy", ("x", "y"), "N"),
+    ("f_master", "f_master_xy", ("x", "y"), "N"),
+    ("hand", "handle_xy", ("x", "y"), "m"),
+    ("f_therapist", "f_therapist_xy", ("x", "y"), "N"),
+    ("target", "target_xy", ("x", "y"), "m"),
+    ("x_des", "x_des_xy", ("x", "y"), "m"),
+    ("dev", "dev_tn", ("t", "n"), "m"),
+    ("f_child", "f_child_tn", ("t", "n"), "N"),
+    ("f_therapist", "f_therapist_tn", ("t", "n"), "N"),
+)
+PHASES = {"unassisted": "baseline", "demonstration": "demonstration", "assisted": "assisted"}
+COLUMNS = ("phase", "id", "t_s") + tuple(
+    f"{stem}_{axis}_{unit}" for stem, _, axes, unit in _PLANAR for axis in axes
+)
+
+
+def _rows(rec: Recording) -> np.ndarray:
+    """The numeric columns of one recording, NaN where it has no such signal."""
+    n = len(rec.t)
+    data = np.full((n, 1 + 2 * len(_PLANAR)), np.nan)
+    data[:, 0] = rec.t
+    for j, (_, field, _, _) in enumerate(_PLANAR):
+        signal = getattr(rec, field)
+        if signal is not None:
+            data[:, 1 + 2 * j : 3 + 2 * j] = signal
+    return data
+
+
+def session_csv(session: Session) -> str:
+    """Every recording of the session (baseline, trials, runs) as one CSV text."""
+    out = io.StringIO()
+    out.write(",".join(COLUMNS) + "\n")
+    recordings = ([session.baseline] if session.baseline else []) + session.trials + session.runs
+    for rec in recordings:
+        buf = io.StringIO()
+        np.savetxt(buf, _rows(rec), fmt="%.7g", delimiter=",")
+        prefix = f"{PHASES[rec.kind]},{rec.id},"
+        body = buf.getvalue().replace("nan", "")
+        out.write("".join(prefix + line + "\n" for line in body.splitlines()))
+    return out.getvalue()
