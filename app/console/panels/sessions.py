@@ -38,14 +38,7 @@ class SessionsPanel:
         self.export_json_button.on_click(cb(self.export_json))
         self.export_csv_button.on_click(cb(self.export_csv))
 
-        def _uploaded(event: viser.GuiEvent) -> None:
-            file = event.target.value
-            try:
-                self.import_file(file.name, file.content, event.client)
-            except Exception as e:
-                console.report(e, event.client, "import")
-
-        self.upload.on_upload(_uploaded)
+        self.upload.on_upload(lambda event: self.uploaded(event.target.value, event.client))
 
     # --- callbacks ----------------------------------------------------------------------------
     def open_picked(self, client: viser.ClientHandle | None = None) -> None:
@@ -77,6 +70,13 @@ class SessionsPanel:
         if client is not None:
             client.send_file_download(name, data)
         return name, data
+
+    def uploaded(self, file: viser.UploadedFile, client: viser.ClientHandle | None = None) -> None:
+        """An uploaded file: imported, or a notification saying why not."""
+        try:
+            self.import_file(file.name, file.content, client)
+        except Exception as e:
+            self.console.report(e, client, "import")
 
     def import_file(
         self, filename: str, content: bytes, client: viser.ClientHandle | None = None

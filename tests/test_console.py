@@ -1,0 +1,379 @@
+"""The console's callbacks on a real ViserServer (127.0.0.1, port 0), driven without a browser.
+
+Each test calls the panels' named callbacks (or assigns GUI handle values, which fires their
+handlers as a client's change would) and checks the core's state, the scene handles and the
+session file on disk.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import time
+
+import numpy as np
+import pytest
+from viser import UploadedFile
+
+from app.assist.presets import table1, table1_presets
+from app.config import ImpedanceGains
+from app.console.scene import HAND_HEIGHT
+from app.console.server import build_console, is_loopback
+from app.export import COLUMNS
+from app.store import SessionStore, parse_session
+
+
+@pytest.fixture
+def console(tmp_path):
+    c = build_console(SessionStore(tmp_path / "sessions"), "therapy", port=0)
+    yield c
+    c.close()
+    c.server.stop()
+
+
+@pytest.fixture
+def learnt(console):
+    """A console whose session holds 5 scripted demonstrations and a model."""
+    console.demonstrate.scripted_demonstrations()
+    assert console.preview.wait_idle(10)
+    return console
+
+
+def saved(console):
+    """The open session as read back from its file."""
+    return console.state.store.load(console.state.session.name)
+
+
+def errors(console):
+    return [m for m in console.messages if m.kind == "error"]
+
+
+def drag_line(console, start, end, seconds, rate_hz=20.0):
+    """Feed drag positions at ~20 Hz along a straight line, as a browser would."""
+    n = int(seconds * rate_hz)
+    for i in range(1, n + 1):
+        u = i / n
+        console.demonstrate.drag_to(
+            start[0] + u * (end[0] - start[0]), start[1] + u * (end[1] - start[1])
+        )
+        time.sleep(1.0 / rate_hz)
+
+
+# --- launch ----------------------------------------------------------------------------------
+def test_server_binds_loopback_and_names_a_new_session(console):
+    assert console.server.get_host() == "127.0.0.1"
+    assert console.server.get_port() > 0
+    assert console.state.session.name == "therapy"
+    assert console.state.store.names() == ["therapy"]  # saved at once
+    assert is_loopback("127.0.0.1") and is_loopback("localhost") and is_loopback("::1")
+    assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.4")
+
+
+# --- demonstrate -----------------------------------------------------------------------------
+def test_dragged_demonstration_is_stored_when_the_token_reaches_b(console):
+    field = console.state.scenario.field
+    console.demonstrate.start_trial()
+    assert console.loop.mode == "demonstration"
+    assert console.scene.hand_control.visible
+    assert console.demonstrate.finish_button.disabled is False
+    drag_line(console, field.box_a.center, field.box_b.center, 2.5)
+    assert console.loop.wait_idle(15)
+    session = saved(console)
+    assert len(session.trials) == 1
+    trial = session.trials[0]
+    assert trial.metrics.success and trial.drop_time is not None
+    # the hand followed the drags: it ends where the last drag was, and the slave came along
+    assert np.allclose(trial.handle_xy[-1], field.box_b.center, atol=1e-6)
+    assert np.hypot(*(trial.slave_xy[-1] - np.array(field.box_b.center))) < 0.01
+    # one trial cannot be learnt from with K = 6 only if the data is too short; it is learnt
+    assert session.model is not None and session.model.trial_ids == [0]
+    assert not console.scene.hand_control.visible
+    assert "| 1 | yes |" in console.demonstrate.trials_table.content
+
+
+def test_drag_is_clamped_to_the_table_and_nan_is_refused(console):
+    w, d = console.state.scenario.field.table_size
+    assert console.demonstrate.drag_to(0.0, 0.0) is None  # no trial: ignored
+    console.demonstrate.start_trial()
+    assert console.demonstrate.drag_to(5.0, -7.0) == (w / 2, -d / 2)
+    assert tuple(console.scene.hand_control.position) == pytest.approx((w / 2, -d / 2, HAND_HEIGHT))
+    with pytest.raises(ValueError, match="finite"):
+        console.demonstrate.drag_to(math.nan, 0.0)
+    console.demonstrate.cancel_trial()
+    assert console.state.session.trials == []
+    assert saved(console).trials == []
+
+
+def test_finish_stores_the_trial_early_and_cancel_drops_it(console):
+    console.demonstrate.start_trial()
+    time.sleep(0.5)
+    console.demonstrate.finish_trial()
+    assert console.loop.wait_idle(5)
+    trials = saved(console).trials
+    assert len(trials) == 1 and not trials[0].metrics.success
+    assert 0.3 < trials[0].t[-1] < 2.0
+    console.demonstrate.start_trial()
+    time.sleep(0.2)
+    console.demonstrate.cancel_trial()
+    assert len(saved(console).trials) == 1
+
+
+def test_buttons_refuse_what_cannot_be_done_with_a_notification(console):
+    console.demonstrate.finish_button.value = True  # a click: no trial is running
+    console.replay.play_button.value = True  # no model yet
+    console.demonstrate.discard_button.value = True  # no trial to discard
+    assert [m.body for m in errors(console)] == [
+        "no demonstration is running",
+        "no model yet: record demonstrations and learn first",
+        "pick a trial to discard first",
+    ]
+    console.demonstrate.start_trial()
+    console.demonstrate.start_button.value = True
+    assert "a run is in progress" in errors(console)[-1].body
+    console.demonstrate.cancel_trial()
+
+
+def test_scripted_demonstrations_fill_five_trials_and_learn(learnt):
+    session = saved(learnt)
+    assert [t.id for t in session.trials] == [0, 1, 2, 3, 4]
+    assert all(t.metrics.success for t in session.trials)
+    assert session.model.trial_ids == [0, 1, 2, 3, 4]
+    assert "converged" in learnt.learn.diagnostics.content
+
+
+def test_discard_trial_relearns_without_it(learnt):
+    learnt.demonstrate.pick.value = "Trial 2"
+    learnt.demonstrate.discard_trial()
+    session = saved(learnt)
+    assert [t.id for t in session.trials] == [0, 2, 3, 4]
+    assert session.model.trial_ids == [0, 2, 3, 4]
+    assert learnt.demonstrate.pick.options == ("Trial 1", "Trial 3", "Trial 4", "Trial 5")
+
+
+def test_child_profile_applies_to_an_empty_session_and_starts_a_new_one_otherwise(console):
+    d = console.demonstrate
+    d.k1.value, d.k2.value, d.pseudonym.value = 35.0, 12.5, "lion"
+    d.apply_child()
+    assert console.state.session.name == "therapy"
+    assert saved(console).scenario.child.stiffness == (35.0, 12.5)
+    console.demonstrate.scripted_demonstrations()
+    d.k1.value = 60.0
+    d.apply_child()
+    new = console.state.session
+    assert new.name != "therapy" and new.trials == [] and new.scenario.child.stiffness[0] == 60.0
+    assert len(console.state.store.load("therapy").trials) == 5  # the old session is kept
+    assert new.scenario.child.pseudonym == "lion"
+
+
+def test_a_bad_pseudonym_is_refused_and_nothing_changes(console):
+    console.demonstrate.pseudonym.value = ""
+    console.demonstrate.apply_button.value = True
+    assert "pseudonym" in errors(console)[-1].body
+    assert console.state.scenario.child.pseudonym == "child-1"
+
+
+# --- learn -----------------------------------------------------------------------------------
+def test_learn_layers_show_k_ellipses_the_mean_and_the_tube(learnt):
+    k = learnt.state.session.model.n_components
+    layers = learnt.layers
+    assert all(layers.visible(name) for name in ("ellipses_1", "ellipses_2", "mean", "tube"))
+    assert layers.nodes["ellipses_1"].points.shape == (k * 48, 2, 3)
+    model = learnt.state.model
+    tube = model.tube()
+    # the mean drawn is the GMR mean on the tube grid, at the table plane
+    assert np.allclose(layers.nodes["mean"].points[:, 0, :2], tube.mean[:-1], atol=1e-9)
+    # the tube's half width along the normal is n sigma of the GMR covariance
+    left, right = learnt.reference.tube_borders(2.0)
+    verts = layers.nodes["tube"].vertices
+    assert np.allclose(verts[: len(left), :2], left, atol=1e-6)
+    learnt.learn.layer_boxes["tube"].value = False
+    assert not layers.nodes["tube"].visible and not layers.tube_border.visible
+    learnt.learn.layer_boxes["tube"].value = True
+    assert layers.nodes["tube"].visible
+    learnt.learn.sigma.value = 1.0
+    left1, _ = learnt.reference.tube_borders(1.0)
+    assert np.allclose(layers.nodes["tube"].vertices[: len(left1), :2], left1, atol=1e-6)
+
+
+def test_k_slider_relearns_and_an_absurd_k_is_clamped(learnt):
+    learnt.learn.k.value = 3
+    assert saved(learnt).model.n_components == 3
+    learnt.learn.k.value = 1000  # a hostile client: the slider's range is 1..15
+    assert learnt.learn.k.value == 15
+    assert "outside" in errors(learnt)[-1].body
+    assert saved(learnt).model.n_components in (3, 15)
+    assert learnt.state.session.scenario.learn.n_components <= 15
+
+
+def test_learning_without_trials_says_so(console):
+    console.learn.learn_button.value = True
+    assert "no demonstration to learn from" in errors(console)[-1].body
+    assert console.state.session.model is None
+
+
+# --- gains -----------------------------------------------------------------------------------
+def test_presets_set_all_six_sliders_and_the_readouts(learnt):
+    g = learnt.gains
+    for name, gains in table1_presets().items():
+        g.preset.value = name
+        assert learnt.state.gains == gains
+        for direction in ("tangential", "normal"):
+            values = getattr(gains, direction)
+            assert [g.sliders[direction, n].value for n in "mck"] == [values.m, values.c, values.k]
+            xi = values.c / (2 * math.sqrt(values.m * values.k))  # (31)
+            wn = math.sqrt(values.k / values.m)  # (32)
+            assert f"ξ = {xi:.2f}, ωn = {wn:.2f} rad/s" == g.readouts[direction].content
+
+
+def test_slider_change_updates_the_preview(learnt):
+    learnt.gains.preset.value = "T<N ST=1"
+    assert learnt.preview.wait_idle(10)
+    soft = learnt.layers.preview_xy.copy()
+    assert "does **not** reach B" in learnt.replay.preview_md.content  # Fig. 10: ST = 1 fails
+    learnt.gains.sliders["tangential", "k"].value = 1200.0
+    assert learnt.state.gains.preset is None and learnt.gains.preset.value == "custom"
+    assert learnt.state.gains.tangential.k == 1200.0
+    assert learnt.preview.wait_idle(10)
+    stiff = learnt.layers.preview_xy
+    assert learnt.preview.last.gains.tangential.k == 1200.0
+    assert np.hypot(*(stiff[-1] - soft[-1])) > 0.01  # the new path ends elsewhere (in B)
+    assert "reaches B" in learnt.replay.preview_md.content
+
+
+def test_keep_xi_and_omega_scales_m_c_k_together(learnt):
+    g = learnt.gains
+    g.preset.value = "N<T SN=1"
+    before = learnt.state.gains.normal
+    g.keep.value = True
+    assert g.sliders["normal", "m"].disabled and g.scales["normal"].visible
+    g.scales["normal"].value = 2.5
+    after = learnt.state.gains.normal
+    assert after.m == pytest.approx(2.5 * before.m) and after.k == pytest.approx(2.5 * before.k)
+    assert after.damping_ratio == pytest.approx(before.damping_ratio)
+    assert after.natural_frequency == pytest.approx(before.natural_frequency)
+    assert learnt.state.gains.tangential == table1("N<T", 1).tangential
+    g.scales["normal"].value = 4.0  # 4 x 100 kg would leave the mass slider's range (600 kg)
+    assert learnt.state.gains.normal.k <= 3600.0 and learnt.state.gains.normal.m <= 600.0
+    assert learnt.state.gains.normal.damping_ratio == pytest.approx(before.damping_ratio)
+
+
+def test_hostile_gain_values_are_clamped_or_refused(learnt):
+    g = learnt.gains
+    g.sliders["normal", "m"].value = -5.0
+    assert learnt.state.gains.normal.m == 5.0 and g.sliders["normal", "m"].value == 5.0
+    g.sliders["normal", "c"].value = float("nan")
+    assert math.isfinite(learnt.state.gains.normal.c)
+    assert not math.isnan(g.sliders["normal", "c"].value)
+    assert "not a number" in errors(learnt)[-1].body
+    assert isinstance(learnt.state.gains.normal, ImpedanceGains)
+
+
+# --- replay ----------------------------------------------------------------------------------
+def test_play_assisted_animates_and_stores_the_run_with_metrics(learnt):
+    r = learnt.replay
+    learnt.gains.preset.value = "N<T SN=3"
+    r.speed.value = "×4"
+    r.play_assisted()
+    assert learnt.loop.mode == "assisted" and learnt.scene.target.visible
+    time.sleep(0.3)
+    r.toggle_pause()
+    paused_at = learnt.loop.sim_time()
+    time.sleep(0.3)
+    assert learnt.loop.sim_time() == paused_at and r.pause_button.label == "Resume"
+    r.toggle_pause()
+    assert learnt.loop.wait_idle(15)
+    assert learnt.loop.stats.frames > 20
+    run = saved(learnt).runs[0]
+    assert run.gains == table1("N<T", 3) and run.metrics.success
+    assert run.model_version == saved(learnt).model.version
+    assert "| Run 1: N<T SN=3 | yes |" in r.metrics.content
+    # the plots hold the run's T-N deviation (mm) and child force at 100 Hz
+    t, dev_t, dev_n = r.plot_dev.data
+    assert len(t) == pytest.approx(len(run.t) / 10, abs=1)
+    assert np.allclose(dev_n, run.dev_tn[::10, 1] * 1e3)
+    # the live trace followed the master handle
+    assert len(learnt.scene._trace_master) > 20
+
+
+def test_restart_and_stop_drop_the_replay(learnt):
+    r = learnt.replay
+    r.speed.value = "×2"
+    r.play_assisted()
+    time.sleep(0.2)
+    r.restart()
+    assert learnt.loop.running and learnt.loop.sim_time() < 0.3
+    r.stop()
+    assert not learnt.loop.running and saved(learnt).runs == []
+
+
+def test_baseline_replay_is_stored_as_the_baseline(console):
+    console.replay.speed.value = "×4"
+    console.replay.play_baseline()
+    assert console.loop.wait_idle(20)
+    baseline = saved(console).baseline
+    assert baseline is not None and not baseline.metrics.success  # Fig. 7: the child misses B
+    assert "Unassisted baseline" in console.replay.metrics.content
+
+
+def test_therapist_force_plot_of_a_chosen_trial(learnt):
+    r = learnt.replay
+    r.trial_pick.value = "Trial 3"
+    trial = learnt.state.session.trials[2]
+    t, f_t, f_n = r.plot_therapist.data
+    assert np.allclose(f_t, trial.f_therapist_tn[::10, 0])
+    assert t[-1] == pytest.approx(trial.t[::10][-1])
+
+
+# --- sessions --------------------------------------------------------------------------------
+def test_export_json_round_trips_and_csv_has_one_row_per_sample(learnt):
+    name, data = learnt.sessions.export_json()
+    assert name == "therapy.json"
+    assert parse_session(data).model_dump_json() == learnt.state.session.model_dump_json()
+    name, data = learnt.sessions.export_csv()
+    rows = list(csv.reader(io.StringIO(data.decode())))
+    assert tuple(rows[0]) == COLUMNS
+    trials = learnt.state.session.trials
+    assert len(rows) - 1 == sum(len(t.t) for t in trials)
+    first = rows[1]
+    assert first[:2] == ["demonstration", "0"]
+    assert float(first[COLUMNS.index("master_x_m")]) == pytest.approx(trials[0].master_xy[0, 0])
+    assert first[COLUMNS.index("target_x_m")] == ""  # demonstrations have no moving target
+
+
+def test_import_good_and_bad_files(learnt, tmp_path):
+    _, data = learnt.sessions.export_json()
+    learnt.sessions.new_session()
+    empty = learnt.state.session.name
+    # a good file whose name is taken is opened under a free name
+    name = learnt.sessions.import_file("therapy.json", data)
+    assert name == "therapy-2" and len(learnt.state.session.trials) == 5
+    assert set(learnt.state.store.names()) == {"therapy", "therapy-2", empty}
+    # bad files, uploaded as a client would: a notification each, the current session stays
+    bad = json.loads(data)
+    bad["trials"][0]["t"] = (
+        bad["trials"][0]["t"][:10] if isinstance(bad["trials"][0]["t"], list) else "AAAA"
+    )
+    for content in (
+        b"{not json",
+        b"[]",
+        json.dumps(bad).encode(),
+        b"\xff\xfe",
+        b"x" * (51 * 2**20),
+    ):
+        before = len(errors(learnt))
+        learnt.sessions.uploaded(UploadedFile("x.json", content))
+        assert len(errors(learnt)) == before + 1
+        assert errors(learnt)[-1].body.startswith("x.json")
+    assert learnt.state.session.name == "therapy-2" and len(learnt.state.session.trials) == 5
+    assert set(learnt.state.store.names()) == {"therapy", "therapy-2", empty}
+
+
+def test_session_picker_opens_a_saved_session(learnt):
+    learnt.sessions.new_session()
+    assert learnt.state.session.trials == []
+    learnt.sessions.picker.value = "therapy"
+    learnt.sessions.open_picked()
+    assert len(learnt.state.session.trials) == 5
+    assert learnt.layers.visible("mean")
