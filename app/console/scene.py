@@ -20,7 +20,7 @@ from app.sim.field import TokenState
 from app.sim.slave import phantom_points
 from app.sim.world import Pose
 
-MASTER_OFFSET = np.array([-0.62, 0.0])  # the master's own area, left of the play table [m]
+MASTER_OFFSET = np.array([-0.56, 0.0])  # the master's own area, left of the play table [m]
 HAND_HEIGHT = 0.08  # the therapist's handle floats above the slave's coil [m]
 LINK_RADIUS = 0.012
 TRACE_SPACING = 0.002  # a live trace keeps a point every 2 mm of path
@@ -45,10 +45,11 @@ class RobotScene:
         scene = server.scene
         scene.set_up_direction("+z")
         scene.configure_environment_map(hdri=None)  # software WebGL freezes on the default map
+        scene.configure_default_lights(cast_shadow=False)  # shadows cost software WebGL ~10x
         scene.add_light_ambient("/light/ambient", intensity=1.2)
         scene.add_light_directional("/light/sun", intensity=1.5, position=(0.3, -0.5, 1.0))
-        server.initial_camera.position = (-0.25, -0.95, 0.75)
-        server.initial_camera.look_at = (-0.25, -0.05, 0.0)
+        server.initial_camera.position = (-0.13, -0.66, 0.80)
+        server.initial_camera.look_at = (-0.13, -0.02, 0.0)
         self._build_field()
         self._build_master()
         self._build_slave()
@@ -61,12 +62,12 @@ class RobotScene:
         self.traces_slave = scene.add_line_segments(
             "/live/trace_slave", polyline(np.zeros((2, 3))), TRACE_S, thickness=0.0015
         )
-        self.target = scene.add_icosphere("/live/target", radius=0.006, color=TARGET)
+        self.target = scene.add_icosphere("/live/target", radius=0.007, color=TARGET)
         self.frame = scene.add_line_segments(
             "/live/tn_frame",
             np.zeros((2, 2, 3)),
             np.array([[TANGENTIAL, TANGENTIAL], [NORMAL, NORMAL]], np.uint8),
-            thickness=0.003,
+            thickness=0.004,
         )
         self.show_assist(False)
 
@@ -232,7 +233,7 @@ class RobotScene:
         tx, ty = pose.target
         c, s = math.cos(pose.heading), math.sin(pose.heading)
         o = np.array([tx, ty, 0.004])
-        length = 0.03
+        length = 0.05
         self.target.position = o
         self.frame.points = np.array(
             [[o, o + (length * c, length * s, 0)], [o, o + (-length * s, length * c, 0)]]

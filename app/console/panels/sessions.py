@@ -60,7 +60,7 @@ class SessionsPanel:
         session = self.console.state.session
         name, data = f"{session.name}.json", session.model_dump_json().encode()
         if client is not None:
-            client.send_file_download(name, data)
+            client.send_file_download(name, data, save_immediately=True)
         return name, data
 
     def export_csv(self, client: viser.ClientHandle | None = None) -> tuple[str, bytes]:
@@ -68,7 +68,7 @@ class SessionsPanel:
         session = self.console.state.session
         name, data = f"{session.name}.csv", session_csv(session).encode()
         if client is not None:
-            client.send_file_download(name, data)
+            client.send_file_download(name, data, save_immediately=True)
         return name, data
 
     def uploaded(self, file: viser.UploadedFile, client: viser.ClientHandle | None = None) -> None:

@@ -1,0 +1,147 @@
+"""The console in a real browser: Debian Chromium driven by Playwright.
+
+It loads the page, waits for the connection, checks the folders and sliders, moves a gain slider
+and sees the preview change on the server, runs scripted demonstrations -> learn -> play,
+exports the session and validates the download, and saves a screenshot.
+
+Chromium is looked for at ``$CHROMIUM_PATH`` or /usr/bin/chromium. Without it the test is skipped
+with the reason shown, unless ``REQUIRE_BROWSER=1`` (set by .ci/run), which makes it fail.
+Set ``UPDATE_SCREENSHOT=1`` to refresh the README's screenshot (static/console.png).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from pathlib import Path
+
+import pytest
+
+from app.console.server import build_console
+from app.store import SessionStore, read_session
+
+CHROMIUM = os.environ.get("CHROMIUM_PATH") or "/usr/bin/chromium"
+ARGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+]  # fmt: skip
+README_SHOT = Path(__file__).resolve().parents[1] / "static" / "console.png"
+
+
+def _browser_or_skip():
+    if not Path(CHROMIUM).exists():
+        reason = f"no Chromium at {CHROMIUM} (set CHROMIUM_PATH, or apt-get install chromium)"
+        if os.environ.get("REQUIRE_BROWSER") == "1":
+            pytest.fail(f"REQUIRE_BROWSER=1 but {reason}")
+        pytest.skip(reason)
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError as e:  # pragma: no cover - playwright is in the test extra
+        if os.environ.get("REQUIRE_BROWSER") == "1":
+            pytest.fail(f"REQUIRE_BROWSER=1 but playwright is missing: {e}")
+        pytest.skip(f"playwright is missing: {e}")
+    return sync_playwright
+
+
+def wait_until(predicate, timeout=30.0, what="condition"):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def control(page, label: str):
+    """The element a GUI label points at (<label for=...>): a slider's root, a select's input."""
+    target = page.locator("label", has_text=label).first.get_attribute("for")
+    return page.locator(f"[id='{target}']")
+
+
+def number_input(page, label: str):
+    """The number box beside a viser slider."""
+    return control(page, label).locator("xpath=..").locator("input.mantine-NumberInput-input")
+
+
+@pytest.fixture
+def console(tmp_path):
+    c = build_console(SessionStore(tmp_path / "sessions"), "browser", port=0)
+    yield c
+    c.close()
+    c.server.stop()
+
+
+def test_console_in_chromium(console, tmp_path):
+    sync_playwright = _browser_or_skip()
+    url = f"http://127.0.0.1:{console.server.get_port()}"
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1500, "height": 950}, accept_downloads=True)
+            page.goto(url)
+            wait_until(lambda: len(console.server.get_clients()) == 1, 30, "the page to connect")
+            for folder in ("Session", "Demonstrate", "Learn", "Gains", "Assisted replay"):
+                page.get_by_text(folder, exact=True).first.wait_for(timeout=20_000)
+            for slider in (
+                "mT [kg]",
+                "cT [N s/m]",
+                "kT [N/m]",
+                "mN [kg]",
+                "cN [N s/m]",
+                "kN [N/m]",
+            ):
+                assert number_input(page, slider).count() == 1, slider
+
+            # scripted demonstrations -> learnt automatically
+            page.get_by_role("button", name="Scripted demonstrations (5)").click()
+            wait_until(lambda: console.state.session.model is not None, 30, "the model")
+            assert len(console.state.session.trials) == 5
+            wait_until(lambda: console.preview.last is not None, 20, "the first preview")
+
+            # a gain slider moved in the page changes the gains and the preview on the server
+            box = number_input(page, "kT [N/m]")
+            box.fill("1200")
+            box.press("Enter")
+            wait_until(lambda: console.state.gains.tangential.k == 1200.0, 20, "kT = 1200")
+            wait_until(
+                lambda: console.preview.last.gains.tangential.k == 1200.0, 20, "the new preview"
+            )
+
+            # play the assisted run (speed picked in the page) and store it
+            control(page, "Speed").click()
+            page.get_by_role("option", name="×0.5").click()
+            wait_until(lambda: console.replay.speed.value == "×0.5", 10, "speed x0.5")
+            control(page, "Speed").click()
+            page.get_by_role("option", name="×1", exact=True).click()
+            wait_until(lambda: console.replay.speed.value == "×1", 10, "speed x1")
+            # the screenshot shows the scene, not the notices (e.g. "Software WebGL rendering")
+            page.add_style_tag(content=".mantine-Notifications-root { display: none; }")
+            page.get_by_role("button", name="Play assisted").click()
+            wait_until(lambda: console.loop.mode == "assisted", 10, "the replay to start")
+            wait_until(lambda: console.loop.sim_time() > 2.5, 10, "the run to be under way")
+            # while the scene moves, software WebGL leaves the page little time for input:
+            # a dispatched click skips Playwright's wait for a still page
+            page.get_by_role("button", name="Pause").dispatch_event("click")
+            wait_until(lambda: console.loop.paused, 10, "the pause")
+            paused_at = console.loop.sim_time()
+            page.wait_for_timeout(1500)  # software WebGL draws a few frames a second
+            shot = tmp_path / "console.png"
+            page.screenshot(path=str(shot))
+            assert console.loop.sim_time() == paused_at and paused_at < 6.0
+            page.get_by_role("button", name="Resume").dispatch_event("click")
+            wait_until(lambda: len(console.state.session.runs) == 1, 30, "the run to be stored")
+            assert console.state.session.runs[0].gains.tangential.k == 1200.0
+
+            # export: the downloaded file is a valid session with all of it
+            with page.expect_download(timeout=20_000) as info:
+                page.get_by_role("button", name="Export session (JSON)").click()
+            path = tmp_path / "export.json"
+            info.value.save_as(path)
+            exported = read_session(path)
+            assert len(exported.trials) == 5 and len(exported.runs) == 1
+            assert shot.stat().st_size > 20_000
+            if os.environ.get("UPDATE_SCREENSHOT") == "1":
+                shutil.copy(shot, README_SHOT)
+        finally:
+            browser.close()
