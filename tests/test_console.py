@@ -120,6 +120,16 @@ def test_finish_stores_the_trial_early_and_cancel_drops_it(console):
     assert len(saved(console).trials) == 1
 
 
+def test_a_trial_is_kept_when_learning_from_it_fails(console):
+    console.learn.k.value = 15  # no trials yet: nothing is learnt
+    console.demonstrate.start_trial()
+    time.sleep(0.15)
+    console.demonstrate.finish_trial()
+    assert console.loop.wait_idle(5)
+    assert len(saved(console).trials) == 1 and saved(console).model is None
+    assert "too large" in errors(console)[-1].body
+
+
 def test_buttons_refuse_what_cannot_be_done_with_a_notification(console):
     console.demonstrate.finish_button.value = True  # a click: no trial is running
     console.replay.play_button.value = True  # no model yet

@@ -19,6 +19,7 @@ from app.pipeline import (
     add_trial,
     current_model,
     discard_trial,
+    next_id,
     record_scripted_trial,
     relearn,
     set_baseline,
@@ -31,11 +32,23 @@ log = logging.getLogger(__name__)
 
 # what changed, for the listeners
 SESSION, TRIALS, MODEL, RUNS, BASELINE = "session", "trials", "model", "runs", "baseline"
+SETTINGS = "settings"  # the scenario's learning settings (K)
 IMPORT_LIMIT_BYTES = 50 * 1024 * 1024  # an uploaded session file; a default demo is ~5 MB
 
 
 class SaveError(RuntimeError):
     """The session changed in memory but could not be written; the next change retries."""
+
+
+def _with_k(session: Session, n_components: int) -> Session:
+    """The session with K = n_components in its learning settings (validated: 1..30)."""
+    if n_components == session.scenario.learn.n_components:
+        return session
+    scenario = Scenario.model_validate(
+        {**session.scenario.model_dump(), "learn": {**session.scenario.learn.model_dump(),
+                                                     "n_components": n_components}}
+    )  # fmt: skip
+    return replace(session, scenario=scenario)
 
 
 def default_session_name() -> str:
@@ -109,39 +122,41 @@ class ConsoleState:
                 log.exception("a console view failed to refresh")
 
     def add_trial(self, record: RunRecord, seed: int | None = None, learn: bool = False) -> None:
-        """Store a finished demonstration; re-learn from all trials if ``learn``."""
+        """Store a finished demonstration; then re-learn from all trials if ``learn``.
 
-        def change(s: Session) -> Session:
-            s = add_trial(s, record, seed)
-            return relearn(s) if learn else s
-
-        self.apply(change, TRIALS, *((MODEL,) if learn else ()))
+        The trial is saved before learning: if learning fails (the error is raised), the trial
+        is kept all the same.
+        """
+        self.apply(lambda s: add_trial(s, record, seed), TRIALS)
+        if learn:
+            self.learn()
 
     def add_scripted_trials(self, n: int, seed: int = 0, learn: bool = True) -> None:
-        """n demonstrations by the scripted therapist, then (optionally) one re-learning."""
-        with self.lock:
-            scenario = self.scenario
-            world = World(scenario)
-            first = len(self.session.trials)
-            records = [record_scripted_trial(scenario, seed, first + i, world) for i in range(n)]
+        """n demonstrations by the scripted therapist (each saved), then one re-learning."""
+        scenario, name = self.scenario, self.session.name
+        world = World(scenario)
+        for _ in range(n):
+            with self.lock:
+                index = next_id(self.session.trials)  # a trial of its own, also after discards
+            record = record_scripted_trial(scenario, seed, index, world)
+            with self.lock:
+                now = self.session
+                if now.name != name or now.scenario.child != scenario.child:
+                    raise RuntimeError("the session changed while the scripted trials ran")
+                self.apply(lambda s, r=record: add_trial(s, r, seed), TRIALS)
+        if learn:
+            self.learn()
 
-            def change(s: Session) -> Session:
-                for r in records:
-                    s = add_trial(s, r, seed)
-                return relearn(s) if learn else s
-
-            self.apply(change, TRIALS, *((MODEL,) if learn else ()))
+    def set_n_components(self, n_components: int) -> None:
+        """K for the next learning (kept in the session's scenario)."""
+        self.apply(lambda s: _with_k(s, n_components), SETTINGS)
 
     def learn(self, n_components: int | None = None) -> None:
         """Fit the GMM (with K = ``n_components`` if given) on all trials; raises if it cannot."""
 
         def change(s: Session) -> Session:
-            if n_components is not None and n_components != s.scenario.learn.n_components:
-                learn_cfg = s.scenario.learn.model_copy(update={"n_components": n_components})
-                scenario = Scenario.model_validate(
-                    {**s.scenario.model_dump(), "learn": learn_cfg.model_dump()}
-                )
-                s = replace(s, scenario=scenario)
+            if n_components is not None:
+                s = _with_k(s, n_components)
             if not s.trials:
                 raise ValueError("there is no demonstration to learn from: record a trial first")
             return relearn(s)

@@ -71,8 +71,12 @@ class LearnPanel:
         """A new K: re-learn at once when learning is automatic and there are trials."""
         state = self.console.state
         k = int(self.console.clamp_number(self.k, 1, K_MAX, state.scenario.learn.n_components))
-        if self.auto_learn and state.session.trials and k != state.scenario.learn.n_components:
+        if k == state.scenario.learn.n_components:
+            return
+        if self.auto_learn and state.session.trials:
             self.learn_now(client)
+        else:
+            state.set_n_components(k)
 
     def sigma_changed(self, client: viser.ClientHandle | None = None) -> None:
         n = self.console.clamp_number(self.sigma, *SIGMA_RANGE, self.console.layers.n_sigma)
