@@ -200,8 +200,12 @@ def _session_name(text: str) -> str:
 
 def cmd_serve(args: argparse.Namespace) -> int:
     """Start the console and block until Ctrl-C."""
-    from app.console.server import serve  # viser is imported only for the console
+    from app.console.server import check_host, serve  # viser is imported only for the console
 
+    try:
+        check_host(args.host)
+    except OSError as e:
+        raise UserError(str(e)) from None
     serve(
         SessionStore(args.sessions),
         session=args.session,

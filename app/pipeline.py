@@ -116,18 +116,32 @@ def discard_trial(session: Session, trial_id: int) -> Session:
     return replace(session, trials=trials)
 
 
-def add_run(session: Session, record: RunRecord, gains: AssistGains) -> Session:
-    """The session with one more assisted run, recorded with the session's current model."""
-    model = current_model(session)
+def add_run(
+    session: Session,
+    record: RunRecord,
+    gains: AssistGains,
+    model: TrajectoryModel | None = None,
+    model_version: int | None = None,
+) -> Session:
+    """The session with one more assisted run.
+
+    The run is evaluated against the model it followed: ``model`` of version ``model_version``
+    if given (a run that started before a re-learning), else the session's current model.
+    """
     if model is None:
-        raise ValueError("an assisted run needs a learnt model: learn from the trials first")
+        model = current_model(session)
+        if model is None:
+            raise ValueError("an assisted run needs a learnt model: learn from the trials first")
+        model_version = session.model.version
+    elif model_version is None:
+        raise ValueError("add_run: give the version of the model the run followed")
     rec = to_recording(
         session.scenario,
         record,
         next_id(session.runs),
         gains=gains,
         model=model,
-        model_version=session.model.version,
+        model_version=model_version,
     )
     return replace(session, runs=[*session.runs, rec])
 

@@ -11,6 +11,7 @@ import csv
 import io
 import json
 import math
+import threading
 import time
 
 import numpy as np
@@ -20,8 +21,10 @@ from viser import UploadedFile
 from app.assist.presets import table1, table1_presets
 from app.config import ImpedanceGains
 from app.console.scene import HAND_HEIGHT
-from app.console.server import build_console, is_loopback
+from app.console.server import build_console, check_host, is_loopback, url_of
+from app.console.state import ConsoleState
 from app.export import COLUMNS
+from app.session import Session
 from app.store import SessionStore, parse_session
 
 
@@ -121,9 +124,9 @@ def test_finish_stores_the_trial_early_and_cancel_drops_it(console):
 
 
 def test_a_trial_is_kept_when_learning_from_it_fails(console):
-    console.learn.k.value = 15  # no trials yet: nothing is learnt
+    console.learn.k.value = 30  # no trials yet: nothing is learnt
     console.demonstrate.start_trial()
-    time.sleep(0.15)
+    time.sleep(0.3)
     console.demonstrate.finish_trial()
     assert console.loop.wait_idle(5)
     assert len(saved(console).trials) == 1 and saved(console).model is None
@@ -210,11 +213,11 @@ def test_learn_layers_show_k_ellipses_the_mean_and_the_tube(learnt):
 def test_k_slider_relearns_and_an_absurd_k_is_clamped(learnt):
     learnt.learn.k.value = 3
     assert saved(learnt).model.n_components == 3
-    learnt.learn.k.value = 1000  # a hostile client: the slider's range is 1..15
-    assert learnt.learn.k.value == 15
+    learnt.learn.k.value = 1000  # a hostile client: the slider's range is 1..30
+    assert learnt.learn.k.value == 30
     assert "outside" in errors(learnt)[-1].body
-    assert saved(learnt).model.n_components in (3, 15)
-    assert learnt.state.session.scenario.learn.n_components <= 15
+    assert saved(learnt).model.n_components == 30
+    assert learnt.state.session.scenario.learn.n_components == 30
 
 
 def test_learning_without_trials_says_so(console):
@@ -387,3 +390,143 @@ def test_session_picker_opens_a_saved_session(learnt):
     learnt.sessions.open_picked()
     assert len(learnt.state.session.trials) == 5
     assert learnt.layers.visible("mean")
+
+
+# --- races and edge cases found in review -----------------------------------------------------
+def test_two_start_clicks_at_once_give_one_trial_whose_drags_count(console):
+    outcomes = []
+    barrier = threading.Barrier(2)
+
+    def click():
+        barrier.wait()
+        try:
+            console.demonstrate.start_trial()
+            outcomes.append("started")
+        except RuntimeError:
+            outcomes.append("refused")
+
+    threads = [threading.Thread(target=click) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(outcomes) == ["refused", "started"]
+    assert console.demonstrate.drag_to(-0.05, -0.06) == (-0.05, -0.06)
+    hand = console.loop.world.hand_source
+    assert hand.hand(10.0, 0, 0, 0.001)[:2] == (-0.05, -0.06)  # the world's hand got the drag
+    console.demonstrate.cancel_trial()
+
+
+def test_a_finish_right_after_start_is_refused_cleanly(console):
+    console.demonstrate.start_trial()
+    console.demonstrate.finish_trial()
+    assert console.loop.wait_idle(5)
+    assert console.state.session.trials == []
+    assert errors(console)[-1].title == "Trial not stored"
+
+
+def test_a_run_keeps_the_model_it_followed_when_the_model_changes_meanwhile(learnt):
+    version = learnt.state.session.model.version
+    learnt.replay.speed.value = "×4"
+    learnt.replay.play_assisted()
+    assert learnt.state.session.model.version == version
+    learnt.learn.learn_now()  # a re-learning while the run plays
+    assert learnt.loop.wait_idle(15)
+    session = saved(learnt)
+    assert session.model.version == version + 1
+    assert session.runs[0].model_version == version
+    assert "(older model)" in learnt.replay.metrics.content
+
+
+def test_buttons_follow_the_loop_in_every_panel(learnt):
+    learnt.replay.play_assisted()
+    assert learnt.demonstrate.start_button.disabled and learnt.sessions.open_button.disabled
+    assert learnt.replay.stop_button.disabled is False
+    learnt.replay.stop()
+    assert not learnt.demonstrate.start_button.disabled
+    learnt.demonstrate.start_trial()
+    assert learnt.replay.play_button.disabled and learnt.sessions.new_button.disabled
+    learnt.demonstrate.cancel_trial()
+    assert not learnt.replay.play_button.disabled
+
+
+def test_scripted_demonstrations_twice_at_once_record_one_batch(console):
+    outcomes = []
+
+    def click():
+        try:
+            console.demonstrate.scripted_demonstrations()
+            outcomes.append("done")
+        except RuntimeError as e:
+            outcomes.append(str(e))
+
+    threads = [threading.Thread(target=click) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(outcomes) == ["done", "scripted demonstrations are already being recorded"]
+    assert len(saved(console).trials) == 5
+
+
+def test_a_k_slider_drag_relearns_once(learnt):
+    before = learnt.state.session.models_learnt
+    learnt.learn.k.value = 4
+    for _ in range(5):  # the same drag's other messages, handled after the first
+        learnt.learn.k_changed()
+    assert learnt.state.session.models_learnt == before + 1
+
+
+def test_opening_a_session_keeps_its_k(console):
+    console.demonstrate.scripted_demonstrations()
+    console.learn.k.value = 20
+    version = saved(console).model.version
+    console.sessions.new_session()
+    console.sessions.picker.value = "therapy"
+    console.sessions.open_picked()
+    assert console.learn.k.value == 20
+    assert saved(console).model.version == version and saved(console).model.n_components == 20
+
+
+def test_an_unchanged_child_profile_keeps_the_session(learnt):
+    learnt.demonstrate.apply_child()
+    assert learnt.state.session.name == "therapy"
+
+
+def test_a_session_with_another_table_rebuilds_the_scene(console, scenario):
+    field = scenario.field.model_copy(update={"table_size": (0.5, 0.4)})
+    field = type(field).model_validate(
+        {**field.model_dump(), "box_b": {"center": (0.18, 0.05), "half_size": 0.03}}
+    )
+    wide = type(scenario).model_validate({**scenario.model_dump(), "field": field.model_dump()})
+    other = Session.new("wide", wide)
+    console.sessions.import_file("wide.json", other.model_dump_json().encode())
+    assert console.state.session.name == "wide"
+    nodes = console.server.scene._handle_from_node_name
+    assert tuple(nodes["/field/box_B/floor"].position[:2]) == pytest.approx((0.18, 0.05))
+    assert tuple(nodes["/field/table"].dimensions[:2]) == pytest.approx((0.5, 0.4))
+    limits = console.scene.hand_control.translation_limits
+    assert tuple(limits[0]) == pytest.approx((-0.25, 0.25))
+    console.demonstrate.start_trial()  # the new handle still drives the trial
+    assert console.demonstrate.drag_to(0.24, 0.19) == (0.24, 0.19)
+    console.demonstrate.cancel_trial()
+
+
+def test_a_host_that_is_not_this_machine_is_refused_at_once():
+    with pytest.raises(OSError, match="not a known address|cannot listen"):
+        check_host("nonexistent.invalid")
+    with pytest.raises(OSError, match="cannot listen"):
+        check_host("192.0.2.1")  # TEST-NET-1: never an address of this machine
+    assert url_of("::1", 8080) == "http://[::1]:8080"
+    assert url_of("0.0.0.0", 8080) == "http://127.0.0.1:8080"
+
+
+def test_without_a_name_the_latest_session_is_opened(tmp_path):
+    store = SessionStore(tmp_path)
+    first = ConsoleState.open(store, "older")
+    time.sleep(0.01)
+    ConsoleState.open(store, "newer")
+    assert ConsoleState.open(store).session.name == "newer"
+    assert first.session.name == "older"
+    empty = ConsoleState.open(SessionStore(tmp_path / "empty"))
+    assert empty.session.name.startswith("session-")

@@ -7,9 +7,11 @@ the session redraws what depends on it. All tabs of all browsers see the same st
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import logging
-from collections.abc import Callable
+from collections import deque
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -20,7 +22,7 @@ from app.console.layers import ModelLayers
 from app.console.loop import RealTimeLoop
 from app.console.preview import PreviewResult, PreviewWorker
 from app.console.scene import RobotScene
-from app.console.state import BASELINE, MODEL, RUNS, SESSION, TRIALS, ConsoleState
+from app.console.state import MODEL, SESSION, TRIALS, ConsoleState
 from app.sim.world import RunRecord, World
 
 log = logging.getLogger(__name__)
@@ -36,6 +38,7 @@ class Message:
 
 
 COLORS = {"info": "blue", "success": "green", "error": "red"}
+MIN_TRIAL_S = 0.2  # a shorter demonstration is a slip of the mouse, not a trial
 
 
 class Console:
@@ -50,7 +53,7 @@ class Console:
 
         self.server = server
         self.state = state
-        self.messages: list[Message] = []
+        self.messages: deque[Message] = deque(maxlen=500)  # the latest, for tests and logs
         server.gui.configure_theme(
             show_share_button=False, control_width="large", dark_mode=False,
             titlebar_content=None, show_logo=False,
@@ -87,7 +90,7 @@ class Console:
         for c in clients:
             try:
                 c.add_notification(
-                    title, body, color=COLORS[kind], auto_close_seconds=None if kind == "error"
+                    title, body, color=COLORS[kind], auto_close_seconds=15.0 if kind == "error"
                     else 5.0,
                 )  # fmt: skip
             except Exception:  # the client left meanwhile
@@ -117,9 +120,36 @@ class Console:
                 "Internal error", f"{action}: {type(error).__name__}: {error}", "error", client
             )
 
-    def clamp_number(self, handle: Any, lo: float, hi: float, fallback: float) -> float:
+    @contextlib.contextmanager
+    def busy(
+        self, title: str, body: str, client: viser.ClientHandle | None = None
+    ) -> Iterator[None]:
+        """A notification with a spinner while the block runs (to ``client``, or to all)."""
+        clients = [client] if client is not None else list(self.server.get_clients().values())
+        shown = []
+        for c in clients:
+            try:
+                shown.append(c.add_notification(title, body, loading=True, with_close_button=False))
+            except Exception:
+                log.debug("busy notice to a gone client dropped")
+        try:
+            yield
+        finally:
+            for handle in shown:
+                with contextlib.suppress(Exception):
+                    handle.remove()
+
+    def clamp_number(
+        self,
+        handle: Any,
+        lo: float,
+        hi: float,
+        fallback: float,
+        client: viser.ClientHandle | None = None,
+    ) -> float:
         """A GUI number kept within [lo, hi]: out-of-range values are clamped, NaN is refused
-        (``fallback`` is restored); the handle is corrected so every client sees the value used."""
+        (``fallback`` is restored); the handle is corrected so every client sees the value used,
+        and the client that sent it is told."""
         value = handle.value
         try:
             v = float(value)
@@ -127,15 +157,22 @@ class Console:
             v = float("nan")
         if v != v:  # NaN
             v = fallback
-            self.notify("Value refused", f"{handle.label}: {value!r} is not a number", "error")
+            self.notify(
+                "Value refused", f"{handle.label}: {value!r} is not a number", "error", client
+            )
         elif not lo <= v <= hi:
             v = min(max(v, lo), hi)
             self.notify(
-                "Value clamped", f"{handle.label}: {value!r} is outside {lo}..{hi}", "error"
+                "Value clamped", f"{handle.label}: {value!r} is outside {lo}..{hi}", "error", client
             )
         if v != value:
             handle.value = type(handle.value)(v) if isinstance(handle.value, int) else v
         return v
+
+    def refresh_controls(self) -> None:
+        """Enable and disable every panel's buttons for the loop's state (a run started/ended)."""
+        for panel in (self.sessions, self.demonstrate, self.learn, self.gains, self.replay):
+            panel.refresh(set())
 
     # --- reacting to the core ----------------------------------------------------------------
     def refresh(self, what: set[str]) -> None:
@@ -143,8 +180,6 @@ class Console:
         session = self.state.session
         if SESSION in what:
             self.scene.set_scenario(session.scenario)
-            if not self.loop.running and self.loop.world.scenario is not session.scenario:
-                self.loop.world = World(session.scenario)
             self.scene.clear_traces()
             self.layers.draw_preview(None)
         if what & {SESSION, TRIALS}:
@@ -174,14 +209,10 @@ class Console:
         try:
             kind, payload = tag
             if kind == "trial":
-                self.state.add_trial(record, learn=self.learn.auto_learn)
-                n = len(self.state.session.trials)
-                placed = "token placed in B" if record.token_in_b else "token not in B"
-                self.notify(
-                    "Trial stored", f"trial {n}: {placed}, {record.duration:.1f} s", "success"
-                )
+                self._store_trial(record)
             elif kind == "assisted":
-                self.state.add_run(record, payload)
+                gains, model, version = payload
+                self.state.add_run(record, gains, model, version)
                 self.notify("Assisted run stored", self.replay.summary(record), "success")
             elif kind == "baseline":
                 self.state.set_baseline(record)
@@ -189,9 +220,32 @@ class Console:
         except Exception as e:
             self.report(e, None, "storing the run")
         finally:
-            self.scene.show_hand(False)
-            self.replay.refresh({RUNS, BASELINE})
-            self.demonstrate.refresh({TRIALS})
+            if self.loop.mode != "demonstration":
+                self.scene.show_hand(False)
+            self.refresh_controls()
+
+    def _store_trial(self, record: RunRecord) -> None:
+        length = record.duration if len(record.t) else 0.0
+        if length < MIN_TRIAL_S:
+            self.notify(
+                "Trial not stored",
+                f"it lasted {length:.2f} s; a demonstration needs {MIN_TRIAL_S} s or more",
+                "error",
+            )
+            return
+        auto = self.learn.auto_learn
+        with self.state.lock:
+            self.state.add_trial(record, learn=False)
+            trial = self.state.session.trials[-1]
+            placed = "token placed in B" if record.token_in_b else "token not in B"
+            self.notify(
+                "Trial stored",
+                f"trial {trial.id + 1}: {placed}, {record.duration:.1f} s",
+                "success",
+            )
+            if auto:
+                with self.busy("Learning", "fitting the model on the trials…"):
+                    self.state.learn()
 
     def close(self) -> None:
         """Stop the workers (the server is the caller's)."""

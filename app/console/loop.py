@@ -14,6 +14,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from app.config import Scenario
 from app.sim.world import AssistController, HandSource, Mode, Pose, RunRecord, World
 
 log = logging.getLogger(__name__)
@@ -71,13 +72,20 @@ class RealTimeLoop:
         controller: AssistController | None = None,
         speed: float = 1.0,
         tag: object = None,
+        scenario: Scenario | None = None,
     ) -> None:
-        """Reset the world into ``mode`` and run it; ``tag`` is handed back with the record."""
+        """Reset the world into ``mode`` and run it; ``tag`` is handed back with the record.
+
+        A ``scenario`` other than the world's gives a new world for it first. Refused (raises)
+        while a run is loaded or the last one is still being stored.
+        """
         if speed not in SPEEDS:
             raise ValueError(f"speed must be one of {SPEEDS}, got {speed!r}")
         with self._cv:
-            if self._running:
+            if self._running or self._storing:
                 raise RuntimeError("a run is in progress: finish or cancel it first")
+            if scenario is not None and scenario is not self.world.scenario:
+                self.world = World(scenario)
             self.world.reset(mode, hand=hand, controller=controller)
             self._speed, self._tag, self._paused = speed, tag, False
             self._finish_now = self._cancel = False
@@ -87,12 +95,12 @@ class RealTimeLoop:
 
     @property
     def running(self) -> bool:
-        """A run is loaded (possibly paused)."""
-        return self._running
+        """A run is loaded (possibly paused) or its record is being stored."""
+        return self._running or self._storing
 
     @property
     def mode(self) -> Mode | None:
-        """Mode of the loaded run, or None."""
+        """Mode of the loaded run (None when none is loaded, also while one is being stored)."""
         return self.world.mode if self._running else None
 
     @property

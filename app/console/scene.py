@@ -15,7 +15,7 @@ import numpy as np
 import viser
 
 from app.config import Scenario
-from app.console.shapes import decimate, lift, link_pose, polyline, spring
+from app.console.shapes import lift, link_pose, polyline, spring
 from app.sim.field import TokenState
 from app.sim.slave import phantom_points
 from app.sim.world import Pose
@@ -39,6 +39,8 @@ def to_master_area(xy) -> np.ndarray:
 class RobotScene:
     """Scene nodes of the field and both robots, posed from a :class:`Pose`."""
 
+    GROUPS = ("/field", "/master", "/child", "/slave", "/therapist", "/live")
+
     def __init__(self, server: viser.ViserServer, scenario: Scenario) -> None:
         self.server = server
         self.scenario = scenario
@@ -48,8 +50,17 @@ class RobotScene:
         scene.configure_default_lights(cast_shadow=False)  # shadows cost software WebGL ~10x
         scene.add_light_ambient("/light/ambient", intensity=1.2)
         scene.add_light_directional("/light/sun", intensity=1.5, position=(0.3, -0.5, 1.0))
+        scene.add_grid("/ground", width=2.0, height=2.0, plane="xy", position=(0, 0, -0.03))
         server.initial_camera.position = (-0.13, -0.66, 0.80)
         server.initial_camera.look_at = (-0.13, -0.02, 0.0)
+        self._drag_handler = None
+        self._build()
+
+    def _build(self) -> None:
+        """Every node that depends on the scenario's geometry."""
+        scene = self.server.scene
+        for group in self.GROUPS:
+            scene.add_frame(group, show_axes=False)
         self._build_field()
         self._build_master()
         self._build_slave()
@@ -75,7 +86,6 @@ class RobotScene:
     def _build_field(self) -> None:
         scene, f = self.server.scene, self.scenario.field
         w, d = f.table_size
-        scene.add_grid("/ground", width=2.0, height=2.0, plane="xy", position=(0, 0, -0.03))
         scene.add_box("/field/table", color=WOOD, dimensions=(w, d, 0.02), position=(0, 0, -0.01))
         for name, box, color in (("A", f.box_a, BOX_A), ("B", f.box_b, BOX_B)):
             cx, cy = box.center
@@ -89,8 +99,8 @@ class RobotScene:
                  (0, -h, 2 * h, 0.003))
             ):  # fmt: skip
                 scene.add_box(
-                    f"/field/box_{name}/wall_{i}", color=color, dimensions=(sx, sy, 0.012),
-                    position=(cx + dx, cy + dy, 0.006),
+                    f"/field/box_{name}/wall_{i}", color=color, dimensions=(sx, sy, 0.008),
+                    position=(cx + dx, cy + dy, 0.004),
                 )  # fmt: skip
             scene.add_label(f"/field/box_{name}/label", name, position=(cx, cy - h - 0.015, 0.01))
         self.token = scene.add_cylinder(
@@ -159,6 +169,8 @@ class RobotScene:
             translation_limits=((-w / 2, w / 2), (-d / 2, d / 2), (HAND_HEIGHT, HAND_HEIGHT)),
             position=(*f.box_a.center, HAND_HEIGHT), visible=False,
         )  # fmt: skip
+        if self._drag_handler is not None:
+            self.hand_control.on_update(self._drag_handler)
         self.hand_knob = scene.add_icosphere(
             "/therapist/knob", radius=0.01, color=HAND, visible=False
         )
@@ -167,10 +179,22 @@ class RobotScene:
         )
 
     # --- updating -----------------------------------------------------------------------------
+    def set_drag_handler(self, handler) -> None:
+        """The callback of the therapist's handle (kept across rebuilds of the scene)."""
+        self._drag_handler = handler
+        self.hand_control.on_update(handler)
+
     def set_scenario(self, scenario: Scenario) -> None:
-        """A new child profile (anchors) or session; the geometry of the robots is the same."""
-        self.scenario = scenario
-        self._place_anchors()
+        """Another session or child profile: the anchors move; a different table, boxes or
+        robots rebuild the scene."""
+        old, self.scenario = self.scenario, scenario
+        if (old.field, old.master, old.slave) != (scenario.field, scenario.master, scenario.slave):
+            with self.server.atomic():
+                for group in self.GROUPS:
+                    self.server.scene.remove_by_name(group)
+                self._build()
+        else:
+            self._place_anchors()
 
     def show_hand(self, visible: bool, at: tuple[float, float] | None = None) -> None:
         """Show the therapist's handle (during a demonstration), optionally moved to ``at``."""
@@ -226,7 +250,7 @@ class RobotScene:
     def _pose_token(self, pose: Pose) -> None:
         z = 0.0025
         if pose.token_state is TokenState.CARRIED:
-            z = self.scenario.slave.coil_height - 0.009
+            z = self.scenario.slave.coil_height - 0.0085  # just under the coil
         self.token.position = (*pose.token, z)
 
     def _pose_frame(self, pose: Pose) -> None:
@@ -249,10 +273,3 @@ class RobotScene:
                 continue
             trace.append(point)
             node.points = polyline(np.array(trace))
-
-    def draw_path(self, master_xy: np.ndarray, slave_xy: np.ndarray) -> None:
-        """Traces of a whole stored recording at once (e.g. when one is picked to review)."""
-        self._trace_master = list(lift(decimate(to_master_area(master_xy), TRACE_SPACING), 0.031))
-        self._trace_slave = list(lift(decimate(slave_xy, TRACE_SPACING), 0.002))
-        self.traces.points = polyline(np.array(self._trace_master))
-        self.traces_slave.points = polyline(np.array(self._trace_slave))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ipaddress
 import logging
+import socket
 import threading
 import time
 import webbrowser
@@ -27,16 +28,47 @@ def is_loopback(host: str) -> bool:
         return False
 
 
+def check_host(host: str) -> None:
+    """Raise OSError with a clear message unless ``host`` is an address of this machine.
+
+    viser takes any failure to bind for a busy port and tries the next one for ever, so a
+    mistyped host would hang: it is tested first.
+    """
+    try:
+        infos = socket.getaddrinfo(host, 0, type=socket.SOCK_STREAM)
+    except socket.gaierror as e:
+        raise OSError(f"--host {host}: not a known address ({e.strerror})") from None
+    family, kind, proto, _, address = infos[0]
+    with socket.socket(family, kind, proto) as probe:
+        try:
+            probe.bind(address)
+        except OSError as e:
+            raise OSError(f"--host {host}: cannot listen there ({e.strerror})") from None
+
+
 def build_console(
     store: SessionStore,
     session: str | None = None,
     host: str = "127.0.0.1",
     port: int = 8080,
 ) -> Console:
-    """A viser server (share button off) with the console on the session ``session``."""
-    state = ConsoleState.open(store, session)
+    """A viser server (share button off) with the console on the session ``session`` (default:
+    the most recent one in the store, or a new one)."""
+    check_host(host)
     server = viser.ViserServer(host=host, port=port, verbose=False)
-    return Console(server, state)
+    try:
+        state = ConsoleState.open(store, session)
+        return Console(server, state)
+    except BaseException:
+        server.stop()
+        raise
+
+
+def url_of(host: str, port: int) -> str:
+    """The address to open in a browser."""
+    if host in ("0.0.0.0", "::", ""):
+        host = "127.0.0.1"
+    return f"http://[{host}]:{port}" if ":" in host else f"http://{host}:{port}"
 
 
 def serve(
@@ -54,7 +86,7 @@ def serve(
             "other machines on the network; there is no login"
         )
     console = build_console(store, session, host, port)
-    url = f"http://{'127.0.0.1' if host in ('0.0.0.0', '::') else host}:{console.server.get_port()}"
+    url = url_of(host, console.server.get_port())
     say(f"console: {url}  (session {console.state.session.name!r}, files in {store.directory})")
     if open_browser:
         threading.Thread(target=webbrowser.open, args=(url,), daemon=True).start()

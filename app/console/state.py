@@ -69,11 +69,21 @@ class ConsoleState:
         self._model: TrajectoryModel | None = None
         self._model_of: object = None
         self.unsaved = False
+        self._scripted = threading.Lock()
 
     @classmethod
     def open(cls, store: SessionStore, name: str | None = None) -> ConsoleState:
-        """The session ``name`` from the store (a new one if there is no such file)."""
-        name = name or default_session_name()
+        """The session ``name`` from the store (created if there is no such file); without a
+        name the most recently saved session, or a new one if the store is empty.
+
+        A named file that cannot be read raises SessionFileError (nothing is overwritten).
+        """
+        if name is None:
+            names = store.names()
+            if names:
+                name = max(names, key=lambda n: store.path(n).stat().st_mtime)
+            else:
+                name = default_session_name()
         if name in store.names():
             session = store.load(name)
         else:
@@ -127,12 +137,24 @@ class ConsoleState:
         The trial is saved before learning: if learning fails (the error is raised), the trial
         is kept all the same.
         """
-        self.apply(lambda s: add_trial(s, record, seed), TRIALS)
-        if learn:
-            self.learn()
+        with self.lock:  # nothing else (Open, New) comes between the trial and its learning
+            self.apply(lambda s: add_trial(s, record, seed), TRIALS)
+            if learn:
+                self.learn()
 
     def add_scripted_trials(self, n: int, seed: int = 0, learn: bool = True) -> None:
-        """n demonstrations by the scripted therapist (each saved), then one re-learning."""
+        """n demonstrations by the scripted therapist (each saved), then one re-learning.
+
+        One batch at a time: a second request while one is recorded is refused.
+        """
+        if not self._scripted.acquire(blocking=False):
+            raise RuntimeError("scripted demonstrations are already being recorded")
+        try:
+            self._add_scripted_trials(n, seed, learn)
+        finally:
+            self._scripted.release()
+
+    def _add_scripted_trials(self, n: int, seed: int, learn: bool) -> None:
         scenario, name = self.scenario, self.session.name
         world = World(scenario)
         for _ in range(n):
@@ -169,8 +191,15 @@ class ConsoleState:
     def set_baseline(self, record: RunRecord) -> None:
         self.apply(lambda s: set_baseline(s, record), BASELINE)
 
-    def add_run(self, record: RunRecord, gains: AssistGains) -> None:
-        self.apply(lambda s: add_run(s, record, gains), RUNS)
+    def add_run(
+        self,
+        record: RunRecord,
+        gains: AssistGains,
+        model: TrajectoryModel | None = None,
+        model_version: int | None = None,
+    ) -> None:
+        """Store an assisted run, evaluated against the model it followed (default: current)."""
+        self.apply(lambda s: add_run(s, record, gains, model, model_version), RUNS)
 
     def set_child(self, child: ChildConfig) -> bool:
         """Use this child profile. An empty session changes in place and True is returned;

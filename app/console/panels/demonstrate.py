@@ -10,12 +10,17 @@ import viser
 from app.config import ChildConfig
 from app.console.scene import HAND_HEIGHT
 from app.console.state import SESSION, TRIALS
+from app.pipeline import next_id
 from app.sim.therapist import DraggedHand
 
 if TYPE_CHECKING:
     from app.console.app import Console
 
 NO_TRIAL = "(no trial)"
+# the sliders span what the scenario accepts (app.config.ChildConfig)
+K_RANGE = (0.0, 2000.0)
+TREMOR_RANGE = (0.0, 10.0)
+TREMOR_HZ_RANGE = (0.0, 20.0)
 
 
 def trial_label(trial_id: int) -> str:
@@ -29,18 +34,19 @@ class DemonstratePanel:
     def __init__(self, console: Console) -> None:
         self.console = console
         self.hand: DraggedHand | None = None
+        self._last_drag = console.state.scenario.field.box_a.center
         gui, cb = console.server.gui, console.callback
         child = console.state.scenario.child
         with gui.add_folder("Demonstrate"):
             self.status = gui.add_markdown("")
             with gui.add_folder("Child profile", expand_by_default=False):
-                self.k1 = gui.add_slider("Spring K1 [N/m]", 0.0, 200.0, 0.5, child.stiffness[0])
-                self.k2 = gui.add_slider("Spring K2 [N/m]", 0.0, 200.0, 0.5, child.stiffness[1])
+                self.k1 = gui.add_slider("Spring K1 [N/m]", *K_RANGE, 0.5, child.stiffness[0])
+                self.k2 = gui.add_slider("Spring K2 [N/m]", *K_RANGE, 0.5, child.stiffness[1])
                 self.tremor = gui.add_slider(
-                    "Tremor [N]", 0.0, 3.0, 0.05, min(child.tremor_amplitude, 3.0)
+                    "Tremor [N]", *TREMOR_RANGE, 0.05, child.tremor_amplitude
                 )
                 self.tremor_hz = gui.add_slider(
-                    "Tremor rate [Hz]", 0.0, 12.0, 0.5, min(child.tremor_hz, 12.0)
+                    "Tremor rate [Hz]", *TREMOR_HZ_RANGE, 0.5, child.tremor_hz
                 )
                 self.pseudonym = gui.add_text("Pseudonym (never a real name)", child.pseudonym)
                 self.apply_button = gui.add_button("Apply child profile")
@@ -60,9 +66,7 @@ class DemonstratePanel:
         self.cancel_button.on_click(cb(self.cancel_trial))
         self.scripted_button.on_click(cb(self.scripted_demonstrations))
         self.discard_button.on_click(cb(self.discard_trial))
-        control = console.scene.hand_control
 
-        @control.on_update
         async def _dragged(event: viser.TransformControlsEvent) -> None:
             # async: drag messages are handled in order on viser's loop (the work is tiny)
             x, y, _ = event.target.position
@@ -71,35 +75,44 @@ class DemonstratePanel:
             except Exception as e:
                 console.report(e, event.client, "drag")
 
+        console.scene.set_drag_handler(_dragged)
+
     # --- callbacks ----------------------------------------------------------------------------
     def start_trial(self, client: viser.ClientHandle | None = None) -> None:
         """Child released at A, token ready; the therapist's handle appears on the slave."""
         console = self.console
-        field = console.state.scenario.field
-        if console.loop.running:
-            raise RuntimeError("a run is in progress: finish or stop it before a new trial")
-        self.hand = DraggedHand.over_table(field, field.box_a.center)
+        scenario = console.state.scenario
+        field = scenario.field
+        hand = DraggedHand.over_table(field, field.box_a.center)
+        # the loop refuses a second start (two clicks, two tabs): only then is the scene touched
+        console.loop.start("demonstration", hand=hand, tag=("trial", None), scenario=scenario)
+        self.hand = hand
+        self._last_drag = field.box_a.center
         console.scene.clear_traces()
         console.scene.show_assist(False)
         console.scene.show_hand(True, at=field.box_a.center)
-        console.loop.start("demonstration", hand=self.hand, tag=("trial", None))
-        self.refresh({TRIALS})
-        n = len(console.state.session.trials) + 1
+        console.refresh_controls()
+        n = next_id(console.state.session.trials) + 1
         console.notify(
             "Trial started", f"demonstration {n}: drag the pink handle from A to B", client=client
         )
 
     def drag_to(self, x: float, y: float) -> tuple[float, float] | None:
         """A drag of the therapist's handle to (x, y); returns the position used (clamped to the
-        table), or None when no demonstration is running (the drag is ignored)."""
+        table), or None when no demonstration is running (the drag is ignored). A position that
+        is not a number is refused and the handle is put back where it was."""
         loop = self.console.loop
-        if self.hand is None or loop.mode != "demonstration":
+        hand = loop.world.hand_source
+        if loop.mode != "demonstration" or not isinstance(hand, DraggedHand):
             return None
+        control = self.console.scene.hand_control
         if not (math.isfinite(x) and math.isfinite(y)):
+            control.position = (*self._last_drag, HAND_HEIGHT)
             raise ValueError(f"handle position must be finite, got ({x}, {y})")
-        cx, cy = self.hand.set(float(x), float(y), loop.sim_time())
+        cx, cy = hand.set(float(x), float(y), loop.sim_time())
+        self._last_drag = (cx, cy)
         if abs(cx - x) > 1e-9 or abs(cy - y) > 1e-9:  # clamped: show every client where it is
-            self.console.scene.hand_control.position = (cx, cy, HAND_HEIGHT)
+            control.position = (cx, cy, HAND_HEIGHT)
         return cx, cy
 
     def finish_trial(self, client: viser.ClientHandle | None = None) -> None:
@@ -113,17 +126,17 @@ class DemonstratePanel:
         if self.console.loop.mode != "demonstration":
             raise RuntimeError("no demonstration is running")
         self.console.loop.cancel()
-        self.console.loop.wait_idle(2.0)
+        self.console.loop.wait_idle(5.0)
         self.console.scene.show_hand(False)
-        self.refresh({TRIALS})
-        self.console.notify("Trial cancelled", "nothing was stored", client=client)
+        self.console.refresh_controls()
+        self.console.notify("Trial cancelled", "the trial was not stored", client=client)
 
     def scripted_demonstrations(self, client: viser.ClientHandle | None = None) -> None:
         """Fill the session with the scripted therapist's trials (and learn, if automatic)."""
         state = self.console.state
         n = state.scenario.n_demonstrations
-        self.console.notify("Recording", f"{n} scripted demonstrations…", client=client)
-        state.add_scripted_trials(n, learn=self.console.learn.auto_learn)
+        with self.console.busy("Recording", f"{n} scripted demonstrations and learning…", client):
+            state.add_scripted_trials(n, learn=self.console.learn.auto_learn)
         self.console.notify("Done", f"{n} scripted demonstrations stored", "success", client)
 
     def discard_trial(self, client: viser.ClientHandle | None = None) -> None:
@@ -139,16 +152,19 @@ class DemonstratePanel:
         """Use the profile in the sliders; a session with recordings continues in a new one."""
         c = self.console
         old = c.state.scenario.child
-        k1 = c.clamp_number(self.k1, 0.0, 200.0, old.stiffness[0])
-        k2 = c.clamp_number(self.k2, 0.0, 200.0, old.stiffness[1])
-        amp = c.clamp_number(self.tremor, 0.0, 3.0, old.tremor_amplitude)
-        hz = c.clamp_number(self.tremor_hz, 0.0, 12.0, old.tremor_hz)
+        k1 = c.clamp_number(self.k1, *K_RANGE, old.stiffness[0], client)
+        k2 = c.clamp_number(self.k2, *K_RANGE, old.stiffness[1], client)
+        amp = c.clamp_number(self.tremor, *TREMOR_RANGE, old.tremor_amplitude, client)
+        hz = c.clamp_number(self.tremor_hz, *TREMOR_HZ_RANGE, old.tremor_hz, client)
         child = ChildConfig.model_validate(
             {**old.model_dump(), "stiffness": (k1, k2), "tremor_amplitude": amp,
              "tremor_hz": hz, "pseudonym": self.pseudonym.value.strip()}
         )  # fmt: skip
         if c.loop.running:
             raise RuntimeError("a run is in progress: finish or stop it first")
+        if child == old:
+            c.notify("Child profile", "unchanged: nothing to apply", client=client)
+            return
         if c.state.set_child(child):
             c.notify("Child profile", "applied to this session", "success", client)
         else:
@@ -174,9 +190,12 @@ class DemonstratePanel:
         if SESSION in what:
             child = session.scenario.child
             self.k1.value, self.k2.value = child.stiffness
-            self.tremor.value = min(child.tremor_amplitude, 3.0)
-            self.tremor_hz.value = min(child.tremor_hz, 12.0)
+            self.tremor.value = child.tremor_amplitude
+            self.tremor_hz.value = child.tremor_hz
             self.pseudonym.value = child.pseudonym
+            self.scripted_button.label = (
+                f"Scripted demonstrations ({session.scenario.n_demonstrations})"
+            )
         if what & {SESSION, TRIALS}:
             self._list_trials()
 

@@ -7,6 +7,7 @@ clamped or refused on the server.
 
 from __future__ import annotations
 
+import threading
 from typing import TYPE_CHECKING
 
 import viser
@@ -32,6 +33,9 @@ class GainsPanel:
         self.console = console
         gui, cb = console.server.gui, console.callback
         gains = console.state.gains
+        # one change at a time (callbacks run in viser's thread pool); _syncing marks the
+        # handlers fired by our own assignments, in the thread that holds the lock
+        self._lock = threading.RLock()
         self._syncing = False
         self._base = gains  # what "keep xi and omega_n" scales
         self.sliders: dict[tuple[str, str], viser.GuiSliderHandle] = {}
@@ -67,42 +71,50 @@ class GainsPanel:
         self._show(gains)
 
     # --- callbacks ----------------------------------------------------------------------------
-    def set_gains(self, gains: AssistGains) -> None:
-        """Use ``gains``: sliders, readouts and the preview follow."""
-        self.console.state.gains = gains
-        self._show(gains)
+    def set_gains(self, gains: AssistGains, sliders: bool = True) -> None:
+        """Use ``gains``; the sliders (unless they hold them already), readouts, preview follow."""
+        with self._lock:
+            self.console.state.gains = gains
+            self._show(gains, sliders)
         self.console.request_preview()
 
     def preset_picked(self, client: viser.ClientHandle | None = None) -> None:
-        if self._syncing or self.preset.value == CUSTOM:
-            return
-        presets = table1_presets()
-        if self.preset.value not in presets:
-            raise ValueError(f"unknown preset {self.preset.value!r}")
-        self._base = presets[self.preset.value]
-        self._reset_scales()
-        self.set_gains(self._base)
+        with self._lock:
+            if self._syncing or self.preset.value == CUSTOM:
+                return
+            presets = table1_presets()
+            if self.preset.value not in presets:
+                self._show(self.console.state.gains)
+                raise ValueError(f"unknown preset {self.preset.value!r}")
+            self._base = presets[self.preset.value]
+            self._reset_scales()
+            self.set_gains(self._base)
 
     def slider_moved(self, client: viser.ClientHandle | None = None) -> None:
-        if self._syncing:
-            return
-        old = self.console.state.gains
-        directions = {}
-        for direction in DIRECTIONS:
-            values = {}
-            for name in "mck":
-                lo, hi, _ = RANGES[name]
-                fallback = getattr(getattr(old, direction), name)
-                values[name] = self.console.clamp_number(
-                    self.sliders[direction, name], lo, hi, fallback
-                )
-            directions[direction] = ImpedanceGains(**values)
-        gains = AssistGains(**directions)
-        if gains != old:
-            self._base = gains
-            self.set_gains(gains)
+        with self._lock:
+            if self._syncing:
+                return
+            old = self.console.state.gains
+            directions = {}
+            for direction in DIRECTIONS:
+                values = {}
+                for name in "mck":
+                    lo, hi, _ = RANGES[name]
+                    fallback = getattr(getattr(old, direction), name)
+                    values[name] = self.console.clamp_number(
+                        self.sliders[direction, name], lo, hi, fallback, client
+                    )
+                directions[direction] = ImpedanceGains(**values)
+            gains = AssistGains(**directions)
+            if gains != old:
+                self._base = gains
+                self.set_gains(gains, sliders=False)  # they hold these values already
 
     def keep_toggled(self, client: viser.ClientHandle | None = None) -> None:
+        with self._lock:
+            self._keep_toggled()
+
+    def _keep_toggled(self) -> None:
         keep = bool(self.keep.value)
         self._base = self.console.state.gains
         self._reset_scales()
@@ -113,14 +125,18 @@ class GainsPanel:
 
     def scale_moved(self, client: viser.ClientHandle | None = None) -> None:
         """m, c and k of a direction times one factor: xi (31) and omega_n (32) do not change."""
-        if self._syncing or not self.keep.value:
-            return
+        with self._lock:
+            if self._syncing or not self.keep.value:
+                return
+            self._scale_moved(client)
+
+    def _scale_moved(self, client: viser.ClientHandle | None) -> None:
         lo, hi, _ = SCALE_RANGE
         directions = {}
         for direction in DIRECTIONS:
             base = getattr(self._base, direction)
             s_lo, s_hi = _scale_limits(base)
-            s = self.console.clamp_number(self.scales[direction], lo, hi, 1.0)
+            s = self.console.clamp_number(self.scales[direction], lo, hi, 1.0, client)
             if not s_lo <= s <= s_hi:  # a value would leave its slider's range: stop there
                 s = min(max(s, s_lo), s_hi)
                 self._syncing = True
@@ -140,12 +156,12 @@ class GainsPanel:
         finally:
             self._syncing = False
 
-    def _show(self, gains: AssistGains) -> None:
+    def _show(self, gains: AssistGains, sliders: bool = True) -> None:
         self._syncing = True
         try:
             for direction in DIRECTIONS:
                 values = getattr(gains, direction)
-                for name in "mck":
+                for name in "mck" if sliders else "":
                     lo, hi, _ = RANGES[name]
                     self.sliders[direction, name].value = min(max(getattr(values, name), lo), hi)
                 self.readouts[
@@ -159,7 +175,8 @@ class GainsPanel:
 
     def refresh(self, what: set[str]) -> None:
         if SESSION in what:
-            self._show(self.console.state.gains)
+            with self._lock:
+                self._show(self.console.state.gains)
 
 
 def _scale_limits(base: ImpedanceGains) -> tuple[float, float]:

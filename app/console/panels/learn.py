@@ -12,7 +12,7 @@ from app.console.state import MODEL, SESSION, TRIALS
 if TYPE_CHECKING:
     from app.console.app import Console
 
-K_MAX = 15  # beyond this the ellipses crowd the table and EM needs more data than 5 trials give
+K_MAX = 30  # what the scenario accepts (app.config.LearnConfig); 5 trials support up to ~30
 SIGMA_RANGE = (0.5, 3.0)
 
 
@@ -22,7 +22,8 @@ class LearnPanel:
     def __init__(self, console: Console) -> None:
         self.console = console
         gui, cb = console.server.gui, console.callback
-        k = min(console.state.scenario.learn.n_components, K_MAX)
+        k = console.state.scenario.learn.n_components
+        self._syncing = False
         with gui.add_folder("Learn"):
             self.k = gui.add_slider("Components K", 1, K_MAX, 1, k)
             self.auto = gui.add_checkbox("Learn after each new trial", True)
@@ -47,17 +48,13 @@ class LearnPanel:
     def learn_now(self, client: viser.ClientHandle | None = None) -> None:
         """Fit the GMM with the K of the slider on every trial; a notification while it fits."""
         console = self.console
-        k = int(console.clamp_number(self.k, 1, K_MAX, console.state.scenario.learn.n_components))
-        busy = None
-        if client is not None:
-            busy = client.add_notification(
-                "Learning", f"fitting K = {k} Gaussians…", loading=True, with_close_button=False
+        k = int(
+            console.clamp_number(
+                self.k, 1, K_MAX, console.state.scenario.learn.n_components, client
             )
-        try:
+        )
+        with console.busy("Learning", f"fitting K = {k} Gaussians…", client):
             console.state.learn(k)
-        finally:
-            if busy is not None:
-                busy.remove()
         model = console.state.session.model
         console.notify(
             "Model learnt",
@@ -68,15 +65,23 @@ class LearnPanel:
         )
 
     def k_changed(self, client: viser.ClientHandle | None = None) -> None:
-        """A new K: re-learn at once when learning is automatic and there are trials."""
-        state = self.console.state
-        k = int(self.console.clamp_number(self.k, 1, K_MAX, state.scenario.learn.n_components))
-        if k == state.scenario.learn.n_components:
+        """A new K: re-learn at once when learning is automatic and there are trials.
+
+        A slider drag sends several values; each handler reads the slider's latest one, so only
+        the first of them (under the session lock) finds K changed and learns.
+        """
+        if self._syncing:
             return
-        if self.auto_learn and state.session.trials:
-            self.learn_now(client)
-        else:
-            state.set_n_components(k)
+        state = self.console.state
+        with state.lock:
+            current = state.scenario.learn.n_components
+            k = int(self.console.clamp_number(self.k, 1, K_MAX, current, client))
+            if k == current:
+                return
+            if self.auto_learn and state.session.trials:
+                self.learn_now(client)
+            else:
+                state.set_n_components(k)
 
     def sigma_changed(self, client: viser.ClientHandle | None = None) -> None:
         n = self.console.clamp_number(self.sigma, *SIGMA_RANGE, self.console.layers.n_sigma)
@@ -92,7 +97,11 @@ class LearnPanel:
         session = self.console.state.session
         model = session.model
         if SESSION in what:
-            self.k.value = min(session.scenario.learn.n_components, K_MAX)
+            self._syncing = True
+            try:
+                self.k.value = session.scenario.learn.n_components
+            finally:
+                self._syncing = False
         if model is None:
             n = len(session.trials)
             self.diagnostics.content = (

@@ -94,9 +94,12 @@ class ReplayPanel:
         reference = console.reference
         if reference is None:
             raise RuntimeError("no model yet: record demonstrations and learn first")
-        gains = console.state.gains
-        table = reference.table(console.loop.world.dt)
-        self._start("assisted", TNAssistController(table, gains), ("assisted", gains))
+        with console.state.lock:  # the model, its version and the gains of one moment
+            gains = console.state.gains
+            version = console.state.session.model.version
+        table = reference.table(console.state.scenario.control.dt)
+        tag = ("assisted", (gains, reference.model, version))
+        self._start("assisted", TNAssistController(table, gains), tag)
 
     def play_baseline(self, client: viser.ClientHandle | None = None) -> None:
         """The child alone with the robots' actuators off (Fig. 7), stored as the baseline."""
@@ -104,14 +107,15 @@ class ReplayPanel:
 
     def _start(self, mode: str, controller, tag: tuple) -> None:
         console = self.console
-        if console.loop.running:
-            raise RuntimeError("a run is in progress: stop it first")
+        console.loop.start(
+            mode, controller=controller, speed=self._speed(), tag=tag,
+            scenario=console.state.scenario,
+        )  # fmt: skip
         console.scene.clear_traces()
         console.scene.show_hand(False)
         console.scene.show_assist(mode == "assisted")
         self._last_start = (mode, tag)
-        console.loop.start(mode, controller=controller, speed=self._speed(), tag=tag)
-        self.refresh(set())
+        console.refresh_controls()
 
     def toggle_pause(self, client: viser.ClientHandle | None = None) -> None:
         loop = self.console.loop
@@ -129,7 +133,7 @@ class ReplayPanel:
             if loop.mode == "demonstration":
                 raise RuntimeError("a demonstration is running: finish or cancel it")
             loop.cancel()
-            loop.wait_idle(2.0)
+            loop.wait_idle(5.0)
         mode, _ = self._last_start
         if mode == "assisted":
             self.play_assisted(client)
@@ -142,9 +146,9 @@ class ReplayPanel:
         if not loop.running or loop.mode == "demonstration":
             raise RuntimeError("no replay is running")
         loop.cancel()
-        loop.wait_idle(2.0)
+        loop.wait_idle(5.0)
         self.console.scene.show_assist(False)
-        self.refresh(set())
+        self.console.refresh_controls()
 
     def speed_changed(self, client: viser.ClientHandle | None = None) -> None:
         if self.speed.value not in SPEED_LABELS:

@@ -15,6 +15,11 @@ if TYPE_CHECKING:
 NO_FILES = "(no saved sessions)"
 
 
+def md_escape(text: str) -> str:
+    """Text shown literally in markdown (an imported pseudonym cannot inject links or images)."""
+    return "".join("\\" + ch if ch in "\\`*_{}[]()<>#+-.!|~" else ch for ch in text)
+
+
 class SessionsPanel:
     """The open session; open another, start a new one, export JSON or CSV, import JSON."""
 
@@ -94,10 +99,14 @@ class SessionsPanel:
     # --- view ---------------------------------------------------------------------------------
     def refresh(self, what: set[str]) -> None:
         state = self.console.state
+        running = self.console.loop.running
+        self.open_button.disabled = self.new_button.disabled = running
+        self.upload.disabled = running
         s = state.session
         saved = "**not saved** (disk error)" if state.unsaved else "saved"
         self.info.content = (
-            f"**{s.name}** — child *{s.scenario.child.pseudonym}* · {len(s.trials)} trial(s), "
+            f"**{md_escape(s.name)}** — child *{md_escape(s.scenario.child.pseudonym)}* · "
+            f"{len(s.trials)} trial(s), "
             f"{'a model' if s.model else 'no model'}, {len(s.runs)} run(s) · {saved}"
         )
         names = tuple(state.store.names()) or (NO_FILES,)

@@ -1,0 +1,371 @@
+"""The console driven through viser's real websocket protocol by raw clients (no browser).
+
+Server -> client: one binary message per 1/60 s window, ``[u64 msgpack length][u64 zstd length]
+[zstd(msgpack {"messages": [...]})][binary buffers]``. Client -> server: one bare msgpack dict
+per websocket message, ``{"type": <class name in viser._messages>, ...}`` (no header, no zstd).
+A client counts (and its GUI events reach the console's callbacks) only after its first
+``ViewerCameraMessage``. This is viser's private API, used here in tests only.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import socket
+import struct
+import threading
+import time
+
+import msgspec
+import numpy as np
+import pytest
+import viser
+import zstandard
+from viser import _messages as vm
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect as ws_connect
+from websockets.typing import Subprotocol
+
+from app.console.panels.gains import DIRECTIONS, RANGES
+from app.console.panels.learn import K_MAX
+from app.console.scene import HAND_HEIGHT
+from app.console.server import build_console
+from app.store import SessionStore
+
+NAN = float("nan")
+CAMERA = vm.ViewerCameraMessage(
+    wxyz=(1.0, 0.0, 0.0, 0.0), position=(0.0, -0.6, 0.8), fov=1.0, near=0.01, far=100.0,
+    image_height=480, image_width=640, look_at=(0.0, 0.0, 0.0), up_direction=(0.0, 0.0, 1.0),
+).as_serializable_dict()  # fmt: skip
+
+
+class RawClient:
+    """A websocket client that decodes every message the server sends it into ``received``."""
+
+    def __init__(self, port: int, camera: bool = True) -> None:
+        self.ws = ws_connect(
+            f"ws://127.0.0.1:{port}", subprotocols=[Subprotocol(f"viser-v{viser.__version__}")],
+            max_size=None, open_timeout=5, close_timeout=1,
+        )  # fmt: skip
+        self.received: list[dict] = []
+        self.error: Exception | None = None
+        self.closed = threading.Event()
+        threading.Thread(target=self._read, daemon=True).start()
+        if camera:
+            self.send(CAMERA)
+
+    def _read(self) -> None:
+        try:
+            for frame in self.ws:
+                raw_len, z_len = struct.unpack_from("<QQ", frame)
+                inner = zstandard.ZstdDecompressor().decompress(
+                    frame[16 : 16 + z_len], max_output_size=raw_len
+                )
+                self.received.extend(msgspec.msgpack.decode(inner)["messages"])
+        except ConnectionClosed:
+            pass
+        except Exception as e:  # a frame this client cannot decode: the test fails on it
+            self.error = e
+        finally:
+            self.closed.set()
+
+    def send(self, message: dict | bytes | str) -> None:
+        self.ws.send(
+            message if isinstance(message, bytes | str) else msgspec.msgpack.encode(message)
+        )
+
+
+def wait_until(predicate, timeout: float = 5.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return bool(predicate())
+
+
+@pytest.fixture
+def console(tmp_path):
+    c = build_console(SessionStore(tmp_path / "sessions"), "therapy", port=0)
+    yield c
+    c.close()
+    c.server.stop()
+
+
+@pytest.fixture
+def connect(console):
+    """Connect raw clients (counted by the server unless ``camera=False``); closed afterwards."""
+    made: list[RawClient] = []
+
+    def make(camera: bool = True) -> RawClient:
+        before = len(console.server.get_clients())
+        client = RawClient(console.server.get_port(), camera)
+        made.append(client)
+        if camera:
+            assert wait_until(lambda: len(console.server.get_clients()) == before + 1)
+        return client
+
+    yield make
+    for client in made:
+        client.ws.close()
+
+
+def errors(console):
+    return [m for m in console.messages if m.kind == "error"]
+
+
+def gui(client: RawClient, handle, **updates) -> None:
+    """A GUI change as a browser sends it (``value=...``, or any other field)."""
+    uuid = handle if isinstance(handle, str) else handle._impl.uuid
+    client.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": updates})
+
+
+def values_seen(client: RawClient, handle, since: int = 0) -> list:
+    """The values of a GUI handle a client was sent (creation and updates), in order."""
+    mine = [m for m in client.received[since:] if m.get("uuid") == handle._impl.uuid]
+    return [m["value"] if "value" in m else m["updates"]["value"] for m in mine
+            if "value" in m or "value" in m.get("updates", {})]  # fmt: skip
+
+
+def barrier(client: RawClient, console) -> None:
+    """Wait until the server has handled all ``client`` sent: messages are handled in order, and
+    viser sets a slider's value first, even for a client without camera (K1 has no callback)."""
+    k1 = console.demonstrate.k1
+    value = (k1.value + 1.0) % 200.0
+    gui(client, k1, value=value)
+    assert wait_until(lambda: k1.value == value)
+
+
+def drag(client: RawClient, console, position, wxyz=(1.0, 0.0, 0.0, 0.0)) -> None:
+    name = console.scene.hand_control.name
+    client.send({"type": "TransformControlsUpdateMessage", "name": name, "wxyz": wxyz,
+                 "position": position})  # fmt: skip
+
+
+def positions_seen(client: RawClient, console) -> list:
+    name = console.scene.hand_control.name
+    return [m["position"] for m in client.received
+            if m["type"] == "SetPositionMessage" and m["name"] == name]  # fmt: skip
+
+
+def newest_hand_sample(console) -> tuple[float, float]:
+    """Where the simulated hand ends up: the newest drag sample the DraggedHand holds."""
+    return console.demonstrate.hand.hand(1e9, 0.0, 0.0, 1e-3)[:2]
+
+
+def assert_gains_valid(gains) -> None:
+    values = {(d, n): getattr(getattr(gains, d), n) for d in DIRECTIONS for n in "mck"}
+    for (_, n), v in values.items():
+        assert math.isfinite(v) and RANGES[n][0] <= v <= RANGES[n][1], values
+
+
+# --- gains -----------------------------------------------------------------------------------
+def test_two_clients_are_counted_and_share_a_gain_change(console, connect):
+    one, two = connect(), connect()
+    assert len(console.server.get_clients()) == 2
+    k = console.gains.sliders["tangential", "k"]
+    assert wait_until(lambda: values_seen(two, k) == [400.0])  # as created: T<N ST=2's k_T
+    gui(one, k, value=1200.0)
+    assert wait_until(lambda: console.state.gains.tangential.k == 1200.0)
+    assert wait_until(lambda: console.gains.preset.value == "custom")
+    assert console.state.gains.preset is None
+    assert wait_until(lambda: values_seen(two, k)[-1:] == [1200.0])
+    assert wait_until(lambda: values_seen(two, console.gains.preset)[-1:] == ["custom"])
+    one.ws.close()
+    assert wait_until(lambda: len(console.server.get_clients()) == 1)
+    gui(two, console.gains.sliders["normal", "m"], value=150.0)
+    assert wait_until(lambda: console.state.gains.normal.m == 150.0)
+    assert one.error is None and two.error is None
+
+
+def test_hostile_gui_values_are_clamped_or_refused_and_the_server_carries_on(console, connect):
+    hostile, watcher = connect(), connect()
+    k = console.gains.sliders["tangential", "k"]
+    # (the NaN is refused and the last good value restored)
+    cases = ((1e12, 3600.0, "outside"), (NAN, 3600.0, "not a number"),
+             (-math.inf, 5.0, "outside"), (1e9, 3600.0, "outside"))  # fmt: skip
+    for value, used, says in cases:
+        n, since = len(errors(console)), len(hostile.received)
+        gui(hostile, k, value=value)
+        assert wait_until(lambda n=n: len(errors(console)) > n), value
+        assert says in errors(console)[-1].body
+        # (the notification comes first, the clamped value follows)
+        assert wait_until(lambda u=used: console.state.gains.tangential.k == u == k.value), value
+        # every client, the hostile one too, is sent the value in use
+        assert wait_until(lambda u=used, s=since: values_seen(hostile, k, s)[-1:] == [u]), value
+        assert_gains_valid(console.state.gains)
+    # viser itself drops what it cannot cast to the slider's type (no console callback runs)
+    n = len(errors(console))
+    for value in ("abc", None, [1, 2], {"x": 1}):
+        gui(hostile, k, value=value)
+    gui(hostile, "no-such-uuid", value=3.0)
+    gui(hostile, k, bogus=1)
+    barrier(hostile, console)
+    assert len(errors(console)) == n and console.state.gains.tangential.k == 3600.0
+    gui(hostile, k, value="77")  # a numeric string is cast by viser
+    assert wait_until(lambda: console.state.gains.tangential.k == 77.0)
+    # an absurd K and an unknown preset
+    gui(hostile, console.learn.k, value=10**9)
+    assert wait_until(lambda: console.learn.k.value == K_MAX)
+    assert "outside" in errors(console)[-1].body
+    assert console.state.scenario.learn.n_components <= K_MAX
+    gui(hostile, console.gains.preset, value="T<N ST=99")
+    assert wait_until(lambda: "unknown preset" in errors(console)[-1].body)
+    assert_gains_valid(console.state.gains)
+    # the server still runs: both clients are connected and a valid update works
+    assert not hostile.closed.is_set() and len(console.server.get_clients()) == 2
+    gui(watcher, console.gains.sliders["normal", "c"], value=700.0)
+    assert wait_until(lambda: console.state.gains.normal.c == 700.0)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="viser's _handle_gui_updates (_gui_api.py) applies and broadcasts a GUI message "
+    "before it knows the client is connected, and lets it set any field of the handle's "
+    "internal state (update_cb, removed): the console's callbacks never see it",
+)
+def test_gui_messages_the_console_never_sees_change_nothing(console, connect):
+    watcher, lurker = connect(), connect(camera=False)
+    k, m = console.gains.sliders["normal", "k"], console.gains.sliders["normal", "m"]
+    before = console.state.gains.normal.k
+    gui(lurker, k, value=1e12)  # from a client that has sent no camera yet
+    wait_until(lambda: k.value != before, timeout=1.0)  # time for the server to handle it
+    wait_until(lambda: max(values_seen(watcher, k), default=0) > 3600.0, timeout=0.5)
+    checks = {"lurker's value not kept": k.value == before,
+              "watcher not sent it": max(values_seen(watcher, k), default=0) == before}  # fmt: skip
+    gui(watcher, m, value=150.0)  # a legitimate change of another slider
+    assert wait_until(lambda: console.state.gains.normal.m == 150.0)
+    checks["k_N unchanged"] = console.state.gains.normal.k == before
+    hostile = connect()
+    gui(hostile, k, update_cb=[])  # unhook the console's callback...
+    gui(hostile, k, value=1e12)  # ...and set what it would have clamped
+    barrier(hostile, console)
+    wait_until(lambda: k.value <= 3600.0, timeout=0.5)  # the console's clamp, if it runs
+    checks["still clamped"] = k.value <= 3600.0
+    gui(hostile, m, removed=True)
+    barrier(hostile, console)
+    n = len(errors(console))
+    console.gains.preset.value = "N<T SN=1"  # the therapist picks a preset
+    checks["preset applies"] = errors(console)[n:] == []
+    assert all(checks.values()), checks
+
+
+# --- transform controls ----------------------------------------------------------------------
+def test_drags_are_clamped_to_the_table_and_nan_is_refused(console, connect):
+    dragger, watcher = connect(), connect()
+    w, d = console.state.scenario.field.table_size
+    hand = console.scene.hand_control
+    console.demonstrate.start_trial()
+    try:
+        drag(dragger, console, (5.0, -7.0, HAND_HEIGHT))
+        clamped = pytest.approx([w / 2, -d / 2, HAND_HEIGHT])
+        assert wait_until(lambda: list(hand.position) == clamped)
+        assert newest_hand_sample(console) == pytest.approx((w / 2, -d / 2))
+        assert wait_until(lambda: positions_seen(watcher, console)[-1:] == [clamped])
+        n = len(errors(console))
+        drag(dragger, console, (NAN, 0.0, HAND_HEIGHT))
+        assert wait_until(lambda: len(errors(console)) > n)
+        assert "finite" in errors(console)[-1].body
+        assert newest_hand_sample(console) == pytest.approx((w / 2, -d / 2))  # not followed
+        drag(dragger, console, (0.02, 0.01, HAND_HEIGHT))
+        assert wait_until(lambda: newest_hand_sample(console) == pytest.approx((0.02, 0.01)))
+        assert console.loop.mode == "demonstration" and len(console.server.get_clients()) == 2
+    finally:
+        console.demonstrate.cancel_trial()
+    assert console.state.session.trials == [] and not hand.visible
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="demonstrate.py `_dragged`/`drag_to` correct the handle only when x or y was clamped "
+    "(a NaN, a height, a rotation stay in it and reach the other clients), and that correction "
+    "is coalesced away by viser's own echo of the drag, which skips the dragging client",
+)
+def test_every_client_sees_the_handle_where_the_console_has_it(console, connect):
+    dragger, watcher = connect(), connect()
+    w, d = console.state.scenario.field.table_size
+    hand = console.scene.hand_control
+    clamped = pytest.approx([w / 2, -d / 2, HAND_HEIGHT])
+    console.demonstrate.start_trial()
+    try:
+        drag(dragger, console, (5.0, -7.0, HAND_HEIGHT))
+        assert wait_until(lambda: positions_seen(watcher, console)[-1:] == [clamped])
+        wait_until(lambda: clamped in positions_seen(dragger, console), timeout=1.0)
+        corrected = clamped in positions_seen(dragger, console)
+        n = len(errors(console))
+        drag(dragger, console, (NAN, 0.0, HAND_HEIGHT))
+        assert wait_until(lambda: len(errors(console)) > n)
+        after_nan = hand.position.copy()
+        drag(dragger, console, (0.0, 0.0, 5.0), wxyz=(0.0, 1.0, 0.0, 0.0))
+        barrier(dragger, console)
+        checks = {
+            "dragger corrected": corrected, "finite after NaN": np.isfinite(after_nan).all(),
+            "watcher sent finite": np.isfinite(positions_seen(watcher, console)).all(),
+            "on the table plane": hand.position[2] == pytest.approx(HAND_HEIGHT),
+            "not rotated": tuple(hand.wxyz) == pytest.approx((1.0, 0.0, 0.0, 0.0)),
+        }  # fmt: skip
+        assert all(checks.values()), checks
+    finally:
+        console.demonstrate.cancel_trial()
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="demonstrate.py unpacks the position outside its try (the error escapes to viser), "
+    "and viser keeps the 2-vector in the handle: every later start_trial fails",
+)
+def test_a_two_element_drag_is_reported_and_trials_still_start(console, connect):
+    dragger = connect()
+    n = len(errors(console))
+    drag(dragger, console, (0.01, 0.02))  # between trials, at the hidden handle
+    barrier(dragger, console)
+    reported = len(errors(console)) > n
+    console.demonstrate.start_button.value = True  # a click
+    started = console.loop.mode == "demonstration"
+    if started:
+        console.demonstrate.cancel_trial()
+    assert reported and started, [m.body for m in errors(console)[n:]]
+
+
+# --- malformed frames ------------------------------------------------------------------------
+def test_malformed_frames_drop_only_their_sender(console, connect):
+    good = connect()
+    c = console.gains.sliders["normal", "c"]
+    valid = msgspec.msgpack.encode(
+        {"type": "GuiUpdateMessage", "uuid": c._impl.uuid, "updates": {"value": 900.0}}
+    )
+    zstd = zstandard.ZstdCompressor().compress(valid)
+    mask = b"\x01\x02\x03\x04"
+    bad_frames = {
+        "random bytes": random.Random(0).randbytes(64),
+        "empty": b"",
+        "truncated msgpack": valid[:-7],
+        "server framing": struct.pack("<QQ", len(valid), len(zstd)) + zstd,
+        "invalid msgpack": b"\xc1\xc1\xc1",
+        "not a dict": msgspec.msgpack.encode([1, 2, 3]),
+        "no type": msgspec.msgpack.encode({"uuid": c._impl.uuid}),
+        "unknown type": msgspec.msgpack.encode({"type": "NoSuchMessage", "x": 1}),
+        "missing field": msgspec.msgpack.encode({"type": "GuiUpdateMessage", "uuid": "x"}),
+        "text frame": "hello",
+        # below the websocket layer: a frame cut off mid-way, and one announcing 1 TiB
+        "cut websocket frame": b"\x82\x85" + mask + b"ab",
+        "huge websocket frame": b"\x82\xff" + struct.pack(">Q", 2**40) + mask,
+    }
+    for i, (name, frame) in enumerate(bad_frames.items()):
+        bad = connect()
+        if name.endswith("websocket frame"):
+            bad.ws.socket.sendall(frame)
+            if name.startswith("cut"):
+                bad.ws.socket.shutdown(socket.SHUT_WR)  # no more bytes: the frame never completes
+        else:
+            bad.send(frame)
+        assert wait_until(bad.closed.is_set), name
+        assert wait_until(lambda: len(console.server.get_clients()) == 1), name
+        value = 100.0 + 5 * i
+        gui(good, c, value=value)  # the other client keeps working
+        assert wait_until(lambda v=value: console.state.gains.normal.c == v), name
+    assert console.state.gains.normal.c != 900.0  # no bad frame was applied
+    assert not good.closed.is_set() and good.error is None
+    late = connect()  # and a new client still connects and gets the current state
+    assert len(console.server.get_clients()) == 2
+    assert wait_until(lambda: values_seen(late, c)[-1:] == [console.state.gains.normal.c])
