@@ -56,27 +56,34 @@ def gmr(
     """
     priors, means, covs = (np.asarray(a, dtype=float) for a in (priors, means, covariances))
     t = np.atleast_1d(np.asarray(t, dtype=float))
-    w, d, var_t = _responsibilities(priors, means, covs, t)
-    b = covs[:, :2, 2] / var_t[:, None]  # S_i^Pt (S_i^t)^-1, (K, 2)
-    mu_i = means[None, :, :2] + d[:, :, None] * b[None, :, :]  # (12), (n, K, 2)
-    s_i = (
-        covs[:, :2, :2]
-        - np.einsum("ka,kb->kab", covs[:, :2, 2], covs[:, 2, :2]) / var_t[:, None, None]
-    )  # (13) fixed
-    mean = (w[:, :, None] * mu_i).sum(axis=1)  # (16) mean
     k = len(priors)
+    w, d, var_t = _responsibilities(priors, means, covs, t)
+    a = means[:, :2]  # mu_i^P, (K, 2)
+    b = covs[:, :2, 2] / var_t[:, None]  # S_i^Pt (S_i^t)^-1, (K, 2)
+    # (12) mu_i(t) = a_i + d_i b_i with d_i = t - mu_i^t: every sum over i below is a product of
+    # an (n, K) weight with a (K, .) matrix, never an (n, K, 2) array
+    wd = w * d
+    mean = w @ a + wd @ b  # (16) mean: sum w_i mu_i(t)
+    s_i = covs[:, :2, :2] - np.einsum("ka,kb->kab", covs[:, :2, 2], b)  # (13) fixed, (K, 2, 2)
     if rule is None:
         cov = None
     elif rule == "exact":
-        spread = mu_i - mean[:, None, :]  # (16) exact: sum w_i (S_i + (mu_i - mu)(mu_i - mu)^T)
-        cov = (w @ s_i.reshape(k, 4)).reshape(-1, 2, 2) + np.einsum(
-            "nka,nkb->nab", w[:, :, None] * spread, spread
+        # (16) exact: sum w_i (S_i + (mu_i - mu)(mu_i - mu)^T)
+        #           = sum w_i S_i + sum w_i mu_i mu_i^T - mu mu^T, with mu_i mu_i^T expanded in d_i
+        aa = np.einsum("ka,kb->kab", a, a).reshape(k, 4)
+        ab = np.einsum("ka,kb->kab", a, b).reshape(k, 4)
+        bb = np.einsum("ka,kb->kab", b, b).reshape(k, 4)
+        second = (
+            w @ (s_i.reshape(k, 4) + aa)
+            + wd @ (ab + ab.reshape(k, 2, 2).transpose(0, 2, 1).reshape(k, 4))
+            + (wd * d) @ bb
         )
+        cov = second.reshape(-1, 2, 2) - mean[:, :, None] * mean[:, None, :]
     elif rule == "paper_w2":
         cov = ((w**2) @ s_i.reshape(k, 4)).reshape(-1, 2, 2)  # (16) as printed
     else:
         raise ValueError(f"covariance rule must be 'exact' or 'paper_w2', got {rule!r}")
     g = -d / var_t[None, :]  # d/dt log N(t | mu_i^t, S_i^t)
     dw = w * (g - (w * g).sum(axis=1, keepdims=True))  # d w_i / dt from (14)
-    velocity = (dw[:, :, None] * mu_i).sum(axis=1) + w @ b  # d mu / dt of (16)
+    velocity = dw @ a + (dw * d) @ b + w @ b  # d mu / dt of (16): sum (w_i' mu_i + w_i b_i)
     return GMRResult(t, mean, cov, velocity)
