@@ -1,10 +1,8 @@
 """The console driven through viser's real websocket protocol by raw clients (no browser).
 
-Server -> client: one binary message per 1/60 s window, ``[u64 msgpack length][u64 zstd length]
-[zstd(msgpack {"messages": [...]})][binary buffers]``. Client -> server: one bare msgpack dict
-per websocket message, ``{"type": <class name in viser._messages>, ...}`` (no header, no zstd).
-A client counts (and its GUI events reach the console's callbacks) only after its first
-``ViewerCameraMessage``. This is viser's private API, used here in tests only.
+The client and the protocol are described in ``tests/viser_client.py`` (viser's private API,
+used in tests and benchmarks only). Several clients at once, hostile GUI values and fields,
+hostile drags and malformed frames: the server carries on and its state stays valid.
 """
 
 from __future__ import annotations
@@ -13,18 +11,12 @@ import math
 import random
 import socket
 import struct
-import threading
-import time
 
 import msgspec
 import numpy as np
 import pytest
-import viser
 import zstandard
-from viser import _messages as vm
-from websockets.exceptions import ConnectionClosed
-from websockets.sync.client import connect as ws_connect
-from websockets.typing import Subprotocol
+from viser_client import RawClient, wait_until
 
 from app.console.panels.gains import DIRECTIONS, RANGES
 from app.console.panels.learn import K_MAX
@@ -33,55 +25,6 @@ from app.console.server import build_console
 from app.store import SessionStore
 
 NAN = float("nan")
-CAMERA = vm.ViewerCameraMessage(
-    wxyz=(1.0, 0.0, 0.0, 0.0), position=(0.0, -0.6, 0.8), fov=1.0, near=0.01, far=100.0,
-    image_height=480, image_width=640, look_at=(0.0, 0.0, 0.0), up_direction=(0.0, 0.0, 1.0),
-).as_serializable_dict()  # fmt: skip
-
-
-class RawClient:
-    """A websocket client that decodes every message the server sends it into ``received``."""
-
-    def __init__(self, port: int, camera: bool = True) -> None:
-        self.ws = ws_connect(
-            f"ws://127.0.0.1:{port}", subprotocols=[Subprotocol(f"viser-v{viser.__version__}")],
-            max_size=None, open_timeout=5, close_timeout=1,
-        )  # fmt: skip
-        self.received: list[dict] = []
-        self.error: Exception | None = None
-        self.closed = threading.Event()
-        threading.Thread(target=self._read, daemon=True).start()
-        if camera:
-            self.send(CAMERA)
-
-    def _read(self) -> None:
-        try:
-            for frame in self.ws:
-                raw_len, z_len = struct.unpack_from("<QQ", frame)
-                inner = zstandard.ZstdDecompressor().decompress(
-                    frame[16 : 16 + z_len], max_output_size=raw_len
-                )
-                self.received.extend(msgspec.msgpack.decode(inner)["messages"])
-        except ConnectionClosed:
-            pass
-        except Exception as e:  # a frame this client cannot decode: the test fails on it
-            self.error = e
-        finally:
-            self.closed.set()
-
-    def send(self, message: dict | bytes | str) -> None:
-        self.ws.send(
-            message if isinstance(message, bytes | str) else msgspec.msgpack.encode(message)
-        )
-
-
-def wait_until(predicate, timeout: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return bool(predicate())
 
 
 @pytest.fixture
@@ -125,6 +68,12 @@ def values_seen(client: RawClient, handle, since: int = 0) -> list:
     mine = [m for m in client.received[since:] if m.get("uuid") == handle._impl.uuid]
     return [m["value"] if "value" in m else m["updates"]["value"] for m in mine
             if "value" in m or "value" in m.get("updates", {})]  # fmt: skip
+
+
+def notes(client: RawClient, since: int = 0) -> list[str]:
+    """The bodies of the notifications a client was shown."""
+    return [m["props"]["body"] for m in client.received[since:]
+            if m["type"] == "NotificationShowMessage"]  # fmt: skip
 
 
 def barrier(client: RawClient, console) -> None:
@@ -191,8 +140,9 @@ def test_hostile_gui_values_are_clamped_or_refused_and_the_server_carries_on(con
         assert says in errors(console)[-1].body
         # (the notification comes first, the clamped value follows)
         assert wait_until(lambda u=used: console.state.gains.tangential.k == u == k.value), value
-        # every client, the hostile one too, is sent the value in use
+        # every client, the hostile one too, is sent the value in use; the sender is told why
         assert wait_until(lambda u=used, s=since: values_seen(hostile, k, s)[-1:] == [u]), value
+        assert wait_until(lambda s=since, w=says: any(w in b for b in notes(hostile, s))), value
         assert_gains_valid(console.state.gains)
     # viser itself drops what it cannot cast to the slider's type (no console callback runs)
     n = len(errors(console))
@@ -218,12 +168,6 @@ def test_hostile_gui_values_are_clamped_or_refused_and_the_server_carries_on(con
     assert wait_until(lambda: console.state.gains.normal.c == 700.0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="viser's _handle_gui_updates (_gui_api.py) applies and broadcasts a GUI message "
-    "before it knows the client is connected, and lets it set any field of the handle's "
-    "internal state (update_cb, removed): the console's callbacks never see it",
-)
 def test_gui_messages_the_console_never_sees_change_nothing(console, connect):
     watcher, lurker = connect(), connect(camera=False)
     k, m = console.gains.sliders["normal", "k"], console.gains.sliders["normal", "m"]
@@ -247,7 +191,7 @@ def test_gui_messages_the_console_never_sees_change_nothing(console, connect):
     n = len(errors(console))
     console.gains.preset.value = "N<T SN=1"  # the therapist picks a preset
     checks["preset applies"] = errors(console)[n:] == []
-    assert all(checks.values()), checks
+    assert [name for name, ok in checks.items() if not ok] == []
 
 
 # --- transform controls ----------------------------------------------------------------------
@@ -275,12 +219,6 @@ def test_drags_are_clamped_to_the_table_and_nan_is_refused(console, connect):
     assert console.state.session.trials == [] and not hand.visible
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="demonstrate.py `_dragged`/`drag_to` correct the handle only when x or y was clamped "
-    "(a NaN, a height, a rotation stay in it and reach the other clients), and that correction "
-    "is coalesced away by viser's own echo of the drag, which skips the dragging client",
-)
 def test_every_client_sees_the_handle_where_the_console_has_it(console, connect):
     dragger, watcher = connect(), connect()
     w, d = console.state.scenario.field.table_size
@@ -304,27 +242,25 @@ def test_every_client_sees_the_handle_where_the_console_has_it(console, connect)
             "on the table plane": hand.position[2] == pytest.approx(HAND_HEIGHT),
             "not rotated": tuple(hand.wxyz) == pytest.approx((1.0, 0.0, 0.0, 0.0)),
         }  # fmt: skip
-        assert all(checks.values()), checks
+        assert [name for name, ok in checks.items() if not ok] == []
     finally:
         console.demonstrate.cancel_trial()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="demonstrate.py unpacks the position outside its try (the error escapes to viser), "
-    "and viser keeps the 2-vector in the handle: every later start_trial fails",
-)
 def test_a_two_element_drag_is_reported_and_trials_still_start(console, connect):
     dragger = connect()
     n = len(errors(console))
     drag(dragger, console, (0.01, 0.02))  # between trials, at the hidden handle
     barrier(dragger, console)
     reported = len(errors(console)) > n
+    n = len(errors(console))
     console.demonstrate.start_button.value = True  # a click
-    started = console.loop.mode == "demonstration"
-    if started:
+    running = console.loop.mode == "demonstration"
+    shown = console.scene.hand_control.visible
+    if running:
         console.demonstrate.cancel_trial()
-    assert reported and started, [m.body for m in errors(console)[n:]]
+    refused = [m.body for m in errors(console)[n:]]
+    assert (reported, running, shown, refused) == (True, True, True, [])
 
 
 # --- malformed frames ------------------------------------------------------------------------

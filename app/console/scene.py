@@ -162,21 +162,24 @@ class RobotScene:
 
     def _build_hand(self) -> None:
         scene, f = self.server.scene, self.scenario.field
-        w, d = f.table_size
-        self.hand_control = scene.add_transform_controls(
-            "/therapist/hand", scale=0.08, active_axes=(True, True, False),
-            disable_rotations=True, disable_sliders=False,
-            translation_limits=((-w / 2, w / 2), (-d / 2, d / 2), (HAND_HEIGHT, HAND_HEIGHT)),
-            position=(*f.box_a.center, HAND_HEIGHT), visible=False,
-        )  # fmt: skip
-        if self._drag_handler is not None:
-            self.hand_control.on_update(self._drag_handler)
+        self._add_hand_control((*f.box_a.center, HAND_HEIGHT), visible=False)
         self.hand_knob = scene.add_icosphere(
             "/therapist/knob", radius=0.01, color=HAND, visible=False
         )
         self.coupling = scene.add_line_segments(
             "/therapist/coupling", polyline(np.zeros((2, 3))), HAND, thickness=0.002, visible=False
         )
+
+    def _add_hand_control(self, position: tuple[float, float, float], visible: bool) -> None:
+        w, d = self.scenario.field.table_size
+        self.hand_control = self.server.scene.add_transform_controls(
+            "/therapist/hand", scale=0.08, active_axes=(True, True, False),
+            disable_rotations=True, disable_sliders=False,
+            translation_limits=((-w / 2, w / 2), (-d / 2, d / 2), (HAND_HEIGHT, HAND_HEIGHT)),
+            position=position, visible=visible,
+        )  # fmt: skip
+        if self._drag_handler is not None:
+            self.hand_control.on_update(self._drag_handler)
 
     # --- updating -----------------------------------------------------------------------------
     def set_drag_handler(self, handler) -> None:
@@ -195,6 +198,17 @@ class RobotScene:
                 self._build()
         else:
             self._place_anchors()
+
+    def place_hand_control(self, position: tuple[float, float, float]) -> None:
+        """Put the therapist's handle at ``position``, unrotated (a correction sent to all)."""
+        self.hand_control.wxyz = (1.0, 0.0, 0.0, 0.0)
+        self.hand_control.position = position
+
+    def reset_hand_control(self, position: tuple[float, float, float]) -> None:
+        """A new handle at ``position`` (one a client broke, e.g. with a 2-number position)."""
+        visible = self.hand_control.visible
+        self.hand_control.remove()
+        self._add_hand_control(position, visible)
 
     def show_hand(self, visible: bool, at: tuple[float, float] | None = None) -> None:
         """Show the therapist's handle (during a demonstration), optionally moved to ``at``."""

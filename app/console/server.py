@@ -12,6 +12,7 @@ import webbrowser
 import viser
 
 from app.console.app import Console
+from app.console.guard import guard_gui_updates
 from app.console.state import ConsoleState
 from app.store import SessionStore
 
@@ -57,6 +58,7 @@ def build_console(
     check_host(host)
     server = viser.ViserServer(host=host, port=port, verbose=False)
     try:
+        guard_gui_updates(server)
         state = ConsoleState.open(store, session)
         return Console(server, state)
     except BaseException:

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import asyncio
 import math
 from typing import TYPE_CHECKING
 
+import numpy as np
 import viser
 
 from app.config import ChildConfig
@@ -17,6 +19,7 @@ if TYPE_CHECKING:
     from app.console.app import Console
 
 NO_TRIAL = "(no trial)"
+IDENTITY = (1.0, 0.0, 0.0, 0.0)
 # the sliders span what the scenario accepts (app.config.ChildConfig)
 K_RANGE = (0.0, 2000.0)
 TREMOR_RANGE = (0.0, 10.0)
@@ -69,11 +72,7 @@ class DemonstratePanel:
 
         async def _dragged(event: viser.TransformControlsEvent) -> None:
             # async: drag messages are handled in order on viser's loop (the work is tiny)
-            x, y, _ = event.target.position
-            try:
-                self.drag_to(x, y)
-            except Exception as e:
-                console.report(e, event.client, "drag")
+            self.dragged(event.target.position, event.target.wxyz, event.client)
 
         console.scene.set_drag_handler(_dragged)
 
@@ -88,30 +87,64 @@ class DemonstratePanel:
         console.loop.start("demonstration", hand=hand, tag=("trial", None), scenario=scenario)
         self.hand = hand
         self._last_drag = field.box_a.center
-        console.scene.clear_traces()
-        console.scene.show_assist(False)
-        console.scene.show_hand(True, at=field.box_a.center)
+        try:
+            console.scene.clear_traces()
+            console.scene.show_assist(False)
+            console.scene.show_hand(True, at=field.box_a.center)
+        except Exception:  # a trial nobody can drag is no trial
+            console.loop.cancel()
+            console.scene.reset_hand_control((*field.box_a.center, HAND_HEIGHT))
+            raise
         console.refresh_controls()
         n = next_id(console.state.session.trials) + 1
         console.notify(
             "Trial started", f"demonstration {n}: drag the pink handle from A to B", client=client
         )
 
-    def drag_to(self, x: float, y: float) -> tuple[float, float] | None:
+    def dragged(self, position, wxyz, client: viser.ClientHandle | None = None) -> None:
+        """A transform-control message from a client: the hand follows (x, y); the handle is put
+        back where the hand is (on the table, in its plane, unrotated) when the client sent it
+        anywhere else, so every client, the dragging one too, sees the same handle."""
+        scene = self.console.scene
+        try:
+            position = np.asarray(position, dtype=float)
+            if position.shape != (3,):
+                scene.reset_hand_control((*self._last_drag, HAND_HEIGHT))
+                raise ValueError(f"a handle position has 3 numbers, got {position.tolist()}")
+            used = self.drag_to(position[0], position[1], correct=False)
+        except Exception as e:
+            self.console.report(e, client, "drag")
+            used = None
+        if used is None and self.console.loop.mode != "demonstration":
+            return
+        want = np.array([*(used or self._last_drag), HAND_HEIGHT])
+        if (
+            np.shape(position) != (3,)
+            or not np.allclose(position, want, atol=1e-9)
+            or not (np.allclose(np.asarray(wxyz, float).reshape(-1)[:4], IDENTITY))
+        ):
+            # after viser's own echo of this drag (which skips the dragging client) is queued
+            try:
+                asyncio.get_running_loop().call_soon(scene.place_hand_control, tuple(want))
+            except RuntimeError:  # called outside viser's event loop (scripts, tests)
+                scene.place_hand_control(tuple(want))
+
+    def drag_to(self, x: float, y: float, correct: bool = True) -> tuple[float, float] | None:
         """A drag of the therapist's handle to (x, y); returns the position used (clamped to the
         table), or None when no demonstration is running (the drag is ignored). A position that
-        is not a number is refused and the handle is put back where it was."""
+        is not a number is refused. With ``correct`` the handle is moved to the position used."""
         loop = self.console.loop
         hand = loop.world.hand_source
         if loop.mode != "demonstration" or not isinstance(hand, DraggedHand):
             return None
         control = self.console.scene.hand_control
         if not (math.isfinite(x) and math.isfinite(y)):
-            control.position = (*self._last_drag, HAND_HEIGHT)
+            if correct:
+                control.position = (*self._last_drag, HAND_HEIGHT)
             raise ValueError(f"handle position must be finite, got ({x}, {y})")
         cx, cy = hand.set(float(x), float(y), loop.sim_time())
         self._last_drag = (cx, cy)
-        if abs(cx - x) > 1e-9 or abs(cy - y) > 1e-9:  # clamped: show every client where it is
+        if correct and (abs(cx - x) > 1e-9 or abs(cy - y) > 1e-9):  # clamped: show it
             control.position = (cx, cy, HAND_HEIGHT)
         return cx, cy
 
