@@ -21,7 +21,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 from viser_client import RawClient, wait_until  # noqa: E402
 
 from app.console.scene import HAND_HEIGHT  # noqa: E402
-from app.console.server import build_console  # noqa: E402
+from app.console.server import build_console, freeze_startup_objects  # noqa: E402
 from app.store import SessionStore  # noqa: E402
 
 MOVING_NODE = "/master/knob"  # moved in every frame of a run
@@ -44,6 +44,7 @@ def _rate(times: list[float]) -> tuple[float, float]:
 def console_figures(rows: list, Row, replays: int = 3, latencies: int = 15) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         console = build_console(SessionStore(tmp), "bench", port=0)
+        freeze_startup_objects()  # as `serve` does
         client = RawClient(console.server.get_port())
         try:
             assert wait_until(lambda: len(console.server.get_clients()) == 1, 10)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import ipaddress
 import logging
 import socket
@@ -66,6 +67,14 @@ def build_console(
         raise
 
 
+def freeze_startup_objects() -> None:
+    """Move the objects of the start-up (modules, the GUI, the session: ~120k) out of the
+    garbage collector's reach. A full collection then takes ~1 ms instead of 60-90 ms, which
+    would otherwise hold the real-time loop back by as much at random moments."""
+    gc.collect()
+    gc.freeze()
+
+
 def url_of(host: str, port: int) -> str:
     """The address to open in a browser."""
     if host in ("0.0.0.0", "::", ""):
@@ -88,6 +97,7 @@ def serve(
             "other machines on the network; there is no login"
         )
     console = build_console(store, session, host, port)
+    freeze_startup_objects()
     url = url_of(host, console.server.get_port())
     say(f"console: {url}  (session {console.state.session.name!r}, files in {store.directory})")
     if open_browser:
