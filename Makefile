@@ -28,7 +28,7 @@ test: $(STAMP)
 
 ## bench: speed and size figures against the targets and the peers (installs the gmr peer)
 bench: $(STAMP)
-	$(PY) -m pip install --quiet -e '.[test,bench]'
+	$(PY) -c 'import gmr' 2>/dev/null || $(PY) -m pip install --quiet -e '.[test,bench]'
 	$(PY) bench/bench.py
 
 lint: $(STAMP)

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import resource
 import statistics
 import subprocess
 import sys
@@ -151,24 +150,21 @@ def gmr_figures(rows: list[Row], repeat: int, quick: bool) -> None:
                     [1e3 * v for v in batch], "gmr predict (means only)", ratio,
                     "no slower", ratio >= 1.0))  # fmt: skip
 
-    def peer_covariances(ts: np.ndarray) -> None:
-        for t in ts:
-            gmm.condition([2], [t]).to_mvn()
-
+    # gmr's covariances: one condition().to_mvn() per time (also used for the agreement)
     sub = times[:: (10 if quick else 1)]
-    loop = [v * len(times) / len(sub) for v in timed(lambda: peer_covariances(sub), 1)]
-    rows.append(Row("  gmr condition().to_mvn() loop, 10,000 times", "ms",
-                    [1e3 * v for v in loop], "", None,
-                    "(scaled from 1,000)" if quick else ""))  # fmt: skip
-    rows.append(Row("  ratio: gmr's covariance loop / project's batch", "x",
-                    [statistics.median(loop) / statistics.median(batch)]))  # fmt: skip
-
-    # agreement on the same GMM parameters
-    res = model.regress(times)
-    means, covs = np.empty((len(times), 2)), np.empty((len(times), 2, 2))
-    for i, t in enumerate(times):
+    means, covs = np.empty((len(sub), 2)), np.empty((len(sub), 2, 2))
+    t0 = time.perf_counter()
+    for i, t in enumerate(sub):
         mvn = gmm.condition([2], [t]).to_mvn()
         means[i], covs[i] = mvn.mean, mvn.covariance
+    loop = (time.perf_counter() - t0) * len(times) / len(sub)
+    label = "  gmr condition().to_mvn() loop, 10,000 times" + (" (from 1,000)" if quick else "")
+    rows.append(Row(label, "ms", [1e3 * loop]))
+    rows.append(Row("  ratio: gmr's covariance loop / project's batch", "x",
+                    [loop / statistics.median(batch)]))  # fmt: skip
+
+    # agreement on the same GMM parameters
+    res = model.regress(sub)
     diff_mean = float(np.max(np.abs(means - res.mean)))
     diff_cov = float(np.max(np.abs(covs - res.covariance)))
     rows.append(Row("agreement with gmr: max |mean difference|", "m", [diff_mean], "", None,
@@ -193,6 +189,13 @@ def gmr_figures(rows: list[Row], repeat: int, quick: bool) -> None:
     rows.append(Row(f"learning: 5 demos ({len(full) // 1000}k samples) -> model, table, tube",
                     "ms", [1e3 * v for v in learn_s], "gmr GMM.from_samples (full rate)",
                     ratio, "<= 100 ms", met))  # fmt: skip
+    fit_data = common_time_base(trials, sc.learn.fit_rate_hz).data  # what the project fits
+    same = timed(
+        lambda: peer.GMM(model.n_components, random_state=0).from_samples(fit_data), peer_repeat
+    )
+    rows.append(Row(f"  gmr on the project's own {sc.learn.fit_rate_hz:g} Hz data set", "ms",
+                    [1e3 * v for v in same], "gmr GMM.from_samples (same data)",
+                    statistics.median(same) / statistics.median(learn_s)))  # fmt: skip
     from sklearn.mixture import GaussianMixture
 
     sk = timed(
@@ -201,9 +204,8 @@ def gmr_figures(rows: list[Row], repeat: int, quick: bool) -> None:
     rows.append(Row("  scikit-learn GaussianMixture on the full-rate data", "ms",
                     [1e3 * v for v in sk], "sklearn (full rate)",
                     statistics.median(sk) / statistics.median(learn_s)))  # fmt: skip
-    n_fit = len(common_time_base(trials, sc.learn.fit_rate_hz).data)
     rows.append(Row(f"  (the project fits on the {sc.learn.fit_rate_hz:g} Hz time base: "
-                    f"{n_fit} samples)", "", [float(n_fit)]))  # fmt: skip
+                    f"{len(fit_data)} samples)", "", [float(len(fit_data))]))  # fmt: skip
 
 
 def session_figures(rows: list[Row], repeat: int) -> None:
@@ -222,16 +224,32 @@ def session_figures(rows: list[Row], repeat: int) -> None:
     rows.append(Row("session file size", "MB", [size], target="<= 10", met=size <= 10))
 
 
+PEAK_RSS = (
+    "import atexit, runpy, sys\n"
+    "def peak():\n"
+    "    for line in open('/proc/self/status'):\n"
+    "        if line.startswith('VmHWM:'):\n"
+    "            print('PEAK_RSS_KB', line.split()[1], file=sys.stderr)\n"
+    "atexit.register(peak)\n"
+    "sys.argv = ['app', *sys.argv[1:]]\n"
+    "runpy.run_module('app', run_name='__main__')\n"
+)
+
+
 def memory_figures(rows: list[Row]) -> None:
+    """Peak RSS of the demo measured inside its own process (VmHWM): a child's ru_maxrss would
+    include the bench's memory at the fork."""
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        subprocess.run(
-            [sys.executable, "-m", "app", "demo", "--out", str(Path(tmp) / "demo.json")],
-            cwd=ROOT, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        done = subprocess.run(
+            [sys.executable, "-c", PEAK_RSS, "demo", "--out", str(Path(tmp) / "demo.json")],
+            cwd=ROOT, capture_output=True, text=True, timeout=600,
         )  # fmt: skip
         wall = time.perf_counter() - t0
-    peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-    rows.append(Row("python -m app demo: peak memory (RSS)", "MB", [peak_mb]))
+    if done.returncode != 0:
+        raise RuntimeError(f"python -m app demo failed: {done.stderr.strip()[-500:]}")
+    kb = [line.split()[1] for line in done.stderr.splitlines() if line.startswith("PEAK_RSS_KB")]
+    rows.append(Row("python -m app demo: peak memory (RSS)", "MB", [int(kb[-1]) / 1024]))
     rows.append(Row("python -m app demo: wall time", "s", [wall]))
 
 
@@ -262,15 +280,26 @@ def main() -> None:
         import gmr  # noqa: F401
     except ImportError:
         sys.exit("bench: the peer package gmr is missing: pip install -e '.[bench]' (make bench)")
-    rows: list[Row] = []
-    loop_figures(rows, args.repeat)
-    gmr_figures(rows, args.repeat, args.quick)
-    session_figures(rows, args.repeat)
     from console_figures import console_figures
 
-    console_figures(rows, Row)
-    memory_figures(rows)
+    rows: list[Row] = []
+    sections = (
+        ("1 kHz loop", lambda: loop_figures(rows, args.repeat)),
+        ("GMR and learning", lambda: gmr_figures(rows, args.repeat, args.quick)),
+        ("session I/O", lambda: session_figures(rows, args.repeat)),
+        ("console", lambda: console_figures(rows, Row)),
+        ("memory", lambda: memory_figures(rows)),
+    )
+    failed = []
+    for name, run in sections:  # a failing section is reported; the others' figures stay
+        try:
+            run()
+        except Exception as e:
+            failed.append(name)
+            rows.append(Row(f"{name}: FAILED ({type(e).__name__}: {e})"[:60], "", [float("nan")]))
     print_table(rows)
+    if failed:
+        sys.exit(f"bench: sections failed: {', '.join(failed)}")
 
 
 if __name__ == "__main__":

@@ -47,9 +47,11 @@ def console_figures(rows: list, Row, replays: int = 3, latencies: int = 15) -> N
         freeze_startup_objects()  # as `serve` does
         client = RawClient(console.server.get_port())
         try:
-            assert wait_until(lambda: len(console.server.get_clients()) == 1, 10)
+            if not wait_until(lambda: len(console.server.get_clients()) == 1, 10):
+                raise RuntimeError("the websocket client did not connect within 10 s")
             console.demonstrate.scripted_demonstrations()
-            assert console.preview.wait_idle(20)
+            if not console.preview.wait_idle(20):
+                raise RuntimeError("the first preview took over 20 s")
             _replays(console, client, rows, Row, replays)
             _drags(console, client, rows, Row)
             _latency(console, client, rows, Row, latencies)
@@ -64,7 +66,8 @@ def _replays(console, client, rows, Row, n: int) -> None:
     for _ in range(n):
         since = len(client.frames)
         console.replay.play_assisted()  # x1: the 7 s assistance phase in real time
-        assert console.loop.wait_idle(30)
+        if not console.loop.wait_idle(30):
+            raise RuntimeError("a replay did not end within 30 s")
         time.sleep(0.1)
         rate, gap = _rate(_update_times(client, since, MOVING_NODE))
         rates.append(rate)

@@ -58,12 +58,13 @@ def gmr(
     t = np.atleast_1d(np.asarray(t, dtype=float))
     k = len(priors)
     w, d, var_t = _responsibilities(priors, means, covs, t)
-    a = means[:, :2]  # mu_i^P, (K, 2)
+    origin = means[:, :2].mean(axis=0)  # positions relative to it: no cancellation far away
+    a = means[:, :2] - origin  # mu_i^P, (K, 2)
     b = covs[:, :2, 2] / var_t[:, None]  # S_i^Pt (S_i^t)^-1, (K, 2)
     # (12) mu_i(t) = a_i + d_i b_i with d_i = t - mu_i^t: every sum over i below is a product of
     # an (n, K) weight with a (K, .) matrix, never an (n, K, 2) array
     wd = w * d
-    mean = w @ a + wd @ b  # (16) mean: sum w_i mu_i(t)
+    mean = w @ a + wd @ b  # (16) mean: sum w_i mu_i(t), relative to the origin
     s_i = covs[:, :2, :2] - np.einsum("ka,kb->kab", covs[:, :2, 2], b)  # (13) fixed, (K, 2, 2)
     if rule is None:
         cov = None
@@ -79,6 +80,7 @@ def gmr(
             + (wd * d) @ bb
         )
         cov = second.reshape(-1, 2, 2) - mean[:, :, None] * mean[:, None, :]
+        cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))  # exactly symmetric
     elif rule == "paper_w2":
         cov = ((w**2) @ s_i.reshape(k, 4)).reshape(-1, 2, 2)  # (16) as printed
     else:
@@ -86,4 +88,4 @@ def gmr(
     g = -d / var_t[None, :]  # d/dt log N(t | mu_i^t, S_i^t)
     dw = w * (g - (w * g).sum(axis=1, keepdims=True))  # d w_i / dt from (14)
     velocity = dw @ a + (dw * d) @ b + w @ b  # d mu / dt of (16): sum (w_i' mu_i + w_i b_i)
-    return GMRResult(t, mean, cov, velocity)
+    return GMRResult(t, mean + origin, cov, velocity)
