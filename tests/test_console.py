@@ -49,6 +49,15 @@ def saved(console):
     return console.state.store.load(console.state.session.name)
 
 
+def wait_for(predicate, timeout=5.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return bool(predicate())
+
+
 def errors(console):
     return [m for m in console.messages if m.kind == "error"]
 
@@ -530,3 +539,58 @@ def test_without_a_name_the_latest_session_is_opened(tmp_path):
     assert first.session.name == "older"
     empty = ConsoleState.open(SessionStore(tmp_path / "empty"))
     assert empty.session.name.startswith("session-")
+
+
+def test_buttons_come_back_after_a_run_ends_by_itself(console):
+    console.replay.speed.value = "×4"
+    console.replay.play_baseline()
+    assert console.demonstrate.start_button.disabled
+    assert console.loop.wait_idle(20)
+    buttons = (
+        console.demonstrate.start_button, console.replay.baseline_button,
+        console.sessions.new_button, console.sessions.open_button,
+    )  # fmt: skip
+    assert wait_for(lambda: not any(b.disabled for b in buttons))
+
+
+def test_a_gain_change_during_a_session_change_does_not_deadlock(learnt):
+    learnt.learn.k.value = 30  # a slower fit holds the session's lock a while
+    jobs = [
+        lambda: learnt.learn.learn_now(),
+        lambda: learnt.sessions.new_session(),
+        lambda: setattr(learnt.gains.sliders["tangential", "k"], "value", 777.0),
+    ]
+    threads = [threading.Thread(target=job, daemon=True) for job in jobs]
+    for t in threads:
+        t.start()
+        time.sleep(0.05)
+    for t in threads:
+        t.join(20)
+    assert not any(t.is_alive() for t in threads)
+
+
+def test_a_broken_handle_orientation_is_refused_and_reset(console):
+    console.demonstrate.start_trial()
+    console.demonstrate.dragged((0.0, 0.0, HAND_HEIGHT), (1.0, 0.0))
+    assert "orientation" in errors(console)[-1].body
+    hand = console.scene.hand_control
+    assert len(hand.wxyz) == 4 and tuple(hand.wxyz) == pytest.approx((1.0, 0.0, 0.0, 0.0))
+    console.demonstrate.dragged((0.01, -0.05, 0.3), (0.0, 1.0, 0.0, 0.0))  # lifted and turned
+    assert tuple(hand.position) == pytest.approx((0.01, -0.05, HAND_HEIGHT))
+    assert tuple(hand.wxyz) == pytest.approx((1.0, 0.0, 0.0, 0.0))
+    console.demonstrate.cancel_trial()
+
+
+def test_an_out_of_range_k_learns_once(learnt):
+    before = learnt.state.session.models_learnt
+    learnt.learn.k.value = 99
+    assert learnt.state.session.models_learnt == before + 1
+    assert learnt.state.session.model.n_components == 30
+
+
+def test_an_unreadable_newest_file_is_skipped_when_no_name_is_given(tmp_path):
+    store = SessionStore(tmp_path)
+    ConsoleState.open(store, "good")
+    time.sleep(0.01)
+    (tmp_path / "notes.json").write_text("{}")
+    assert ConsoleState.open(store).session.name == "good"

@@ -61,7 +61,10 @@ class Console:
         server.gui.set_panel_label("Robot-assisted play")
         self.scene = RobotScene(server, state.scenario)
         self.layers = ModelLayers(server)
-        self.loop = RealTimeLoop(World(state.scenario), self.scene.draw_pose, self._run_finished)
+        self.loop = RealTimeLoop(
+            World(state.scenario), self.scene.draw_pose, self._run_finished,
+            on_idle=self._loop_idle,
+        )  # fmt: skip
         self.preview = PreviewWorker(self._preview_ready)
         self.sessions = SessionsPanel(self)
         self.demonstrate = DemonstratePanel(self)
@@ -207,7 +210,12 @@ class Console:
     def _run_finished(self, record: RunRecord, tag: object) -> None:
         """A run of the real-time loop ended: store it (in the loop's thread)."""
         try:
-            kind, payload = tag
+            kind, payload, session_name = tag
+            if session_name != self.state.session.name:  # cannot happen: opening waits for runs
+                raise RuntimeError(
+                    f"the run belonged to session {session_name!r}, which is no longer open: "
+                    "it was not stored"
+                )
             if kind == "trial":
                 self._store_trial(record)
             elif kind == "assisted":
@@ -219,10 +227,12 @@ class Console:
                 self.notify("Baseline stored", self.replay.summary(record), "success")
         except Exception as e:
             self.report(e, None, "storing the run")
-        finally:
-            if self.loop.mode != "demonstration":
-                self.scene.show_hand(False)
-            self.refresh_controls()
+
+    def _loop_idle(self) -> None:
+        """The loop is free again: hide what belonged to the run, enable the buttons."""
+        if self.loop.mode != "demonstration":
+            self.scene.show_hand(False)
+        self.refresh_controls()
 
     def _store_trial(self, record: RunRecord) -> None:
         length = record.duration if len(record.t) else 0.0

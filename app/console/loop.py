@@ -4,6 +4,7 @@ the wall clock (times a replay speed), and hands a :class:`Pose` to the scene 50
 It never runs on viser's event loop. A run is started with :meth:`RealTimeLoop.start`; when the
 world is done (token placed and settled, or time limit), or :meth:`finish` is called, the loop
 calls ``on_finished`` with the run's record in the worker thread. :meth:`cancel` drops a run.
+After every run, stored or dropped, ``on_idle`` is called once the loop takes new runs.
 """
 
 from __future__ import annotations
@@ -45,10 +46,12 @@ class RealTimeLoop:
         on_frame: Callable[[Pose], None],
         on_finished: Callable[[RunRecord, object], None],
         frame_rate_hz: float = FRAME_RATE_HZ,
+        on_idle: Callable[[], None] | None = None,
     ) -> None:
         self.world = world
         self.on_frame = on_frame
         self.on_finished = on_finished
+        self.on_idle = on_idle
         self.frame_period = 1.0 / frame_rate_hz
         self.stats = LoopStats()
         self._cv = threading.Condition()
@@ -227,11 +230,12 @@ class RealTimeLoop:
         with self._cv:
             tag, self._running, self._storing = self._tag, False, record is not None
             self._cv.notify_all()
-        if record is None:
-            return
         try:
-            self.on_finished(record, tag)
+            if record is not None:
+                self.on_finished(record, tag)
         finally:
             with self._cv:
                 self._storing = False
                 self._cv.notify_all()
+            if self.on_idle is not None:
+                self.on_idle()  # the loop takes a new run from here on

@@ -79,11 +79,13 @@ class ConsoleState:
         A named file that cannot be read raises SessionFileError (nothing is overwritten).
         """
         if name is None:
-            names = store.names()
-            if names:
-                name = max(names, key=lambda n: store.path(n).stat().st_mtime)
-            else:
-                name = default_session_name()
+            for latest in sorted(store.names(), key=lambda n: store.path(n).stat().st_mtime,
+                                 reverse=True):  # fmt: skip
+                try:
+                    return cls(store, store.load(latest))
+                except SessionFileError as e:  # not a session, or damaged: left as it is
+                    log.warning("not opened: %s", e)
+            name = default_session_name()
         if name in store.names():
             session = store.load(name)
         else:

@@ -80,11 +80,15 @@ class DemonstratePanel:
     def start_trial(self, client: viser.ClientHandle | None = None) -> None:
         """Child released at A, token ready; the therapist's handle appears on the slave."""
         console = self.console
-        scenario = console.state.scenario
-        field = scenario.field
-        hand = DraggedHand.over_table(field, field.box_a.center)
-        # the loop refuses a second start (two clicks, two tabs): only then is the scene touched
-        console.loop.start("demonstration", hand=hand, tag=("trial", None), scenario=scenario)
+        state = console.state
+        with state.lock:  # no session is opened between reading it and starting its trial
+            scenario = state.scenario
+            field = scenario.field
+            hand = DraggedHand.over_table(field, field.box_a.center)
+            # the loop refuses a second start (two clicks, two tabs): only then is the scene
+            # touched
+            tag = ("trial", None, state.session.name)
+            console.loop.start("demonstration", hand=hand, tag=tag, scenario=scenario)
         self.hand = hand
         self._last_drag = field.box_a.center
         try:
@@ -107,22 +111,23 @@ class DemonstratePanel:
         anywhere else, so every client, the dragging one too, sees the same handle."""
         scene = self.console.scene
         try:
-            position = np.asarray(position, dtype=float)
-            if position.shape != (3,):
+            position = np.asarray(position, dtype=float).reshape(-1)
+            wxyz = np.asarray(wxyz, dtype=float).reshape(-1)
+            if position.shape != (3,) or wxyz.shape != (4,) or not np.isfinite(wxyz).all():
                 scene.reset_hand_control((*self._last_drag, HAND_HEIGHT))
-                raise ValueError(f"a handle position has 3 numbers, got {position.tolist()}")
+                raise ValueError(
+                    f"a handle pose has 3 position and 4 orientation numbers, got "
+                    f"{position.tolist()} and {wxyz.tolist()}"
+                )
             used = self.drag_to(position[0], position[1], correct=False)
+            refused = False
         except Exception as e:
             self.console.report(e, client, "drag")
-            used = None
-        if used is None and self.console.loop.mode != "demonstration":
-            return
+            used, refused = None, True
+        if used is None and not refused and self.console.loop.mode != "demonstration":
+            return  # no trial: the (hidden) handle is put in place when the next one starts
         want = np.array([*(used or self._last_drag), HAND_HEIGHT])
-        if (
-            np.shape(position) != (3,)
-            or not np.allclose(position, want, atol=1e-9)
-            or not (np.allclose(np.asarray(wxyz, float).reshape(-1)[:4], IDENTITY))
-        ):
+        if refused or not np.allclose(position, want, atol=1e-9) or not np.allclose(wxyz, IDENTITY):
             # after viser's own echo of this drag (which skips the dragging client) is queued
             try:
                 asyncio.get_running_loop().call_soon(scene.place_hand_control, tuple(want))
@@ -193,12 +198,14 @@ class DemonstratePanel:
             {**old.model_dump(), "stiffness": (k1, k2), "tremor_amplitude": amp,
              "tremor_hz": hz, "pseudonym": self.pseudonym.value.strip()}
         )  # fmt: skip
-        if c.loop.running:
-            raise RuntimeError("a run is in progress: finish or stop it first")
         if child == old:
             c.notify("Child profile", "unchanged: nothing to apply", client=client)
             return
-        if c.state.set_child(child):
+        with c.state.lock:  # no run starts between the check and the change
+            if c.loop.running:
+                raise RuntimeError("a run is in progress: finish or stop it first")
+            in_place = c.state.set_child(child)
+        if in_place:
             c.notify("Child profile", "applied to this session", "success", client)
         else:
             c.notify(

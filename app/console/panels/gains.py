@@ -71,12 +71,18 @@ class GainsPanel:
         self._show(gains)
 
     # --- callbacks ----------------------------------------------------------------------------
-    def set_gains(self, gains: AssistGains, sliders: bool = True) -> None:
-        """Use ``gains``; the sliders (unless they hold them already), readouts, preview follow."""
+    def set_gains(self, gains: AssistGains) -> None:
+        """Use ``gains``: the sliders, readouts and preview follow."""
         with self._lock:
-            self.console.state.gains = gains
-            self._show(gains, sliders)
+            self._use(gains)
         self.console.request_preview()
+
+    def _use(self, gains: AssistGains, sliders: bool = True) -> None:
+        """(Under the panel's lock.) The preview is requested by the caller once it let go of
+        the lock: requesting it reads the session under the session's lock, which is held, in
+        the other order, by a session change that refreshes this panel."""
+        self.console.state.gains = gains
+        self._show(gains, sliders)
 
     def preset_picked(self, client: viser.ClientHandle | None = None) -> None:
         with self._lock:
@@ -88,7 +94,8 @@ class GainsPanel:
                 raise ValueError(f"unknown preset {self.preset.value!r}")
             self._base = presets[self.preset.value]
             self._reset_scales()
-            self.set_gains(self._base)
+            self._use(self._base)
+        self.console.request_preview()
 
     def slider_moved(self, client: viser.ClientHandle | None = None) -> None:
         with self._lock:
@@ -106,9 +113,11 @@ class GainsPanel:
                     )
                 directions[direction] = ImpedanceGains(**values)
             gains = AssistGains(**directions)
-            if gains != old:
-                self._base = gains
-                self.set_gains(gains, sliders=False)  # they hold these values already
+            if gains == old:
+                return
+            self._base = gains
+            self._use(gains, sliders=False)  # they hold these values already
+        self.console.request_preview()
 
     def keep_toggled(self, client: viser.ClientHandle | None = None) -> None:
         with self._lock:
@@ -129,6 +138,7 @@ class GainsPanel:
             if self._syncing or not self.keep.value:
                 return
             self._scale_moved(client)
+        self.console.request_preview()
 
     def _scale_moved(self, client: viser.ClientHandle | None) -> None:
         lo, hi, _ = SCALE_RANGE
@@ -145,7 +155,7 @@ class GainsPanel:
                 finally:
                     self._syncing = False
             directions[direction] = ImpedanceGains(m=base.m * s, c=base.c * s, k=base.k * s)
-        self.set_gains(AssistGains(**directions))
+        self._use(AssistGains(**directions))
 
     # --- view ---------------------------------------------------------------------------------
     def _reset_scales(self) -> None:

@@ -48,11 +48,8 @@ class LearnPanel:
     def learn_now(self, client: viser.ClientHandle | None = None) -> None:
         """Fit the GMM with the K of the slider on every trial; a notification while it fits."""
         console = self.console
-        k = int(
-            console.clamp_number(
-                self.k, 1, K_MAX, console.state.scenario.learn.n_components, client
-            )
-        )
+        with console.state.lock:
+            k = self._read_k(client)
         with console.busy("Learning", f"fitting K = {k} Gaussians…", client):
             console.state.learn(k)
         model = console.state.session.model
@@ -70,18 +67,28 @@ class LearnPanel:
         A slider drag sends several values; each handler reads the slider's latest one, so only
         the first of them (under the session lock) finds K changed and learns.
         """
-        if self._syncing:
-            return
         state = self.console.state
         with state.lock:
+            if self._syncing:
+                return
             current = state.scenario.learn.n_components
-            k = int(self.console.clamp_number(self.k, 1, K_MAX, current, client))
+            k = self._read_k(client)
             if k == current:
                 return
             if self.auto_learn and state.session.trials:
                 self.learn_now(client)
             else:
                 state.set_n_components(k)
+
+    def _read_k(self, client: viser.ClientHandle | None) -> int:
+        """K from the slider, clamped to 1..K_MAX (under the session's lock). The clamp's own
+        correction of the slider fires ``k_changed`` again, which must not learn a second time."""
+        self._syncing = True
+        try:
+            fallback = self.console.state.scenario.learn.n_components
+            return int(self.console.clamp_number(self.k, 1, K_MAX, fallback, client))
+        finally:
+            self._syncing = False
 
     def sigma_changed(self, client: viser.ClientHandle | None = None) -> None:
         n = self.console.clamp_number(self.sigma, *SIGMA_RANGE, self.console.layers.n_sigma)
@@ -97,11 +104,12 @@ class LearnPanel:
         session = self.console.state.session
         model = session.model
         if SESSION in what:
-            self._syncing = True
-            try:
-                self.k.value = session.scenario.learn.n_components
-            finally:
-                self._syncing = False
+            with self.console.state.lock:
+                self._syncing = True
+                try:
+                    self.k.value = session.scenario.learn.n_components
+                finally:
+                    self._syncing = False
         if model is None:
             n = len(session.trials)
             self.diagnostics.content = (

@@ -9,6 +9,7 @@ import numpy as np
 import viser
 
 from app.assist.controller import TNAssistController
+from app.assist.reference import reference_for
 from app.console.loop import SPEEDS
 from app.console.panels.demonstrate import trial_label
 from app.console.state import BASELINE, MODEL, RUNS, SESSION, TRIALS
@@ -91,30 +92,33 @@ class ReplayPanel:
     def play_assisted(self, client: viser.ClientHandle | None = None) -> None:
         """The assistance phase with the simulated child and the current gains, in real time."""
         console = self.console
-        reference = console.reference
-        if reference is None:
-            raise RuntimeError("no model yet: record demonstrations and learn first")
-        with console.state.lock:  # the model, its version and the gains of one moment
-            gains = console.state.gains
-            version = console.state.session.model.version
-        table = reference.table(console.state.scenario.control.dt)
-        tag = ("assisted", (gains, reference.model, version))
-        self._start("assisted", TNAssistController(table, gains), tag)
+        state = console.state
+        with state.lock:  # the model, its version and the gains of one moment
+            model, gains = state.model, state.gains
+            if model is None:
+                raise RuntimeError("no model yet: record demonstrations and learn first")
+            version = state.session.model.version
+            reference = reference_for(model, state.scenario.control.heading_speed)
+            table = reference.table(state.scenario.control.dt)
+            self._start("assisted", TNAssistController(table, gains), (gains, model, version))
 
     def play_baseline(self, client: viser.ClientHandle | None = None) -> None:
         """The child alone with the robots' actuators off (Fig. 7), stored as the baseline."""
-        self._start("unassisted", None, ("baseline", None))
+        self._start("unassisted", None, None)
 
-    def _start(self, mode: str, controller, tag: tuple) -> None:
+    def _start(self, mode: str, controller, payload) -> None:
         console = self.console
-        console.loop.start(
-            mode, controller=controller, speed=self._speed(), tag=tag,
-            scenario=console.state.scenario,
-        )  # fmt: skip
+        state = console.state
+        with state.lock:  # no session is opened between reading it and starting its run
+            tag = ("assisted" if mode == "assisted" else "baseline", payload, state.session.name)
+            console.loop.start(
+                mode, controller=controller, speed=self._speed(), tag=tag,
+                scenario=state.scenario,
+            )  # fmt: skip
         console.scene.clear_traces()
         console.scene.show_hand(False)
         console.scene.show_assist(mode == "assisted")
-        self._last_start = (mode, tag)
+        self._last_start = (mode, payload)
         console.refresh_controls()
 
     def toggle_pause(self, client: viser.ClientHandle | None = None) -> None:

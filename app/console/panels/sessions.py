@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING
 
 import viser
 
-from app.console.state import IMPORT_LIMIT_BYTES
+from app.console.state import IMPORT_LIMIT_BYTES, SESSION
 from app.export import session_csv
 
 if TYPE_CHECKING:
@@ -51,13 +51,15 @@ class SessionsPanel:
         name = self.picker.value
         if name == NO_FILES or name not in self.console.state.store.names():
             raise ValueError("pick a saved session first")
-        self._idle()
-        self.console.state.load(name)
+        with self.console.state.lock:  # no run starts between the check and the opening
+            self._idle()
+            self.console.state.load(name)
         self.console.notify("Session opened", name, "success", client)
 
     def new_session(self, client: viser.ClientHandle | None = None) -> None:
-        self._idle()
-        self.console.state.new_session()
+        with self.console.state.lock:
+            self._idle()
+            self.console.state.new_session()
         self.console.notify("New session", self.console.state.session.name, "success", client)
 
     def export_json(self, client: viser.ClientHandle | None = None) -> tuple[str, bytes]:
@@ -87,8 +89,9 @@ class SessionsPanel:
         self, filename: str, content: bytes, client: viser.ClientHandle | None = None
     ) -> str:
         """Validate an uploaded session and open it; a bad file leaves the current one open."""
-        self._idle()
-        name = self.console.state.import_file(content, filename or "upload")
+        with self.console.state.lock:
+            self._idle()
+            name = self.console.state.import_file(content, filename or "upload")
         self.console.notify("Session imported", f"{filename} opened as {name!r}", "success", client)
         return name
 
@@ -110,5 +113,7 @@ class SessionsPanel:
             f"{'a model' if s.model else 'no model'}, {len(s.runs)} run(s) · {saved}"
         )
         names = tuple(state.store.names()) or (NO_FILES,)
-        self.picker.options = names
-        self.picker.value = s.name if s.name in names else names[0]
+        if names != tuple(self.picker.options):
+            self.picker.options = names
+        if SESSION in what or self.picker.value not in names:  # keep another tab's pick
+            self.picker.value = s.name if s.name in names else names[0]
