@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import os
 import shutil
-import time
 from pathlib import Path
 
 import pytest
+from viser_client import wait_until as poll
 
 from app.console.server import build_console
 from app.store import SessionStore, read_session
@@ -45,12 +45,8 @@ def _browser_or_skip():
 
 
 def wait_until(predicate, timeout=30.0, what="condition"):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+    if not poll(predicate, timeout):
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def control(page, label: str):

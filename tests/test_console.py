@@ -17,6 +17,7 @@ import time
 import numpy as np
 import pytest
 from viser import UploadedFile
+from viser_client import wait_until
 
 from app.assist.presets import table1, table1_presets
 from app.config import ImpedanceGains
@@ -47,15 +48,6 @@ def learnt(console):
 def saved(console):
     """The open session as read back from its file."""
     return console.state.store.load(console.state.session.name)
-
-
-def wait_for(predicate, timeout=5.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return bool(predicate())
 
 
 def errors(console):
@@ -550,7 +542,7 @@ def test_buttons_come_back_after_a_run_ends_by_itself(console):
         console.demonstrate.start_button, console.replay.baseline_button,
         console.sessions.new_button, console.sessions.open_button,
     )  # fmt: skip
-    assert wait_for(lambda: not any(b.disabled for b in buttons))
+    assert wait_until(lambda: not any(b.disabled for b in buttons))
 
 
 def test_a_gain_change_during_a_session_change_does_not_deadlock(learnt):
