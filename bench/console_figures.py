@@ -1,36 +1,55 @@
-"""The console's figures for `make bench`, measured at a raw websocket client (no browser).
+"""The console's figures for `make bench`, measured at a websocket client in a process of its own
+(`bench/console_client.py`, as a browser would be; no browser):
 
-- scene updates per second the client receives while a replay plays and while a therapist drags
-  (drags sent by the client at 20 Hz), with the largest gap between two updates;
-- how far the real-time loop fell behind the wall clock while the client was connected;
+- scene updates per second the client receives while a replay plays and while it drags the
+  therapist's handle at 20 Hz, with the largest gap between two updates;
+- how far the real-time loop fell behind the wall clock meanwhile;
 - the latency from a gain slider change sent by the client to the new preview path arriving
-  back at the client.
+  back at it.
 """
 
 from __future__ import annotations
 
+import json
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
+from app.console.scene import HAND_HEIGHT
+from app.console.server import build_console, freeze_startup_objects
+from app.store import SessionStore
 
-from viser_client import RawClient, wait_until  # noqa: E402
-
-from app.console.scene import HAND_HEIGHT  # noqa: E402
-from app.console.server import build_console, freeze_startup_objects  # noqa: E402
-from app.store import SessionStore  # noqa: E402
-
+CLIENT = Path(__file__).resolve().parent / "console_client.py"
 MOVING_NODE = "/master/knob"  # moved in every frame of a run
 PREVIEW_NODE = "/model/preview"
 
 
-def _update_times(client: RawClient, since: int, name: str) -> list[float]:
-    """Arrival times of the websocket messages that carry an update of node ``name``."""
-    return [t for t, msgs in client.frames[since:] if any(m.get("name") == name for m in msgs)]
+class Client:
+    """The measuring client's process: started, waited for, its one JSON answer read."""
+
+    def __init__(self, console, *args: str) -> None:
+        self.process = subprocess.Popen(
+            [sys.executable, str(CLIENT), str(console.server.get_port()), *args],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        if self.process.stdout.readline().strip() != "ready":
+            raise RuntimeError(f"the measuring client did not start: {self.result_error()}")
+        end = time.monotonic() + 10
+        while len(console.server.get_clients()) < 1 and time.monotonic() < end:
+            time.sleep(0.01)
+
+    def result(self, timeout: float = 60.0) -> list[float]:
+        out, err = self.process.communicate(timeout=timeout)
+        if self.process.returncode != 0:
+            raise RuntimeError(f"the measuring client failed: {err.strip()[-300:]}")
+        return json.loads(out)
+
+    def result_error(self) -> str:
+        self.process.kill()
+        return self.process.communicate()[1].strip()[-300:]
 
 
 def _rate(times: list[float]) -> tuple[float, float]:
@@ -45,31 +64,26 @@ def console_figures(rows: list, Row, replays: int = 3, latencies: int = 15) -> N
     with tempfile.TemporaryDirectory() as tmp:
         console = build_console(SessionStore(tmp), "bench", port=0)
         freeze_startup_objects()  # as `serve` does
-        client = RawClient(console.server.get_port())
         try:
-            if not wait_until(lambda: len(console.server.get_clients()) == 1, 10):
-                raise RuntimeError("the websocket client did not connect within 10 s")
             console.demonstrate.scripted_demonstrations()
             if not console.preview.wait_idle(20):
                 raise RuntimeError("the first preview took over 20 s")
-            _replays(console, client, rows, Row, replays)
-            _drags(console, client, rows, Row)
-            _latency(console, client, rows, Row, latencies)
+            _replays(console, rows, Row, replays)
+            _drags(console, rows, Row)
+            _latency(console, rows, Row, latencies)
         finally:
-            client.close()
             console.close()
             console.server.stop()
 
 
-def _replays(console, client, rows, Row, n: int) -> None:
+def _replays(console, rows, Row, n: int) -> None:
     rates, gaps, lags, stalls = [], [], [], 0
     for _ in range(n):
-        since = len(client.frames)
+        client = Client(console, "watch", MOVING_NODE, "7.5")
         console.replay.play_assisted()  # x1: the 7 s assistance phase in real time
         if not console.loop.wait_idle(30):
             raise RuntimeError("a replay did not end within 30 s")
-        time.sleep(0.1)
-        rate, gap = _rate(_update_times(client, since, MOVING_NODE))
+        rate, gap = _rate(client.result())
         rates.append(rate)
         gaps.append(gap)
         lags.append(1e3 * console.loop.stats.max_lag_s)
@@ -81,19 +95,14 @@ def _replays(console, client, rows, Row, n: int) -> None:
                     target="no stall", met=stalls == 0))  # fmt: skip
 
 
-def _drags(console, client, rows, Row, seconds: float = 3.0) -> None:
+def _drags(console, rows, Row, seconds: float = 3.0) -> None:
     field = console.state.scenario.field
     console.demonstrate.start_trial()
-    since = len(client.frames)
     (ax, ay), (bx, by) = field.box_a.center, field.box_b.center
-    n = int(seconds * 20)
-    for i in range(1, n + 1):  # the browser sends a drag about every 50 ms
-        u = i / n
-        position = (ax + u * (bx - ax), ay + u * (by - ay), HAND_HEIGHT)
-        client.send({"type": "TransformControlsUpdateMessage", "name": "/therapist/hand",
-                     "wxyz": (1.0, 0.0, 0.0, 0.0), "owner": "", "position": position})  # fmt: skip
-        time.sleep(0.05)
-    rate, gap = _rate(_update_times(client, since, MOVING_NODE))
+    name = console.scene.hand_control.name
+    args = (name, *(str(v) for v in (ax, ay, bx, by, HAND_HEIGHT, seconds)), MOVING_NODE)
+    client = Client(console, "drag", *args)
+    rate, gap = _rate(client.result())
     stats = console.loop.stats
     console.demonstrate.cancel_trial()
     rows.append(Row("console: scene updates received while dragging", "1/s", [rate],
@@ -103,23 +112,8 @@ def _drags(console, client, rows, Row, seconds: float = 3.0) -> None:
                     [1e3 * stats.max_lag_s], target="no stall", met=stats.stalls == 0))  # fmt: skip
 
 
-def _latency(console, client, rows, Row, n: int) -> None:
-    slider = console.gains.sliders["tangential", "k"]
-    uuid = slider._impl.uuid
-    out = []
-    for i in range(n):
-        value = 400.0 + 20.0 * (i + 1)
-        since = len(client.frames)
-        sent = time.perf_counter()
-        client.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": value}})
-
-        def arrived(since=since) -> bool:
-            return bool(_update_times(client, since, PREVIEW_NODE))
-
-        if not wait_until(arrived, 5.0, step=0.002):
-            raise RuntimeError("no preview arrived within 5 s of a slider change")
-        out.append(1e3 * (_update_times(client, since, PREVIEW_NODE)[0] - sent))
-        console.preview.wait_idle(5)
-        time.sleep(0.05)
+def _latency(console, rows, Row, n: int) -> None:
+    uuid = console.gains.sliders["tangential", "k"]._impl.uuid
+    out = Client(console, "latency", uuid, PREVIEW_NODE, str(n)).result()
     rows.append(Row("console: gain slider -> new preview at the client", "ms", out,
                     target="<= 150", met=statistics.median(out) <= 150))  # fmt: skip

@@ -66,16 +66,10 @@ class PlayField:
         self._token_shape.elasticity = 0.1
         self._token_shape.filter = pymunk.ShapeFilter(categories=TOKEN_CATEGORY, mask=WALL_CATEGORY)
         space.add(self.token, self._token_shape)
-        drag = config.token_friction
-
-        def table_drag(body: pymunk.Body, gravity: pymunk.Vec2d, damping: float, dt: float):
-            # A loose token slides on the table with viscous drag.
-            decay = math.exp(-drag / body.mass * dt)
-            body.velocity = body.velocity * decay
-            body.angular_velocity *= decay
-            pymunk.Body.update_velocity(body, gravity, damping, dt)
-
-        self.token.velocity_func = table_drag
+        # A loose token slides on the table with viscous drag, m v' = -c v: over a step its
+        # velocity (and spin) decays by exp(-c/m dt), which is pymunk's space damping raised to
+        # dt (the token is the space's only moving body; no Python callback in the step).
+        space.damping = math.exp(-config.token_friction / config.token_mass)
         self._carried = False
         self._a_zone = (config.box_a.center, config.box_a.half_size - r)
         self._b_zone = (config.box_b.center, config.box_b.half_size - r)
