@@ -97,6 +97,30 @@ def test_dragged_demonstration_is_stored_when_the_token_reaches_b(console):
     assert "| 1 | yes |" in console.demonstrate.trials_table.content
 
 
+def test_the_handle_can_be_dragged_over_the_whole_table_in_the_browser(console):
+    # the gizmo limits the offset dragged from where it appeared (box A), not the position
+    w, d = console.state.scenario.field.table_size
+    console.demonstrate.start_trial()
+    hand = console.scene.hand_control
+    (x0, x1), (y0, y1), (z0, z1) = hand.translation_limits
+    ax, ay = console.state.scenario.field.box_a.center
+    assert (ax + x0, ax + x1, ay + y0, ay + y1) == pytest.approx((-w / 2, w / 2, -d / 2, d / 2))
+    assert (z0, z1) == (0.0, 0.0)
+    bx, by = console.state.scenario.field.box_b.center
+    assert ax + x0 <= bx <= ax + x1 and ay + y0 <= by <= ay + y1  # box B is within reach
+    console.demonstrate.cancel_trial()
+
+
+def test_learning_uses_only_the_trials_that_reached_b(learnt):
+    learnt.demonstrate.start_trial()
+    time.sleep(0.4)
+    learnt.demonstrate.finish_trial()  # a failed trial (token still in A)
+    assert learnt.loop.wait_idle(10)
+    session = saved(learnt)
+    assert len(session.trials) == 6 and not session.trials[-1].metrics.success
+    assert session.model.trial_ids == [0, 1, 2, 3, 4]
+
+
 def test_drag_is_clamped_to_the_table_and_nan_is_refused(console):
     w, d = console.state.scenario.field.table_size
     assert console.demonstrate.drag_to(0.0, 0.0) is None  # no trial: ignored
@@ -131,7 +155,7 @@ def test_a_trial_is_kept_when_learning_from_it_fails(console):
     console.demonstrate.finish_trial()
     assert console.loop.wait_idle(5)
     assert len(saved(console).trials) == 1 and saved(console).model is None
-    assert "too large" in errors(console)[-1].body
+    assert "placed the token in B" in errors(console)[-1].body  # a failed trial is not learnt
 
 
 def test_buttons_refuse_what_cannot_be_done_with_a_notification(console):
@@ -506,8 +530,11 @@ def test_a_session_with_another_table_rebuilds_the_scene(console, scenario):
     nodes = console.server.scene._handle_from_node_name
     assert tuple(nodes["/field/box_B/floor"].position[:2]) == pytest.approx((0.18, 0.05))
     assert tuple(nodes["/field/table"].dimensions[:2]) == pytest.approx((0.5, 0.4))
-    limits = console.scene.hand_control.translation_limits
-    assert tuple(limits[0]) == pytest.approx((-0.25, 0.25))
+    hand = console.scene.hand_control
+    x, y = hand.position[:2]  # the browser limits the offset from where the handle appeared
+    limits = hand.translation_limits
+    assert (x + limits[0][0], x + limits[0][1]) == pytest.approx((-0.25, 0.25))
+    assert (y + limits[1][0], y + limits[1][1]) == pytest.approx((-0.2, 0.2))
     console.demonstrate.start_trial()  # the new handle still drives the trial
     assert console.demonstrate.drag_to(0.24, 0.19) == (0.24, 0.19)
     console.demonstrate.cancel_trial()

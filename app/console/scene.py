@@ -170,13 +170,18 @@ class RobotScene:
             "/therapist/coupling", polyline(np.zeros((2, 3))), HAND, thickness=0.002, visible=False
         )
 
-    def _add_hand_control(self, position: tuple[float, float, float], visible: bool) -> None:
+    def _limits_from(self, position) -> tuple[tuple[float, float], ...]:
+        """The table as translation limits of a handle shown at ``position``: the browser's
+        gizmo limits the offset dragged from where it appeared, not the absolute position."""
         w, d = self.scenario.field.table_size
+        x, y = float(position[0]), float(position[1])
+        return ((-w / 2 - x, w / 2 - x), (-d / 2 - y, d / 2 - y), (0.0, 0.0))
+
+    def _add_hand_control(self, position: tuple[float, float, float], visible: bool) -> None:
         self.hand_control = self.server.scene.add_transform_controls(
             "/therapist/hand", scale=0.08, active_axes=(True, True, False),
             disable_rotations=True, disable_sliders=False,
-            translation_limits=((-w / 2, w / 2), (-d / 2, d / 2), (HAND_HEIGHT, HAND_HEIGHT)),
-            position=position, visible=visible,
+            translation_limits=self._limits_from(position), position=position, visible=visible,
         )  # fmt: skip
         if self._drag_handler is not None:
             self.hand_control.on_update(self._drag_handler)
@@ -213,6 +218,7 @@ class RobotScene:
     def show_hand(self, visible: bool, at: tuple[float, float] | None = None) -> None:
         """Show the therapist's handle (during a demonstration), optionally moved to ``at``."""
         if at is not None:
+            self.hand_control.translation_limits = self._limits_from(at)
             self.hand_control.position = (*at, HAND_HEIGHT)
         for node in (self.hand_control, self.hand_knob, self.coupling):
             node.visible = visible

@@ -176,14 +176,21 @@ class ConsoleState:
         self.apply(lambda s: _with_k(s, n_components), SETTINGS)
 
     def learn(self, n_components: int | None = None) -> None:
-        """Fit the GMM (with K = ``n_components`` if given) on all trials; raises if it cannot."""
+        """Fit the GMM (with K = ``n_components`` if given) on the trials that placed the token
+        in B (the others stay in the session, unlearnt); raises if it cannot."""
 
         def change(s: Session) -> Session:
             if n_components is not None:
                 s = _with_k(s, n_components)
             if not s.trials:
                 raise ValueError("there is no demonstration to learn from: record a trial first")
-            return relearn(s)
+            placed = [t.id for t in s.trials if t.metrics.success]
+            if not placed:
+                raise ValueError(
+                    f"none of the {len(s.trials)} trial(s) placed the token in B: a failed "
+                    "demonstration is no path to learn; record one that reaches B"
+                )
+            return relearn(s, placed)
 
         self.apply(change, MODEL, TRIALS)
 
