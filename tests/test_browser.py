@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import os
 import shutil
+import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from viser_client import wait_until as poll
 
@@ -141,3 +143,66 @@ def test_console_in_chromium(console, tmp_path):
                 shutil.copy(shot, README_SHOT)
         finally:
             browser.close()
+
+
+def _rotation(wxyz) -> np.ndarray:
+    w, x, y, z = wxyz
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])  # fmt: skip
+
+
+def pixel_of(page, client):
+    """World point -> page pixel, with the camera the client reports (OpenCV convention)."""
+    cam = client.camera
+    rotation, origin = _rotation(cam.wxyz), np.asarray(cam.position, float)
+    width, height = cam.image_width, cam.image_height
+    focal = (height / 2) / np.tan(cam.fov / 2)
+    box = page.locator("canvas").first.bounding_box()
+
+    def project(point):
+        p = rotation.T @ (np.asarray(point, float) - origin)
+        u, v = focal * p[0] / p[2] + width / 2, focal * p[1] / p[2] + height / 2
+        return box["x"] + u * box["width"] / width, box["y"] + v * box["height"] / height
+
+    return project
+
+
+def test_a_demonstration_dragged_with_the_mouse(console):
+    """The therapist's handle follows a mouse drag of its X arrow all the way to box B."""
+    sync_playwright = _browser_or_skip()
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1500, "height": 950})
+            page.goto(f"http://127.0.0.1:{console.server.get_port()}")
+            wait_until(lambda: len(console.server.get_clients()) == 1, 30, "the page to connect")
+            client = next(iter(console.server.get_clients().values()))
+            page.get_by_role("button", name="Start trial").click()
+            wait_until(lambda: console.loop.mode == "demonstration", 10, "the trial to start")
+            page.wait_for_timeout(1500)  # software WebGL draws the handle
+            project = pixel_of(page, client)
+            hand = np.array(console.scene.hand_control.position, float)
+            bx = console.state.scenario.field.box_b.center[0]
+            arrow = np.array([0.05, 0.0, 0.0])  # on the X arrow (the gizmo's scale is 8 cm)
+            x0, y0 = project(hand + arrow)
+            x1, y1 = project(np.array([bx, hand[1], hand[2]]) + arrow)
+            page.mouse.move(x0, y0)
+            page.wait_for_timeout(600)  # the arrow highlights under the pointer
+            page.mouse.down()
+            start, s = time.monotonic(), 0.0
+            while s < 1.0:  # paced by the clock: each move may take a few hundred ms here
+                s = min(1.0, (time.monotonic() - start) / 3.0)
+                page.mouse.move(x0 + s * (x1 - x0), y0 + s * (y1 - y0))
+            page.wait_for_timeout(300)
+            page.mouse.up()
+            wait_until(lambda: console.scene.hand_control.position[0] > bx - 0.01, 10, "B")
+            hand = console.demonstrate.hand
+            assert hand.hand(1e9, 0, 0, 1e-3)[0] > bx - 0.01  # the simulated hand got there
+            wait_until(lambda: console.loop.world.slave.x > 0.0, 10, "the slave to follow")
+        finally:
+            browser.close()
+            if console.loop.mode == "demonstration":
+                console.demonstrate.cancel_trial()
