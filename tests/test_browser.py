@@ -20,8 +20,7 @@ import numpy as np
 import pytest
 from viser_client import wait_until as poll
 
-from app.console.server import build_console
-from app.store import SessionStore, read_session
+from app.store import read_session
 
 CHROMIUM = os.environ.get("CHROMIUM_PATH") or "/usr/bin/chromium"
 ARGS = [
@@ -60,14 +59,6 @@ def control(page, label: str):
 def number_input(page, label: str):
     """The number box beside a viser slider."""
     return control(page, label).locator("xpath=..").locator("input.mantine-NumberInput-input")
-
-
-@pytest.fixture
-def console(tmp_path):
-    c = build_console(SessionStore(tmp_path / "sessions"), "browser", port=0)
-    yield c
-    c.close()
-    c.server.stop()
 
 
 def test_console_in_chromium(console, tmp_path):

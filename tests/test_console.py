@@ -22,19 +22,11 @@ from viser_client import wait_until
 from app.assist.presets import table1, table1_presets
 from app.config import ImpedanceGains
 from app.console.scene import HAND_HEIGHT
-from app.console.server import build_console, check_host, is_loopback, url_of
+from app.console.server import check_host, is_loopback, url_of
 from app.console.state import ConsoleState
 from app.export import COLUMNS
 from app.session import Session
 from app.store import SessionStore, parse_session
-
-
-@pytest.fixture
-def console(tmp_path):
-    c = build_console(SessionStore(tmp_path / "sessions"), "therapy", port=0)
-    yield c
-    c.close()
-    c.server.stop()
 
 
 @pytest.fixture

@@ -21,18 +21,8 @@ from viser_client import RawClient, wait_until
 from app.console.panels.gains import DIRECTIONS, RANGES
 from app.console.panels.learn import K_MAX
 from app.console.scene import HAND_HEIGHT
-from app.console.server import build_console
-from app.store import SessionStore
 
 NAN = float("nan")
-
-
-@pytest.fixture
-def console(tmp_path):
-    c = build_console(SessionStore(tmp_path / "sessions"), "therapy", port=0)
-    yield c
-    c.close()
-    c.server.stop()
 
 
 @pytest.fixture

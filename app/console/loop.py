@@ -151,14 +151,8 @@ class RealTimeLoop:
 
     def wait_idle(self, timeout: float = 30.0) -> bool:
         """Block until no run is loaded (for scripts and tests)."""
-        end = time.monotonic() + timeout
         with self._cv:
-            while self._running or self._storing:
-                left = end - time.monotonic()
-                if left <= 0:
-                    return False
-                self._cv.wait(left)
-        return True
+            return self._cv.wait_for(lambda: not (self._running or self._storing), timeout)
 
     def close(self) -> None:
         """Stop the worker thread."""

@@ -51,14 +51,8 @@ class PreviewWorker:
 
     def wait_idle(self, timeout: float = 10.0) -> bool:
         """Block until every request has been answered (for scripts and tests)."""
-        end = time.monotonic() + timeout
         with self._cv:
-            while self._request is not None or self._busy:
-                left = end - time.monotonic()
-                if left <= 0:
-                    return False
-                self._cv.wait(left)
-        return True
+            return self._cv.wait_for(lambda: self._request is None and not self._busy, timeout)
 
     def close(self) -> None:
         with self._cv:

@@ -36,7 +36,6 @@ class DemonstratePanel:
 
     def __init__(self, console: Console) -> None:
         self.console = console
-        self.hand: DraggedHand | None = None
         self._last_drag = console.state.scenario.field.box_a.center
         gui, cb = console.server.gui, console.callback
         child = console.state.scenario.child
@@ -76,6 +75,12 @@ class DemonstratePanel:
 
         console.scene.set_drag_handler(_dragged)
 
+    @property
+    def hand(self) -> DraggedHand | None:
+        """The dragged hand of the current (or last) demonstration: the world's hand source."""
+        hand = self.console.loop.world.hand_source
+        return hand if isinstance(hand, DraggedHand) else None
+
     # --- callbacks ----------------------------------------------------------------------------
     def start_trial(self, client: viser.ClientHandle | None = None) -> None:
         """Child released at A, token ready; the therapist's handle appears on the slave."""
@@ -89,7 +94,6 @@ class DemonstratePanel:
             # touched
             tag = ("trial", None, state.session.name)
             console.loop.start("demonstration", hand=hand, tag=tag, scenario=scenario)
-        self.hand = hand
         self._last_drag = field.box_a.center
         try:
             console.scene.clear_traces()
@@ -138,9 +142,8 @@ class DemonstratePanel:
         """A drag of the therapist's handle to (x, y); returns the position used (clamped to the
         table), or None when no demonstration is running (the drag is ignored). A position that
         is not a number is refused. With ``correct`` the handle is moved to the position used."""
-        loop = self.console.loop
-        hand = loop.world.hand_source
-        if loop.mode != "demonstration" or not isinstance(hand, DraggedHand):
+        loop, hand = self.console.loop, self.hand
+        if loop.mode != "demonstration" or hand is None:
             return None
         control = self.console.scene.hand_control
         if not (math.isfinite(x) and math.isfinite(y)):
