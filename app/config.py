@@ -219,9 +219,6 @@ class ControlConfig(_Model):
     force_reflection: float = Field(
         default=1.0, ge=0.0, le=5.0, description="DFR scale from F_th to the master (Fig. 2) [-]"
     )
-    master_force_limit: float = Field(
-        default=25.0, gt=0.0, le=500.0, description="saturation of the master's command [N]"
-    )
     slave_force_limit: float = Field(
         default=25.0, gt=0.0, le=500.0, description="saturation of the slave's command [N]"
     )
@@ -232,10 +229,53 @@ class ControlConfig(_Model):
         description="below this GMR-mean speed the T-N heading is held [m/s]",
     )
 
+    @model_validator(mode="before")
+    @classmethod
+    def _moved(cls, data):
+        if isinstance(data, dict) and "master_force_limit" in data:
+            raise ValueError(
+                "master_force_limit: moved to safety.master_force_limit (schema version 2)"
+            )
+        return data
+
     @property
     def dt(self) -> float:
         """Sampling period [s]."""
         return 1.0 / self.rate_hz
+
+
+class SafetyConfig(_Model):
+    """Limits on what the master robot is commanded to do, whatever the gains and the child.
+
+    Not part of the paper's method: a safety layer between the controllers and the actuators
+    (see :mod:`app.sim.safety`).
+    """
+
+    master_force_limit: float = Field(
+        default=25.0, gt=0.0, le=100.0, description="largest force the master is commanded [N]"
+    )
+    master_speed_limit: float = Field(
+        default=0.25,
+        gt=0.0,
+        le=2.0,
+        description="the master is never commanded faster than this; above it, its command "
+        "only brakes [m/s]",
+    )
+    brake_damping: float = Field(
+        default=60.0, ge=0.0, le=1e3, description="braking per m/s over the speed limit [N s/m]"
+    )
+    workspace_margin: float = Field(
+        default=0.03,
+        ge=0.0,
+        le=0.5,
+        description="the master's workspace is the table grown by this on every side [m]",
+    )
+    wall_stiffness: float = Field(
+        default=1500.0, gt=0.0, le=1e5, description="virtual wall at the workspace border [N/m]"
+    )
+    wall_damping: float = Field(
+        default=30.0, ge=0.0, le=1e3, description="damping of the wall, outward motion [N s/m]"
+    )
 
 
 class LearnConfig(_Model):
@@ -293,6 +333,7 @@ class Scenario(_Model):
     therapist: TherapistConfig = Field(default_factory=TherapistConfig)
     script: ScriptConfig = Field(default_factory=ScriptConfig)
     control: ControlConfig = Field(default_factory=ControlConfig)
+    safety: SafetyConfig = Field(default_factory=SafetyConfig)
     learn: LearnConfig = Field(default_factory=LearnConfig)
     trial: TrialConfig = Field(default_factory=TrialConfig)
     n_demonstrations: int = Field(default=5, ge=1, le=50, description="M, the number of trials")

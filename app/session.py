@@ -32,8 +32,8 @@ from app.arrays import (
 )
 from app.config import AssistGains, Scenario
 from app.metrics import Metrics
+from app.migrate import SCHEMA_VERSION
 
-SCHEMA_VERSION = 1
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 MIN_EIGENVALUE = 1e-14  # GMM covariances: far below any regularisation, far above 0/0 in GMR
 
@@ -174,6 +174,25 @@ class ModelRecord(_Base):
         return self
 
 
+class SessionEvent(_Base):
+    """Something the session must remember that is not a recording: an emergency stop, its
+    release, a change of the safety limits."""
+
+    time: IsoTime = Field(description="ISO 8601 time of the event")
+    kind: Literal["estop", "estop_released", "limits_changed"]
+    during: Literal["unassisted", "demonstration", "assisted"] | None = Field(
+        default=None, description="the kind of run in progress, if any"
+    )
+    sim_time: float | None = Field(default=None, ge=0.0, description="time into that run [s]")
+    master_xy: tuple[float, float] | None = Field(
+        default=None, description="master handle where it was halted [m]"
+    )
+    slave_xy: tuple[float, float] | None = Field(
+        default=None, description="slave end-effector where it was halted [m]"
+    )
+    detail: str = Field(default="", max_length=500, description="what happened, for people")
+
+
 class Session(_Base):
     """Everything recorded in one session with one child."""
 
@@ -192,28 +211,17 @@ class Session(_Base):
         description="how many models were learnt in this session (the last one's version)",
     )
     runs: list[Recording] = Field(default_factory=list)
-
-    @model_validator(mode="before")
-    @classmethod
-    def _count_models(cls, data):
-        # files written before models_learnt existed: the newest version seen is the count
-        if isinstance(data, dict) and "models_learnt" not in data:
-            versions = [0]
-            model = data.get("model")
-            if isinstance(model, dict) and isinstance(model.get("version", 1), int):
-                versions.append(model.get("version", 1))
-            for run in data.get("runs") or []:
-                if isinstance(run, dict) and isinstance(run.get("model_version"), int):
-                    versions.append(run["model_version"])
-            data = {**data, "models_learnt": max(versions)}
-        return data
+    events: list[SessionEvent] = Field(
+        default_factory=list, description="emergency stops and safety-limit changes, in order"
+    )
 
     @field_validator("schema_version")
     @classmethod
     def _version(cls, v: int) -> int:
         if v != SCHEMA_VERSION:
             raise ValueError(
-                f"schema version {v} is not supported (this program reads version {SCHEMA_VERSION})"
+                f"schema version {v} is not supported here (this model validates version "
+                f"{SCHEMA_VERSION}; app.store migrates older files)"
             )
         return v
 

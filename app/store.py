@@ -16,6 +16,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from app.config import format_validation_error
+from app.migrate import SchemaVersionError, migrate
 from app.session import NAME_PATTERN, Session, check_name
 
 MAX_FILE_BYTES = 100 * 1024 * 1024  # a default demo session is ~4 MB
@@ -67,6 +68,10 @@ def parse_session(text: str | bytes, source: str = "session") -> Session:
         )
     if "schema_version" not in raw:
         raise SessionFileError(f"{source}: no schema_version: this is not a session file")
+    try:
+        raw, _written = migrate(raw)
+    except SchemaVersionError as e:
+        raise SessionFileError(f"{source}: {e}") from None
     try:
         return Session.model_validate(raw)
     except ValidationError as e:

@@ -7,9 +7,11 @@ import os
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 
 from app import arrays
-from app.session import SCHEMA_VERSION, Session
+from app.config import Scenario
+from app.session import SCHEMA_VERSION, Session, replace
 from app.store import SessionFileError, SessionStore, parse_session, read_session, write_atomic
 
 
@@ -139,7 +141,8 @@ def _dump(demo_session) -> dict:
 @pytest.mark.parametrize(
     "mutate, match",
     [
-        (lambda d: d.update(schema_version=99), "schema version 99 is not supported"),
+        (lambda d: d.update(schema_version=99), "99 was written by a newer version"),
+        (lambda d: d.update(schema_version=0), "0 is not a version this program ever wrote"),
         (lambda d: d.pop("schema_version"), "not a session file"),
         (
             lambda d: d["trials"][0].update(master_xy=[[0, 0]] * 3),
@@ -277,8 +280,41 @@ def test_session_files_are_private_to_their_owner(tmp_path, demo_session):
     assert path.stat().st_mode & 0o077 == 0
 
 
-def test_a_file_without_models_learnt_counts_its_versions(demo_session):
-    d = _dump(demo_session)
+def as_version_1(d: dict) -> dict:
+    """A session dump as the version-1 program wrote it (before the safety layer)."""
+    d = json.loads(json.dumps(d))
+    safety = d["scenario"].pop("safety")
+    d["scenario"]["control"]["master_force_limit"] = safety["master_force_limit"]
+    d.pop("events")
     d.pop("models_learnt")
+    d["schema_version"] = 1
+    return d
+
+
+def test_a_version_1_file_is_migrated(demo_session):
+    v1 = as_version_1(_dump(demo_session))
+    v1["scenario"]["control"]["master_force_limit"] = 12.5
+    migrated = parse_session(json.dumps(v1), "old.json")
+    assert migrated.schema_version == SCHEMA_VERSION
+    assert migrated.scenario.safety.master_force_limit == 12.5
+    assert migrated.events == [] and migrated.models_learnt == demo_session.models_learnt
+    same = replace(migrated, scenario=demo_session.scenario)
+    assert same.model_dump_json() == demo_session.model_dump_json()
+
+
+def test_a_version_1_file_without_models_learnt_counts_its_versions(demo_session):
+    d = as_version_1(_dump(demo_session))
     d["model"]["version"] = 3
     assert parse_session(json.dumps(d), "f.json").models_learnt == 3
+
+
+def test_a_version_1_file_is_still_validated_after_its_migration(demo_session):
+    d = as_version_1(_dump(demo_session))
+    d["scenario"]["control"]["master_force_limit"] = -4
+    with pytest.raises(SessionFileError, match="scenario.safety.master_force_limit"):
+        parse_session(json.dumps(d), "f.json")
+
+
+def test_an_old_style_scenario_says_where_the_force_limit_went():
+    with pytest.raises(ValidationError, match="moved to safety.master_force_limit"):
+        Scenario.model_validate({"control": {"master_force_limit": 3.0}})

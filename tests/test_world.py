@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from app.assist.presets import table1
-from app.config import ControlConfig, Scenario
+from app.config import ControlConfig, SafetyConfig, Scenario
 from app.pipeline import record_assisted, record_baseline, record_scripted_trial
 from app.records import learn
 from app.sim.child import SpringChild
@@ -76,9 +76,9 @@ def test_assisted_run_starts_without_a_jump_and_respects_the_force_limit(scenari
     rec = record_assisted(scenario, model, table1("T<N", 2))
     s = rec.signals
     assert s["x_des_xy"][0] == pytest.approx(scenario.field.box_a.center, abs=1e-4)
-    limit = scenario.control.master_force_limit
+    limit = scenario.safety.master_force_limit
     assert np.linalg.norm(s["f_master_xy"], axis=1).max() <= limit + 1e-9
-    tight = scenario.model_copy(update={"control": ControlConfig(master_force_limit=1.0)})
+    tight = scenario.model_copy(update={"safety": SafetyConfig(master_force_limit=1.0)})
     rec = record_assisted(tight, model, table1("T<N", 3))
     assert np.linalg.norm(rec.signals["f_master_xy"], axis=1).max() <= 1.0 + 1e-9
 
@@ -185,7 +185,9 @@ def test_a_reused_world_gives_the_same_trial_as_a_fresh_one(scenario):
 
 
 def test_reflected_force_is_clipped_at_the_master_limit():
-    s = Scenario.model_validate({"control": {"force_reflection": 5.0, "master_force_limit": 3.0}})
+    s = Scenario.model_validate(
+        {"control": {"force_reflection": 5.0}, "safety": {"master_force_limit": 3.0}}
+    )
     rec = record_scripted_trial(s, seed=0, index=0)
     f_m = np.linalg.norm(rec.signals["f_master_xy"], axis=1)
     f_th = np.linalg.norm(rec.signals["f_therapist_xy"], axis=1)

@@ -15,7 +15,6 @@ One :class:`World` runs one trial or run at a time in one of three modes:
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Literal, Protocol
 
@@ -25,6 +24,7 @@ from app.config import Scenario
 from app.sim.child import SpringChild
 from app.sim.field import PlayField, TokenState
 from app.sim.master import PlanarArm
+from app.sim.safety import MasterSafety
 from app.sim.slave import SlaveRobot
 from app.sim.teleop import CartesianPID
 from app.sim.therapist import TherapistCoupling
@@ -100,7 +100,7 @@ class RunRecord:
     pick_time: float | None
     drop_time: float | None
     token_in_b: bool
-    stopped: Literal["placed", "time_limit"]
+    stopped: Literal["placed", "time_limit", "estop"]
 
     @property
     def t(self) -> np.ndarray:
@@ -138,10 +138,10 @@ class World:
         self.child = SpringChild(scenario.child)
         self.coupling = TherapistCoupling(scenario.therapist)
         ctl = scenario.control
-        self.master_pid = CartesianPID(ctl.master_pid, ctl.master_force_limit)
+        self.safety = MasterSafety(scenario.safety, scenario.field)
+        self.master_pid = CartesianPID(ctl.master_pid, scenario.safety.master_force_limit)
         self.slave_pid = CartesianPID(ctl.slave_pid, ctl.slave_force_limit)
         self.reflection = ctl.force_reflection
-        self.master_force_limit = ctl.master_force_limit
         self.mode: Mode = "unassisted"
         self.hand_source: HandSource | None = None
         self.controller: AssistController | None = None
@@ -168,6 +168,8 @@ class World:
         self.slave_pid.reset()
         if controller is not None:
             controller.reset(ax, ay)
+        self.safety.reset(ax, ay)
+        self.halted_at: float | None = None
         self.k = 0
         self.t = 0.0
         self.hand = (ax, ay, 0.0, 0.0)
@@ -182,6 +184,9 @@ class World:
     # --- the control period -----------------------------------------------------------------
     def step(self) -> None:
         """Advance one control period and record its sample."""
+        if self.halted_at is not None:
+            self._step_halted()
+            return
         dt, t = self.dt, self.t
         m, s = self.master, self.slave
         mx, my, mvx, mvy = m.x, m.y, m.vx, m.vy
@@ -195,15 +200,15 @@ class World:
             hx, hy, hvx, hvy = self.hand_source.hand(t, sx, sy, dt)
             ftx, fty = self.coupling.force(hx, hy, hvx, hvy, sx, sy, svx, svy)
             fmx, fmy = self.reflection * ftx, self.reflection * fty  # DFR, Fig. 2
-            n = math.hypot(fmx, fmy)
-            if n > self.master_force_limit:  # the master never pushes harder than allowed
-                fmx, fmy = fmx * self.master_force_limit / n, fmy * self.master_force_limit / n
+            fmx, fmy = self.safety.limit_force(fmx, fmy, mx, my, mvx, mvy)
             fsx, fsy = fsx + ftx, fsy + fty  # F_ext,s = F_th (physical sign), (4)
             self._rows.extend((t, mx, my, sx, sy, kx, ky, fcx, fcy, fmx, fmy, hx, hy, ftx, fty))
             self.hand, self.f_therapist = (hx, hy, hvx, hvy), (ftx, fty)
         elif mode == "assisted":
             dx, dy, dvx, dvy, tx, ty = self.controller.step(self.k, fcx, fcy)
+            dx, dy, dvx, dvy = self.safety.limit_target(dx, dy, dvx, dvy, dt)
             fmx, fmy = self.master_pid.command(dx - mx, dy - my, dvx - mvx, dvy - mvy, dt)
+            fmx, fmy = self.safety.limit_force(fmx, fmy, mx, my, mvx, mvy)
             self._rows.extend((t, mx, my, sx, sy, kx, ky, fcx, fcy, fmx, fmy, tx, ty, dx, dy))
             self.target, self.x_des = (tx, ty), (dx, dy)
         else:
@@ -218,6 +223,45 @@ class World:
         self.field.update_coil(s.x, s.y, self.t)
         if self.placed_at is None and self.field.state is TokenState.PLACED:
             self.placed_at = self.t
+
+    # --- emergency stop ---------------------------------------------------------------------
+    def emergency_stop(self) -> None:
+        """Halt both robots: from the next control step on (at the latest) the actuators
+        command nothing and the brakes hold both robots where they are, whatever the child or
+        the therapist does. The run then ends (``stopped == "estop"``). Any thread may call it."""
+        if self.halted_at is None:
+            self.halted_at = self.t
+        self._brake()
+
+    def _brake(self) -> None:
+        m, s = self.master, self.slave
+        m.dq1 = m.dq2 = 0.0
+        m.vx = m.vy = 0.0
+        s.vx = s.vy = 0.0
+
+    def _step_halted(self) -> None:
+        """One control period with the robots braked: no command, no motion, sample recorded."""
+        self._brake()
+        m, s = self.master, self.slave
+        mx, my, sx, sy = m.x, m.y, s.x, s.y
+        kx, ky = self.field.token_position
+        fcx, fcy = self.child.force(mx, my, self.t)  # still felt by the braked handle
+        row = [self.t, mx, my, sx, sy, kx, ky, fcx, fcy, 0.0, 0.0]
+        if self.mode == "demonstration":
+            row += [*self.hand[:2], 0.0, 0.0]
+            self.f_therapist = (0.0, 0.0)
+        elif self.mode == "assisted":
+            row += [*self.target, mx, my]
+            self.x_des = (mx, my)
+        self._rows.extend(row)
+        self.f_child, self.f_master = (fcx, fcy), (0.0, 0.0)
+        self.k += 1
+        self.t = self.k * self.dt
+
+    @property
+    def halted(self) -> bool:
+        """The emergency stop was pressed in this run."""
+        return self.halted_at is not None
 
     def pose(self) -> Pose:
         """The current state for drawing both robots, the token and the forces."""
@@ -256,13 +300,13 @@ class World:
 
     @property
     def done(self) -> bool:
-        """True once the token is placed and settled, or at the time limit."""
-        return self.k >= self._n_max or self._ready_to_stop()
+        """True once the token is placed and settled, at the time limit, or after an E-stop."""
+        return self.halted_at is not None or self.k >= self._n_max or self._ready_to_stop()
 
     def run(self) -> RunRecord:
         """Step until done, then return the record."""
         step, n_max = self.step, self._n_max
-        while self.k < n_max:
+        while self.k < n_max and self.halted_at is None:
             step()
             if self.placed_at is not None and self._ready_to_stop():
                 break
@@ -300,5 +344,5 @@ class World:
             pick_time=self.field.pick_time,
             drop_time=self.field.drop_time,
             token_in_b=placed,
-            stopped="placed" if self._ready_to_stop() else "time_limit",
+            stopped="estop" if self.halted else "placed" if self._ready_to_stop() else "time_limit",
         )
