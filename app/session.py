@@ -176,10 +176,10 @@ class ModelRecord(_Base):
 
 class SessionEvent(_Base):
     """Something the session must remember that is not a recording: an emergency stop, its
-    release, a change of the safety limits."""
+    release, a change of the safety limits, a console that stopped during a run."""
 
     time: IsoTime = Field(description="ISO 8601 time of the event")
-    kind: Literal["estop", "estop_released", "limits_changed"]
+    kind: Literal["estop", "estop_released", "limits_changed", "interrupted"]
     during: Literal["unassisted", "demonstration", "assisted"] | None = Field(
         default=None, description="the kind of run in progress, if any"
     )

@@ -48,7 +48,9 @@ class Console:
         from app.console.panels.demonstrate import DemonstratePanel
         from app.console.panels.gains import GainsPanel
         from app.console.panels.learn import LearnPanel
+        from app.console.panels.recover import RecoverPanel
         from app.console.panels.replay import ReplayPanel
+        from app.console.panels.safety import SafetyPanel
         from app.console.panels.sessions import SessionsPanel
 
         self.server = server
@@ -66,6 +68,8 @@ class Console:
             on_idle=self._loop_idle,
         )  # fmt: skip
         self.preview = PreviewWorker(self._preview_ready)
+        self.safety = SafetyPanel(self)  # first: the E-stop is the top of the panel
+        self.recover = RecoverPanel(self)
         self.sessions = SessionsPanel(self)
         self.demonstrate = DemonstratePanel(self)
         self.learn = LearnPanel(self)
@@ -174,8 +178,45 @@ class Console:
 
     def refresh_controls(self) -> None:
         """Enable and disable every panel's buttons for the loop's state (a run started/ended)."""
-        for panel in (self.sessions, self.demonstrate, self.learn, self.gains, self.replay):
+        for panel in self._panels():
             panel.refresh(set())
+
+    def _panels(self) -> tuple:
+        return (self.safety, self.recover, self.sessions, self.demonstrate, self.learn,
+                self.gains, self.replay)  # fmt: skip
+
+    def start_run(self, mode: str, **kwargs: Any) -> None:
+        """Start a run of the real-time loop in the open session (call under the state's lock),
+        with a run marker until it ends (see :mod:`app.console.recovery`)."""
+        self.loop.start(mode, **kwargs)
+        self.state.mark_running(mode)
+
+    def emergency_stop(self, client: viser.ClientHandle | None = None) -> None:
+        """Halt both robots within one control step, whatever runs; latched until released.
+
+        Never waits for the session lock (a fit or a save may hold it): the halt comes first,
+        the event is recorded when the halted run ends (or at once when nothing ran)."""
+        halted_run = self.loop.emergency_stop()
+        halted_batch = self.state.halt_scripted()
+        self.refresh_controls()
+        if not (halted_run or halted_batch):
+            self.state.record_event("estop", detail="pressed with no run in progress")
+        self.notify(
+            "EMERGENCY STOP",
+            "both robots are halted; press 'Release emergency stop' to go on", "error",
+        )  # fmt: skip
+
+    def release_stop(self, client: viser.ClientHandle | None = None) -> None:
+        """Release the emergency stop (recorded): runs may start again."""
+        if not self.loop.stopped and not self.state.stopped:
+            raise RuntimeError("the emergency stop is not engaged")
+        if self.loop.running:
+            raise RuntimeError("the halted run is still being ended: try again in a moment")
+        self.loop.release()
+        self.state.release()
+        self.state.record_event("estop_released")
+        self.refresh_controls()
+        self.notify("Emergency stop released", "runs may start again", "success", client)
 
     # --- reacting to the core ----------------------------------------------------------------
     def refresh(self, what: set[str]) -> None:
@@ -190,7 +231,7 @@ class Console:
         if what & {SESSION, MODEL}:
             self.layers.draw_model(self.reference)
             self.request_preview()
-        for panel in (self.sessions, self.demonstrate, self.learn, self.gains, self.replay):
+        for panel in self._panels():
             panel.refresh(what)
 
     def request_preview(self) -> None:
@@ -211,6 +252,9 @@ class Console:
         """A run of the real-time loop ended: store it (in the loop's thread)."""
         try:
             kind, payload, session_name = tag
+            if record.stopped == "estop":
+                self._store_estop(record, kind)
+                return
             if session_name != self.state.session.name:  # cannot happen: opening waits for runs
                 raise RuntimeError(
                     f"the run belonged to session {session_name!r}, which is no longer open: "
@@ -228,8 +272,24 @@ class Console:
         except Exception as e:
             self.report(e, None, "storing the run")
 
+    def _store_estop(self, record: RunRecord, kind: str) -> None:
+        """A run halted by the E-stop: not stored as a trial or run; the event is."""
+        what = {"trial": "demonstration", "assisted": "assisted run", "baseline": "baseline"}
+        sx, sy = record.signals["slave_xy"][-1] if len(record.t) else (float("nan"),) * 2
+        mx, my = record.signals["master_xy"][-1] if len(record.t) else (float("nan"),) * 2
+        halted = record.t[-1] if len(record.t) else 0.0
+        fields = {}
+        if len(record.t):
+            fields = {"master_xy": (float(mx), float(my)), "slave_xy": (float(sx), float(sy))}
+        self.state.record_event(
+            "estop", during=record.mode, sim_time=float(halted),
+            detail=f"the {what.get(kind, kind)} was halted at {halted:.2f} s and not stored",
+            **fields,
+        )  # fmt: skip
+
     def _loop_idle(self) -> None:
         """The loop is free again: hide what belonged to the run, enable the buttons."""
+        self.state.clear_running()
         if self.loop.mode != "demonstration":
             self.scene.show_hand(False)
         self.refresh_controls()

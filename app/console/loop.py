@@ -63,6 +63,7 @@ class RealTimeLoop:
         self._cancel = False
         self._closed = False
         self._storing = False  # a finished run is being handed to on_finished
+        self._stopped = False  # the emergency stop is engaged: no run starts until released
         self._thread = threading.Thread(target=self._work, name="realtime-loop", daemon=True)
         self._thread.start()
 
@@ -85,6 +86,8 @@ class RealTimeLoop:
         if speed not in SPEEDS:
             raise ValueError(f"speed must be one of {SPEEDS}, got {speed!r}")
         with self._cv:
+            if self._stopped:
+                raise RuntimeError("the emergency stop is engaged: release it first")
             if self._running or self._storing:
                 raise RuntimeError("a run is in progress: finish or cancel it first")
             if scenario is not None and scenario is not self.world.scenario:
@@ -148,6 +151,29 @@ class RealTimeLoop:
         with self._cv:
             self._cancel = True
             self._cv.notify_all()
+
+    def emergency_stop(self) -> bool:
+        """Halt both robots now (the world brakes them from its next step on) and end the run;
+        no run starts until :meth:`release`. Returns True if a run was halted. The run's record
+        reaches ``on_finished`` with ``stopped == "estop"``."""
+        with self._cv:
+            self._stopped = True
+            halted = self._running and not self._cancel
+            if halted:
+                self.world.emergency_stop()
+                self._paused = False  # a paused run must reach its end too
+            self._cv.notify_all()
+        return halted
+
+    def release(self) -> None:
+        """Release the emergency stop: runs may start again."""
+        with self._cv:
+            self._stopped = False
+
+    @property
+    def stopped(self) -> bool:
+        """The emergency stop is engaged."""
+        return self._stopped
 
     def wait_idle(self, timeout: float = 30.0) -> bool:
         """Block until no run is loaded (for scripts and tests)."""

@@ -100,6 +100,8 @@ def serve(
     freeze_startup_objects()
     url = url_of(host, console.server.get_port())
     say(f"console: {url}  (session {console.state.session.name!r}, files in {store.directory})")
+    for item in console.state.interrupted:
+        say(f"{item.describe()} The console offers to continue it.")
     if open_browser:
         threading.Thread(target=webbrowser.open, args=(url,), daemon=True).start()
     try:

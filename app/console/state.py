@@ -12,7 +12,8 @@ import threading
 from collections.abc import Callable
 
 from app.assist.presets import table1
-from app.config import AssistGains, ChildConfig, Scenario
+from app.config import AssistGains, ChildConfig, SafetyConfig, Scenario
+from app.console import recovery
 from app.learn.model import TrajectoryModel
 from app.pipeline import (
     add_run,
@@ -24,7 +25,7 @@ from app.pipeline import (
     relearn,
     set_baseline,
 )
-from app.session import Session, now_iso, replace
+from app.session import Session, SessionEvent, now_iso, replace
 from app.sim.world import RunRecord, World
 from app.store import SessionFileError, SessionStore, parse_session
 
@@ -33,6 +34,7 @@ log = logging.getLogger(__name__)
 # what changed, for the listeners
 SESSION, TRIALS, MODEL, RUNS, BASELINE = "session", "trials", "model", "runs", "baseline"
 SETTINGS = "settings"  # the scenario's learning settings (K)
+EVENTS, SAFETY = "events", "safety"  # the session's event log; its safety limits
 IMPORT_LIMIT_BYTES = 50 * 1024 * 1024  # an uploaded session file; a default demo is ~5 MB
 
 
@@ -70,6 +72,10 @@ class ConsoleState:
         self._model_of: object = None
         self.unsaved = False
         self._scripted = threading.Lock()
+        self._scripted_world: World | None = None
+        self.stopped = False  # the emergency stop is engaged (scripted trials refused)
+        self.interrupted: list[recovery.Interrupted] = []  # set by open()
+        self._marked: str | None = None  # session whose run marker this console wrote
 
     @classmethod
     def open(cls, store: SessionStore, name: str | None = None) -> ConsoleState:
@@ -78,6 +84,14 @@ class ConsoleState:
 
         A named file that cannot be read raises SessionFileError (nothing is overwritten).
         """
+        interrupted = recovery.find_interrupted(store)
+        recovery.remove_stale_temporaries(store)
+        state = cls._open(store, name)
+        state.interrupted = interrupted
+        return state
+
+    @classmethod
+    def _open(cls, store: SessionStore, name: str | None) -> ConsoleState:
         if name is None:
             for latest in sorted(store.names(), key=lambda n: store.path(n).stat().st_mtime,
                                  reverse=True):  # fmt: skip
@@ -149,20 +163,35 @@ class ConsoleState:
 
         One batch at a time: a second request while one is recorded is refused.
         """
+        if self.stopped:
+            raise RuntimeError("the emergency stop is engaged: release it first")
         if not self._scripted.acquire(blocking=False):
             raise RuntimeError("scripted demonstrations are already being recorded")
         try:
-            self._add_scripted_trials(n, seed, learn)
+            self._scripted_world = World(self.scenario)
+            self.mark_running("scripted")
+            self._add_scripted_trials(n, seed, learn, self._scripted_world)
         finally:
+            self._scripted_world = None
+            self.clear_running()
             self._scripted.release()
 
-    def _add_scripted_trials(self, n: int, seed: int, learn: bool) -> None:
+    def _add_scripted_trials(self, n: int, seed: int, learn: bool, world: World) -> None:
         scenario, name = self.scenario, self.session.name
-        world = World(scenario)
-        for _ in range(n):
+        for i in range(n):
             with self.lock:
                 index = next_id(self.session.trials)  # a trial of its own, also after discards
             record = record_scripted_trial(scenario, seed, index, world)
+            if record.stopped == "estop" or self.stopped:
+                self.record_event(
+                    "estop", during="demonstration", sim_time=record.duration,
+                    master_xy=(world.master.x, world.master.y), slave_xy=world.slave.position,
+                    detail=f"scripted demonstrations halted in trial {index + 1}; {i} of {n} "
+                    "stored, the halted one and the rest not recorded",
+                )  # fmt: skip
+                raise RuntimeError(
+                    f"scripted demonstrations halted by the emergency stop: {i} of {n} stored"
+                )
             with self.lock:
                 now = self.session
                 if now.name != name or now.scenario.child != scenario.child:
@@ -170,6 +199,73 @@ class ConsoleState:
                 self.apply(lambda s, r=record: add_trial(s, r, seed), TRIALS)
         if learn:
             self.learn()
+
+    # --- safety -------------------------------------------------------------------------------
+    def record_event(self, kind: str, **fields) -> None:
+        """Append an event (emergency stop, release, limits changed, interrupted) and save."""
+        event = SessionEvent(time=now_iso(), kind=kind, **fields)
+        self.apply(lambda s: replace(s, events=[*s.events, event]), EVENTS)
+
+    def set_safety(self, safety: SafetyConfig) -> bool:
+        """Use these safety limits from the next run on (recorded as an event); False if they
+        are the ones in use."""
+        with self.lock:
+            old = self.scenario.safety
+            if safety == old:
+                return False
+            scenario = Scenario.model_validate({**self.scenario.model_dump(), "safety": safety})
+            changed = ", ".join(
+                f"{name} {getattr(old, name):g} -> {getattr(safety, name):g}"
+                for name in SafetyConfig.model_fields
+                if getattr(old, name) != getattr(safety, name)
+            )
+            self.apply(lambda s: replace(s, scenario=scenario), SAFETY)
+            self.record_event("limits_changed", detail=changed)
+            return True
+
+    def halt_scripted(self) -> bool:
+        """E-stop: halt the scripted demonstrations being recorded, refuse new ones until
+        :meth:`release`. True if a batch was halted."""
+        self.stopped = True
+        world = self._scripted_world
+        if world is not None:
+            world.emergency_stop()
+            return True
+        return False
+
+    def release(self) -> None:
+        self.stopped = False
+
+    def mark_running(self, mode: str) -> None:
+        """A run starts in the open session: leave a marker until :meth:`clear_running`."""
+        name = self.session.name
+        try:
+            recovery.mark_running(self.store, name, mode, now_iso())
+            self._marked = name
+        except OSError as e:  # the run goes on: the marker only improves a recovery
+            log.warning("run marker not written: %s", e)
+
+    def clear_running(self) -> None:
+        if self._marked is not None:
+            try:
+                recovery.clear_running(self.store, self._marked)
+            except OSError as e:
+                log.warning("run marker not removed: %s", e)
+            self._marked = None
+
+    def resolve_interrupted(self, item: recovery.Interrupted) -> None:
+        """The user chose what to do about an interrupted run: it is noted in its session (when
+        that is the open one) and its marker goes."""
+        with self.lock:
+            if item in self.interrupted:
+                self.interrupted.remove(item)
+            if item.session == self.session.name:
+                self.record_event("interrupted", during=_as_run(item.mode),
+                                  detail=item.describe())  # fmt: skip
+            try:
+                recovery.clear_running(self.store, item.session)
+            except OSError as e:
+                log.warning("run marker not removed: %s", e)
 
     def set_n_components(self, n_components: int) -> None:
         """K for the next learning (kept in the session's scenario)."""
@@ -263,3 +359,9 @@ class ConsoleState:
             i += 1
             candidate = f"{name[: 64 - len(str(i)) - 1]}-{i}"
         return candidate
+
+
+def _as_run(mode: str) -> str | None:
+    """The event's ``during`` for a marker's mode (scripted trials are demonstrations)."""
+    return {"scripted": "demonstration"}.get(mode, mode if mode in (
+        "unassisted", "demonstration", "assisted") else None)  # fmt: skip

@@ -19,6 +19,12 @@ from sklearn.mixture import GaussianMixture
 from app.learn.dataset import LearningInputError
 
 
+def max_components(n_times: int) -> int:
+    """The largest K a time base of ``n_times`` samples supports: 2 time samples per Gaussian
+    (the time slices of the initialisation each hold at least 2)."""
+    return n_times // 2
+
+
 class TrajectoryGMM:
     """K-component full-covariance GMM on rows [x1, x2, t] (estimator shape: ``fit`` returns self).
 
@@ -66,9 +72,16 @@ class TrajectoryGMM:
         n_times = len(np.unique(data[:, 2]))
         if k < 1:
             raise LearningInputError(f"K must be >= 1, got {k}")
-        if k > n_times // 2:
+        k_max = max_components(n_times)
+        if k_max < 1:
             raise LearningInputError(
-                f"K = {k} is too large for {n_times} time samples: use K <= {max(1, n_times // 2)}"
+                f"D has {n_times} distinct time(s): a GMM over time needs at least 2"
+            )
+        if k > k_max:
+            raise LearningInputError(
+                f"K = {k} is too large for {n_times} time samples: each Gaussian needs at least "
+                f"2 of them, so the data supports at most K = {k_max}; use K <= {k_max}, or "
+                "more samples"
             )
         scale = self._scale()
         z = data / scale

@@ -93,7 +93,7 @@ class DemonstratePanel:
             # the loop refuses a second start (two clicks, two tabs): only then is the scene
             # touched
             tag = ("trial", None, state.session.name)
-            console.loop.start("demonstration", hand=hand, tag=tag, scenario=scenario)
+            console.start_run("demonstration", hand=hand, tag=tag, scenario=scenario)
         self._last_drag = field.box_a.center
         try:
             console.scene.clear_traces()
@@ -224,7 +224,8 @@ class DemonstratePanel:
         console = self.console
         session = console.state.session
         demonstrating = console.loop.mode == "demonstration"
-        self.start_button.disabled = console.loop.running
+        self.start_button.disabled = console.loop.running or console.loop.stopped
+        self.scripted_button.disabled = console.loop.stopped
         self.finish_button.disabled = self.cancel_button.disabled = not demonstrating
         if demonstrating:
             self.status.content = "**Trial running** — drag the pink handle over the slave to B."

@@ -111,7 +111,7 @@ class ReplayPanel:
         state = console.state
         with state.lock:  # no session is opened between reading it and starting its run
             tag = ("assisted" if mode == "assisted" else "baseline", payload, state.session.name)
-            console.loop.start(
+            console.start_run(
                 mode, controller=controller, speed=self._speed(), tag=tag,
                 scenario=state.scenario,
             )  # fmt: skip
@@ -182,11 +182,13 @@ class ReplayPanel:
         loop = self.console.loop
         replaying = loop.running and loop.mode != "demonstration"
         has_model = self.console.state.session.model is not None
-        self.play_button.disabled = loop.running or not has_model
-        self.baseline_button.disabled = loop.running
+        self.play_button.disabled = loop.running or loop.stopped or not has_model
+        self.baseline_button.disabled = loop.running or loop.stopped
         self.pause_button.disabled = self.stop_button.disabled = not replaying
         self.pause_button.label = "Resume" if replaying and loop.paused else "Pause"
-        self.restart_button.disabled = self._last_start is None or loop.mode == "demonstration"
+        self.restart_button.disabled = (
+            self._last_start is None or loop.mode == "demonstration" or loop.stopped
+        )
         if not has_model:
             self.preview_md.content = "_The preview appears once a model is learnt._"
         if what & {SESSION, RUNS, BASELINE, MODEL}:

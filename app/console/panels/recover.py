@@ -1,0 +1,82 @@
+"""Recovery: after a console stopped during a run, offer to continue that session."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import viser
+
+from app.console.panels.sessions import md_escape
+from app.console.recovery import Interrupted
+
+if TYPE_CHECKING:
+    from app.console.app import Console
+
+
+class RecoverPanel:
+    """Shown only while an interrupted run waits for the user's choice."""
+
+    def __init__(self, console: Console) -> None:
+        self.console = console
+        gui, cb = console.server.gui, console.callback
+        with gui.add_folder("Interrupted session", visible=False) as self.folder:
+            self.info = gui.add_markdown("")
+            self.continue_button = gui.add_button("Continue this session", color="green")
+            self.new_button = gui.add_button("Start a new session")
+        self.continue_button.on_click(cb(self.continue_session))
+        self.new_button.on_click(cb(self.start_new))
+
+    @property
+    def offer(self) -> Interrupted | None:
+        """The newest interrupted run not dealt with yet."""
+        items = self.console.state.interrupted
+        return items[0] if items else None
+
+    def continue_session(self, client: viser.ClientHandle | None = None) -> None:
+        """Open the interrupted session (if it is not open) and go on with it."""
+        item = self._take()
+        state = self.console.state
+        with state.lock:
+            if self.console.loop.running:
+                raise RuntimeError("a run is in progress: finish or stop it first")
+            if state.session.name != item.session:
+                state.load(item.session)
+            state.resolve_interrupted(item)
+        self.console.notify(
+            "Session continued",
+            f"{item.session}: {len(state.session.trials)} trial(s) kept", "success", client,
+        )  # fmt: skip
+
+    def start_new(self, client: viser.ClientHandle | None = None) -> None:
+        """Leave the interrupted session as it is and start a new one."""
+        item = self._take()
+        state = self.console.state
+        with state.lock:
+            if self.console.loop.running:
+                raise RuntimeError("a run is in progress: finish or stop it first")
+            state.resolve_interrupted(item)  # noted in it while it is still the open one
+            state.new_session()
+        self.console.notify("New session", state.session.name, "success", client)
+
+    def _take(self) -> Interrupted:
+        item = self.offer
+        if item is None:
+            raise RuntimeError("there is no interrupted session to deal with")
+        if item.session not in self.console.state.store.names():
+            self.console.state.interrupted.remove(item)
+            raise RuntimeError(f"session {item.session!r} is no longer in the session folder")
+        return item
+
+    def refresh(self, what: set[str]) -> None:
+        item = self.offer
+        self.folder.visible = item is not None
+        if item is None:
+            return
+        state = self.console.state
+        held = "its completed trials are in its file"
+        if item.session == state.session.name:
+            held = f"it holds {len(state.session.trials)} completed trial(s), open now"
+        self.info.content = (
+            f"{md_escape(item.describe())}\n\nSession **{md_escape(item.session)}**: {held}."
+        )
+        self.continue_button.label = f"Continue session {item.session}"

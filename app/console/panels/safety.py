@@ -1,0 +1,85 @@
+"""Safety: the emergency stop (always at the top), its release, and the master's limits."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import viser
+
+from app.config import SafetyConfig
+from app.console.state import SAFETY, SESSION
+
+if TYPE_CHECKING:
+    from app.console.app import Console
+
+# the sliders span what the scenario accepts (app.config.SafetyConfig), from sensible minima
+FORCE_RANGE = (1.0, 100.0, 0.5)  # [N]
+SPEED_RANGE = (0.02, 2.0, 0.01)  # [m/s]
+MARGIN_RANGE = (0.0, 0.5, 0.005)  # [m]
+
+
+class SafetyPanel:
+    """The E-stop button, its state, and the force, speed and workspace limits of the master."""
+
+    def __init__(self, console: Console) -> None:
+        self.console = console
+        gui, cb = console.server.gui, console.callback
+        limits = console.state.scenario.safety
+        self.stop_button = gui.add_button(
+            "EMERGENCY STOP", color="red", icon=viser.Icon.HAND_STOP,
+            hint="halts both robots at once, whatever runs",
+        )  # fmt: skip
+        self.release_button = gui.add_button("Release emergency stop", visible=False)
+        self.status = gui.add_markdown("")
+        with gui.add_folder("Safety limits", expand_by_default=False):
+            self.force = gui.add_slider(
+                "Master force limit [N]", *FORCE_RANGE, limits.master_force_limit
+            )
+            self.speed = gui.add_slider(
+                "Master speed limit [m/s]", *SPEED_RANGE, limits.master_speed_limit
+            )
+            self.margin = gui.add_slider(
+                "Workspace margin [m]", *MARGIN_RANGE, limits.workspace_margin,
+                hint="the master stays within the table grown by this margin",
+            )  # fmt: skip
+            self.apply_button = gui.add_button("Apply limits")
+        # the stop acts before anything else: no lock, no validation on its way
+        self.stop_button.on_click(cb(self.console.emergency_stop))
+        self.release_button.on_click(cb(self.console.release_stop))
+        self.apply_button.on_click(cb(self.apply_limits))
+
+    def apply_limits(self, client: viser.ClientHandle | None = None) -> None:
+        """Use the sliders' limits from the next run on (recorded in the session)."""
+        c = self.console
+        old = c.state.scenario.safety
+        force = c.clamp_number(self.force, *FORCE_RANGE[:2], old.master_force_limit, client)
+        speed = c.clamp_number(self.speed, *SPEED_RANGE[:2], old.master_speed_limit, client)
+        margin = c.clamp_number(self.margin, *MARGIN_RANGE[:2], old.workspace_margin, client)
+        new = SafetyConfig.model_validate(
+            {**old.model_dump(), "master_force_limit": force, "master_speed_limit": speed,
+             "workspace_margin": margin}
+        )  # fmt: skip
+        with c.state.lock:  # no run starts between the check and the change
+            if c.loop.running:
+                raise RuntimeError("a run is in progress: the limits change between runs")
+            changed = c.state.set_safety(new)
+        c.notify("Safety limits", "applied" if changed else "unchanged", "success", client)
+
+    def refresh(self, what: set[str]) -> None:
+        c = self.console
+        stopped = c.loop.stopped or c.state.stopped
+        self.release_button.visible = stopped
+        self.apply_button.disabled = c.loop.running
+        s = c.state.session
+        stops = [e for e in s.events if e.kind == "estop"]
+        line = "**STOPPED** — both robots halted. " if stopped else ""
+        limits = s.scenario.safety
+        self.status.content = (
+            f"{line}Master limits: {limits.master_force_limit:g} N, "
+            f"{limits.master_speed_limit:g} m/s, table + {limits.workspace_margin * 100:g} cm · "
+            f"{len(stops)} emergency stop(s) in this session"
+        )
+        if what & {SESSION, SAFETY}:
+            self.force.value = limits.master_force_limit
+            self.speed.value = limits.master_speed_limit
+            self.margin.value = limits.workspace_margin
