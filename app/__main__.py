@@ -1,4 +1,4 @@
-"""Command line: ``python -m app serve | demo | check | scenario``.
+"""Command line: ``python -m app serve | demo | check | learn | scenario``.
 
 - ``serve [--host 127.0.0.1] [--port 8080] [--no-browser] [--session NAME] [--sessions DIR]``:
   the therapist's console in the browser.
@@ -7,6 +7,11 @@
   (unassisted baseline, scripted demonstrations, learning, the six Table 1 assisted runs), saved as
   a session, with one table row per run.
 - ``check FILE``: validate a session file and summarise it, or say what is wrong (exit 1).
+- ``learn FILE [--k K] [--out FILE]``: re-learn the session's model from its trials that placed
+  the token in B (as the console's Learn does), save the session (atomically; to ``--out`` if
+  given, named after that file) and print the fit and what it does not show (notes). If it
+  cannot learn (no trials, none in B, K too large, a trial that did not move...), it says why,
+  exits 1 and leaves the file as it was.
 - ``scenario``: print the default scenario as JSON, a starting point for ``--scenario``.
 
 User errors end with a one-paragraph message and a non-zero exit, never a traceback.
@@ -20,12 +25,13 @@ import os
 import sys
 from pathlib import Path
 
+import numpy as np
 from pydantic import ValidationError
 
 from app.config import Scenario, format_validation_error
 from app.learn.dataset import LearningInputError
-from app.session import Recording, Session, check_name
-from app.store import SessionFileError, SessionStore, read_session
+from app.session import Recording, Session, check_name, replace
+from app.store import SessionFileError, SessionStore, read_session, write_atomic
 
 DEFAULT_OUT = Path("sessions") / "demo.json"
 
@@ -97,28 +103,39 @@ def _load_scenario(path: str | None) -> Scenario:
         raise UserError(f"{path}: invalid scenario\n{format_validation_error(e)}") from None
 
 
+def _out_name(out: Path) -> str:
+    """The session name an output file ``NAME.json`` gives (raises UserError if not allowed)."""
+    if not out.name.endswith(".json"):
+        raise UserError(f"--out {out}: the session file must end in .json")
+    name = out.name.removesuffix(".json")
+    try:
+        SessionStore(out.parent).path(name)
+    except ValueError as e:
+        raise UserError(f"--out {out}: {e}") from None
+    return name
+
+
+def _check_writable(out: Path, what: str) -> None:
+    """Fail now, not after the work, if ``out`` cannot be written (its folder is created)."""
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(f"{what}: cannot create folder {out.parent} ({e.strerror})") from None
+    if not os.access(out.parent, os.W_OK):
+        raise UserError(f"{what}: folder {out.parent} is not writable")
+    if out.is_dir():
+        raise UserError(f"{what}: is a folder, not a file")
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     """Run the whole pipeline and save the session."""
     from app.pipeline import run_demo
 
     out = Path(args.out)
-    if not out.name.endswith(".json"):
-        raise UserError(f"--out {out}: the session file must end in .json")
-    name = out.name.removesuffix(".json")
+    name = _out_name(out)
     store = SessionStore(out.parent)
-    try:
-        store.path(name)
-    except ValueError as e:
-        raise UserError(f"--out {out}: {e}") from None
     scenario = _load_scenario(args.scenario)
-    try:  # fail now, not after the simulation, if the file cannot be written
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UserError(f"--out {out}: cannot create folder {out.parent} ({e.strerror})") from None
-    if not os.access(out.parent, os.W_OK):
-        raise UserError(f"--out {out}: folder {out.parent} is not writable")
-    if out.is_dir():
-        raise UserError(f"--out {out}: is a folder, not a file")
+    _check_writable(out, f"--out {out}")
     progress = None if args.json else (lambda msg: print(f"  {msg} ...", file=sys.stderr))
     session = run_demo(scenario, seed=args.seed, name=name, store=store, progress=progress)
     failed = [t.id + 1 for t in session.trials if not t.metrics.success]
@@ -162,6 +179,87 @@ def cmd_check(args: argparse.Namespace) -> int:
     rows = summary_rows(session)
     if rows:
         print(format_table(rows))
+    return 0
+
+
+def _with_k(session: Session, k: int) -> Session:
+    """The session with K = k in its learning settings (validated as the scenario is)."""
+    scenario = session.scenario
+    learn = {**scenario.learn.model_dump(), "n_components": k}
+    return replace(
+        session, scenario=Scenario.model_validate({**scenario.model_dump(), "learn": learn})
+    )
+
+
+def cmd_learn(args: argparse.Namespace) -> int:
+    """Re-learn a session's model from its trials that placed the token in B, and save it."""
+    from app.assist.reference import reference_for
+    from app.learn.model import learning_notes
+    from app.pipeline import current_model, relearn
+
+    path = Path(args.file)
+    session = read_session(path)
+    out = path if args.out is None else Path(args.out)
+    if args.out is not None:
+        name = _out_name(out)
+        if name != session.name:  # a store finds a session by its file's name
+            session = replace(session, name=name)
+    _check_writable(out, str(out))
+    if args.k is not None:
+        try:
+            session = _with_k(session, args.k)
+        except ValidationError as e:
+            raise UserError(f"--k {args.k}: {format_validation_error(e)}") from None
+    if not session.trials:
+        raise UserError(
+            f"{path}: there is no demonstration to learn from: record trials first "
+            "(python -m app serve, or python -m app demo)"
+        )
+    placed = [t for t in session.trials if t.metrics.success]
+    if not placed:
+        raise UserError(
+            f"{path}: none of the {len(session.trials)} trial(s) placed the token in B: a failed "
+            "demonstration is no path to learn; record one that reaches B"
+        )
+    try:
+        learnt = relearn(session, [t.id for t in placed])
+    except LearningInputError as e:
+        raise UserError(f"{path}: cannot learn from these demonstrations: {e}") from None
+    write_atomic(out, learnt.model_dump_json())
+
+    record, model, config = learnt.model, current_model(learnt), learnt.scenario.learn
+    left, right = reference_for(model, learnt.scenario.control.heading_speed).tube_borders(1.0)
+    sd_n = 0.5 * np.hypot(*(left - right).T)  # 1 sigma along the normal: the drawn tube
+    skipped = [t.id + 1 for t in session.trials if not t.metrics.success]
+    print(
+        f"learnt from trials {', '.join(str(i + 1) for i in record.trial_ids)} of session "
+        f"{learnt.name!r}"
+        + (
+            f" (not from trial(s) {', '.join(map(str, skipped))}: they did not place the token "
+            "in B)"
+            if skipped
+            else ""
+        )
+    )
+    print(
+        f"  model: K = {record.n_components}, version {record.version}, duration "
+        f"{record.duration:.2f} s, log-likelihood {record.log_likelihood:.1f}, "
+        f"{'converged' if record.converged else 'NOT converged'} in {record.n_iter} "
+        f"iterations, covariance rule {record.covariance_rule}"
+    )
+    print(
+        f"  tube: sd along the normal {sd_n.min() * 1e3:.2f} to {sd_n.max() * 1e3:.2f} mm "
+        f"(regularisation width {config.reg_position * 1e3:.2f} mm)"
+    )
+    notes = learning_notes(
+        [(t.t, t.master_xy) for t in placed],
+        config,
+        model,
+        labels=[f"trial {t.id + 1}" for t in placed],
+    )
+    for note in notes:
+        print(f"note: {note}")
+    print(f"session saved to {out}")
     return 0
 
 
@@ -245,6 +343,13 @@ def build_parser() -> argparse.ArgumentParser:
     check = sub.add_parser("check", help="validate a session file and summarise it")
     check.add_argument("file")
     check.set_defaults(func=cmd_check)
+    learn = sub.add_parser(
+        "learn", help="re-learn a session's model from its trials that placed the token in B"
+    )
+    learn.add_argument("file", help="session file")
+    learn.add_argument("--k", type=int, help="number of Gaussians K (default: the session's)")
+    learn.add_argument("--out", help="save to this session file instead (NAME.json)")
+    learn.set_defaults(func=cmd_learn)
     scen = sub.add_parser("scenario", help="print the default scenario as JSON")
     scen.set_defaults(func=cmd_scenario)
     return parser

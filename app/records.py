@@ -100,8 +100,13 @@ def with_model(scenario: Scenario, rec: Recording, model: TrajectoryModel | None
 
 
 def learn(scenario: Scenario, trials: Sequence[Recording]) -> TrajectoryModel:
-    """GMM/GMR from the trials' master positions."""
-    return learn_trajectory([(r.t, r.master_xy) for r in trials], scenario.learn)
+    """GMM/GMR from the trials' master positions; messages and notes name the trials as the
+    console numbers them (``trial 3`` is the trial of id 2)."""
+    return learn_trajectory(
+        [(r.t, r.master_xy) for r in trials],
+        scenario.learn,
+        labels=[f"trial {r.id + 1}" for r in trials],
+    )
 
 
 def model_record(model: TrajectoryModel, trial_ids: Sequence[int], version: int = 1) -> ModelRecord:

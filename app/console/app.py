@@ -68,6 +68,7 @@ class Console:
             on_idle=self._loop_idle,
         )  # fmt: skip
         self.preview = PreviewWorker(self._preview_ready)
+        self._run_token: int | None = None  # the live run's marker (app.console.recovery)
         self.safety = SafetyPanel(self)  # first: the E-stop is the top of the panel
         self.recover = RecoverPanel(self)
         self.sessions = SessionsPanel(self)
@@ -189,7 +190,7 @@ class Console:
         """Start a run of the real-time loop in the open session (call under the state's lock),
         with a run marker until it ends (see :mod:`app.console.recovery`)."""
         self.loop.start(mode, **kwargs)
-        self.state.mark_running(mode)
+        self._run_token = self.state.mark_running(mode)
 
     def emergency_stop(self, client: viser.ClientHandle | None = None) -> None:
         """Halt both robots within one control step, whatever runs; latched until released.
@@ -289,7 +290,8 @@ class Console:
 
     def _loop_idle(self) -> None:
         """The loop is free again: hide what belonged to the run, enable the buttons."""
-        self.state.clear_running()
+        token, self._run_token = self._run_token, None
+        self.state.clear_running(token)
         if self.loop.mode != "demonstration":
             self.scene.show_hand(False)
         self.refresh_controls()

@@ -2,16 +2,32 @@
 (X1-X2 projection, 1 and 2 sigma), the GMR mean and its tube, and the assisted-path preview.
 
 Each layer is one scene node that can be shown or hidden; an empty layer is a hidden node.
+Nothing non-finite is sent to the scene: a path is cut where a sample is NaN or infinite, a
+segment or tube cross-section with such a point is dropped (with a log warning), and a layer
+left with nothing drawable is hidden.
 """
 
 from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
 
 import numpy as np
 import viser
 
 from app.assist.reference import ReferenceTrajectory
-from app.console.shapes import closed_outlines, decimate, lift, polyline, ribbon
+from app.console.shapes import (
+    closed_outlines,
+    decimate,
+    finite_runs,
+    finite_segments,
+    lift,
+    polyline,
+    ribbon,
+)
 from app.session import Recording
+
+log = logging.getLogger(__name__)
 
 LAYERS = ("trials", "ellipses_1", "ellipses_2", "mean", "tube", "preview")
 LAYER_LABELS = {
@@ -33,6 +49,21 @@ COLORS = {
     "preview": (140, 60, 220),
 }
 EMPTY = np.zeros((1, 2, 3))
+EMPTY_MESH = (np.zeros((3, 3), np.float32), np.array([[0, 1, 2]], np.uint32))
+
+
+def _path_segments(layer: str, paths: Sequence[np.ndarray], spacing: float | None, z: float):
+    """(n, 2) paths as segments at height z, each cut where it is not finite (None if empty)."""
+    parts, cut = [], 0
+    for path in paths:
+        runs = finite_runs(path)
+        if sum(len(r) for r in runs) != len(np.asarray(path).reshape(-1, 2)):
+            cut += 1
+        for run in runs:
+            parts.append(polyline(lift(run if spacing is None else decimate(run, spacing), z)))
+    if cut:
+        log.warning("%s: %d path(s) hold non-finite points; those points are not drawn", layer, cut)
+    return np.concatenate(parts) if parts else None
 
 
 class ModelLayers:
@@ -49,13 +80,12 @@ class ModelLayers:
             self.nodes[name] = scene.add_line_segments(
                 f"/model/{name}", EMPTY, COLORS[name], thickness=thick, visible=False
             )
-        vertices = np.zeros((3, 3), np.float32)
         self.tube_border = scene.add_line_segments(
             "/model/tube_border", EMPTY, COLORS["tube"], thickness=0.0015, visible=False
         )
         self.nodes["tube"] = scene.add_mesh_simple(
-            "/model/tube", vertices, np.array([[0, 1, 2]], np.uint32), color=COLORS["tube"],
-            opacity=0.35, side="double", visible=False,
+            "/model/tube", *EMPTY_MESH, color=COLORS["tube"], opacity=0.35, side="double",
+            visible=False,
         )  # fmt: skip
         self.n_sigma = 2.0
         self.preview_xy: np.ndarray | None = None
@@ -77,14 +107,18 @@ class ModelLayers:
             self.tube_border.visible = on
 
     def _set_lines(self, layer: str, segments: np.ndarray | None) -> None:
+        if segments is not None:
+            segments, dropped = finite_segments(segments)
+            if dropped:
+                log.warning("%s: %d segment(s) with non-finite points not drawn", layer, dropped)
         self.has[layer] = segments is not None and len(segments) > 0
         self.nodes[layer].points = segments if self.has[layer] else EMPTY
         self._show(layer)
 
     def draw_trials(self, trials: list[Recording]) -> None:
         """The master path of every demonstration (Fig. 8a)."""
-        parts = [polyline(lift(decimate(r.master_xy, 0.002), Z["trials"])) for r in trials]
-        self._set_lines("trials", np.concatenate(parts) if parts else None)
+        paths = [r.master_xy for r in trials]
+        self._set_lines("trials", _path_segments("trials", paths, 0.002, Z["trials"]))
 
     def draw_model(self, reference: ReferenceTrajectory | None) -> None:
         """Ellipses, mean and tube of the learnt model (Fig. 8b, 8c); None clears them."""
@@ -99,7 +133,7 @@ class ModelLayers:
             for layer, n in (("ellipses_1", 1.0), ("ellipses_2", 2.0)):
                 self._set_lines(layer, closed_outlines(model.ellipses(n, 48), Z[layer]))
             tube = model.tube()
-            self._set_lines("mean", polyline(lift(tube.mean, Z["mean"])))
+            self._set_lines("mean", _path_segments("mean", [tube.mean], None, Z["mean"]))
             self._draw_tube(reference)
 
     def set_tube_sigma(self, reference: ReferenceTrajectory | None, n_sigma: float) -> None:
@@ -110,18 +144,20 @@ class ModelLayers:
     def _draw_tube(self, reference: ReferenceTrajectory) -> None:
         left, right = reference.tube_borders(self.n_sigma)
         vertices, faces = ribbon(left, right, Z["tube"])
+        borders = _path_segments("tube", [left, right], None, Z["tube"])
+        self.has["tube"] = len(faces) > 0 and borders is not None
+        if not self.has["tube"]:
+            log.warning("tube: no finite cross-section to draw; the layer is hidden")
+            vertices, faces = EMPTY_MESH
         node = self.nodes["tube"]
         node.vertices, node.faces = vertices, faces
-        self.tube_border.points = np.concatenate(
-            [polyline(lift(left, Z["tube"])), polyline(lift(right, Z["tube"]))]
-        )
-        self.has["tube"] = True
+        self.tube_border.points = borders if self.has["tube"] else EMPTY
         self._show("tube")
 
     def draw_preview(self, master_xy: np.ndarray | None) -> None:
         """The master path of the assisted run the current gains would give."""
         self.preview_xy = master_xy
         segments = (
-            None if master_xy is None else polyline(lift(decimate(master_xy, 0.002), Z_PREVIEW))
+            None if master_xy is None else _path_segments("preview", [master_xy], 0.002, Z_PREVIEW)
         )
         self._set_lines("preview", segments)

@@ -99,9 +99,9 @@ def serve(
     console = build_console(store, session, host, port)
     freeze_startup_objects()
     url = url_of(host, console.server.get_port())
-    say(f"console: {url}  (session {console.state.session.name!r}, files in {store.directory})")
     for item in console.state.interrupted:
         say(f"{item.describe()} The console offers to continue it.")
+    say(f"console: {url}  (session {console.state.session.name!r}, files in {store.directory})")
     if open_browser:
         threading.Thread(target=webbrowser.open, args=(url,), daemon=True).start()
     try:

@@ -71,15 +71,53 @@ def spring(p0, p1, coils: int = 8, width: float = 0.008) -> np.ndarray:
     return polyline(points)
 
 
+def drawable(values: np.ndarray, axis: int | tuple[int, ...] = -1) -> np.ndarray:
+    """Where ``values`` are all finite in float32 (what the scene is sent) along ``axis``."""
+    v = np.asarray(values, float)
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(v) & (np.abs(v) <= np.finfo(np.float32).max)
+    return np.all(ok, axis=axis)
+
+
+def finite_runs(points: np.ndarray) -> list[np.ndarray]:
+    """The stretches of consecutive drawable rows of ``points`` (n, d): a non-finite sample
+    breaks a path into pieces instead of reaching the scene."""
+    p = np.asarray(points, float)
+    if p.ndim != 2 or len(p) == 0:
+        return []
+    ok = drawable(p, axis=1)
+    if ok.all():
+        return [p]
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(np.int8), [0]])))
+    return [p[a:b] for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def finite_segments(segments: np.ndarray) -> tuple[np.ndarray, int]:
+    """(n, 2, 3) segments without those that have a non-drawable coordinate, and how many
+    were dropped."""
+    seg = np.asarray(segments, float).reshape(-1, 2, 3)
+    ok = drawable(seg, axis=(1, 2))
+    return seg[ok], int(len(seg) - ok.sum())
+
+
 def ribbon(left: np.ndarray, right: np.ndarray, z: float) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices and triangles of a flat strip between two (n, 2) borders (the tube's fill)."""
-    left, right = np.asarray(left, float), np.asarray(right, float)
-    n = len(left)
-    vertices = np.vstack([lift(left, z), lift(right, z)]).astype(np.float32)
-    i = np.arange(n - 1)
+    """Vertices and triangles of a flat strip between two (n, 2) borders (the tube's fill).
+
+    Only cross-sections whose two border points are drawable are kept, and only neighbouring
+    kept ones are joined: a non-finite point leaves a gap, never a NaN vertex. Without two
+    neighbouring drawable cross-sections there are no triangles (empty arrays).
+    """
+    left = np.asarray(left, float).reshape(-1, 2)
+    right = np.asarray(right, float).reshape(-1, 2)
+    keep = np.flatnonzero(drawable(left, axis=1) & drawable(right, axis=1))
+    n = len(keep)
+    vertices = np.vstack([lift(left[keep], z), lift(right[keep], z)]).astype(np.float32)
+    i = np.flatnonzero(np.diff(keep) == 1)  # kept cross-sections i and i + 1 were neighbours
     faces = np.vstack(
         [np.column_stack([i, i + n, i + 1]), np.column_stack([i + 1, i + n, i + n + 1])]
     ).astype(np.uint32)
+    if len(faces) == 0:
+        return np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint32)
     return vertices, faces
 
 

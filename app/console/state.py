@@ -75,7 +75,9 @@ class ConsoleState:
         self._scripted_world: World | None = None
         self.stopped = False  # the emergency stop is engaged (scripted trials refused)
         self.interrupted: list[recovery.Interrupted] = []  # set by open()
-        self._marked: str | None = None  # session whose run marker this console wrote
+        self._markers_lock = threading.Lock()
+        self._active: dict[int, tuple[str, str]] = {}  # run token -> (session, mode)
+        self._next_token = 0
 
     @classmethod
     def open(cls, store: SessionStore, name: str | None = None) -> ConsoleState:
@@ -169,11 +171,13 @@ class ConsoleState:
             raise RuntimeError("scripted demonstrations are already being recorded")
         try:
             self._scripted_world = World(self.scenario)
-            self.mark_running("scripted")
-            self._add_scripted_trials(n, seed, learn, self._scripted_world)
+            token = self.mark_running("scripted")
+            try:
+                self._add_scripted_trials(n, seed, learn, self._scripted_world)
+            finally:
+                self.clear_running(token)
         finally:
             self._scripted_world = None
-            self.clear_running()
             self._scripted.release()
 
     def _add_scripted_trials(self, n: int, seed: int, learn: bool, world: World) -> None:
@@ -236,22 +240,32 @@ class ConsoleState:
     def release(self) -> None:
         self.stopped = False
 
-    def mark_running(self, mode: str) -> None:
-        """A run starts in the open session: leave a marker until :meth:`clear_running`."""
-        name = self.session.name
-        try:
-            recovery.mark_running(self.store, name, mode, now_iso())
-            self._marked = name
-        except OSError as e:  # the run goes on: the marker only improves a recovery
-            log.warning("run marker not written: %s", e)
+    def mark_running(self, mode: str) -> int:
+        """A run starts in the open session: its marker stays until :meth:`clear_running` with
+        the returned token (a scripted batch and a live run may overlap)."""
+        with self._markers_lock:
+            self._next_token += 1
+            token = self._next_token
+            self._active[token] = (self.session.name, mode)
+            self._write_marker(self.session.name)
+        return token
 
-    def clear_running(self) -> None:
-        if self._marked is not None:
-            try:
-                recovery.clear_running(self.store, self._marked)
-            except OSError as e:
-                log.warning("run marker not removed: %s", e)
-            self._marked = None
+    def clear_running(self, token: int | None) -> None:
+        """The run of ``token`` ended (stored, dropped or halted)."""
+        with self._markers_lock:
+            item = self._active.pop(token, None)
+            if item is not None:
+                self._write_marker(item[0])
+
+    def _write_marker(self, name: str) -> None:
+        modes = [mode for session, mode in self._active.values() if session == name]
+        try:
+            if modes:
+                recovery.mark_running(self.store, name, modes[-1], now_iso())
+            else:
+                recovery.clear_running(self.store, name)
+        except OSError as e:  # the runs go on: the marker only improves a recovery
+            log.warning("run marker of %s not updated: %s", name, e)
 
     def resolve_interrupted(self, item: recovery.Interrupted) -> None:
         """The user chose what to do about an interrupted run: it is noted in its session (when

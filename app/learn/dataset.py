@@ -63,6 +63,10 @@ def _plural(n: int, word: str) -> str:
     return f"{n} {word}" if n == 1 else f"{n} {word}s"
 
 
+def _are(n: int, word: str) -> str:
+    return f"{_plural(n, word)} {'is' if n == 1 else 'are'}"
+
+
 def _check_trial(label: str, t: np.ndarray, xy: np.ndarray) -> None:
     """Refuse a trial that is malformed, not finite, or jumps (see the module's docstring)."""
     if t.ndim != 1 or xy.shape != (t.size, 2):
@@ -74,14 +78,14 @@ def _check_trial(label: str, t: np.ndarray, xy: np.ndarray) -> None:
     bad_t = ~np.isfinite(t)
     if bad_t.any():
         raise LearningInputError(
-            f"{label}: {_plural(int(bad_t.sum()), 'sample time')} NaN or infinite (the first is "
+            f"{label}: {_are(int(bad_t.sum()), 'sample time')} NaN or infinite (the first is "
             f"sample {int(np.argmax(bad_t))}): a recording fault; discard the trial"
         )
     bad_xy = ~np.all(np.isfinite(xy), axis=1)
     if bad_xy.any():
         first = int(np.argmax(bad_xy))
         raise LearningInputError(
-            f"{label}: {_plural(int(bad_xy.sum()), 'sample')} of the handle position NaN or "
+            f"{label}: {_are(int(bad_xy.sum()), 'handle position')} NaN or "
             f"infinite (the first at t = {t[first]:.3f} s): a recording fault; discard the trial"
         )
     dt = np.diff(t)
@@ -93,9 +97,10 @@ def _check_trial(label: str, t: np.ndarray, xy: np.ndarray) -> None:
     if jumps.any():
         i = int(np.argmax(np.where(jumps, step, 0.0)))
         raise LearningInputError(
-            f"{label}: the handle jumped {step[i] * 1e3:.1f} mm in {dt[i] * 1e3:.1f} ms at "
-            f"t = {t[i]:.3f} s ({speed[i]:.0f} m/s; no hand moves faster than "
-            f"{JUMP_SPEED:.0f} m/s): a recording fault, not a demonstration; discard the trial"
+            f"{label}: the handle jumped {step[i] * 1e3:.1f} mm in {dt[i] * 1e3:.1f} ms, from "
+            f"t = {t[i]:.3f} s to {t[i + 1]:.3f} s ({speed[i]:.0f} m/s; no hand moves faster "
+            f"than {JUMP_SPEED:.0f} m/s): a recording fault, not a demonstration; discard the "
+            "trial"
         )
 
 
@@ -110,7 +115,9 @@ def common_time_base(
     """
     if len(trials) == 0:
         raise LearningInputError("no demonstrations to learn from: record at least one trial")
-    labels = tuple(labels) if labels is not None else tuple(f"trial {i + 1}" for i in range(len(trials)))
+    labels = (
+        tuple(labels) if labels is not None else tuple(f"trial {i + 1}" for i in range(len(trials)))
+    )
     if len(labels) != len(trials):
         raise ValueError(f"{len(labels)} labels for {len(trials)} trials")
     arrays = [(np.asarray(t, float), np.asarray(xy, float)) for t, xy in trials]

@@ -3,6 +3,13 @@
 ``learn_trajectory`` is the whole learning step of the method: stack the trials on the common time
 base (5), fit the GMM by EM (6)-(9); a :class:`TrajectoryModel` then evaluates GMR (10)-(16) at
 any time and gives the variability tube and the component ellipses to draw.
+
+What cannot be learnt from is refused with a :class:`LearningInputError` that says why and what
+to do: no trial, a malformed, non-finite, jumping or motionless trial (see
+:mod:`app.learn.dataset`), a K larger than the time base supports, and a fit whose parameters or
+tube are not finite (nothing non-finite is ever handed on). One trial, or identical trials, are
+learnt: the regularisation keeps every covariance positive definite and the tube is then the
+regularisation width; :func:`learning_notes` says so in sentences the CLI prints.
 """
 
 from __future__ import annotations
@@ -13,12 +20,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.config import LearnConfig
-from app.learn.dataset import common_time_base
+from app.learn.dataset import DemonstrationSet, LearningInputError, common_time_base
 from app.learn.geometry import component_ellipses
-from app.learn.gmm import TrajectoryGMM
+from app.learn.gmm import TrajectoryGMM, max_components
 from app.learn.gmr import CovarianceRule, GMRResult, gmr
 
 TUBE_RATE_HZ = 100.0  # the stored tube: finer than any figure needs, small in the file
+IDENTICAL = 1e-9  # [m]: resampled trials closer than this everywhere are identical copies
 
 
 @dataclass(frozen=True)
@@ -34,6 +42,7 @@ class TrajectoryModel:
     n_iter: int
     covariance_rule: CovarianceRule
     tube_rate_hz: float = 100.0
+    notes: tuple[str, ...] = ()  # what the fit does not show (see learning_notes); not stored
 
     @property
     def n_components(self) -> int:
@@ -69,19 +78,145 @@ class TrajectoryModel:
         return component_ellipses(self.means, self.covariances, n_sigma, n_points)
 
 
+def _mm(x: float) -> str:
+    return f"{x * 1e3:.2f} mm"
+
+
+def _seconds(x: float) -> str:
+    return f"{x:.2f} s" if x >= 1.0 else f"{x * 1e3:.1f} ms"
+
+
+def _notes(data: DemonstrationSet, config: LearnConfig, converged: bool, n_iter: int) -> list[str]:
+    reg = f"reg_position = {_mm(config.reg_position)}"
+    notes = []
+    xy = data.positions()  # (M, N, 2)
+    labels = data.labels or tuple(f"trial {i + 1}" for i in range(data.n_trials))
+    if data.n_trials == 1:
+        notes.append(
+            f"one trial: the tube shows only the regularisation width ({reg}); record more "
+            "trials for a meaningful variability"
+        )
+    else:
+        # spread of the trials about their mean at each common time, the variability (16) shows
+        spread = float(np.hypot(*(xy - xy.mean(axis=0)).transpose(2, 0, 1)).max())
+        if spread <= IDENTICAL:
+            notes.append(
+                f"the {data.n_trials} trials are identical: the tube shows only the "
+                f"regularisation width ({reg}); record trials that differ for a meaningful "
+                "variability"
+            )
+        elif spread < config.reg_position:
+            notes.append(
+                f"the {data.n_trials} trials differ by at most {_mm(spread)}, less than the "
+                f"regularisation width ({reg}): the tube shows mostly the regularisation"
+            )
+        else:
+            for a in range(data.n_trials):
+                same = [
+                    labels[b]
+                    for b in range(a + 1, data.n_trials)
+                    if np.abs(xy[a] - xy[b]).max() <= IDENTICAL
+                ]
+                if same:
+                    notes.append(
+                        f"{', '.join(same)} {'is a copy' if len(same) == 1 else 'are copies'} "
+                        f"of {labels[a]}: a copy adds no variability and weighs that path "
+                        "more; discard it unless meant"
+                    )
+    for label, n in zip(labels, data.samples_per_trial, strict=False):
+        if n < data.n_samples:
+            notes.append(
+                f"{label} has only {n} samples for the {data.n_samples} of the common time "
+                "base: between them its path is a straight-line interpolation"
+            )
+    if not converged:
+        notes.append(
+            f"EM did not converge in {n_iter} iterations (learn.max_iter): the fit may be poor; "
+            "try another K"
+        )
+    return notes
+
+
+def learning_notes(
+    trials: Sequence[tuple[np.ndarray, np.ndarray]],
+    config: LearnConfig,
+    model: TrajectoryModel,
+    labels: Sequence[str] | None = None,
+) -> tuple[str, ...]:
+    """Sentences on what ``model``, learnt from ``trials`` with ``config``, does not show.
+
+    One trial, identical trials or trials closer than the regularisation: the tube is the
+    regularisation width, not a variability; a copy of another trial; a trial with fewer
+    samples than the time base; EM not converged. Empty when there is nothing to say.
+    """
+    data = common_time_base(trials, config.fit_rate_hz, labels)
+    return tuple(_notes(data, config, model.converged, model.n_iter))
+
+
+def check_finite(model: TrajectoryModel) -> None:
+    """Refuse a model with a non-finite parameter or tube, or a covariance that is not positive
+    definite (GMR (12)-(16) divides by and inverts them)."""
+    k = model.n_components
+    problems = []
+    for name in ("priors", "means", "covariances"):
+        value = np.asarray(getattr(model, name), float)
+        bad = ~np.all(np.isfinite(value.reshape(k, -1)), axis=1)
+        if bad.any():
+            problems.append(
+                f"{name} of component(s) {', '.join(str(i + 1) for i in np.flatnonzero(bad))}"
+            )
+    if not problems:
+        eig = np.linalg.eigvalsh(np.asarray(model.covariances, float))
+        bad = eig.min(axis=1) <= 0
+        if bad.any():
+            problems.append(
+                "covariances of component(s) "
+                f"{', '.join(str(i + 1) for i in np.flatnonzero(bad))} not positive definite"
+            )
+    if not np.isfinite(model.log_likelihood) or not np.isfinite(model.duration):
+        problems.append("log-likelihood" if np.isfinite(model.duration) else "duration")
+    if not problems:
+        tube = model.tube()
+        if not (np.all(np.isfinite(tube.mean)) and np.all(np.isfinite(tube.covariance))):
+            problems.append("GMR tube")
+        elif not np.all(np.isfinite(model.ellipses(1.0, 8))):
+            problems.append("component ellipses")
+    if problems:
+        raise LearningInputError(
+            f"the fit gave non-finite values ({'; '.join(problems)}), so nothing was learnt; "
+            "try another K, or look for an outlying trial and discard it"
+        )
+
+
 def learn_trajectory(
-    trials: Sequence[tuple[np.ndarray, np.ndarray]], config: LearnConfig
+    trials: Sequence[tuple[np.ndarray, np.ndarray]],
+    config: LearnConfig,
+    labels: Sequence[str] | None = None,
 ) -> TrajectoryModel:
-    """Fit the model to trials given as (t, master_xy) pairs."""
-    data = common_time_base(trials, config.fit_rate_hz)
+    """Fit the model to trials given as (t, master_xy) pairs.
+
+    ``labels`` name the trials in messages and notes (default ``trial 1``, ``trial 2``, ...).
+    Raises :class:`LearningInputError` if the trials cannot be learnt from (the message says why
+    and what to do); the model's ``notes`` say what it does not show.
+    """
+    data = common_time_base(trials, config.fit_rate_hz, labels)  # D of (5)
+    k, k_max = config.n_components, max_components(data.n_samples)
+    if k > k_max:
+        raise LearningInputError(
+            f"K = {k} is too large for these demonstrations: their common time base has "
+            f"{data.n_samples} samples ({_seconds(data.duration)} at {config.fit_rate_hz:g} Hz) "
+            "and "
+            f"each Gaussian needs at least 2 of them, so the data supports at most K = {k_max}; "
+            f"learn with K <= {k_max}, or record longer demonstrations"
+        )
     gmm = TrajectoryGMM(
-        n_components=config.n_components,
+        n_components=k,
         reg_position=config.reg_position,
         reg_time=config.reg_time,
         max_iter=config.max_iter,
         tol=config.tol,
-    ).fit(data.data)
-    return TrajectoryModel(
+    ).fit(data.data)  # EM of (6)-(9)
+    model = TrajectoryModel(
         priors=gmm.priors_,
         means=gmm.means_,
         covariances=gmm.covariances_,
@@ -91,4 +226,7 @@ def learn_trajectory(
         n_iter=gmm.n_iter_,
         covariance_rule=config.covariance_rule,
         tube_rate_hz=min(config.fit_rate_hz, TUBE_RATE_HZ),
+        notes=tuple(_notes(data, config, gmm.converged_, gmm.n_iter_)),
     )
+    check_finite(model)
+    return model

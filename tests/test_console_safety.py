@@ -1,0 +1,207 @@
+"""The console's E-stop, safety limits and recovery after a crash, driven without a browser."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+from viser_client import wait_until
+
+from app.console import recovery
+from app.console.server import build_console
+from app.store import SessionStore
+
+
+def events(console, kind=None):
+    return [e for e in console.state.session.events if kind is None or e.kind == kind]
+
+
+def saved(console):
+    return console.state.store.load(console.state.session.name)
+
+
+@pytest.fixture
+def learnt(console):
+    console.demonstrate.scripted_demonstrations()
+    assert console.preview.wait_idle(10)
+    return console
+
+
+def dead_pid() -> int:
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def test_estop_halts_a_dragged_demonstration_within_one_step_and_is_recorded(console):
+    console.demonstrate.start_trial()
+    for i in range(12):
+        console.demonstrate.drag_to(-0.1 + 0.01 * i, -0.07)
+        time.sleep(0.05)
+    loop = console.loop
+    assert loop.mode == "demonstration"
+    world = loop.world
+    console.emergency_stop()
+    k = world.k
+    assert world.halted
+    assert world.master.vx == world.master.vy == world.slave.vx == world.slave.vy == 0.0
+    assert loop.wait_idle(2.0)
+    assert world.k - k <= 20  # the worker ended the run at its next tick (2 ms, x1 speed)
+    s = world.samples()
+    assert (s["f_master_xy"][k:] == 0.0).all()
+    assert console.state.session.trials == [], "a halted demonstration is not a trial"
+    (stop,) = events(console, "estop")
+    assert stop.during == "demonstration" and stop.sim_time >= 0.5
+    assert stop.master_xy is not None and "not stored" in stop.detail
+    assert saved(console).events == console.state.session.events
+    # latched: nothing starts until released
+    with pytest.raises(RuntimeError, match="emergency stop is engaged"):
+        console.demonstrate.start_trial()
+    assert console.demonstrate.start_button.disabled
+    assert console.safety.release_button.visible and "STOPPED" in console.safety.status.content
+    console.release_stop()
+    assert [e.kind for e in console.state.session.events] == ["estop", "estop_released"]
+    assert not console.safety.release_button.visible
+    console.demonstrate.start_trial()
+    console.demonstrate.cancel_trial()
+
+
+def test_estop_halts_an_assisted_replay_even_when_paused(learnt):
+    console = learnt
+    console.replay.play_assisted()
+    assert wait_until(lambda: console.loop.sim_time() > 0.3)
+    console.replay.toggle_pause()
+    runs = len(console.state.session.runs)
+    console.emergency_stop()
+    assert console.loop.wait_idle(2.0)
+    assert len(console.state.session.runs) == runs
+    (stop,) = events(console, "estop")
+    assert stop.during == "assisted" and "assisted run was halted" in stop.detail
+    with pytest.raises(RuntimeError, match="emergency stop is engaged"):
+        console.replay.play_assisted()
+    console.release_stop()
+    console.replay.play_assisted()
+    console.replay.stop()
+
+
+def test_estop_with_nothing_running_is_recorded_and_release_needs_a_stop(console):
+    with pytest.raises(RuntimeError, match="not engaged"):
+        console.release_stop()
+    console.emergency_stop()
+    (stop,) = events(console, "estop")
+    assert stop.during is None and "no run in progress" in stop.detail
+    assert any(m.title == "EMERGENCY STOP" for m in console.messages)
+    with pytest.raises(RuntimeError, match="emergency stop is engaged"):
+        console.state.add_scripted_trials(2)
+    console.release_stop()
+
+
+def test_estop_halts_scripted_demonstrations_mid_batch(console):
+    failure: list[Exception] = []
+
+    def record():
+        try:
+            console.state.add_scripted_trials(5, learn=False)
+        except Exception as e:
+            failure.append(e)
+
+    worker = threading.Thread(target=record)
+    worker.start()
+    assert wait_until(lambda: len(console.state.session.trials) >= 1, timeout=10)
+    console.emergency_stop()
+    worker.join(10)
+    assert failure and "halted by the emergency stop" in str(failure[0])
+    n = len(console.state.session.trials)
+    assert 1 <= n < 5 and len(saved(console).trials) == n
+    (stop,) = events(console, "estop")
+    assert stop.during == "demonstration" and f"{n} of 5 stored" in stop.detail
+
+
+def test_safety_limits_apply_to_the_next_run_and_are_recorded(learnt):
+    console = learnt
+    console.safety.force.value = 4.0
+    console.safety.speed.value = 0.1
+    console.safety.apply_limits()
+    limits = console.state.scenario.safety
+    assert (limits.master_force_limit, limits.master_speed_limit) == (4.0, 0.1)
+    (change,) = events(console, "limits_changed")
+    assert "master_force_limit 25 -> 4" in change.detail
+    assert saved(console).scenario.safety == limits
+    console.replay.play_assisted()
+    world = console.loop.world
+    assert world.safety.force_limit == 4.0 and world.safety.speed_limit == 0.1
+    with pytest.raises(RuntimeError, match="between runs"):
+        console.safety.apply_limits()
+    console.replay.stop()
+    console.safety.force.value = 1e9  # a raw client's value: clamped to the slider
+    console.safety.apply_limits()
+    assert console.state.scenario.safety.master_force_limit == 100.0
+
+
+def test_a_run_leaves_a_marker_until_it_ends(console):
+    store = console.state.store
+    marker = recovery.marker_path(store, console.state.session.name)
+    console.demonstrate.start_trial()
+    assert json.loads(marker.read_text())["mode"] == "demonstration"
+    console.demonstrate.cancel_trial()
+    assert wait_until(lambda: not marker.exists())
+
+
+def test_after_a_crash_the_console_offers_to_continue_the_session(tmp_path, demo_session):
+    store = SessionStore(tmp_path / "sessions")
+    store.save(demo_session)
+    recovery.mark_running(store, "demo", "demonstration", "2026-12-13T10:00:00+00:00")
+    marker = recovery.marker_path(store, "demo")
+    payload = json.loads(marker.read_text()) | {"pid": dead_pid()}
+    marker.write_text(json.dumps(payload))
+    stale = store.directory / ".demo.json.abc.tmp"
+    stale.write_text('{"half": ')
+    old = time.time() - 3600
+    os.utime(stale, (old, old))
+    console = build_console(store, None, port=0)
+    try:
+        assert not stale.exists(), "a half-written temporary of the killed console is removed"
+        assert console.state.session.name == "demo"
+        assert console.recover.folder.visible
+        assert "during a demonstration of session 'demo'" in console.recover.offer.describe()
+        assert "5 completed trial" in console.recover.info.content
+        assert console.recover.continue_button.label == "Continue session demo"
+        console.recover.continue_session()
+        assert not console.recover.folder.visible and not marker.exists()
+        (event,) = events(console, "interrupted")
+        assert event.during == "demonstration"
+        assert len(saved(console).trials) == 5
+    finally:
+        console.close()
+        console.server.stop()
+
+
+def test_a_new_session_can_be_started_instead(tmp_path, demo_session):
+    store = SessionStore(tmp_path / "sessions")
+    store.save(demo_session)
+    recovery.mark_running(store, "demo", "assisted", "2026-12-13T10:00:00+00:00")
+    marker = recovery.marker_path(store, "demo")
+    marker.write_text(json.dumps(json.loads(marker.read_text()) | {"pid": dead_pid()}))
+    console = build_console(store, None, port=0)
+    try:
+        console.recover.start_new()
+        assert console.state.session.name != "demo" and not marker.exists()
+        assert [e.kind for e in store.load("demo").events] == ["interrupted"]
+        with pytest.raises(RuntimeError, match="no interrupted session"):
+            console.recover.continue_session()
+    finally:
+        console.close()
+        console.server.stop()
+
+
+def test_a_marker_of_a_live_console_is_no_interruption(tmp_path):
+    store = SessionStore(tmp_path)
+    recovery.mark_running(store, "other", "demonstration", "2026-12-13T10:00:00+00:00")
+    assert recovery.find_interrupted(store) == []  # written by this (live) process
+    (tmp_path / ".broken.running").write_text("{not json")
+    assert recovery.find_interrupted(store) == []
