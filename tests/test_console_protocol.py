@@ -11,6 +11,7 @@ import math
 import random
 import socket
 import struct
+import time
 
 import msgspec
 import numpy as np
@@ -295,3 +296,93 @@ def test_malformed_frames_drop_only_their_sender(console, connect):
     late = connect()  # and a new client still connects and gets the current state
     assert len(console.server.get_clients()) == 2
     assert wait_until(lambda: values_seen(late, c)[-1:] == [console.state.gains.normal.c])
+
+
+# --- three clients ---------------------------------------------------------------------------
+def test_three_clients_changing_sliders_at_once_see_one_state(console, connect):
+    clients = [connect(), connect(), connect()]
+    assert len(console.server.get_clients()) == 3
+    rng = random.Random(3)
+    handles = [console.gains.sliders[d, n] for d in DIRECTIONS for n in "mck"]
+    sent: dict[tuple[int, str], tuple[int, float]] = {}  # what each page last set itself
+
+    def shown(i: int, handle) -> float:
+        """What client i's page shows: the last value it set, unless one arrived after."""
+        client, uuid = clients[i], handle._impl.uuid
+        at, value = sent.get((i, uuid), (0, None))
+        later = values_seen(client, handle, since=at)
+        return (
+            later[-1] if later else value if value is not None else values_seen(client, handle)[-1]
+        )
+
+    def change(i: int, handle, value: float) -> None:
+        sent[i, handle._impl.uuid] = (len(clients[i].received), value)
+        gui(clients[i], handle, value=value)
+
+    for _ in range(90):  # interleaved changes from all three, some out of range
+        handle = rng.choice(handles)
+        lo, hi = RANGES[handle_name(console, handle)][:2]
+        change(rng.randrange(3), handle, round(rng.uniform(lo - 100, hi + 100), 3))
+    k = console.gains.sliders["normal", "k"]
+    for r in range(40):  # two tabs set one slider at the same instant: the classic race
+        change(r % 3, k, 100.0 + r)
+        time.sleep(rng.uniform(0.0, 0.004))
+        change((r + 1) % 3, k, 200.0 + r)
+        time.sleep(0.02)
+    for client in clients:
+        barrier(client, console)
+
+    def consistent() -> bool:
+        return all(shown(i, h) == h.value for i in range(3) for h in handles)
+
+    assert wait_until(consistent, timeout=10), [
+        (handle_name(console, h), h.value, [shown(i, h) for i in range(3)]) for h in handles
+    ]
+    gains = console.state.gains
+    for (d, n), handle in console.gains.sliders.items():
+        assert getattr(getattr(gains, d), n) == handle.value
+    assert_gains_valid(gains)
+    assert all(c.error is None and not c.closed.is_set() for c in clients)
+
+
+def handle_name(console, handle) -> str:
+    """m, c or k of a gain slider."""
+    return next(n for (_, n), h in console.gains.sliders.items() if h is handle)
+
+
+# --- uploads ---------------------------------------------------------------------------------
+def upload(client: RawClient, console, name: str, content: bytes, declared: int | None = None,
+           parts: int = 1) -> None:  # fmt: skip
+    uuid = console.sessions.upload._impl.uuid
+    transfer = f"t-{random.random()}"
+    size = len(content) if declared is None else declared
+    client.send({"type": "FileTransferStartUpload", "source_component_uuid": uuid,
+                 "transfer_uuid": transfer, "filename": name, "mime_type": "application/json",
+                 "part_count": parts, "size_bytes": size})  # fmt: skip
+    chunk = max(1, -(-len(content) // parts))
+    for i in range(parts):
+        client.send({"type": "FileTransferPart", "source_component_uuid": uuid,
+                     "transfer_uuid": transfer, "part_index": i,
+                     "content": content[i * chunk : (i + 1) * chunk]})  # fmt: skip
+
+
+def test_an_upload_through_the_protocol_is_imported(console, connect, demo_session):
+    client = connect()
+    upload(client, console, "demo.json", demo_session.model_dump_json().encode(), parts=3)
+    assert wait_until(lambda: console.state.session.name == "demo", timeout=10)
+    assert len(console.state.session.trials) == 5
+
+
+def test_uploads_over_the_limit_are_refused_before_they_are_buffered(console, connect):
+    from app.console.state import IMPORT_LIMIT_BYTES
+
+    client = connect()
+    name = console.state.session.name
+    upload(client, console, "huge.json", b"{}", declared=IMPORT_LIMIT_BYTES + 1)
+    assert wait_until(lambda: any("over the import limit of 50 MB" in n for n in notes(client)))
+    # a client that declares 10 bytes and sends a megabyte is cut off at its first part
+    upload(client, console, "liar.json", b"x" * 2**20, declared=10, parts=2)
+    assert wait_until(lambda: any("more data than it declared" in n for n in notes(client)))
+    barrier(client, console)
+    assert console.server.gui._current_file_upload_states == {}
+    assert console.state.session.name == name and not client.closed.is_set()

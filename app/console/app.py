@@ -118,6 +118,12 @@ class Console:
 
         return handler
 
+    def upload_refused(self, client_id: int, reason: str) -> None:
+        """An upload stopped before it was buffered."""
+        client = self.server.get_clients().get(client_id)
+        if client is not None:
+            self.notify("Import refused", reason, "error", client)
+
     def report(self, error: Exception, client: viser.ClientHandle | None, action: str) -> None:
         """An error as a notification: a user's mistake says what to do, a fault is logged."""
         if isinstance(error, (ValueError, RuntimeError, OSError)):

@@ -13,8 +13,8 @@ import webbrowser
 import viser
 
 from app.console.app import Console
-from app.console.guard import guard_gui_updates
-from app.console.state import ConsoleState
+from app.console.guard import guard_gui_updates, limit_uploads
+from app.console.state import IMPORT_LIMIT_BYTES, ConsoleState
 from app.store import SessionStore
 
 log = logging.getLogger(__name__)
@@ -61,7 +61,9 @@ def build_console(
     try:
         guard_gui_updates(server)
         state = ConsoleState.open(store, session)
-        return Console(server, state)
+        console = Console(server, state)
+        limit_uploads(server, IMPORT_LIMIT_BYTES, console.upload_refused)
+        return console
     except BaseException:
         server.stop()
         raise
