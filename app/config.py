@@ -8,10 +8,12 @@ The master handle and the slave end-effector share this frame, as in (30) ``x_de
 from __future__ import annotations
 
 import math
+import re
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+PSEUDONYM = re.compile(r"[A-Za-z0-9][A-Za-z0-9 _.-]{0,39}")
 Vec2 = tuple[float, float]  # finite: every model sets allow_inf_nan=False
 
 
@@ -113,7 +115,9 @@ class ChildConfig(_Model):
     """The simulated child: a two-spring array on the master handle (Fig. 6c), plus tremor."""
 
     pseudonym: str = Field(
-        default="child-1", min_length=1, max_length=40, description="never a real name"
+        default="child-1",
+        description="a code for the child (e.g. child-07, lion), never a real name: 1-40 "
+        "letters, digits, spaces, '_', '.' or '-' (no e-mail addresses, no markup)",
     )
     stiffness: Pair(ge=0.0, le=2000.0) = Field(
         default=(20.0, 22.0), description="spring stiffnesses K1, K2 [N/m]"
@@ -131,6 +135,17 @@ class ChildConfig(_Model):
     tremor_direction: float = Field(
         default=0.0, ge=-math.pi, le=math.pi, description="tremor force direction [rad]"
     )
+
+    @field_validator("pseudonym")
+    @classmethod
+    def _pseudonym(cls, v: str) -> str:
+        if not PSEUDONYM.fullmatch(v):
+            raise ValueError(
+                f"{v!r} is not allowed: a pseudonym is a code such as child-07 or lion, 1-40 "
+                "letters, digits, spaces, '_', '.' or '-', starting with a letter or digit; "
+                "never the child's real name"
+            )
+        return v
 
     @model_validator(mode="after")
     def _springs(self) -> ChildConfig:
@@ -366,6 +381,10 @@ def format_validation_error(error: Exception) -> str:
         loc = ".".join(str(p) for p in item["loc"])
         msg = item["msg"].removeprefix("Value error, ")
         got = item.get("input")
-        shown = "" if isinstance(got, dict | list | BaseModel) else f" (got {got!r})"
+        if isinstance(got, dict | list | BaseModel):
+            shown = ""
+        else:
+            text = repr(got)  # an input may be megabytes long: show its start
+            shown = f" (got {text if len(text) <= 60 else text[:57] + '...'})"
         lines.append(f"{loc}: {msg}{shown}" if loc else msg)
     return "\n".join(lines)

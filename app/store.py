@@ -16,7 +16,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from app.config import format_validation_error
-from app.migrate import SchemaVersionError, migrate
+from app.migrate import SCHEMA_VERSION, SchemaVersionError, migrate
 from app.session import NAME_PATTERN, Session, check_name
 
 MAX_FILE_BYTES = 100 * 1024 * 1024  # a default demo session is ~4 MB
@@ -29,7 +29,7 @@ class SessionFileError(ValueError):
 def write_atomic(path: Path, text: str) -> None:
     """Write text to path via a temporary file in the same folder, fsync, then rename."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)  # the folder is private too
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
@@ -54,14 +54,26 @@ def parse_session(text: str | bytes, source: str = "session") -> Session:
     """Validate a session from JSON text; raises SessionFileError with a readable reason."""
     if len(text) > MAX_FILE_BYTES:
         raise SessionFileError(f"{source}: larger than the {MAX_FILE_BYTES // 2**20} MB limit")
+    if isinstance(text, bytes):
+        try:
+            text = text.decode(json.detect_encoding(text))
+        except UnicodeDecodeError as e:
+            raise SessionFileError(
+                f"{source}: not a readable JSON text (invalid {e.encoding} at byte {e.start}: "
+                f"{e.reason})"
+            ) from None
     try:
         raw = json.loads(text)
     except json.JSONDecodeError as e:
         raise SessionFileError(
             f"{source}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})"
         ) from None
-    except (UnicodeDecodeError, RecursionError) as e:
-        raise SessionFileError(f"{source}: not a readable JSON text ({type(e).__name__})") from None
+    except RecursionError:
+        raise SessionFileError(f"{source}: not a readable JSON text (nested too deeply)") from None
+    except ValueError:  # json's only other error: an integer of over 4300 digits
+        raise SessionFileError(
+            f"{source}: not a readable JSON text (a number with too many digits)"
+        ) from None
     if not isinstance(raw, dict):
         raise SessionFileError(
             f"{source}: a session file holds a JSON object, not {type(raw).__name__}"
@@ -69,11 +81,13 @@ def parse_session(text: str | bytes, source: str = "session") -> Session:
     if "schema_version" not in raw:
         raise SessionFileError(f"{source}: no schema_version: this is not a session file")
     try:
-        raw, _written = migrate(raw)
+        raw, written = migrate(raw)
     except SchemaVersionError as e:
         raise SessionFileError(f"{source}: {e}") from None
     try:
-        return Session.model_validate(raw)
+        # strict: a value of the wrong JSON type is refused, not converted ("1.5" or true for 1.5)
+        current = text if written == SCHEMA_VERSION else json.dumps(raw)
+        return Session.model_validate_json(current, strict=True)
     except ValidationError as e:
         raise SessionFileError(f"{source}: invalid session\n{format_validation_error(e)}") from None
     except RecursionError:

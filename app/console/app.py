@@ -16,8 +16,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import viser
+from pydantic import ValidationError
 
 from app.assist.reference import ReferenceTrajectory, reference_for
+from app.config import format_validation_error
 from app.console.layers import ModelLayers
 from app.console.loop import RealTimeLoop
 from app.console.preview import PreviewResult, PreviewWorker
@@ -126,7 +128,9 @@ class Console:
 
     def report(self, error: Exception, client: viser.ClientHandle | None, action: str) -> None:
         """An error as a notification: a user's mistake says what to do, a fault is logged."""
-        if isinstance(error, (ValueError, RuntimeError, OSError)):
+        if isinstance(error, ValidationError):  # one line per field, not pydantic's dump
+            self.notify("Not done", format_validation_error(error), "error", client)
+        elif isinstance(error, (ValueError, RuntimeError, OSError)):
             self.notify("Not done", str(error), "error", client)
         else:
             log.exception("%s failed", action)

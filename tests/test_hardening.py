@@ -1,0 +1,108 @@
+"""Server hardening and privacy: session names cannot leave the session folder, the folder and
+its files are private, pseudonyms only, and bad names get a clear message everywhere."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from app.config import ChildConfig
+from app.session import check_name
+from app.store import SessionFileError, SessionStore, parse_session
+
+ROOT = Path(__file__).resolve().parents[1]
+BAD_NAMES = ["../x", "../../etc/passwd", "/etc/passwd", "a/b", "..", ".", ".hidden", "a\\b",
+             "a\x00b", "name with space", "é", "x" * 65, "", "-flag", "a:b", "C:\\x", "~root",
+             "a\nb", "$(rm -rf)", "*"]  # fmt: skip
+
+
+@pytest.mark.parametrize("name", BAD_NAMES)
+def test_a_session_name_is_a_plain_file_stem(tmp_path, name):
+    with pytest.raises(ValueError, match="is not allowed"):
+        check_name(name)
+    store = SessionStore(tmp_path / "sessions")
+    with pytest.raises(ValueError, match="is not allowed"):
+        store.path(name)
+    with pytest.raises(ValueError, match="is not allowed"):
+        store.load(name)
+    assert not (tmp_path / "x").exists() and list(tmp_path.rglob("*")) == []
+
+
+@pytest.mark.parametrize("name", ["../evil", "/tmp/evil", "a/b"])
+def test_an_imported_file_cannot_name_a_path(demo_session, name):
+    d = json.loads(demo_session.model_dump_json())
+    d["name"] = name
+    with pytest.raises(SessionFileError, match="name: session name .* is not allowed"):
+        parse_session(json.dumps(d), "upload.json")
+
+
+@pytest.mark.parametrize("name", ["../evil", "/etc/passwd", "a b"])
+def test_the_console_refuses_odd_session_names(console, name):
+    with pytest.raises(ValueError, match="is not allowed"):
+        console.state.new_session(name)
+    assert console.state.session.name == "therapy"
+
+
+@pytest.mark.parametrize("name", ["../evil", "/etc/passwd"])
+def test_serve_refuses_a_session_name_that_is_a_path(tmp_path, name):
+    done = subprocess.run(
+        [sys.executable, "-m", "app", "serve", "--no-browser", "--port", "0",
+         "--sessions", str(tmp_path / "s"), "--session", name],
+        cwd=ROOT, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert done.returncode != 0 and "is not allowed" in done.stderr
+    assert "Traceback" not in done.stderr and not (tmp_path / "s").exists()
+
+
+def test_the_session_folder_and_files_are_private(tmp_path, demo_session):
+    store = SessionStore(tmp_path / "sessions")
+    path = store.save(demo_session)
+    assert store.directory.stat().st_mode & 0o077 == 0
+    assert path.stat().st_mode & 0o077 == 0
+
+
+@pytest.mark.parametrize("pseudonym", ["a@b.com", "<b>x</b>", "", "x" * 41, "line\nbreak",
+                                       "[link](http://x)"])  # fmt: skip
+def test_a_pseudonym_is_a_short_code(pseudonym):
+    with pytest.raises(ValueError, match="never the child's real name"):
+        ChildConfig(pseudonym=pseudonym)
+
+
+def test_a_refused_pseudonym_reads_as_one_line_in_the_console(console):
+    console.demonstrate.pseudonym.value = "mail@example.org"
+    console.callback(console.demonstrate.apply_child)(None)
+    body = [m for m in console.messages if m.kind == "error"][-1].body
+    assert body.startswith("pseudonym: 'mail@example.org' is not allowed") and "\n" not in body
+    assert console.state.scenario.child.pseudonym == "child-1"
+
+
+def test_a_session_file_holds_no_identity_but_the_pseudonym(demo_session):
+    """What a file holds about people: the pseudonym, the session name and times; no host, user
+    or path (arrays' encoded bytes aside, every text in the file is checked)."""
+    import getpass
+    import socket
+
+    texts: list[tuple[str, str]] = []
+
+    def walk(node, path=""):
+        if isinstance(node, dict):
+            if set(node) == {"dtype", "shape", "encoding", "data"}:
+                return  # an encoded array
+            for key, value in node.items():
+                walk(value, f"{path}.{key}" if path else key)
+        elif isinstance(node, list):
+            for i, value in enumerate(node):
+                walk(value, f"{path}.{i}")
+        elif isinstance(node, str):
+            texts.append((path, node))
+
+    walk(json.loads(demo_session.model_dump_json()))
+    for secret in {getpass.getuser(), socket.gethostname(), str(Path.home()), str(ROOT)}:
+        assert not any(secret in text for _, text in texts), secret
+    kinds = {path.split(".")[-1] for path, _ in texts}
+    assert kinds <= {"name", "created", "pseudonym", "kind", "elbow", "time_base", "preset",
+                     "covariance_rule", "time", "during", "detail"}, kinds  # fmt: skip
