@@ -12,6 +12,7 @@ Set ``UPDATE_SCREENSHOT=1`` to refresh the README's screenshot (static/console.p
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import time
 from pathlib import Path
@@ -52,7 +53,8 @@ def wait_until(predicate, timeout=30.0, what="condition"):
 
 def control(page, label: str):
     """The element a GUI label points at (<label for=...>): a slider's root, a select's input."""
-    target = page.locator("label", has_text=label).first.get_attribute("for")
+    exact = re.compile(f"^{re.escape(label)}$")  # "Speed", not "Master speed limit [m/s]"
+    target = page.locator("label", has_text=exact).first.get_attribute("for")
     return page.locator(f"[id='{target}']")
 
 
@@ -193,6 +195,39 @@ def test_a_demonstration_dragged_with_the_mouse(console):
             hand = console.demonstrate.hand
             assert hand.hand(1e9, 0, 0, 1e-3)[0] > bx - 0.01  # the simulated hand got there
             wait_until(lambda: console.loop.world.slave.x > 0.0, 10, "the slave to follow")
+        finally:
+            browser.close()
+            if console.loop.mode == "demonstration":
+                console.demonstrate.cancel_trial()
+
+
+def test_the_emergency_stop_in_the_page_halts_a_trial(console):
+    """The red button at the top of the page halts both robots mid-trial, latched until released."""
+    sync_playwright = _browser_or_skip()
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1500, "height": 950})
+            page.goto(f"http://127.0.0.1:{console.server.get_port()}")
+            wait_until(lambda: len(console.server.get_clients()) == 1, 30, "the page to connect")
+            page.get_by_role("button", name="Start trial").click()
+            wait_until(lambda: console.loop.mode == "demonstration", 10, "the trial to start")
+            wait_until(lambda: console.loop.sim_time() > 1.0, 10, "1 s of the trial")
+            page.get_by_role("button", name="EMERGENCY STOP").dispatch_event("click")
+            wait_until(lambda: console.loop.stopped, 10, "the emergency stop")
+            wait_until(lambda: not console.loop.running, 10, "the halted trial to end")
+            world = console.loop.world
+            assert world.halted and world.master.vx == world.slave.vx == 0.0
+            assert console.state.session.trials == []
+            (stop,) = [e for e in console.state.session.events if e.kind == "estop"]
+            assert stop.during == "demonstration" and stop.sim_time >= 1.0
+            release = page.get_by_role("button", name="Release emergency stop")
+            release.wait_for(timeout=10_000)
+            assert page.get_by_role("button", name="Start trial").is_disabled()
+            release.click()
+            wait_until(lambda: not console.loop.stopped, 10, "the release")
+            kinds = [e.kind for e in console.state.session.events]
+            assert kinds == ["estop", "estop_released"]
         finally:
             browser.close()
             if console.loop.mode == "demonstration":
