@@ -106,3 +106,36 @@ def test_a_session_file_holds_no_identity_but_the_pseudonym(demo_session):
     kinds = {path.split(".")[-1] for path, _ in texts}
     assert kinds <= {"name", "created", "pseudonym", "kind", "elbow", "time_base", "preset",
                      "covariance_rule", "time", "during", "detail"}, kinds  # fmt: skip
+
+
+def test_the_console_binds_loopback_and_hides_the_share_button(console):
+    from viser_client import RawClient, wait_until
+
+    assert console.server.get_host() == "127.0.0.1"
+    client = RawClient(console.server.get_port())
+    try:
+        assert wait_until(lambda: any(m["type"] == "ThemeConfigurationMessage"
+                                      for m in client.received))  # fmt: skip
+        (theme,) = [m for m in client.received if m["type"] == "ThemeConfigurationMessage"][-1:]
+        assert theme["show_share_button"] is False
+    finally:
+        client.close()
+
+
+def test_serve_warns_when_another_host_exposes_the_console(tmp_path):
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "app", "serve", "--no-browser", "--host", "0.0.0.0",
+         "--port", "0", "--sessions", str(tmp_path / "s")],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    try:
+        lines = []
+        for line in proc.stdout:
+            lines.append(line)
+            if line.startswith("console: "):
+                break
+        text = "".join(lines)
+        assert "warning: --host 0.0.0.0 exposes the console" in text and "no login" in text
+    finally:
+        proc.terminate()
+        proc.wait(10)
