@@ -205,3 +205,31 @@ def test_a_marker_of_a_live_console_is_no_interruption(tmp_path):
     assert recovery.find_interrupted(store) == []  # written by this (live) process
     (tmp_path / ".broken.running").write_text("{not json")
     assert recovery.find_interrupted(store) == []
+
+
+def test_the_stop_button_halts_even_when_every_worker_is_busy(console):
+    """A click halts the run from viser's event loop while the session lock is held (as by a
+    fit) and every thread-pool worker waits; the event is recorded once the lock is free."""
+    from viser_client import RawClient
+
+    console.demonstrate.start_trial()
+    assert wait_until(lambda: console.loop.sim_time() > 0.2)
+    busy = threading.Event()
+    pool = console.server.gui._thread_executor
+    blockers = [pool.submit(busy.wait, 20) for _ in range(64)]
+    client = RawClient(console.server.get_port())
+    try:
+        assert wait_until(lambda: len(console.server.get_clients()) == 1)
+        with console.state.lock:
+            uuid = console.safety.stop_button._impl.uuid
+            client.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": True}})
+            assert wait_until(lambda: console.loop.world.halted, timeout=2.0)
+            assert console.loop.stopped and events(console, "estop") == []
+            busy.set()
+        assert wait_until(lambda: len(events(console, "estop")) == 1, timeout=10)
+        assert events(console, "estop")[0].during == "demonstration"
+    finally:
+        busy.set()
+        for b in blockers:
+            b.result(20)
+        client.close()

@@ -202,15 +202,25 @@ class Console:
         self.loop.start(mode, **kwargs)
         self._run_token = self.state.mark_running(mode)
 
-    def emergency_stop(self, client: viser.ClientHandle | None = None) -> None:
+    def halt_now(self) -> bool:
+        """The E-stop's first act: halt the live run and any scripted batch and latch both. It
+        takes no session lock and returns at once; True if something was halted."""
+        run = self.loop.emergency_stop()
+        batch = self.state.halt_scripted()
+        return run or batch
+
+    def emergency_stop(
+        self, client: viser.ClientHandle | None = None, halted: bool | None = None
+    ) -> None:
         """Halt both robots within one control step, whatever runs; latched until released.
 
-        Never waits for the session lock (a fit or a save may hold it): the halt comes first,
-        the event is recorded when the halted run ends (or at once when nothing ran)."""
-        halted_run = self.loop.emergency_stop()
-        halted_batch = self.state.halt_scripted()
+        The halt comes first and never waits for the session lock (a fit or a save may hold it);
+        a halted run's event is recorded when it has ended, a stop with nothing running at once.
+        ``halted`` says what :meth:`halt_now` found, when it was called already."""
+        if halted is None:
+            halted = self.halt_now()
         self.refresh_controls()
-        if not (halted_run or halted_batch):
+        if not halted:
             self.state.record_event("estop", detail="pressed with no run in progress")
         self.notify(
             "EMERGENCY STOP",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+import threading
 from typing import TYPE_CHECKING
 
 import viser
@@ -43,10 +45,18 @@ class SafetyPanel:
                 hint="the master stays within the table grown by this margin",
             )  # fmt: skip
             self.apply_button = gui.add_button("Apply limits")
-        # the stop acts before anything else: no lock, no validation on its way
-        self.stop_button.on_click(cb(self.console.emergency_stop))
+        # The stop runs on viser's event loop, not in its thread pool, whose workers may all be
+        # waiting (e.g. for a fit to release the session); the rest of its work goes to a thread.
+        self.stop_button.on_click(self._stop_clicked)
         self.release_button.on_click(cb(self.console.release_stop))
         self.apply_button.on_click(cb(self.apply_limits))
+
+    async def _stop_clicked(self, event: viser.GuiEvent) -> None:
+        halted = self.console.halt_now()
+        rest = functools.partial(self.console.emergency_stop, halted=halted)
+        threading.Thread(
+            target=self.console.callback(rest), args=(event,), name="emergency-stop", daemon=True
+        ).start()
 
     def apply_limits(self, client: viser.ClientHandle | None = None) -> None:
         """Use the sliders' limits from the next run on (recorded in the session)."""
