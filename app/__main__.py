@@ -229,10 +229,11 @@ def cmd_learn(args: argparse.Namespace) -> int:
 
     record, model, config = learnt.model, current_model(learnt), learnt.scenario.learn
     left, right = reference_for(model, learnt.scenario.control.heading_speed).tube_borders(1.0)
-    sd_n = 0.5 * np.hypot(*(left - right).T)  # 1 sigma along the normal: the drawn tube
+    sd_n = 0.5 * np.hypot(*(left - right).T)  # sigma_N of (16) along the normal of (19)
     skipped = [t.id + 1 for t in session.trials if not t.metrics.success]
     print(
-        f"learnt from trials {', '.join(str(i + 1) for i in record.trial_ids)} of session "
+        f"learnt from trial{'s' if len(record.trial_ids) > 1 else ''} "
+        f"{', '.join(str(i + 1) for i in record.trial_ids)} of session "
         f"{learnt.name!r}"
         + (
             f" (not from trial(s) {', '.join(map(str, skipped))}: they did not place the token "

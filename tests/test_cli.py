@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from app.__main__ import format_table, main, summary_rows
-from app.store import SessionStore
+from app.session import replace
+from app.store import SessionStore, read_session
 
 
 def test_demo_json_and_check(tmp_path, capsys):
@@ -145,3 +148,150 @@ def test_failed_demonstrations_are_warned_about(tmp_path, capsys):
     scen.write_text(json.dumps({"trial": {"time_limit": 2.0}, "n_demonstrations": 2}))
     assert main(["demo", "--scenario", str(scen), "--out", str(tmp_path / "o.json")]) == 0
     assert "warning: demonstrations [1, 2] did not place the token" in capsys.readouterr().err
+
+
+# --- learn -----------------------------------------------------------------------------------
+ONE_TRIAL_NOTE = (
+    "note: one trial: the tube shows only the regularisation width (reg_position = 1.00 mm); "
+    "record more trials for a meaningful variability"
+)
+
+
+def _saved(tmp_path, session, **changes):
+    """The session (changed, validated) saved as tmp_path/<name>.json; its path."""
+    return SessionStore(tmp_path).save(replace(session, **changes))
+
+
+def _faster(rec, n=8):
+    """A trial n times as fast (every n-th sample, still 1 ms apart), as placed as it was."""
+    arrays = {
+        name: getattr(rec, name)[::n]
+        for name, value in rec
+        if isinstance(value, np.ndarray) and name != "t"
+    }
+    drop = rec.drop_time / n
+    return replace(
+        rec, t=np.arange(len(rec.t[::n])) * 1e-3, pick_time=rec.pick_time / n, drop_time=drop,
+        metrics=rec.metrics.model_copy(update={"time_to_b": drop}), **arrays,
+    )  # fmt: skip
+
+
+def _missed(rec):
+    """The trial as if the token had not been placed in B."""
+    metrics = rec.metrics.model_copy(update={"success": False, "time_to_b": None})
+    return replace(rec, metrics=metrics, drop_time=None)
+
+
+def test_learn_relearns_the_model_and_saves_it(tmp_path, demo_session, capsys):
+    path = _saved(tmp_path, demo_session)
+    assert main(["learn", str(path), "--k", "3"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "learnt from trials 1, 2, 3, 4, 5 of session 'demo'"
+    assert lines[1].startswith("  model: K = 3, version 2, duration ")
+    sd = re.fullmatch(
+        r"  tube: sd along the normal ([\d.]+) to ([\d.]+) mm \(regularisation width 1.00 mm\)",
+        lines[2],
+    )
+    assert sd and 1.0 <= float(sd[1]) <= float(sd[2])  # (13): never below reg_position
+    assert lines[3:] == [f"session saved to {path}"]  # 5 different trials: nothing to note
+    saved = read_session(path)
+    assert saved.model.n_components == 3 and saved.model.version == 2
+    assert saved.scenario.learn.n_components == 3 and saved.model.trial_ids == [0, 1, 2, 3, 4]
+    assert saved.trials[0].dev_tn is not None  # re-evaluated against the new model
+
+
+def test_learn_from_one_trial_says_what_the_tube_shows(tmp_path, demo_session, capsys):
+    path = _saved(tmp_path, demo_session, trials=demo_session.trials[:1], model=None, runs=[])
+    assert main(["learn", str(path)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == "learnt from trial 1 of session 'demo'"
+    assert out[-2:] == [ONE_TRIAL_NOTE, f"session saved to {path}"]
+    assert read_session(path).model.trial_ids == [0]
+
+
+def test_learn_skips_trials_that_missed_b_and_saves_to_out(tmp_path, demo_session, capsys):
+    missed = _missed(demo_session.trials[4])
+    path = _saved(tmp_path, demo_session, trials=[*demo_session.trials[:4], missed])
+    before = path.read_bytes()
+    out = tmp_path / "copies" / "other.json"
+    assert main(["learn", str(path), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith(
+        "learnt from trials 1, 2, 3, 4 of session 'other' (not from trial(s) 5: they did not "
+        "place the token in B)\n"
+    )
+    assert path.read_bytes() == before  # the input is left alone
+    copy = SessionStore(out.parent).load("other")  # named after its file, as a store wants
+    assert copy.model.trial_ids == [0, 1, 2, 3] and len(copy.trials) == 5
+
+
+def _refusal_cases(session):
+    no_b = [_missed(t) for t in session.trials]
+    fast = replace(session.scenario, learn=session.scenario.learn.model_copy(
+        update={"fit_rate_hz": 10.0}))  # fmt: skip
+    faster = [_faster(t) for t in session.trials]
+    t_bar = np.mean([f.t[-1] - f.t[0] for f in faster])  # the mean duration of (5)
+    n = round(t_bar * 10.0) + 1  # samples of the common time base at 10 Hz
+    assert n == 9
+    return {
+        "no trials": (
+            dict(trials=[], model=None, runs=[]),
+            [],
+            "there is no demonstration to learn from: record trials first (python -m app serve, "
+            "or python -m app demo)",
+        ),
+        "none in B": (
+            dict(trials=no_b),
+            [],
+            "none of the 5 trial(s) placed the token in B: a failed demonstration is no path to "
+            "learn; record one that reaches B",
+        ),
+        "K too large": (  # ~0.8 s trials on a 10 Hz time base: 9 samples, K <= 4
+            dict(trials=faster, scenario=fast, model=None, runs=[]),
+            ["--k", "6"],
+            "cannot learn from these demonstrations: K = 6 is too large for these "
+            f"demonstrations: their common time base has {n} samples ({t_bar * 1e3:.1f} ms at "
+            "10 Hz) and each Gaussian needs at least 2 of them, so the data supports at most "
+            f"K = {n // 2}; learn with K <= {n // 2}, or record longer demonstrations",
+        ),
+    }
+
+
+@pytest.mark.parametrize("case", ["no trials", "none in B", "K too large"])
+def test_learn_refusals_leave_the_file_alone(case, tmp_path, demo_session, capsys):
+    changes, extra, message = _refusal_cases(demo_session)[case]
+    path = _saved(tmp_path, demo_session, **changes)
+    before = path.read_bytes()
+    assert main(["learn", str(path), *extra]) == 1
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err == f"error: {path}: {message}\n"
+    assert path.read_bytes() == before
+
+
+def test_learn_refuses_an_unreadable_file_and_a_bad_k(tmp_path, demo_session, capsys):
+    missing = tmp_path / "missing.json"
+    assert main(["learn", str(missing)]) == 1
+    assert (
+        capsys.readouterr().err == f"error: {missing}: cannot be read (No such file or directory)\n"
+    )
+    path = _saved(tmp_path, demo_session)
+    before = path.read_bytes()
+    assert main(["learn", str(path), "--k", "0"]) == 1
+    assert capsys.readouterr().err == (
+        "error: --k 0: learn.n_components: Input should be greater than or equal to 1 (got 0)\n"
+    )
+    assert main(["learn", str(path), "--out", str(tmp_path / "x.txt")]) == 1
+    assert "must end in .json" in capsys.readouterr().err
+    assert path.read_bytes() == before
+
+
+def test_learn_error_from_a_real_process_has_no_traceback(tmp_path, demo_session):
+    path = _saved(tmp_path, demo_session, trials=[], model=None, runs=[])
+    proc = subprocess.run(
+        [sys.executable, "-m", "app", "learn", str(path)], capture_output=True, text=True,
+        timeout=60,
+    )  # fmt: skip
+    assert proc.returncode == 1 and proc.stdout == ""
+    assert proc.stderr.startswith("error:") and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1

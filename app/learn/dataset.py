@@ -7,15 +7,16 @@ the trials and N = round(T_bar * fit_rate) + 1. Every trial then contributes exa
 in (5), and the learnt trajectory lasts the average demonstration time. Linear interpolation of
 the 1 kHz samples is used for the resampling.
 
-Trials are checked before they are stacked; a trial that cannot be learnt from is refused with a
-:class:`LearningInputError` naming it (``trial 1`` is the first trial given, unless ``labels``
-say otherwise, e.g. the console's trial numbers):
+A trial that cannot be used is refused with a :class:`LearningInputError` naming it (``trial 1``
+is the first trial given, unless ``labels`` say otherwise, e.g. the console's trial numbers).
+:func:`common_time_base` refuses what cannot be stacked: wrong shapes, fewer than 2 samples,
+NaN or infinite values, sample times that do not increase. :func:`check_demonstrations` (called
+by :func:`app.learn.model.learn_trajectory` before fitting) refuses what is no demonstration:
 
-- shapes, at least 2 samples, finite values, increasing sample times;
 - a *jump*: one sample step longer than ``JUMP_MIN_STEP`` and faster than ``JUMP_SPEED``, which
-  no hand moving the master makes (a recording fault, not a demonstration);
+  no hand moving the master makes (a recording fault);
 - *no motion*: the handle stayed within ``MIN_MOTION`` on both axes. Every such trial is named in
-  one message; if no trial moved at all, the message says so instead of asking to discard them.
+  one message (discard them); if no trial moved at all, the message says so instead.
 
 A fit from one trial, or from identical trials, is sound (the GMM's regularisation keeps every
 covariance positive definite), so those are not refused: :func:`app.learn.model.learning_notes`
@@ -67,8 +68,15 @@ def _are(n: int, word: str) -> str:
     return f"{_plural(n, word)} {'is' if n == 1 else 'are'}"
 
 
+def _labels(n: int, labels: Sequence[str] | None) -> tuple[str, ...]:
+    out = tuple(labels) if labels is not None else tuple(f"trial {i + 1}" for i in range(n))
+    if len(out) != n:
+        raise ValueError(f"{len(out)} labels for {n} trials")
+    return out
+
+
 def _check_trial(label: str, t: np.ndarray, xy: np.ndarray) -> None:
-    """Refuse a trial that is malformed, not finite, or jumps (see the module's docstring)."""
+    """Refuse a trial that is malformed or not finite (see the module's docstring)."""
     if t.ndim != 1 or xy.shape != (t.size, 2):
         raise LearningInputError(
             f"{label}: t must be (N,) and xy (N, 2), got {t.shape} and {xy.shape}"
@@ -88,9 +96,43 @@ def _check_trial(label: str, t: np.ndarray, xy: np.ndarray) -> None:
             f"{label}: {_are(int(bad_xy.sum()), 'handle position')} NaN or "
             f"infinite (the first at t = {t[first]:.3f} s): a recording fault; discard the trial"
         )
-    dt = np.diff(t)
-    if np.any(dt <= 0):
+    if np.any(np.diff(t) <= 0):
         raise LearningInputError(f"{label}: sample times must increase")
+
+
+def check_demonstrations(
+    trials: Sequence[tuple[np.ndarray, np.ndarray]], labels: Sequence[str] | None = None
+) -> None:
+    """Refuse trials (already accepted by :func:`common_time_base`) that are no demonstration:
+    a jump, or a handle that did not move (see the module's docstring)."""
+    labels = _labels(len(trials), labels)
+    arrays = [(np.asarray(t, float), np.asarray(xy, float)) for t, xy in trials]
+    for label, (t, xy) in zip(labels, arrays, strict=True):
+        _check_jump(label, t, xy)
+    extent = [float(np.ptp(xy, axis=0).max()) for _t, xy in arrays]
+    still = [i for i, e in enumerate(extent) if e < MIN_MOTION]
+    if not still:
+        return
+    moved = f"{MIN_MOTION * 1e3:g} mm"
+    widest = max(extent[i] for i in still) * 1e3
+    if len(still) == len(arrays):
+        where = "the trial" if len(arrays) == 1 else f"any of the {len(arrays)} trials"
+        raise LearningInputError(
+            f"the handle did not move in {where} (it "
+            f"stayed within {widest:.2f} mm; a demonstration moves it more than {moved}): "
+            "there is no path to learn; record a demonstration that carries the token from "
+            "A to B"
+        )
+    names = ", ".join(labels[i] for i in still)
+    them = "it" if len(still) == 1 else "them"
+    raise LearningInputError(
+        f"{names}: the handle did not move (it stayed within {widest:.2f} mm; a "
+        f"demonstration moves it more than {moved}): no path to learn from; discard {them}"
+    )
+
+
+def _check_jump(label: str, t: np.ndarray, xy: np.ndarray) -> None:
+    dt = np.diff(t)
     step = np.hypot(*np.diff(xy, axis=0).T)
     speed = step / dt
     jumps = (step > JUMP_MIN_STEP) & (speed > JUMP_SPEED)
@@ -115,36 +157,14 @@ def common_time_base(
     """
     if len(trials) == 0:
         raise LearningInputError("no demonstrations to learn from: record at least one trial")
-    labels = (
-        tuple(labels) if labels is not None else tuple(f"trial {i + 1}" for i in range(len(trials)))
-    )
-    if len(labels) != len(trials):
-        raise ValueError(f"{len(labels)} labels for {len(trials)} trials")
+    labels = _labels(len(trials), labels)
     arrays = [(np.asarray(t, float), np.asarray(xy, float)) for t, xy in trials]
     for label, (t, xy) in zip(labels, arrays, strict=True):
         _check_trial(label, t, xy)
-    extent = [float(np.ptp(xy, axis=0).max()) for _t, xy in arrays]
-    still = [i for i, e in enumerate(extent) if e < MIN_MOTION]
-    if still:
-        moved = f"{MIN_MOTION * 1e3:g} mm"
-        widest = max(extent[i] for i in still) * 1e3
-        if len(still) == len(arrays):
-            raise LearningInputError(
-                f"the handle did not move in any of the {_plural(len(arrays), 'trial')} (it "
-                f"stayed within {widest:.2f} mm; a demonstration moves it more than {moved}): "
-                "there is no path to learn; record a demonstration that carries the token from "
-                "A to B"
-            )
-        names = ", ".join(labels[i] for i in still)
-        them = "it" if len(still) == 1 else "them"
-        raise LearningInputError(
-            f"{names}: the handle did not move (it stayed within {widest:.2f} mm; a "
-            f"demonstration moves it more than {moved}): no path to learn from; discard {them}"
-        )
     durations = [t[-1] - t[0] for t, _xy in arrays]
-    t_bar = float(np.mean(durations))  # T_bar of the module docstring
+    t_bar = float(np.mean(durations))  # T_bar, the mean duration (5)
     n = max(2, int(round(t_bar * fit_rate_hz)) + 1)
-    phase = np.linspace(0.0, 1.0, n)  # s_n = n / (N - 1)
+    phase = np.linspace(0.0, 1.0, n)  # s_n = n / (N - 1) of (5)
     blocks = []
     for t, xy in arrays:
         tq = t[0] + phase * (t[-1] - t[0])

@@ -6,10 +6,11 @@ any time and gives the variability tube and the component ellipses to draw.
 
 What cannot be learnt from is refused with a :class:`LearningInputError` that says why and what
 to do: no trial, a malformed, non-finite, jumping or motionless trial (see
-:mod:`app.learn.dataset`), a K larger than the time base supports, and a fit whose parameters or
-tube are not finite (nothing non-finite is ever handed on). One trial, or identical trials, are
-learnt: the regularisation keeps every covariance positive definite and the tube is then the
-regularisation width; :func:`learning_notes` says so in sentences the CLI prints.
+:mod:`app.learn.dataset`), demonstrations too short for the time regularisation, a K larger than
+the time base supports, and a fit whose parameters or tube are not finite (nothing non-finite is
+ever handed on). One trial, or identical trials, are learnt: the regularisation keeps every
+covariance positive definite and the tube is then the regularisation width;
+:func:`learning_notes` says so in sentences the CLI prints (the model's ``notes``).
 """
 
 from __future__ import annotations
@@ -20,13 +21,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.config import LearnConfig
-from app.learn.dataset import DemonstrationSet, LearningInputError, common_time_base
+from app.learn.dataset import (
+    DemonstrationSet,
+    LearningInputError,
+    check_demonstrations,
+    common_time_base,
+)
 from app.learn.geometry import component_ellipses
 from app.learn.gmm import TrajectoryGMM, max_components
 from app.learn.gmr import CovarianceRule, GMRResult, gmr
 
 TUBE_RATE_HZ = 100.0  # the stored tube: finer than any figure needs, small in the file
 IDENTICAL = 1e-9  # [m]: resampled trials closer than this everywhere are identical copies
+MAX_FLATTENING = 0.01  # the time regularisation may shrink the mean's slope by at most 1 %
 
 
 @dataclass(frozen=True)
@@ -97,8 +104,8 @@ def _notes(data: DemonstrationSet, config: LearnConfig, converged: bool, n_iter:
             "trials for a meaningful variability"
         )
     else:
-        # spread of the trials about their mean at each common time, the variability (16) shows
-        spread = float(np.hypot(*(xy - xy.mean(axis=0)).transpose(2, 0, 1)).max())
+        # largest distance between two trials at one common time (the variability (16) shows)
+        spread = float(np.hypot(*(xy[:, None] - xy[None, :]).transpose(3, 0, 1, 2)).max())
         if spread <= IDENTICAL:
             notes.append(
                 f"the {data.n_trials} trials are identical: the tube shows only the "
@@ -111,17 +118,23 @@ def _notes(data: DemonstrationSet, config: LearnConfig, converged: bool, n_iter:
                 f"regularisation width ({reg}): the tube shows mostly the regularisation"
             )
         else:
+            copies: set[int] = set()
             for a in range(data.n_trials):
+                if a in copies:
+                    continue
                 same = [
-                    labels[b]
+                    b
                     for b in range(a + 1, data.n_trials)
                     if np.abs(xy[a] - xy[b]).max() <= IDENTICAL
                 ]
+                copies.update(same)
                 if same:
+                    one = len(same) == 1
                     notes.append(
-                        f"{', '.join(same)} {'is a copy' if len(same) == 1 else 'are copies'} "
-                        f"of {labels[a]}: a copy adds no variability and weighs that path "
-                        "more; discard it unless meant"
+                        f"{', '.join(labels[b] for b in same)} "
+                        f"{'is a copy' if one else 'are copies'} of {labels[a]}: a copy adds no "
+                        f"variability and weighs that path more; discard {'it' if one else 'them'}"
+                        " unless meant"
                     )
     for label, n in zip(labels, data.samples_per_trial, strict=False):
         if n < data.n_samples:
@@ -153,6 +166,29 @@ def learning_notes(
     return tuple(_notes(data, config, model.converged, model.n_iter))
 
 
+def check_duration(data: DemonstrationSet, config: LearnConfig) -> None:
+    """Refuse a time base too short for the time regularisation.
+
+    With K = 1, (12) gives the slope ``S^Pt / S^t = C^Pt / (C^t + reg_time^2)``: the data's slope
+    shrunk by ``C^t / (C^t + reg_time^2)``, C^t the variance of the time grid. When that shrinks
+    it by more than ``MAX_FLATTENING`` the mean no longer follows the demonstrations (the trials
+    last about as long as reg_time): refused, saying how long they must last.
+    """
+    c_t = float(np.var(data.time))  # C^t of the whole time base (ddof 0, as EM's M-step)
+    rt2 = config.reg_time**2
+    flattening = rt2 / (c_t + rt2)  # 1 - C^t / (C^t + rt^2), from (12)
+    if flattening > MAX_FLATTENING:
+        # C^t ~ T^2 / 12 for a uniform grid of duration T: the flattening is 1 % at T_min
+        t_min = float(np.sqrt(12.0 * rt2 * (1.0 - MAX_FLATTENING) / MAX_FLATTENING))
+        raise LearningInputError(
+            f"the demonstrations last {_seconds(data.duration)} on average, too short for the "
+            f"time regularisation (reg_time = {_seconds(config.reg_time)}): the learnt mean "
+            f"would cover only {1.0 - flattening:.1%} of the demonstrated motion (they must "
+            f"last {_seconds(t_min)} or more); record complete demonstrations from A to B, or "
+            "lower learn.reg_time"
+        )
+
+
 def check_finite(model: TrajectoryModel) -> None:
     """Refuse a model with a non-finite parameter or tube, or a covariance that is not positive
     definite (GMR (12)-(16) divides by and inverts them)."""
@@ -163,7 +199,8 @@ def check_finite(model: TrajectoryModel) -> None:
         bad = ~np.all(np.isfinite(value.reshape(k, -1)), axis=1)
         if bad.any():
             problems.append(
-                f"{name} of component(s) {', '.join(str(i + 1) for i in np.flatnonzero(bad))}"
+                f"{name} of component(s) {', '.join(str(i + 1) for i in np.flatnonzero(bad))} "
+                "not finite"
             )
     if not problems:
         eig = np.linalg.eigvalsh(np.asarray(model.covariances, float))
@@ -174,16 +211,18 @@ def check_finite(model: TrajectoryModel) -> None:
                 f"{', '.join(str(i + 1) for i in np.flatnonzero(bad))} not positive definite"
             )
     if not np.isfinite(model.log_likelihood) or not np.isfinite(model.duration):
-        problems.append("log-likelihood" if np.isfinite(model.duration) else "duration")
+        problems.append(
+            f"{'log-likelihood' if np.isfinite(model.duration) else 'duration'} not finite"
+        )
     if not problems:
         tube = model.tube()
         if not (np.all(np.isfinite(tube.mean)) and np.all(np.isfinite(tube.covariance))):
-            problems.append("GMR tube")
+            problems.append("GMR tube not finite")
         elif not np.all(np.isfinite(model.ellipses(1.0, 8))):
-            problems.append("component ellipses")
+            problems.append("component ellipses not finite")
     if problems:
         raise LearningInputError(
-            f"the fit gave non-finite values ({'; '.join(problems)}), so nothing was learnt; "
+            f"the fit gave unusable values ({'; '.join(problems)}), so nothing was learnt; "
             "try another K, or look for an outlying trial and discard it"
         )
 
@@ -200,6 +239,8 @@ def learn_trajectory(
     and what to do); the model's ``notes`` say what it does not show.
     """
     data = common_time_base(trials, config.fit_rate_hz, labels)  # D of (5)
+    check_demonstrations(trials, data.labels)
+    check_duration(data, config)
     k, k_max = config.n_components, max_components(data.n_samples)
     if k > k_max:
         raise LearningInputError(
