@@ -412,3 +412,13 @@ def test_console_learns_one_trial_and_refuses_a_k_the_data_cannot_support(consol
     assert console.state.session.model is None and console.state.store.load("therapy").model is None
     console.learn.k.value = 30  # the same through the panel (K slider, learning automatic)
     assert _errors(console)[-1] == str(e.value)
+
+
+def test_the_console_shows_what_a_one_trial_model_does_not(console):
+    console.state.add_scripted_trials(1, learn=True)
+    assert console.state.session.model is not None
+    assert "Note: one trial: the tube shows only the regularisation width" in (
+        console.learn.diagnostics.content
+    )
+    console.state.add_scripted_trials(2, learn=True)
+    assert "Note: one trial" not in console.learn.diagnostics.content

@@ -7,7 +7,9 @@ from typing import TYPE_CHECKING
 import viser
 
 from app.console.layers import LAYER_LABELS, LAYERS
+from app.console.panels.sessions import md_escape
 from app.console.state import MODEL, SESSION, TRIALS
+from app.learn.model import learning_notes
 
 if TYPE_CHECKING:
     from app.console.app import Console
@@ -24,6 +26,8 @@ class LearnPanel:
         gui, cb = console.server.gui, console.callback
         k = console.state.scenario.learn.n_components
         self._syncing = False
+        self._notes_of: object = None
+        self._notes_cache: tuple[str, ...] = ()
         with gui.add_folder("Learn"):
             self.k = gui.add_slider("Components K", 1, K_MAX, 1, k)
             self.auto = gui.add_checkbox("Learn after each new trial", True)
@@ -132,4 +136,24 @@ class LearnPanel:
         ]
         if stale:
             lines.append(f"\n_Trials {', '.join(str(i + 1) for i in stale)} are not learnt yet._")
+        lines += [f"\n_Note: {md_escape(note)}._" for note in self._notes()]
         self.diagnostics.content = "\n".join(lines)
+
+    def _notes(self) -> tuple[str, ...]:
+        """What the open model does not show (one or identical trials...), once per model."""
+        state = self.console.state
+        record = state.session.model
+        if record is None:
+            return ()
+        if self._notes_of is not record:
+            model = state.model
+            trials = [t for t in state.session.trials if t.id in set(record.trial_ids)]
+            try:
+                self._notes_cache = learning_notes(
+                    [(t.t, t.master_xy) for t in trials], state.scenario.learn, model,
+                    [f"trial {t.id + 1}" for t in trials],
+                )  # fmt: skip
+            except ValueError:  # the notes only add to the table
+                self._notes_cache = ()
+            self._notes_of = record
+        return self._notes_cache
