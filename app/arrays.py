@@ -13,8 +13,11 @@ from __future__ import annotations
 
 import base64
 import binascii
+import contextlib
 import math
 import zlib
+from collections.abc import Iterator
+from contextvars import ContextVar
 from typing import Annotated, Any
 
 import numpy as np
@@ -22,6 +25,7 @@ from pydantic import BeforeValidator, PlainSerializer, WithJsonSchema
 
 ENCODING = "shuffle-zlib-base64"
 MAX_ELEMENTS = 20_000_000  # per array: 160 MB of float64, far beyond any session
+MAX_DIMENSIONS = 32  # numpy allows 64; the schema's arrays have at most 3
 _DTYPES = {"<f4": 4, "<f8": 8}
 
 
@@ -43,6 +47,9 @@ def decode(obj: Any) -> np.ndarray:
     if isinstance(obj, np.ndarray):
         a = obj.astype(float, copy=False)
     elif isinstance(obj, list):
+        wrong = _not_a_number(obj)
+        if wrong is not None:
+            raise ValueError(f"not a list of numbers: it holds {wrong}")
         try:
             a = np.asarray(obj, dtype=float)
         except (ValueError, TypeError, OverflowError) as e:
@@ -60,6 +67,49 @@ def decode(obj: Any) -> np.ndarray:
     return a
 
 
+_JSON_NAMES = {str: "a string", bool: "true or false", type(None): "null", dict: "an object"}
+
+
+def _not_a_number(rows: list) -> str | None:
+    """What the first entry of nested lists that is not a number is, or None."""
+    stack = [rows]
+    while stack:
+        for x in stack.pop():
+            if type(x) is float or type(x) is int:
+                continue
+            if isinstance(x, list):
+                stack.append(x)
+            elif isinstance(x, bool | np.bool_) or not isinstance(x, int | float | np.number):
+                return _JSON_NAMES.get(type(x), type(x).__name__)
+    return None
+
+
+_BUDGET: ContextVar[list[int] | None] = ContextVar("inflation_budget", default=None)
+
+
+@contextlib.contextmanager
+def inflation_budget(max_bytes: int) -> Iterator[None]:
+    """Within the block, encoded arrays may inflate to ``max_bytes`` in all (as float64), so a
+    small file of compressed zeros cannot take gigabytes and minutes to refuse."""
+    token = _BUDGET.set([max_bytes])
+    try:
+        yield
+    finally:
+        _BUDGET.reset(token)
+
+
+def _spend(count: int) -> None:
+    budget = _BUDGET.get()
+    if budget is None:
+        return
+    budget[0] -= count * 8
+    if budget[0] < 0:
+        raise ValueError(
+            "the file's arrays inflate to far more than a session of its size holds "
+            "(compressed filler?): refused"
+        )
+
+
 def _decode_dict(obj: dict) -> np.ndarray:
     unknown = set(obj) - {"dtype", "shape", "encoding", "data"}
     if unknown:
@@ -71,14 +121,19 @@ def _decode_dict(obj: dict) -> np.ndarray:
         )
     item = _DTYPES[dtype]
     shape = obj.get("shape")
-    if not (isinstance(shape, list) and all(isinstance(s, int) and s >= 0 for s in shape)):
-        raise ValueError("shape must be a list of non-negative integers")
+    if not (
+        isinstance(shape, list)
+        and len(shape) <= MAX_DIMENSIONS
+        and all(type(s) is int and s >= 0 for s in shape)
+    ):
+        raise ValueError(f"shape must be a list of at most {MAX_DIMENSIONS} non-negative integers")
     count = math.prod(shape)
-    if count > MAX_ELEMENTS:
-        raise ValueError(f"array of {count} elements exceeds the limit of {MAX_ELEMENTS}")
+    if count > MAX_ELEMENTS or max(shape, default=0) > MAX_ELEMENTS:  # [0, 10**400] too
+        raise ValueError(f"shape {_shown(shape)} exceeds the limit of {MAX_ELEMENTS} elements")
     data = obj.get("data")
     if not isinstance(data, str):
         raise ValueError("data must be a base64 string")
+    _spend(count)
     try:
         raw = base64.b64decode(data, validate=True)
         d = zlib.decompressobj()
@@ -91,6 +146,22 @@ def _decode_dict(obj: dict) -> np.ndarray:
         )
     flat = np.frombuffer(shuffled, np.uint8).reshape(item, count).T.copy().view(dtype)
     return flat.reshape(shape).astype(float)
+
+
+def _shown(shape: list[int]) -> str:
+    """The shape as written, cut short (its numbers may have hundreds of digits)."""
+    text = str(shape)
+    return text if len(text) <= 40 else f"{text[:30]}...]"
+
+
+def stored_length(obj: Any) -> int | None:
+    """The number of rows an encoded array claims, read without inflating its data; None for
+    any other form, or a claim no array could meet. (Plain lists cost only what their text costs;
+    compressed data can inflate a thousandfold.)"""
+    shape = obj.get("shape") if isinstance(obj, dict) else None
+    if not (isinstance(shape, list) and shape and type(shape[0]) is int):
+        return None
+    return shape[0] if 0 <= shape[0] <= MAX_ELEMENTS else None
 
 
 def _shape_checker(ndim: int, tail: tuple[int, ...], dtype: str):

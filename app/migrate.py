@@ -50,6 +50,12 @@ def _v1_to_v2(raw: dict[str, Any]) -> dict[str, Any]:
     return raw
 
 
+def _shown(value: Any) -> str:
+    """repr(value), its middle cut out if long (a file may hold a number of 4000 digits)."""
+    text = repr(value)
+    return text if len(text) <= 40 else f"{text[:20]}...{text[-10:]}"
+
+
 MIGRATIONS: dict[int, Callable[[dict[str, Any]], dict[str, Any]]] = {1: _v1_to_v2}
 
 
@@ -58,17 +64,18 @@ def migrate(raw: dict[str, Any]) -> tuple[dict[str, Any], int]:
     version = raw.get("schema_version")
     if isinstance(version, bool) or not isinstance(version, int):
         raise SchemaVersionError(
-            f"schema_version: must be a whole number, got {version!r} "
+            f"schema_version: must be a whole number, got {_shown(version)} "
             f"(this program reads versions {OLDEST_READABLE} to {SCHEMA_VERSION})"
         )
     if version > SCHEMA_VERSION:
         raise SchemaVersionError(
-            f"schema_version: {version} was written by a newer version of this program, which "
-            f"reads versions {OLDEST_READABLE} to {SCHEMA_VERSION}: update it to open this file"
+            f"schema_version: {_shown(version)} was written by a newer version of this "
+            f"program, which reads versions {OLDEST_READABLE} to {SCHEMA_VERSION}: update it "
+            "to open this file"
         )
     if version < OLDEST_READABLE:
         raise SchemaVersionError(
-            f"schema_version: {version} is not a version this program ever wrote "
+            f"schema_version: {_shown(version)} is not a version this program ever wrote "
             f"(it reads versions {OLDEST_READABLE} to {SCHEMA_VERSION})"
         )
     written = version

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import re
 from datetime import UTC, datetime
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import (
@@ -29,11 +29,13 @@ from app.arrays import (
     Series,
     SignalPlanar,
     Vector3,
+    stored_length,
 )
 from app.config import AssistGains, Scenario
 from app.metrics import Metrics
 from app.migrate import SCHEMA_VERSION
 
+MAX_COMPONENTS = 30
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 MIN_EIGENVALUE = 1e-14  # GMM covariances: far below any regularisation, far above 0/0 in GMR
 
@@ -85,6 +87,20 @@ class Recording(_Base):
     )
     metrics: Metrics
 
+    @model_validator(mode="before")
+    @classmethod
+    def _stored_lengths(cls, data: Any) -> Any:
+        """Encoded signals of another length than t are refused before any is inflated: a small
+        file must not make the reader inflate huge arrays only to refuse them."""
+        if isinstance(data, dict):
+            lengths = {name: stored_length(data.get(name)) for name in ("t", *_SIGNALS)}
+            known = [(name, n) for name, n in lengths.items() if n is not None]
+            for name, m in known[1:]:
+                first, n = known[0]
+                if m != n:
+                    raise ValueError(f"{name}: has {m} samples, {first} has {n}")
+        return data
+
     @model_validator(mode="after")
     def _consistent(self) -> Recording:
         n = len(self.t)
@@ -115,6 +131,10 @@ class Recording(_Base):
         return self
 
 
+_SIGNALS = [name for name in Recording.model_fields if name.endswith(("_xy", "_tn"))]
+_TUBE_LENGTHS = "tube: t, mean and cov must have the same length, at least 2"
+
+
 class Tube(_Base):
     """GMR mean and covariance on the model's time grid (the variability tube, Fig. 8c)."""
 
@@ -122,10 +142,20 @@ class Tube(_Base):
     mean: Planar = Field(description="GMR mean (16) [m]")
     cov: Covariances2 = Field(description="GMR covariance (16) [m^2]")
 
+    @model_validator(mode="before")
+    @classmethod
+    def _stored_lengths(cls, data: Any) -> Any:
+        """Encoded arrays of different lengths are refused before any is inflated."""
+        if isinstance(data, dict):
+            lengths = {stored_length(data.get(name)) for name in ("t", "mean", "cov")}
+            if len(lengths - {None}) > 1:
+                raise ValueError(_TUBE_LENGTHS)
+        return data
+
     @model_validator(mode="after")
     def _lengths(self) -> Tube:
         if not len(self.t) == len(self.mean) == len(self.cov) or len(self.t) < 2:
-            raise ValueError("tube: t, mean and cov must have the same length, at least 2")
+            raise ValueError(_TUBE_LENGTHS)
         if np.any(np.diff(self.t) <= 0) or self.t[0] < 0:
             raise ValueError("tube.t: times must start at >= 0 and increase")
         if not np.allclose(self.cov, np.swapaxes(self.cov, 1, 2), rtol=1e-9, atol=1e-15):
@@ -135,10 +165,13 @@ class Tube(_Base):
         return self
 
 
+_K_ENTRIES = "priors, means and covariances must each have K = {k} entries"
+
+
 class ModelRecord(_Base):
     """The learnt GMM (6)-(9) and its GMR tube."""
 
-    n_components: int = Field(ge=1, le=30, description="K")
+    n_components: int = Field(ge=1, le=MAX_COMPONENTS, description="K")
     priors: Series = Field(description="h_i, summing to 1 (9)")
     means: Vector3 = Field(description="mu_i over [x1 m, x2 m, t s]")
     covariances: Covariances3 = Field(description="Sigma_i over [x1, x2, t]")
@@ -154,11 +187,22 @@ class ModelRecord(_Base):
     covariance_rule: Literal["exact", "paper_w2"]
     tube: Tube
 
+    @model_validator(mode="before")
+    @classmethod
+    def _stored_lengths(cls, data: Any) -> Any:
+        """Encoded parameters of another length than K are refused before any is inflated."""
+        if isinstance(data, dict):
+            k = data.get("n_components")
+            lengths = {stored_length(data.get(n)) for n in ("priors", "means", "covariances")}
+            if type(k) is int and 1 <= k <= MAX_COMPONENTS and lengths - {None, k}:
+                raise ValueError(_K_ENTRIES.format(k=k))
+        return data
+
     @model_validator(mode="after")
     def _shapes(self) -> ModelRecord:
         k = self.n_components
         if len(self.priors) != k or len(self.means) != k or len(self.covariances) != k:
-            raise ValueError(f"priors, means and covariances must each have K = {k} entries")
+            raise ValueError(_K_ENTRIES.format(k=k))
         if np.any(self.priors <= 0) or abs(self.priors.sum() - 1) > 1e-6:
             raise ValueError("priors: each must be > 0 and they must sum to 1 (9)")
         if not np.allclose(self.covariances, np.swapaxes(self.covariances, 1, 2)):

@@ -15,11 +15,14 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
+from app.arrays import inflation_budget
 from app.config import format_validation_error
 from app.migrate import SCHEMA_VERSION, SchemaVersionError, migrate
 from app.session import NAME_PATTERN, Session, check_name
 
 MAX_FILE_BYTES = 100 * 1024 * 1024  # a default demo session is ~4 MB
+# the arrays of a file may take this many times its size in memory (a session's take ~3x)
+INFLATION_FACTOR, INFLATION_FLOOR = 16, 64 * 2**20
 
 
 class SessionFileError(ValueError):
@@ -87,7 +90,8 @@ def parse_session(text: str | bytes, source: str = "session") -> Session:
     try:
         # strict: a value of the wrong JSON type is refused, not converted ("1.5" or true for 1.5)
         current = text if written == SCHEMA_VERSION else json.dumps(raw)
-        return Session.model_validate_json(current, strict=True)
+        with inflation_budget(INFLATION_FACTOR * len(text) + INFLATION_FLOOR):
+            return Session.model_validate_json(current, strict=True)
     except ValidationError as e:
         raise SessionFileError(f"{source}: invalid session\n{format_validation_error(e)}") from None
     except RecursionError:
