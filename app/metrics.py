@@ -22,28 +22,49 @@ class Metrics(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     success: bool = Field(description="token placed in box B")
-    time_to_b: float | None = Field(description="time at which the token was dropped in B [s]")
-    duration: float = Field(description="length of the recording [s]")
+    time_to_b: float | None = Field(
+        ge=0.0, description="time at which the token was dropped in B [s]"
+    )
+    duration: float = Field(ge=0.0, description="length of the recording [s]")
     final_distance_to_b: float = Field(
-        description="slave end-effector to B's centre at the end [m]"
+        ge=0.0, description="slave end-effector to B's centre at the end [m]"
     )
-    rms_dev_t: float | None = Field(default=None, description="RMS deviation from mu_t along T [m]")
-    rms_dev_n: float | None = Field(default=None, description="RMS deviation from mu_t along N [m]")
-    max_dev_t: float | None = Field(default=None, description="largest |deviation| along T [m]")
-    max_dev_n: float | None = Field(default=None, description="largest |deviation| along N [m]")
-    rms_f_child_t: float | None = Field(default=None, description="RMS child force along T [N]")
-    rms_f_child_n: float | None = Field(default=None, description="RMS child force along N [N]")
-    peak_f_child_t: float | None = Field(default=None, description="peak |child force| along T [N]")
-    peak_f_child_n: float | None = Field(default=None, description="peak |child force| along N [N]")
-    peak_f_child: float = Field(description="peak magnitude of the child's force [N]")
+    rms_dev_t: float | None = Field(
+        ge=0.0, default=None, description="RMS deviation from mu_t along T [m]"
+    )
+    rms_dev_n: float | None = Field(
+        ge=0.0, default=None, description="RMS deviation from mu_t along N [m]"
+    )
+    max_dev_t: float | None = Field(
+        ge=0.0, default=None, description="largest |deviation| along T [m]"
+    )
+    max_dev_n: float | None = Field(
+        ge=0.0, default=None, description="largest |deviation| along N [m]"
+    )
+    rms_f_child_t: float | None = Field(
+        ge=0.0, default=None, description="RMS child force along T [N]"
+    )
+    rms_f_child_n: float | None = Field(
+        ge=0.0, default=None, description="RMS child force along N [N]"
+    )
+    peak_f_child_t: float | None = Field(
+        ge=0.0, default=None, description="peak |child force| along T [N]"
+    )
+    peak_f_child_n: float | None = Field(
+        ge=0.0, default=None, description="peak |child force| along N [N]"
+    )
+    peak_f_child: float = Field(ge=0.0, description="peak magnitude of the child's force [N]")
     peak_f_therapist: float | None = Field(
-        default=None, description="peak magnitude of the therapist's force (demonstrations) [N]"
+        ge=0.0,
+        default=None,
+        description="peak magnitude of the therapist's force (demonstrations) [N]",
     )
-    peak_f_master: float = Field(description="peak magnitude of the master's command [N]")
+    peak_f_master: float = Field(ge=0.0, description="peak magnitude of the master's command [N]")
     work_child: float = Field(description="work done by the child on the master handle [J]")
     work_robot: float = Field(description="work done by the master's actuators on the handle [J]")
     path_length_ratio: float = Field(
-        description="slave path length over the straight distance from A's to B's centre [-]"
+        ge=0.0,
+        description="slave path length over the straight distance from A's to B's centre [-]",
     )
 
     @model_validator(mode="after")

@@ -37,6 +37,7 @@ from app.migrate import SCHEMA_VERSION
 
 MAX_COMPONENTS = 30
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+MAX_COUNT = 2**63 - 1  # ids, seeds, versions: whole numbers a program can count to
 MIN_EIGENVALUE = 1e-14  # GMM covariances: far below any regularisation, far above 0/0 in GMR
 
 
@@ -58,10 +59,14 @@ class _Base(BaseModel):
 class Recording(_Base):
     """One baseline, demonstration trial or assisted run, sampled at the control rate."""
 
-    id: int = Field(ge=0, description="unique within its list; kept when others are discarded")
+    id: int = Field(
+        ge=0, le=MAX_COUNT, description="unique within its list; kept when others are discarded"
+    )
     kind: Literal["unassisted", "demonstration", "assisted"]
     created: IsoTime = Field(description="ISO 8601 time the recording finished")
-    seed: int | None = Field(default=None, description="seed of a scripted demonstration")
+    seed: int | None = Field(
+        default=None, ge=0, le=MAX_COUNT, description="seed of a scripted demonstration"
+    )
     t: Series = Field(description="sample times [s] (float64: exact at any length)")
     master_xy: SignalPlanar = Field(description="master handle position [m]")
     slave_xy: SignalPlanar = Field(description="slave end-effector position [m]")
@@ -83,7 +88,10 @@ class Recording(_Base):
     drop_time: float | None = Field(default=None, description="token dropped in B [s]")
     gains: AssistGains | None = Field(default=None, description="T-N impedance of a run")
     model_version: int | None = Field(
-        default=None, ge=1, description="version of the model an assisted run followed"
+        default=None,
+        ge=1,
+        le=MAX_COUNT,
+        description="version of the model an assisted run followed",
     )
     metrics: Metrics
 
@@ -179,11 +187,13 @@ class ModelRecord(_Base):
         default="normalised", description="trials linearly time-normalised to the mean duration"
     )
     duration: float = Field(gt=0, description="length of the time base [s]")
-    version: int = Field(default=1, ge=1, description="raised by one at every re-learning")
+    version: int = Field(
+        default=1, ge=1, le=MAX_COUNT, description="raised by one at every re-learning"
+    )
     trial_ids: list[int] = Field(min_length=1, description="ids of the trials learnt from")
     log_likelihood: float = Field(description="total log-likelihood of D (physical units)")
     converged: bool
-    n_iter: int = Field(ge=0)
+    n_iter: int = Field(ge=0, le=MAX_COUNT)
     covariance_rule: Literal["exact", "paper_w2"]
     tube: Tube
 
@@ -252,6 +262,7 @@ class Session(_Base):
     models_learnt: int = Field(
         default=0,
         ge=0,
+        le=MAX_COUNT,
         description="how many models were learnt in this session (the last one's version)",
     )
     runs: list[Recording] = Field(default_factory=list)

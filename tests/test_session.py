@@ -318,3 +318,20 @@ def test_a_version_1_file_is_still_validated_after_its_migration(demo_session):
 def test_an_old_style_scenario_says_where_the_force_limit_went():
     with pytest.raises(ValidationError, match="moved to safety.master_force_limit"):
         Scenario.model_validate({"control": {"master_force_limit": 3.0}})
+
+
+@pytest.mark.parametrize(
+    "mutate, match",
+    [
+        (lambda d: d["runs"][0]["metrics"].update(rms_dev_n=-1.0), "rms_dev_n"),
+        (lambda d: d["trials"][0]["metrics"].update(peak_f_master=-0.5), "peak_f_master"),
+        (lambda d: d["trials"][0].update(seed=-1), "trials.0.seed"),
+        (lambda d: d["trials"][0].update(id=10**30), "trials.0.id"),
+        (lambda d: d.update(models_learnt=10**30), "models_learnt"),
+    ],
+)
+def test_counts_and_magnitudes_cannot_be_negative_or_absurd(demo_session, mutate, match):
+    d = _dump(demo_session)
+    mutate(d)
+    with pytest.raises(SessionFileError, match=match):
+        parse_session(json.dumps(d), "f.json")
