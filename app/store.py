@@ -55,7 +55,8 @@ def write_atomic(path: Path, text: str) -> None:
 
 def parse_session(text: str | bytes, source: str = "session") -> Session:
     """Validate a session from JSON text; raises SessionFileError with a readable reason."""
-    if len(text) > MAX_FILE_BYTES:
+    size = len(text) if isinstance(text, bytes) else len(text.encode("utf-8", "replace"))
+    if size > MAX_FILE_BYTES:
         raise SessionFileError(f"{source}: larger than the {MAX_FILE_BYTES // 2**20} MB limit")
     if isinstance(text, bytes):
         try:
