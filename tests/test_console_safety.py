@@ -233,3 +233,29 @@ def test_the_stop_button_halts_even_when_every_worker_is_busy(console):
         for b in blockers:
             b.result(20)
         client.close()
+
+
+def test_a_full_disk_loses_nothing_and_the_next_change_saves_it_all(console, monkeypatch):
+    """Fault injected: every write fails with ENOSPC. The trial stays in memory, the console
+    says so, and once the disk has room the next change writes everything."""
+    import errno
+
+    from app import store as store_module
+
+    state = console.state
+    real = store_module.write_atomic
+
+    def disk_full(path, text):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(store_module, "write_atomic", disk_full)
+    console.callback(lambda client: state.add_scripted_trials(1, learn=False))(None)
+    assert len(state.session.trials) == 1 and state.unsaved
+    message = [m for m in console.messages if m.kind == "error"][-1].body
+    assert "could not be saved (No space left on device)" in message and "kept" in message
+    assert "**not saved** (disk error)" in console.sessions.info.content
+    assert saved(console).trials == []  # the file still holds what was saved before
+    monkeypatch.setattr(store_module, "write_atomic", real)
+    state.set_n_components(4)  # any change: the session is written whole
+    assert not state.unsaved and len(saved(console).trials) == 1
+    assert saved(console).scenario.learn.n_components == 4
