@@ -64,7 +64,8 @@ def migrate(raw: dict[str, Any]) -> tuple[dict[str, Any], int]:
     version = raw.get("schema_version")
     if isinstance(version, bool) or not isinstance(version, int):
         raise SchemaVersionError(
-            f"schema_version: must be a whole number written without a decimal point, got {_shown(version)} "
+            "schema_version: must be a whole number written without a decimal point, got "
+            f"{_shown(version)} "
             f"(this program reads versions {OLDEST_READABLE} to {SCHEMA_VERSION})"
         )
     if version > SCHEMA_VERSION:

@@ -57,6 +57,25 @@ def test_commanded_position_stays_in_the_workspace_and_under_the_speed_limit():
     assert max(math.hypot(p[2], p[3]) for p in path) <= LIMITS.master_speed_limit + 1e-12
 
 
+def test_the_velocity_feed_forward_is_kept_while_the_rate_limit_acts():
+    s = MasterSafety(LIMITS, FieldConfig())
+    s.reset(0.0, 0.0)
+    x, y, vx, vy = s.limit_target(0.01, 0.0, 0.1, 0.0, 1e-3)  # 1 cm ahead, moving at 0.1 m/s
+    assert x == pytest.approx(LIMITS.master_speed_limit * 1e-3)
+    assert (vx, vy) == pytest.approx((LIMITS.master_speed_limit, 0.0))
+    x1 = s.bounds[1]
+    s.reset(x1, 0.0)
+    assert s.limit_target(x1 + 0.01, 0.0, 0.1, 0.05, 1e-3)[2:] == (0.0, 0.05)  # at the border
+
+
+def test_a_target_that_is_not_a_number_holds_the_last_command():
+    s = MasterSafety(LIMITS, FieldConfig())
+    s.reset(0.01, 0.02)
+    assert s.limit_target(float("nan"), 0.1, 0.0, 0.0, 1e-3) == (0.01, 0.02, 0.0, 0.0)
+    x, y, _, _ = s.limit_target(0.18, 0.1, 0.0, 0.0, 1e-3)  # no jump once it is a number again
+    assert math.hypot(x - 0.01, y - 0.02) <= LIMITS.master_speed_limit * 1e-3 * (1 + 1e-12)
+
+
 @pytest.fixture(scope="module")
 def model(demo_session):
     return learn(demo_session.scenario, demo_session.trials)
@@ -83,8 +102,34 @@ child = st.builds(
 )
 
 
+big = st.floats(-1e6, 1e6)
+
+
+@settings(max_examples=500, deadline=None)
+@given(fx=big, fy=big, x=st.floats(-1.0, 1.0), y=st.floats(-1.0, 1.0),
+       vx=st.floats(-10.0, 10.0), vy=st.floats(-10.0, 10.0),
+       limit=st.floats(0.5, 100.0))  # fmt: skip
+def test_the_filtered_force_is_bounded_and_never_pushes_out_or_faster(fx, fy, x, y, vx, vy, limit):
+    s = MasterSafety(SafetyConfig(master_force_limit=limit), FieldConfig())
+    gx, gy = s.limit_force(fx, fy, x, y, vx, vy)
+    assert math.isfinite(gx) and math.isfinite(gy)
+    assert math.hypot(gx, gy) <= limit * (1 + 1e-12)
+    x0, x1, y0, y1 = s.bounds
+    if x > x1 and vx >= 0:
+        assert gx <= 0.0
+    if x < x0 and vx <= 0:
+        assert gx >= 0.0
+    if y > y1 and vy >= 0:
+        assert gy <= 0.0
+    if y < y0 and vy <= 0:
+        assert gy >= 0.0
+    speed = math.hypot(vx, vy)
+    if speed > LIMITS.master_speed_limit and s.inside(x, y):
+        assert gx * vx + gy * vy < 0.0  # above the speed limit: only braking
+
+
 @settings(
-    max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(tangential=impedance, normal=impedance, child=child, limit=st.floats(0.5, 100.0))
 def test_commanded_force_never_exceeds_its_limit_for_any_gains_and_child(
@@ -95,7 +140,7 @@ def test_commanded_force_never_exceeds_its_limit_for_any_gains_and_child(
     table = reference_for(model, scenario.control.heading_speed).table(world.dt)
     gains = AssistGains(tangential=tangential, normal=normal)
     world.reset("assisted", controller=TNAssistController(table, gains))
-    for _ in range(1500):
+    while not world.done:  # the whole run, up to the time limit
         world.step()
     s = world.samples()
     assert np.isfinite(s["f_master_xy"]).all()

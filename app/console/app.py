@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import logging
+import threading
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -71,6 +72,7 @@ class Console:
         )  # fmt: skip
         self.preview = PreviewWorker(self._preview_ready)
         self._run_token: int | None = None  # the live run's marker (app.console.recovery)
+        self._token_lock = threading.Lock()
         self.safety = SafetyPanel(self)  # first: the E-stop is the top of the panel
         self.recover = RecoverPanel(self)
         self.sessions = SessionsPanel(self)
@@ -199,8 +201,14 @@ class Console:
     def start_run(self, mode: str, **kwargs: Any) -> None:
         """Start a run of the real-time loop in the open session (call under the state's lock),
         with a run marker until it ends (see :mod:`app.console.recovery`)."""
-        self.loop.start(mode, **kwargs)
-        self._run_token = self.state.mark_running(mode)
+        token = self.state.mark_running(mode)  # before the run: it may end at once
+        with self._token_lock:  # the run's end (_loop_idle) takes the token it was given
+            try:
+                self.loop.start(mode, **kwargs)
+            except BaseException:
+                self.state.clear_running(token)
+                raise
+            self._run_token = token
 
     def halt_now(self) -> bool:
         """The E-stop's first act: halt the live run and any scripted batch and latch both. It
@@ -310,7 +318,8 @@ class Console:
 
     def _loop_idle(self) -> None:
         """The loop is free again: hide what belonged to the run, enable the buttons."""
-        token, self._run_token = self._run_token, None
+        with self._token_lock:
+            token, self._run_token = self._run_token, None
         self.state.clear_running(token)
         if self.loop.mode != "demonstration":
             self.scene.show_hand(False)

@@ -137,6 +137,8 @@ class RealTimeLoop:
     def set_paused(self, paused: bool) -> None:
         """Hold or resume the run; the simulated time stands still while paused."""
         with self._cv:
+            if self.world.halted:  # a halted run ends; it cannot be held
+                return
             self._paused = bool(paused)
             self._cv.notify_all()
 
@@ -158,8 +160,8 @@ class RealTimeLoop:
         reaches ``on_finished`` with ``stopped == "estop"``."""
         with self._cv:
             self._stopped = True
-            halted = self._running and not self._cancel
-            if halted:
+            halted = self._running
+            if halted:  # a Stop or Cancel already asked for is overruled: the run ends halted
                 self.world.emergency_stop()
                 self._paused = False  # a paused run must reach its end too
             self._cv.notify_all()
@@ -213,6 +215,9 @@ class RealTimeLoop:
         outcome = "cancel"
         while True:
             with self._cv:
+                if world.halted:  # before Cancel and Pause: a halted run is always recorded
+                    outcome = "finish"
+                    break
                 if self._cancel:
                     break
                 if self._finish_now:
@@ -246,8 +251,10 @@ class RealTimeLoop:
                 outcome = "finish"
                 break
             time.sleep(TICK_S)
-        record = world.record() if outcome == "finish" else None
-        with self._cv:
+        with self._cv:  # under the lock: an E-stop now is in this record, or too late for it
+            if world.halted:
+                world.emergency_stop()  # brakes again, after a step that was under way
+            record = world.record() if outcome == "finish" else None
             tag, self._running, self._storing = self._tag, False, record is not None
             self._cv.notify_all()
         try:

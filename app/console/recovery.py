@@ -49,9 +49,21 @@ def marker_path(store: SessionStore, session: str) -> Path:
     return store.directory / f".{check_name(session)}{SUFFIX}"
 
 
+def process_identity(pid: int) -> str | None:
+    """What tells this process from a later one with the same pid: the boot and the process's
+    start time (Linux /proc), or None where that cannot be read."""
+    try:
+        boot = Path("/proc/sys/kernel/random/boot_id").read_text().strip()
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    return f"{boot}/{stat.rsplit(')', 1)[1].split()[19]}"  # field 22: starttime
+
+
 def mark_running(store: SessionStore, session: str, mode: str, started: str) -> None:
     """Note that a run of ``mode`` is in progress in ``session``."""
-    payload = {"session": session, "mode": mode, "started": started, "pid": os.getpid()}
+    payload = {"session": session, "mode": mode, "started": started, "pid": os.getpid(),
+               "process": process_identity(os.getpid())}  # fmt: skip
     write_atomic(marker_path(store, session), json.dumps(payload))
 
 
@@ -60,9 +72,11 @@ def clear_running(store: SessionStore, session: str) -> None:
     marker_path(store, session).unlink(missing_ok=True)
 
 
-def _alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return True
+def _alive(pid: int, identity: str | None) -> bool:
+    """The console that wrote a marker still runs: its pid is alive and, where the marker says,
+    it is the same process (not a later one given that pid, or the same pid after a reboot)."""
+    if identity is not None:
+        return process_identity(pid) == identity
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -87,7 +101,7 @@ def find_interrupted(store: SessionStore) -> list[Interrupted]:
         except (OSError, ValueError, KeyError, TypeError) as e:
             log.warning("ignored a damaged run marker %s (%s)", path, e)
             continue
-        if not _alive(item.pid):
+        if not _alive(item.pid, raw.get("process")):
             found.append(item)
     return sorted(found, key=lambda i: i.started, reverse=True)
 

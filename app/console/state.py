@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import threading
 from collections.abc import Callable
+from dataclasses import dataclass, field
 
 from app.assist.presets import table1
 from app.config import AssistGains, ChildConfig, SafetyConfig, Scenario
@@ -21,11 +22,11 @@ from app.pipeline import (
     current_model,
     discard_trial,
     next_id,
-    record_scripted_trial,
     relearn,
     set_baseline,
 )
 from app.session import Session, SessionEvent, now_iso, replace
+from app.sim.therapist import scripted_therapist
 from app.sim.world import RunRecord, World
 from app.store import SessionFileError, SessionStore, parse_session
 
@@ -72,7 +73,8 @@ class ConsoleState:
         self._model_of: object = None
         self.unsaved = False
         self._scripted = threading.Lock()
-        self._scripted_world: World | None = None
+        self._batch: _Batch | None = None  # the scripted demonstrations being recorded
+        self._halt_lock = threading.Lock()
         self.stopped = False  # the emergency stop is engaged (scripted trials refused)
         self.interrupted: list[recovery.Interrupted] = []  # set by open()
         self._markers_lock = threading.Lock()
@@ -163,46 +165,81 @@ class ConsoleState:
     def add_scripted_trials(self, n: int, seed: int = 0, learn: bool = True) -> None:
         """n demonstrations by the scripted therapist (each saved), then one re-learning.
 
-        One batch at a time: a second request while one is recorded is refused.
+        One batch at a time: a second request while one is recorded is refused. The E-stop
+        (:meth:`halt_scripted`) halts the trial being simulated within one control step, stores
+        nothing more and skips the learning; the batch records the stop in the session.
         """
-        if self.stopped:
-            raise RuntimeError("the emergency stop is engaged: release it first")
         if not self._scripted.acquire(blocking=False):
             raise RuntimeError("scripted demonstrations are already being recorded")
         try:
-            self._scripted_world = World(self.scenario)
+            batch = _Batch(World(self.scenario), n)
+            with self._halt_lock:
+                if self.stopped:
+                    raise RuntimeError("the emergency stop is engaged: release it first")
+                self._batch = batch
             token = self.mark_running("scripted")
             try:
-                self._add_scripted_trials(n, seed, learn, self._scripted_world)
+                self._add_scripted_trials(batch, seed, learn)
             finally:
+                with self._halt_lock:
+                    self._batch = None
                 self.clear_running(token)
+                if batch.halt.is_set() and not batch.recorded:  # pressed as the batch ended
+                    self.record_event(
+                        "estop", during="demonstration",
+                        detail=f"pressed as the scripted demonstrations ended ({batch.stored} "
+                        f"of {n} stored)",
+                    )  # fmt: skip
         finally:
-            self._scripted_world = None
             self._scripted.release()
 
-    def _add_scripted_trials(self, n: int, seed: int, learn: bool, world: World) -> None:
-        scenario, name = self.scenario, self.session.name
-        for i in range(n):
+    def _add_scripted_trials(self, batch: _Batch, seed: int, learn: bool) -> None:
+        scenario, name, world = self.scenario, self.session.name, batch.world
+        for _ in range(batch.n):
             with self.lock:
                 index = next_id(self.session.trials)  # a trial of its own, also after discards
-            record = record_scripted_trial(scenario, seed, index, world)
-            if record.stopped == "estop" or self.stopped:
-                self.record_event(
-                    "estop", during="demonstration", sim_time=record.duration,
-                    master_xy=(world.master.x, world.master.y), slave_xy=world.slave.position,
-                    detail=f"scripted demonstrations halted in trial {index + 1}; {i} of {n} "
-                    "stored, the halted one and the rest not recorded",
-                )  # fmt: skip
-                raise RuntimeError(
-                    f"scripted demonstrations halted by the emergency stop: {i} of {n} stored"
-                )
+            self._check_halt(batch, index)
+            world.reset("demonstration", hand=scripted_therapist(scenario, seed, index).new_hand())
+            if batch.halt.is_set():  # pressed during the reset, which releases the brakes
+                world.emergency_stop()
+            record = world.run()
+            if record.stopped == "estop":
+                self._check_halt(batch, index, world)
             with self.lock:
                 now = self.session
                 if now.name != name or now.scenario.child != scenario.child:
                     raise RuntimeError("the session changed while the scripted trials ran")
                 self.apply(lambda s, r=record: add_trial(s, r, seed), TRIALS)
+            batch.stored += 1
+        self._check_halt(batch, None)
         if learn:
             self.learn()
+
+    def _check_halt(self, batch: _Batch, index: int | None, world: World | None = None) -> None:
+        """If the E-stop was pressed: record it once (where the robots were halted, if they
+        were) and end the batch."""
+        if not batch.halt.is_set():
+            return
+        n, done = batch.n, batch.stored
+        if world is not None:
+            where = dict(sim_time=world.halted_at, master_xy=(world.master.x, world.master.y),
+                         slave_xy=world.slave.position)  # fmt: skip
+            what = f"halted in trial {index + 1}, which was not stored"
+        else:
+            where, what = (
+                {},
+                "halted between trials" if index is not None else "halted before learning",
+            )
+        batch.recorded = True
+        self.record_event(
+            "estop", during="demonstration",
+            detail=f"scripted demonstrations {what}; {done} of {n} stored, no more recorded"
+            + (" and nothing learnt" if index is None else ""),
+            **where,
+        )  # fmt: skip
+        raise RuntimeError(
+            f"scripted demonstrations halted by the emergency stop: {done} of {n} stored"
+        )
 
     # --- safety -------------------------------------------------------------------------------
     def record_event(self, kind: str, **fields) -> None:
@@ -228,14 +265,17 @@ class ConsoleState:
             return True
 
     def halt_scripted(self) -> bool:
-        """E-stop: halt the scripted demonstrations being recorded, refuse new ones until
-        :meth:`release`. True if a batch was halted."""
-        self.stopped = True
-        world = self._scripted_world
-        if world is not None:
-            world.emergency_stop()
+        """E-stop: halt the scripted demonstrations being recorded (the batch records it) and
+        refuse new ones until :meth:`release`. True if a batch was halted. Takes no session
+        lock."""
+        with self._halt_lock:
+            self.stopped = True
+            batch = self._batch
+            if batch is None:
+                return False
+            batch.halt.set()
+            batch.world.emergency_stop()
             return True
-        return False
 
     def release(self) -> None:
         self.stopped = False
@@ -267,19 +307,27 @@ class ConsoleState:
         except OSError as e:  # the runs go on: the marker only improves a recovery
             log.warning("run marker of %s not updated: %s", name, e)
 
-    def resolve_interrupted(self, item: recovery.Interrupted) -> None:
-        """The user chose what to do about an interrupted run: it is noted in its session (when
-        that is the open one) and its marker goes."""
+    def resolve_interrupted(self, item: recovery.Interrupted) -> bool:
+        """The user chose what to do about an interrupted run: it is noted in its session (open
+        or not) and its marker goes (unless a run of this console uses it). False if it was dealt
+        with already (a second click)."""
         with self.lock:
-            if item in self.interrupted:
-                self.interrupted.remove(item)
+            if item not in self.interrupted:
+                return False
+            self.interrupted.remove(item)
+            event = SessionEvent(time=now_iso(), kind="interrupted", during=_as_run(item.mode),
+                                 detail=item.describe())  # fmt: skip
             if item.session == self.session.name:
-                self.record_event("interrupted", during=_as_run(item.mode),
-                                  detail=item.describe())  # fmt: skip
-            try:
-                recovery.clear_running(self.store, item.session)
-            except OSError as e:
-                log.warning("run marker not removed: %s", e)
+                self.apply(lambda s: replace(s, events=[*s.events, event]), EVENTS)
+            elif item.session in self.store.names():
+                try:
+                    other = self.store.load(item.session)
+                    self.store.save(replace(other, events=[*other.events, event]))
+                except (SessionFileError, OSError) as e:
+                    log.warning("interruption not noted in %s: %s", item.session, e)
+            with self._markers_lock:
+                self._write_marker(item.session)  # removed, or rewritten for a run of ours
+            return True
 
     def set_n_components(self, n_components: int) -> None:
         """K for the next learning (kept in the session's scenario)."""
@@ -373,6 +421,17 @@ class ConsoleState:
             i += 1
             candidate = f"{name[: 64 - len(str(i)) - 1]}-{i}"
         return candidate
+
+
+@dataclass
+class _Batch:
+    """A batch of scripted demonstrations being recorded."""
+
+    world: World
+    n: int
+    halt: threading.Event = field(default_factory=threading.Event)
+    stored: int = 0
+    recorded: bool = False  # its emergency stop is in the session's events
 
 
 def _as_run(mode: str) -> str | None:

@@ -50,21 +50,25 @@ class MasterSafety:
         self, x: float, y: float, vx: float, vy: float, dt: float
     ) -> tuple[float, float, float, float]:
         """The commanded position x_des and its velocity, kept in the workspace and moving at
-        most ``speed_limit`` from the last commanded position."""
+        most ``speed_limit`` from the last commanded position. A non-finite target holds the
+        last commanded position."""
+        lx, ly = self._last if self._last is not None else self.clamp_position(x, y)
+        if not all(map(math.isfinite, (x, y, vx, vy))):
+            self._last = (lx, ly)
+            return lx, ly, 0.0, 0.0
         cx, cy = self.clamp_position(x, y)
-        lx, ly = (cx, cy) if self._last is None else self._last
-        step_max = self.speed_limit * dt
-        sx, sy = cx - lx, cy - ly
-        step = math.hypot(sx, sy)
-        if step > step_max:
-            cx, cy = lx + sx * step_max / step, ly + sy * step_max / step
-        speed = math.hypot(vx, vy)
-        if speed > self.speed_limit:
-            vx, vy = vx * self.speed_limit / speed, vy * self.speed_limit / speed
         if cx != x:  # held at the border: no velocity across it
             vx = 0.0
         if cy != y:
             vy = 0.0
+        sx, sy = cx - lx, cy - ly
+        step, step_max = math.hypot(sx, sy), self.speed_limit * dt
+        if step > step_max:  # catching up at the limit, towards the target
+            cx, cy = lx + sx * step_max / step, ly + sy * step_max / step
+            vx, vy = sx * self.speed_limit / step, sy * self.speed_limit / step
+        speed = math.hypot(vx, vy)
+        if speed > self.speed_limit:
+            vx, vy = vx * self.speed_limit / speed, vy * self.speed_limit / speed
         self._last = (cx, cy)
         return cx, cy, vx, vy
 

@@ -34,9 +34,9 @@ class RecoverPanel:
 
     def continue_session(self, client: viser.ClientHandle | None = None) -> None:
         """Open the interrupted session (if it is not open) and go on with it."""
-        item = self._take()
         state = self.console.state
-        with state.lock:
+        with state.lock:  # one click at a time: a second finds the offer dealt with
+            item = self._take()
             if self.console.loop.running:
                 raise RuntimeError("a run is in progress: finish or stop it first")
             if state.session.name != item.session:
@@ -49,12 +49,12 @@ class RecoverPanel:
 
     def start_new(self, client: viser.ClientHandle | None = None) -> None:
         """Leave the interrupted session as it is and start a new one."""
-        item = self._take()
         state = self.console.state
         with state.lock:
+            item = self._take()
             if self.console.loop.running:
                 raise RuntimeError("a run is in progress: finish or stop it first")
-            state.resolve_interrupted(item)  # noted in it while it is still the open one
+            state.resolve_interrupted(item)  # noted in its file, open or not
             state.new_session()
         self.console.notify("New session", state.session.name, "success", client)
 
@@ -63,7 +63,8 @@ class RecoverPanel:
         if item is None:
             raise RuntimeError("there is no interrupted session to deal with")
         if item.session not in self.console.state.store.names():
-            self.console.state.interrupted.remove(item)
+            self.console.state.resolve_interrupted(item)  # its marker goes too
+            self.console.refresh(set())
             raise RuntimeError(f"session {item.session!r} is no longer in the session folder")
         return item
 
