@@ -13,6 +13,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+MAX_FORCE_LIMIT = 100.0  # the master's force limit may be set up to this [N]
 PSEUDONYM = re.compile(r"[A-Za-z0-9][A-Za-z0-9 _.-]{0,39}")
 Vec2 = tuple[float, float]  # finite: every model sets allow_inf_nan=False
 
@@ -267,7 +268,10 @@ class SafetyConfig(_Model):
     """
 
     master_force_limit: float = Field(
-        default=25.0, gt=0.0, le=100.0, description="largest force the master is commanded [N]"
+        default=25.0,
+        gt=0.0,
+        le=MAX_FORCE_LIMIT,
+        description="largest force the master is commanded [N]",
     )
     master_speed_limit: float = Field(
         default=0.25,

@@ -5,17 +5,27 @@ schema's validation afterwards says what is wrong, field by field. A version thi
 not know (newer, or never written) is refused with a message that says what to do.
 
 - 1 -> 2: the master's force limit moved from ``scenario.control`` to the new
-  ``scenario.safety``; sessions record ``events`` (emergency stops, limit changes); files written
-  before ``models_learnt`` existed get the newest model version they mention.
+  ``scenario.safety`` (a limit over version 2's 100 N is lowered to it); sessions record
+  ``events`` (emergency stops, limit changes); a pseudonym that breaks version 2's rules (it may
+  be a real name) is replaced by a code derived from it; both changes are noted in ``events``;
+  files written before ``models_learnt`` existed get the newest model version they mention.
 """
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable
+from datetime import UTC, datetime
 from typing import Any
+
+from app.config import MAX_FORCE_LIMIT, PSEUDONYM
 
 SCHEMA_VERSION = 2
 OLDEST_READABLE = 1
+
+
+def _number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
 
 
 class SchemaVersionError(ValueError):
@@ -24,6 +34,7 @@ class SchemaVersionError(ValueError):
 
 def _v1_to_v2(raw: dict[str, Any]) -> dict[str, Any]:
     raw = dict(raw)
+    notes: list[str] = []
     scenario = raw.get("scenario")
     if isinstance(scenario, dict):
         scenario = dict(scenario)
@@ -32,10 +43,31 @@ def _v1_to_v2(raw: dict[str, Any]) -> dict[str, Any]:
             control = dict(control)
             safety = scenario.get("safety")
             safety = dict(safety) if isinstance(safety, dict) else {}
-            safety.setdefault("master_force_limit", control.pop("master_force_limit"))
+            limit = control.pop("master_force_limit")
+            if _number(limit) and limit > MAX_FORCE_LIMIT:  # version 1 allowed up to 500 N
+                notes.append(f"the master's force limit of {limit:g} N was lowered to "
+                             f"{MAX_FORCE_LIMIT:g} N, the largest version 2 allows")  # fmt: skip
+                limit = MAX_FORCE_LIMIT
+            safety.setdefault("master_force_limit", limit)
             scenario["control"], scenario["safety"] = control, safety
+        child = scenario.get("child")
+        pseudonym = child.get("pseudonym") if isinstance(child, dict) else None
+        if isinstance(pseudonym, str) and not PSEUDONYM.fullmatch(pseudonym):
+            # version 1 took any text: one that breaks the rules may be a real name, so it is
+            # replaced by a code derived from it (the same text gives the same code), not kept
+            code = "child-" + hashlib.sha256(pseudonym.encode("utf-8", "replace")).hexdigest()[:6]
+            scenario["child"] = {**child, "pseudonym": code}
+            notes.append(f"the pseudonym did not follow the rules of version 2 and was replaced "
+                         f"by {code}")  # fmt: skip
         raw["scenario"] = scenario
-    raw.setdefault("events", [])
+    events = raw.get("events")
+    if not isinstance(events, list):
+        events = [] if events is None else events
+    if notes and isinstance(events, list):
+        when = datetime.now(UTC).replace(microsecond=0).isoformat()
+        detail = "read from schema version 1: " + "; ".join(notes)
+        events = [*events, {"time": when, "kind": "migrated", "detail": detail}]
+    raw["events"] = events
     if "models_learnt" not in raw:
         versions = [0]
         model = raw.get("model")

@@ -73,6 +73,11 @@ def to_recording(
 
     An assisted run gives the model it followed and that model's version in the session.
     """
+    if record.stopped == "estop":
+        raise ValueError(
+            "a run halted by the emergency stop is not stored as a trial or run (its stop is "
+            "recorded in the session's events)"
+        )
     fields = {name: record.signals.get(name) for name in _SIGNALS} | {
         "t": record.signals["t"],
         "success": record.token_in_b,

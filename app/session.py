@@ -233,7 +233,7 @@ class SessionEvent(_Base):
     release, a change of the safety limits, a console that stopped during a run."""
 
     time: IsoTime = Field(description="ISO 8601 time of the event")
-    kind: Literal["estop", "estop_released", "limits_changed", "interrupted"]
+    kind: Literal["estop", "estop_released", "limits_changed", "interrupted", "migrated"]
     during: Literal["unassisted", "demonstration", "assisted"] | None = Field(
         default=None, description="the kind of run in progress, if any"
     )

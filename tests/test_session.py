@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -335,3 +336,35 @@ def test_counts_and_magnitudes_cannot_be_negative_or_absurd(demo_session, mutate
     mutate(d)
     with pytest.raises(SessionFileError, match=match):
         parse_session(json.dumps(d), "f.json")
+
+
+V1_FILE = Path(__file__).parent / "data" / "session_v1.json"  # written by the version-1 program
+
+
+def test_a_file_the_version_1_program_wrote_loads(tmp_path):
+    raw = json.loads(V1_FILE.read_text())
+    assert raw["schema_version"] == 1 and "safety" not in raw["scenario"]
+    session = read_session(V1_FILE)
+    assert session.scenario.safety.master_force_limit == 30.0
+    assert session.events == [] and len(session.trials) == 2 and len(session.runs) == 6
+    assert [r.metrics.model_dump() for r in session.runs] == [r["metrics"] for r in raw["runs"]]
+    store = SessionStore(tmp_path)
+    store.save(session)  # written back as the current version
+    again = json.loads(store.path(session.name).read_text())
+    assert again["schema_version"] == SCHEMA_VERSION
+    assert store.load(session.name).model_dump_json() == session.model_dump_json()
+
+
+def test_version_1_values_version_2_forbids_are_migrated_and_noted():
+    raw = json.loads(V1_FILE.read_text())
+    raw["scenario"]["control"]["master_force_limit"] = 200.0  # version 1 allowed up to 500 N
+    raw["scenario"]["child"]["pseudonym"] = "Léa #2"
+    session = parse_session(json.dumps(raw), "old.json")
+    assert session.scenario.safety.master_force_limit == 100.0
+    code = session.scenario.child.pseudonym
+    assert code.startswith("child-") and len(code) == 12
+    assert parse_session(json.dumps(raw), "old.json").scenario.child.pseudonym == code
+    (event,) = session.events
+    assert event.kind == "migrated" and "lowered to 100 N" in event.detail
+    assert f"replaced by {code}" in event.detail
+    assert "Léa" not in session.model_dump_json()  # maybe a real name: not kept anywhere

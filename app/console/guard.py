@@ -119,6 +119,15 @@ def limit_uploads(
             refuse(client_id, f"{message.filename}: {message.size_bytes / 2**20:.1f} MB is over "
                    f"the import limit of {limit_bytes // 2**20} MB")  # fmt: skip
             return
+        pending = sum(int(st["total_bytes"]) for st in list(states.values())
+                      if st.get("client_id") == client_id)  # fmt: skip
+        if pending + message.size_bytes > limit_bytes:  # uploads side by side count together
+            refuse(
+                client_id,
+                f"{message.filename}: another upload of this tab is still under way; together "
+                f"they pass the import limit of {limit_bytes // 2**20} MB",
+            )
+            return
         start(client_id, message)
 
     def checked_part(client_id: int, message: _messages.FileTransferPart) -> None:

@@ -226,7 +226,9 @@ class DemonstratePanel:
         demonstrating = console.loop.mode == "demonstration"
         self.start_button.disabled = console.loop.running or console.loop.stopped
         self.scripted_button.disabled = console.loop.stopped
-        self.finish_button.disabled = self.cancel_button.disabled = not demonstrating
+        self.finish_button.disabled = self.cancel_button.disabled = (
+            not demonstrating or console.loop.stopped
+        )
         if demonstrating:
             self.status.content = "**Trial running** — drag the pink handle over the slave to B."
         else:

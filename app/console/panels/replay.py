@@ -184,7 +184,7 @@ class ReplayPanel:
         has_model = self.console.state.session.model is not None
         self.play_button.disabled = loop.running or loop.stopped or not has_model
         self.baseline_button.disabled = loop.running or loop.stopped
-        self.pause_button.disabled = self.stop_button.disabled = not replaying
+        self.pause_button.disabled = self.stop_button.disabled = not replaying or loop.stopped
         self.pause_button.label = "Resume" if replaying and loop.paused else "Pause"
         self.restart_button.disabled = (
             self._last_start is None or loop.mode == "demonstration" or loop.stopped
