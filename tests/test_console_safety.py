@@ -49,9 +49,9 @@ def test_estop_halts_a_dragged_demonstration_within_one_step_and_is_recorded(con
     console.emergency_stop()
     k = world.k
     assert world.halted
-    assert world.master.vx == world.master.vy == world.slave.vx == world.slave.vy == 0.0
     assert loop.wait_idle(2.0)
-    assert world.k - k <= 20  # the worker ended the run at its next tick (2 ms, x1 speed)
+    assert world.k - k <= 1  # at most the step under way when it was pressed
+    assert world.master.vx == world.master.vy == world.slave.vx == world.slave.vy == 0.0
     s = world.samples()
     assert (s["f_master_xy"][k:] == 0.0).all()
     assert console.state.session.trials == [], "a halted demonstration is not a trial"
@@ -259,3 +259,105 @@ def test_a_full_disk_loses_nothing_and_the_next_change_saves_it_all(console, mon
     state.set_n_components(4)  # any change: the session is written whole
     assert not state.unsaved and len(saved(console).trials) == 1
     assert saved(console).scenario.learn.n_components == 4
+
+
+def test_a_pause_or_a_stop_right_after_the_estop_cannot_strand_or_drop_it(learnt):
+    console = learnt
+    for second in (lambda: console.loop.set_paused(True), console.loop.cancel):
+        console.replay.play_assisted()
+        assert wait_until(lambda: console.loop.sim_time() > 0.2)
+        assert console.halt_now()
+        second()  # a click that arrives just after the stop
+        assert console.loop.wait_idle(2.0), "the halted run ended"
+        console.emergency_stop(halted=True)
+        assert console.replay.pause_button.disabled and console.replay.stop_button.disabled
+        console.release_stop()
+    assert [e.kind for e in console.state.session.events] == ["estop", "estop_released"] * 2
+    assert all(e.during == "assisted" for e in events(console, "estop"))
+
+
+@pytest.mark.parametrize("where", ["between trials", "before learning"])
+def test_a_scripted_batch_halted_outside_a_trial_records_one_stop(console, monkeypatch, where):
+    """The stop pressed while a trial is saved (between trials) or as the last one is saved:
+    no further trial is simulated, nothing is learnt, one event."""
+    state = console.state
+    real_apply = state.apply
+    saves = []
+
+    def apply(change, *what):
+        out = real_apply(change, *what)
+        if "trials" in what:
+            saves.append(1)
+            if len(saves) == (1 if where == "between trials" else 3):
+                console.halt_now()  # pressed while this trial was being saved
+        return out
+
+    monkeypatch.setattr(state, "apply", apply)
+    with pytest.raises(RuntimeError, match="halted by the emergency stop"):
+        state.add_scripted_trials(3, learn=True)
+    n = 1 if where == "between trials" else 3
+    assert len(state.session.trials) == n and state.session.model is None
+    (stop,) = events(console, "estop")
+    assert f"{n} of 3 stored" in stop.detail and where.split()[0] in stop.detail
+    console.emergency_stop(halted=True)
+    assert len(events(console, "estop")) == 1
+    console.release_stop()
+
+
+def test_a_run_that_ends_at_once_leaves_no_marker(console):
+    marker = recovery.marker_path(console.state.store, console.state.session.name)
+    for _ in range(5):
+        console.demonstrate.start_trial()
+        console.loop.cancel()  # as fast as a second click can come
+        assert console.loop.wait_idle(2.0)
+        assert wait_until(lambda: not marker.exists(), timeout=2.0)
+    assert console.state._active == {}
+
+
+def test_a_marker_names_its_process_so_a_reused_pid_is_no_alibi(tmp_path):
+    store = SessionStore(tmp_path)
+    recovery.mark_running(store, "s", "demonstration", "2026-12-13T10:00:00+00:00")
+    path = recovery.marker_path(store, "s")
+    payload = json.loads(path.read_text())
+    assert payload["process"] == recovery.process_identity(os.getpid())
+    path.write_text(json.dumps(payload | {"process": "another-boot/123"}))  # same pid, other run
+    (found,) = recovery.find_interrupted(store)
+    assert found.session == "s"
+
+
+def test_a_double_click_on_continue_notes_the_interruption_once(tmp_path, demo_session):
+    store = SessionStore(tmp_path / "sessions")
+    store.save(demo_session)
+    recovery.mark_running(store, "demo", "demonstration", "2026-12-13T10:00:00+00:00")
+    marker = recovery.marker_path(store, "demo")
+    marker.write_text(json.dumps(json.loads(marker.read_text()) | {"pid": dead_pid()}))
+    console = build_console(store, None, port=0)
+    try:
+        clicks = [threading.Thread(target=console.callback(console.recover.continue_session),
+                                   args=(None,)) for _ in range(2)]  # fmt: skip
+        for c in clicks:
+            c.start()
+        for c in clicks:
+            c.join(10)
+        assert [e.kind for e in store.load("demo").events] == ["interrupted"]
+    finally:
+        console.close()
+        console.server.stop()
+
+
+def test_an_interrupted_session_that_is_not_open_gets_its_note_too(tmp_path, demo_session):
+    store = SessionStore(tmp_path / "sessions")
+    store.save(demo_session)
+    recovery.mark_running(store, "demo", "assisted", "2026-12-13T10:00:00+00:00")
+    marker = recovery.marker_path(store, "demo")
+    marker.write_text(json.dumps(json.loads(marker.read_text()) | {"pid": dead_pid()}))
+    console = build_console(store, "other", port=0)  # another session is opened
+    try:
+        assert console.recover.folder.visible
+        assert "its completed trials are in its file" in console.recover.info.content
+        console.recover.start_new()
+        assert [e.kind for e in store.load("demo").events] == ["interrupted"]
+        assert not marker.exists() and console.state.session.name not in ("demo", "other")
+    finally:
+        console.close()
+        console.server.stop()
