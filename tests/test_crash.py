@@ -107,7 +107,11 @@ def test_sigkill_mid_demonstration_keeps_every_completed_trial(tmp_path):
         name = session_file(sessions).stem
         marker = recovery.marker_path(SessionStore(sessions), name)
         assert wait_until(marker.exists, timeout=10)
-        time.sleep(1.0)  # the demonstration runs: 1 s of a trial in progress
+        for i in range(20):  # the therapist drags the handle from A towards B, at 20 Hz
+            first.client.send({"type": "TransformControlsUpdateMessage", "name": "/therapist/hand",
+                               "wxyz": (1.0, 0.0, 0.0, 0.0),
+                               "position": (-0.1 + 0.005 * i, -0.07, 0.08)})  # fmt: skip
+            time.sleep(0.05)
     finally:
         first.kill()  # SIGKILL: no handler, no cleanup, no last save
     assert first.proc.returncode == -signal.SIGKILL
