@@ -11,6 +11,7 @@ does); the project never imports it. ``--quick`` runs fewer repetitions of the s
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import platform
 import statistics
@@ -57,12 +58,20 @@ class Row:
 
 
 def timed(fn, repeat: int) -> list[float]:
-    """Wall times [s] of ``repeat`` calls."""
+    """Wall times [s] of ``repeat`` calls, with the garbage collector off while each runs (as
+    ``timeit`` does): a full collection of this process's heap (both peers imported) takes
+    ~50 ms and would land in a random repetition. The console freezes its start-up objects so
+    that its collections take ~1 ms (see README, Performance)."""
     out = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
+        gc.collect()
+        gc.disable()
+        try:
+            t0 = time.perf_counter()
+            fn()
+            out.append(time.perf_counter() - t0)
+        finally:
+            gc.enable()
     return out
 
 
