@@ -157,7 +157,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_check(args: argparse.Namespace) -> int:
     """Validate a session file and summarise it."""
     session = read_session(args.file)
-    print(f"{args.file}: valid session (schema version {session.schema_version})")
+    written = json.loads(Path(args.file).read_bytes()).get("schema_version")  # it parsed above
+    read_as = "" if written == session.schema_version else f", read as {session.schema_version}"
+    print(f"{args.file}: valid session (schema version {written}{read_as})")
     print(
         f"  name: {session.name}   child: {session.scenario.child.pseudonym}   "
         f"created: {session.created}"
@@ -176,6 +178,10 @@ def cmd_check(args: argparse.Namespace) -> int:
         )
     else:
         print("  model: none")
+    for event in session.events:
+        print(
+            f"  event {event.time}: {event.kind}" + (f" — {event.detail}" if event.detail else "")
+        )
     rows = summary_rows(session)
     if rows:
         print(format_table(rows))

@@ -295,3 +295,12 @@ def test_learn_error_from_a_real_process_has_no_traceback(tmp_path, demo_session
     assert proc.returncode == 1 and proc.stdout == ""
     assert proc.stderr.startswith("error:") and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_check_says_which_version_a_file_was_written_in(capsys):
+    from pathlib import Path
+
+    v1 = Path(__file__).parent / "data" / "session_v1.json"
+    assert main(["check", str(v1)]) == 0
+    out = capsys.readouterr().out
+    assert "valid session (schema version 1, read as 2)" in out
