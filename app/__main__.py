@@ -376,6 +376,9 @@ def main(argv: list[str] | None = None) -> int:
     except LearningInputError as e:
         print(f"error: cannot learn from these demonstrations: {e}", file=sys.stderr)
         return 1
+    except BrokenPipeError:  # the reader went away (`... | head`): nothing more to say
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except OSError as e:
         print(f"error: {e.filename or ''}: {e.strerror}", file=sys.stderr)
         return 1
