@@ -213,7 +213,9 @@ def test_the_emergency_stop_in_the_page_halts_a_trial(console):
             page.get_by_role("button", name="Start trial").click()
             wait_until(lambda: console.loop.mode == "demonstration", 10, "the trial to start")
             wait_until(lambda: console.loop.sim_time() > 1.0, 10, "1 s of the trial")
-            page.get_by_role("button", name="EMERGENCY STOP").click(timeout=20_000)  # a real click
+            stops = page.get_by_role("button", name="EMERGENCY STOP", exact=True)
+            assert stops.count() == 3  # top of the panel, Demonstrate, Assisted replay
+            stops.nth(1).click(timeout=20_000)  # a real click, on the one beside Start trial
             wait_until(lambda: console.loop.stopped, 10, "the emergency stop")
             wait_until(lambda: not console.loop.running, 10, "the halted trial to end")
             world = console.loop.world

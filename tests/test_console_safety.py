@@ -221,7 +221,7 @@ def test_the_stop_button_halts_even_when_every_worker_is_busy(console):
     try:
         assert wait_until(lambda: len(console.server.get_clients()) == 1)
         with console.state.lock:
-            uuid = console.safety.stop_button._impl.uuid
+            uuid = console.safety.stop_buttons[-1]._impl.uuid  # the one in Assisted replay
             client.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": True}})
             assert wait_until(lambda: console.loop.world.halted, timeout=2.0)
             assert console.loop.stopped and events(console, "estop") == []
@@ -361,3 +361,23 @@ def test_an_interrupted_session_that_is_not_open_gets_its_note_too(tmp_path, dem
     finally:
         console.close()
         console.server.stop()
+
+
+def test_every_stop_button_halts_a_run(console):
+    from viser_client import RawClient
+
+    assert len(console.safety.stop_buttons) == 3
+    client = RawClient(console.server.get_port())
+    try:
+        assert wait_until(lambda: len(console.server.get_clients()) == 1)
+        for button in console.safety.stop_buttons:
+            console.demonstrate.start_trial()
+            assert wait_until(lambda: console.loop.sim_time() > 0.1)
+            uuid = button._impl.uuid
+            client.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": True}})
+            assert wait_until(lambda: console.loop.world.halted and not console.loop.running)
+            assert wait_until(lambda: console.safety.release_button.visible)
+            console.release_stop()
+        assert [e.kind for e in console.state.session.events] == ["estop", "estop_released"] * 3
+    finally:
+        client.close()

@@ -55,6 +55,7 @@ class DemonstratePanel:
             self.start_button = gui.add_button("Start trial", color="green")
             self.finish_button = gui.add_button("Finish trial", disabled=True)
             self.cancel_button = gui.add_button("Cancel trial", disabled=True)
+            console.safety.add_stop_button()  # within reach while dragging
             self.scripted_button = gui.add_button(
                 f"Scripted demonstrations ({console.state.scenario.n_demonstrations})",
                 hint="the scripted therapist records the trials for you",

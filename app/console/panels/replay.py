@@ -60,6 +60,7 @@ class ReplayPanel:
             self.pause_button = gui.add_button("Pause", disabled=True)
             self.restart_button = gui.add_button("Restart", disabled=True)
             self.stop_button = gui.add_button("Stop", disabled=True)
+            console.safety.add_stop_button()  # within reach while the replay runs
             self.preview_md = gui.add_markdown("")
             self.metrics = gui.add_markdown("")
             self.pick = gui.add_dropdown("Plot run", (NONE,))

@@ -27,10 +27,8 @@ class SafetyPanel:
         self.console = console
         gui, cb = console.server.gui, console.callback
         limits = console.state.scenario.safety
-        self.stop_button = gui.add_button(
-            "EMERGENCY STOP", color="red", icon=viser.Icon.HAND_STOP,
-            hint="halts both robots at once, whatever runs",
-        )  # fmt: skip
+        self.stop_buttons: list[viser.GuiButtonHandle] = []
+        self.stop_button = self.add_stop_button()
         self.release_button = gui.add_button("Release emergency stop", visible=False)
         self.status = gui.add_markdown("")
         with gui.add_folder("Safety limits", expand_by_default=False):
@@ -45,11 +43,21 @@ class SafetyPanel:
                 hint="the master stays within the table grown by this margin",
             )  # fmt: skip
             self.apply_button = gui.add_button("Apply limits")
-        # The stop runs on viser's event loop, not in its thread pool, whose workers may all be
-        # waiting (e.g. for a fit to release the session); the rest of its work goes to a thread.
-        self.stop_button.on_click(self._stop_clicked)
         self.release_button.on_click(cb(self.console.release_stop))
         self.apply_button.on_click(cb(self.apply_limits))
+
+    def add_stop_button(self) -> viser.GuiButtonHandle:
+        """An E-stop button where it is created (the top of the panel, and in the folders used
+        while the robots move, which may scroll the top out of view): all act the same."""
+        button = self.console.server.gui.add_button(
+            "EMERGENCY STOP", color="red", icon=viser.Icon.HAND_STOP,
+            hint="halts both robots at once, whatever runs",
+        )  # fmt: skip
+        # The stop runs on viser's event loop, not in its thread pool, whose workers may all be
+        # waiting (e.g. for a fit to release the session); the rest of its work goes to a thread.
+        button.on_click(self._stop_clicked)
+        self.stop_buttons.append(button)
+        return button
 
     async def _stop_clicked(self, event: viser.GuiEvent) -> None:
         halted = self.console.halt_now()
