@@ -64,6 +64,7 @@ class RealTimeLoop:
         self._closed = False
         self._storing = False  # a finished run is being handed to on_finished
         self._stopped = False  # the emergency stop is engaged: no run starts until released
+        self._settling = False  # on_idle of the last run is under way
         self._thread = threading.Thread(target=self._work, name="realtime-loop", daemon=True)
         self._thread.start()
 
@@ -179,8 +180,10 @@ class RealTimeLoop:
 
     def wait_idle(self, timeout: float = 30.0) -> bool:
         """Block until no run is loaded (for scripts and tests)."""
-        with self._cv:
-            return self._cv.wait_for(lambda: not (self._running or self._storing), timeout)
+        with self._cv:  # ... and until on_idle has run for the last one
+            return self._cv.wait_for(
+                lambda: not (self._running or self._storing or self._settling), timeout
+            )
 
     def close(self) -> None:
         """Stop the worker thread."""
@@ -262,7 +265,12 @@ class RealTimeLoop:
                 self.on_finished(record, tag)
         finally:
             with self._cv:
-                self._storing = False
+                self._storing, self._settling = False, True
                 self._cv.notify_all()
-            if self.on_idle is not None:
-                self.on_idle()  # the loop takes a new run from here on
+            try:
+                if self.on_idle is not None:
+                    self.on_idle()  # the loop takes a new run from here on
+            finally:
+                with self._cv:
+                    self._settling = False
+                    self._cv.notify_all()
