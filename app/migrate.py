@@ -7,13 +7,13 @@ not know (newer, or never written) is refused with a message that says what to d
 - 1 -> 2: the master's force limit moved from ``scenario.control`` to the new
   ``scenario.safety`` (a limit over version 2's 100 N is lowered to it); sessions record
   ``events`` (emergency stops, limit changes); a pseudonym that breaks version 2's rules (it may
-  be a real name) is replaced by a code derived from it; both changes are noted in ``events``;
+  be a real name) is replaced by a random code; both changes are noted in ``events``;
   files written before ``models_learnt`` existed get the newest model version they mention.
 """
 
 from __future__ import annotations
 
-import hashlib
+import secrets
 from collections.abc import Callable
 from datetime import UTC, datetime
 from typing import Any
@@ -54,8 +54,8 @@ def _v1_to_v2(raw: dict[str, Any]) -> dict[str, Any]:
         pseudonym = child.get("pseudonym") if isinstance(child, dict) else None
         if isinstance(pseudonym, str) and not PSEUDONYM.fullmatch(pseudonym):
             # version 1 took any text: one that breaks the rules may be a real name, so it is
-            # replaced by a code derived from it (the same text gives the same code), not kept
-            code = "child-" + hashlib.sha256(pseudonym.encode("utf-8", "replace")).hexdigest()[:6]
+            # replaced by a random code (one derived from it could be reversed by guessing)
+            code = "child-" + secrets.token_hex(3)
             scenario["child"] = {**child, "pseudonym": code}
             notes.append(f"the pseudonym did not follow the rules of version 2 and was replaced "
                          f"by {code}")  # fmt: skip

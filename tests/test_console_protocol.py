@@ -386,3 +386,18 @@ def test_uploads_over_the_limit_are_refused_before_they_are_buffered(console, co
     barrier(client, console)
     assert console.server.gui._current_file_upload_states == {}
     assert console.state.session.name == name and not client.closed.is_set()
+
+
+def test_uploads_of_empty_or_countless_parts_are_refused(console, connect):
+    client = connect()
+    upload(client, console, "many.json", b"{}", parts=1000)  # 1000 parts for 2 bytes
+    assert wait_until(lambda: any("1000 parts for 2 bytes" in n for n in notes(client)))
+    uuid = console.sessions.upload._impl.uuid
+    client.send({"type": "FileTransferStartUpload", "source_component_uuid": uuid,
+                 "transfer_uuid": "e", "filename": "empty-parts.json",
+                 "mime_type": "application/json", "part_count": 2, "size_bytes": 2})  # fmt: skip
+    client.send({"type": "FileTransferPart", "source_component_uuid": uuid,
+                 "transfer_uuid": "e", "part_index": 0, "content": b""})  # fmt: skip
+    assert wait_until(lambda: any("more data than it declared" in n for n in notes(client)))
+    barrier(client, console)
+    assert console.server.gui._current_file_upload_states == {}

@@ -381,3 +381,91 @@ def test_every_stop_button_halts_a_run(console):
         assert [e.kind for e in console.state.session.events] == ["estop", "estop_released"] * 3
     finally:
         client.close()
+
+
+def test_a_run_that_ends_before_start_returns_leaves_no_marker(console, monkeypatch):
+    loop = console.loop
+    real_start = loop.start
+
+    def start(*args, **kwargs):
+        run_id = real_start(*args, **kwargs)
+        loop.cancel()
+        time.sleep(0.2)  # the worker ends the run and reaches on_idle meanwhile
+        return run_id
+
+    monkeypatch.setattr(loop, "start", start)
+    marker = recovery.marker_path(console.state.store, console.state.session.name)
+    console.demonstrate.start_trial()
+    assert loop.wait_idle(2.0)
+    assert not marker.exists() and console.state._active == {}
+
+
+def test_an_estop_right_after_a_cancel_is_recorded(console, monkeypatch):
+    """The worker has left its loop on the Cancel when the E-stop comes: recorded all the same."""
+    console.demonstrate.start_trial()
+    assert wait_until(lambda: console.loop.sim_time() > 0.2)
+    loop = console.loop
+    real_record = loop.world.record
+    pressed = []
+
+    def record():  # the worker is ending the cancelled run: the stop comes now
+        if not pressed:
+            pressed.append(console.halt_now())
+        return real_record()
+
+    monkeypatch.setattr(loop.world, "record", record)
+    loop.cancel()
+    console.halt_now()
+    assert loop.wait_idle(2.0)
+    (stop,) = events(console, "estop")
+    assert stop.during == "demonstration"
+    console.release_stop()
+
+
+def test_one_press_halts_one_thing_and_release_waits_for_the_batch(console, monkeypatch):
+    """Pressed while a scripted batch learns: one event, and Release waits for the batch."""
+    state = console.state
+    learning, go_on = threading.Event(), threading.Event()
+    real_learn = state.learn
+
+    def slow_learn(*args, **kwargs):
+        learning.set()
+        go_on.wait(10)
+        return real_learn(*args, **kwargs)
+
+    monkeypatch.setattr(state, "learn", slow_learn)
+    worker = threading.Thread(target=console.callback(console.demonstrate.scripted_demonstrations),
+                              args=(None,))  # fmt: skip
+    worker.start()
+    assert learning.wait(20)
+    with pytest.raises(RuntimeError, match="scripted demonstrations are being recorded"):
+        console.demonstrate.start_trial()  # no second moving thing for one E-stop to halt
+    console.emergency_stop()
+    with pytest.raises(RuntimeError, match="still being ended"):
+        console.release_stop()
+    go_on.set()
+    worker.join(20)
+    (stop,) = events(console, "estop")
+    assert "pressed as the scripted demonstrations ended (5 of 5 stored)" in stop.detail
+    console.release_stop()
+    assert [e.kind for e in state.session.events] == ["estop", "estop_released"]
+
+
+def test_a_double_click_on_continue_never_takes_the_next_offer(tmp_path, demo_session):
+    store = SessionStore(tmp_path / "sessions")
+    for name, started in (("a", "2026-12-13T09:00:00+00:00"), ("b", "2026-12-13T10:00:00+00:00")):
+        store.save(demo_session.model_copy(update={"name": name}))
+        recovery.mark_running(store, name, "demonstration", started)
+        marker = recovery.marker_path(store, name)
+        marker.write_text(json.dumps(json.loads(marker.read_text()) | {"pid": dead_pid()}))
+    console = build_console(store, "b", port=0)
+    try:
+        assert console.recover.continue_button.label == "Continue session b"
+        console.recover.continue_session()
+        assert console.recover.continue_button.label == "Continue session a"
+        with pytest.raises(RuntimeError, match="dealt with just now; the panel now offers 'a'"):
+            console.recover.continue_session()  # the second click of a double click
+        assert console.state.session.name == "b" and console.recover.offer.session == "a"
+    finally:
+        console.close()
+        console.server.stop()

@@ -113,7 +113,7 @@ def test_the_filtered_force_is_bounded_and_never_pushes_out_or_faster(fx, fy, x,
     s = MasterSafety(SafetyConfig(master_force_limit=limit), FieldConfig())
     gx, gy = s.limit_force(fx, fy, x, y, vx, vy)
     assert math.isfinite(gx) and math.isfinite(gy)
-    assert math.hypot(gx, gy) <= limit * (1 + 1e-12)
+    assert math.hypot(gx, gy) <= limit
     x0, x1, y0, y1 = s.bounds
     if x > x1 and vx >= 0:
         assert gx <= 0.0
@@ -144,7 +144,8 @@ def test_commanded_force_never_exceeds_its_limit_for_any_gains_and_child(
         world.step()
     s = world.samples()
     assert np.isfinite(s["f_master_xy"]).all()
-    assert np.linalg.norm(s["f_master_xy"], axis=1).max() <= limit * (1 + 1e-12)
+    # numpy and math may round the same norm an ulp apart
+    assert np.linalg.norm(s["f_master_xy"], axis=1).max() <= limit * (1 + 2**-52)
     x0, x1, y0, y1 = world.safety.bounds
     des = s["x_des_xy"]
     assert (des[:, 0] >= x0).all() and (des[:, 0] <= x1).all()
@@ -163,7 +164,7 @@ def test_reflected_force_never_exceeds_its_limit_for_any_child(child, reflection
          "safety": {"master_force_limit": limit}}
     )  # fmt: skip
     rec = record_scripted_trial(scenario, seed=1, index=0)
-    assert np.linalg.norm(rec.signals["f_master_xy"], axis=1).max() <= limit * (1 + 1e-12)
+    assert np.linalg.norm(rec.signals["f_master_xy"], axis=1).max() <= limit * (1 + 2**-52)
 
 
 @pytest.mark.parametrize("mode", ["demonstration", "assisted"])

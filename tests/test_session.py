@@ -363,7 +363,8 @@ def test_version_1_values_version_2_forbids_are_migrated_and_noted():
     assert session.scenario.safety.master_force_limit == 100.0
     code = session.scenario.child.pseudonym
     assert code.startswith("child-") and len(code) == 12
-    assert parse_session(json.dumps(raw), "old.json").scenario.child.pseudonym == code
+    again = parse_session(json.dumps(raw), "old.json").scenario.child.pseudonym
+    assert again != code  # random: a code derived from the name could be reversed by guessing
     (event,) = session.events
     assert event.kind == "migrated" and "lowered to 100 N" in event.detail
     assert f"replaced by {code}" in event.detail

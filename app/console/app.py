@@ -71,8 +71,9 @@ class Console:
             on_idle=self._loop_idle,
         )  # fmt: skip
         self.preview = PreviewWorker(self._preview_ready)
-        self._run_token: int | None = None  # the live run's marker (app.console.recovery)
+        self._run_tokens: dict[int, int] = {}  # loop run id -> its marker's token (recovery)
         self._token_lock = threading.Lock()
+        self._stop_lock = threading.Lock()  # the E-stop's latches change together
         self.safety = SafetyPanel(self)  # first: the E-stop is the top of the panel
         self.recover = RecoverPanel(self)
         self.sessions = SessionsPanel(self)
@@ -201,20 +202,23 @@ class Console:
     def start_run(self, mode: str, **kwargs: Any) -> None:
         """Start a run of the real-time loop in the open session (call under the state's lock),
         with a run marker until it ends (see :mod:`app.console.recovery`)."""
+        if self.state.recording_scripted:
+            raise RuntimeError("scripted demonstrations are being recorded: wait for them")
         token = self.state.mark_running(mode)  # before the run: it may end at once
-        with self._token_lock:  # the run's end (_loop_idle) takes the token it was given
+        with self._token_lock:  # the run's end (_loop_idle) takes the token of its own run
             try:
-                self.loop.start(mode, **kwargs)
+                run_id = self.loop.start(mode, **kwargs)
             except BaseException:
                 self.state.clear_running(token)
                 raise
-            self._run_token = token
+            self._run_tokens[run_id] = token
 
     def halt_now(self) -> bool:
         """The E-stop's first act: halt the live run and any scripted batch and latch both. It
         takes no session lock and returns at once; True if something was halted."""
-        run = self.loop.emergency_stop()
-        batch = self.state.halt_scripted()
+        with self._stop_lock:
+            run = self.loop.emergency_stop()
+            batch = self.state.halt_scripted()
         return run or batch
 
     def emergency_stop(
@@ -227,9 +231,9 @@ class Console:
         ``halted`` says what :meth:`halt_now` found, when it was called already."""
         if halted is None:
             halted = self.halt_now()
-        self.refresh_controls()
-        if not halted:
+        if not halted:  # recorded first: nothing after may keep it out of the session
             self.state.record_event("estop", detail="pressed with no run in progress")
+        self.refresh_controls()
         self.notify(
             "EMERGENCY STOP",
             "both robots are halted; press 'Release emergency stop' to go on", "error",
@@ -237,12 +241,13 @@ class Console:
 
     def release_stop(self, client: viser.ClientHandle | None = None) -> None:
         """Release the emergency stop (recorded): runs may start again."""
-        if not self.loop.stopped and not self.state.stopped:
-            raise RuntimeError("the emergency stop is not engaged")
-        if self.loop.running:
-            raise RuntimeError("the halted run is still being ended: try again in a moment")
-        self.loop.release()
-        self.state.release()
+        with self._stop_lock:
+            if not self.loop.stopped and not self.state.stopped:
+                raise RuntimeError("the emergency stop is not engaged")
+            if self.loop.running or self.state.recording_scripted:
+                raise RuntimeError("the halted run is still being ended: try again in a moment")
+            self.loop.release()
+            self.state.release()
         self.state.record_event("estop_released")
         self.refresh_controls()
         self.notify("Emergency stop released", "runs may start again", "success", client)
@@ -316,10 +321,10 @@ class Console:
             **fields,
         )  # fmt: skip
 
-    def _loop_idle(self) -> None:
-        """The loop is free again: hide what belonged to the run, enable the buttons."""
+    def _loop_idle(self, run_id: int) -> None:
+        """Run ``run_id`` is over: its marker goes; hide what belonged to it, enable buttons."""
         with self._token_lock:
-            token, self._run_token = self._run_token, None
+            token = self._run_tokens.pop(run_id, None)
         self.state.clear_running(token)
         if self.loop.mode != "demonstration":
             self.scene.show_hand(False)

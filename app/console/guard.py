@@ -44,7 +44,7 @@ def guard_gui_updates(server: viser.ViserServer) -> None:
     last_writer: dict[str, tuple[int, float]] = {}  # handle -> (client, time) of its last set
 
     @server.on_client_disconnect
-    def _forget(client: viser.ClientHandle) -> None:
+    async def _forget(client: viser.ClientHandle) -> None:  # on the loop that fills ``written``
         for key in [key for key in written if key[0] == client.client_id]:
             written.pop(key, None)
 
@@ -115,6 +115,10 @@ def limit_uploads(
             on_refused(client_id, reason)
 
     def checked_start(client_id: int, message: _messages.FileTransferStartUpload) -> None:
+        if not 0 <= message.part_count <= max(1, message.size_bytes):  # each part holds a byte
+            refuse(client_id, f"{message.filename}: {message.part_count} parts for "
+                   f"{message.size_bytes} bytes")  # fmt: skip
+            return
         if not 0 <= message.size_bytes <= limit_bytes:
             refuse(client_id, f"{message.filename}: {message.size_bytes / 2**20:.1f} MB is over "
                    f"the import limit of {limit_bytes // 2**20} MB")  # fmt: skip
@@ -136,9 +140,10 @@ def limit_uploads(
             if state.get("client_id") != client_id:
                 return  # another client's transfer: not this one's to add to
             allowed = min(int(state["total_bytes"]), limit_bytes)
-            if state["transferred_bytes"] + len(message.content) > allowed:
+            if not message.content or state["transferred_bytes"] + len(message.content) > allowed:
                 states.pop(message.transfer_uuid, None)
-                refuse(client_id, f"{state['filename']}: more data than it declared: dropped")
+                refuse(client_id, f"{state['filename']}: more data than it declared, or an "
+                       "empty part: dropped")  # fmt: skip
                 return
         part(client_id, message)
 

@@ -46,7 +46,7 @@ class RealTimeLoop:
         on_frame: Callable[[Pose], None],
         on_finished: Callable[[RunRecord, object], None],
         frame_rate_hz: float = FRAME_RATE_HZ,
-        on_idle: Callable[[], None] | None = None,
+        on_idle: Callable[[int], None] | None = None,
     ) -> None:
         self.world = world
         self.on_frame = on_frame
@@ -65,6 +65,7 @@ class RealTimeLoop:
         self._storing = False  # a finished run is being handed to on_finished
         self._stopped = False  # the emergency stop is engaged: no run starts until released
         self._settling = False  # on_idle of the last run is under way
+        self._run_id = 0  # raised at every start; on_idle is given the id of the run that ended
         self._thread = threading.Thread(target=self._work, name="realtime-loop", daemon=True)
         self._thread.start()
 
@@ -78,8 +79,9 @@ class RealTimeLoop:
         speed: float = 1.0,
         tag: object = None,
         scenario: Scenario | None = None,
-    ) -> None:
+    ) -> int:
         """Reset the world into ``mode`` and run it; ``tag`` is handed back with the record.
+        Returns the run's id, which ``on_idle`` is given when the run has ended.
 
         A ``scenario`` other than the world's gives a new world for it first. Refused (raises)
         while a run is loaded or the last one is still being stored.
@@ -98,7 +100,9 @@ class RealTimeLoop:
             self._finish_now = self._cancel = False
             self.stats = LoopStats()
             self._running = True
+            self._run_id += 1
             self._cv.notify_all()
+            return self._run_id
 
     @property
     def running(self) -> bool:
@@ -202,15 +206,17 @@ class RealTimeLoop:
                     self._running = False
                     self._cv.notify_all()
                     return
+            run_id = self._run_id
             try:
-                self._run_one()
+                self._run_one(run_id)
             except Exception:  # a fault in one run must not stop the loop for the next ones
                 log.exception("the real-time loop's run failed")
                 with self._cv:
                     self._running = self._storing = False
                     self._cv.notify_all()
+                self._idle(run_id)
 
-    def _run_one(self) -> None:
+    def _run_one(self, run_id: int) -> None:
         world, dt = self.world, self.world.dt
         anchor_wall, anchor_sim = time.perf_counter(), world.t
         speed, paused = self._speed, self._paused
@@ -257,6 +263,7 @@ class RealTimeLoop:
         with self._cv:  # under the lock: an E-stop now is in this record, or too late for it
             if world.halted:
                 world.emergency_stop()  # brakes again, after a step that was under way
+                outcome = "finish"  # pressed after a Cancel: the halted run is recorded
             record = world.record() if outcome == "finish" else None
             tag, self._running, self._storing = self._tag, False, record is not None
             self._cv.notify_all()
@@ -265,12 +272,20 @@ class RealTimeLoop:
                 self.on_finished(record, tag)
         finally:
             with self._cv:
-                self._storing, self._settling = False, True
+                self._storing = False
                 self._cv.notify_all()
-            try:
-                if self.on_idle is not None:
-                    self.on_idle()  # the loop takes a new run from here on
-            finally:
-                with self._cv:
-                    self._settling = False
-                    self._cv.notify_all()
+            self._idle(run_id)
+
+    def _idle(self, run_id: int) -> None:
+        """The run ``run_id`` is over (the loop takes new runs): tell ``on_idle``."""
+        with self._cv:
+            self._settling = True
+        try:
+            if self.on_idle is not None:
+                self.on_idle(run_id)
+        except Exception:
+            log.exception("the end of a run was not handled")
+        finally:
+            with self._cv:
+                self._settling = False
+                self._cv.notify_all()

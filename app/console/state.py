@@ -264,6 +264,11 @@ class ConsoleState:
             self.record_event("limits_changed", detail=changed)
             return True
 
+    @property
+    def recording_scripted(self) -> bool:
+        """A batch of scripted demonstrations is being recorded (or is ending)."""
+        return self._batch is not None or self._scripted.locked()
+
     def halt_scripted(self) -> bool:
         """E-stop: halt the scripted demonstrations being recorded (the batch records it) and
         refuse new ones until :meth:`release`. True if a batch was halted. Takes no session

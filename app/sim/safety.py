@@ -52,8 +52,12 @@ class MasterSafety:
         """The commanded position x_des and its velocity, kept in the workspace and moving at
         most ``speed_limit`` from the last commanded position. A non-finite target holds the
         last commanded position."""
-        lx, ly = self._last if self._last is not None else self.clamp_position(x, y)
-        if not all(map(math.isfinite, (x, y, vx, vy))):
+        finite = all(map(math.isfinite, (x, y, vx, vy)))
+        if self._last is not None:
+            lx, ly = self._last
+        else:  # no run started (used on its own): from the target, or the table's centre
+            lx, ly = self.clamp_position(x, y) if finite else self.clamp_position(0.0, 0.0)
+        if not finite:
             self._last = (lx, ly)
             return lx, ly, 0.0, 0.0
         cx, cy = self.clamp_position(x, y)
@@ -64,11 +68,12 @@ class MasterSafety:
         sx, sy = cx - lx, cy - ly
         step, step_max = math.hypot(sx, sy), self.speed_limit * dt
         if step > step_max:  # catching up at the limit, towards the target
-            cx, cy = lx + sx * step_max / step, ly + sy * step_max / step
-            vx, vy = sx * self.speed_limit / step, sy * self.speed_limit / step
+            dx, dy = _scaled(sx, sy, step, step_max)
+            cx, cy = lx + dx, ly + dy
+            vx, vy = _scaled(sx, sy, step, self.speed_limit)
         speed = math.hypot(vx, vy)
         if speed > self.speed_limit:
-            vx, vy = vx * self.speed_limit / speed, vy * self.speed_limit / speed
+            vx, vy = _scaled(vx, vy, speed, self.speed_limit)
         self._last = (cx, cy)
         return cx, cy, vx, vy
 
@@ -106,5 +111,14 @@ class MasterSafety:
         if not math.isfinite(n):  # a fault upstream: command nothing rather than anything
             return 0.0, 0.0
         if n > self.force_limit:
-            fx, fy = fx * self.force_limit / n, fy * self.force_limit / n
+            fx, fy = _scaled(fx, fy, n, self.force_limit)
         return fx, fy
+
+
+def _scaled(x: float, y: float, norm: float, limit: float) -> tuple[float, float]:
+    """(x, y) of length ``norm`` shortened to at most ``limit``: the factor first (no overflow
+    of x * limit), then one ulp less while rounding leaves it a hair over."""
+    s = limit / norm
+    while math.hypot(x * s, y * s) > limit:
+        s = math.nextafter(s, 0.0)
+    return x * s, y * s

@@ -177,6 +177,8 @@ class DemonstratePanel:
         """Fill the session with the scripted therapist's trials (and learn, if automatic)."""
         state = self.console.state
         n = state.scenario.n_demonstrations
+        if self.console.loop.running:  # one E-stop press, one halted thing: never both at once
+            raise RuntimeError("a run is in progress: finish or stop it first")
         with self.console.busy("Recording", f"{n} scripted demonstrations and learning…", client):
             state.add_scripted_trials(n, learn=self.console.learn.auto_learn)
         self.console.notify("Done", f"{n} scripted demonstrations stored", "success", client)

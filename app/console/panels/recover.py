@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from typing import TYPE_CHECKING
 
 import viser
@@ -11,6 +12,8 @@ from app.console.recovery import Interrupted
 
 if TYPE_CHECKING:
     from app.console.app import Console
+
+SETTLE_S = 1.5  # after a choice, the buttons wait this long: a double click makes one choice
 
 
 class RecoverPanel:
@@ -25,6 +28,7 @@ class RecoverPanel:
             self.new_button = gui.add_button("Start a new session")
         self.continue_button.on_click(cb(self.continue_session))
         self.new_button.on_click(cb(self.start_new))
+        self._resolved_at = -1e9  # when the last offer was dealt with (monotonic clock)
 
     @property
     def offer(self) -> Interrupted | None:
@@ -42,6 +46,7 @@ class RecoverPanel:
             if state.session.name != item.session:
                 state.load(item.session)
             state.resolve_interrupted(item)
+            self._resolved_at = time.monotonic()
         self.console.notify(
             "Session continued",
             f"{item.session}: {len(state.session.trials)} trial(s) kept", "success", client,
@@ -55,6 +60,7 @@ class RecoverPanel:
             if self.console.loop.running:
                 raise RuntimeError("a run is in progress: finish or stop it first")
             state.resolve_interrupted(item)  # noted in its file, open or not
+            self._resolved_at = time.monotonic()
             state.new_session()
         self.console.notify("New session", state.session.name, "success", client)
 
@@ -62,6 +68,11 @@ class RecoverPanel:
         item = self.offer
         if item is None:
             raise RuntimeError("there is no interrupted session to deal with")
+        if time.monotonic() - self._resolved_at < SETTLE_S:  # a double click's second one
+            raise RuntimeError(
+                f"the last offer was dealt with just now; the panel now offers {item.session!r}: "
+                "look again before choosing"
+            )
         if item.session not in self.console.state.store.names():
             self.console.state.resolve_interrupted(item)  # its marker goes too
             self.console.refresh(set())
