@@ -91,6 +91,13 @@ class Served:
                 self.proc.kill()
 
 
+def mode_of(marker: Path) -> str | None:
+    try:
+        return json.loads(marker.read_text())["mode"]
+    except (OSError, ValueError, KeyError):
+        return None
+
+
 def session_file(sessions: Path) -> Path:
     (path,) = sessions.glob("*.json")
     return path
@@ -102,11 +109,14 @@ def test_sigkill_mid_demonstration_keeps_every_completed_trial(tmp_path):
     try:
         assert wait_until(lambda: first.has("GuiButtonMessage", "Scripted demonstrations (5)"))
         first.click("Scripted demonstrations (5)")
-        assert wait_until(lambda: len(read_session(session_file(sessions)).trials) == 5, timeout=60)
-        first.click("Start trial")
         name = session_file(sessions).stem
         marker = recovery.marker_path(SessionStore(sessions), name)
-        assert wait_until(marker.exists, timeout=10)
+        assert wait_until(  # the batch has stored and learnt, and its marker is gone
+            lambda: read_session(session_file(sessions)).model is not None and not marker.exists(),
+            timeout=60,
+        )
+        first.click("Start trial")
+        assert wait_until(lambda: marker.exists() and mode_of(marker) == "demonstration", 10)
         for i in range(20):  # the therapist drags the handle from A towards B, at 20 Hz
             first.client.send({"type": "TransformControlsUpdateMessage", "name": "/therapist/hand",
                                "wxyz": (1.0, 0.0, 0.0, 0.0),
