@@ -27,12 +27,17 @@ def record_baseline(scenario: Scenario, world: World | None = None) -> RunRecord
     return world.run()
 
 
+def start_scripted_trial(scenario: Scenario, seed: int, index: int, world: World) -> None:
+    """Reset ``world`` for demonstration ``index`` with the scripted therapist's hand."""
+    world.reset("demonstration", hand=scripted_therapist(scenario, seed, index).new_hand())
+
+
 def record_scripted_trial(
     scenario: Scenario, seed: int, index: int, world: World | None = None
 ) -> RunRecord:
     """One demonstration with the scripted therapist (Fig. 2 teleoperation)."""
     world = world or World(scenario)
-    world.reset("demonstration", hand=scripted_therapist(scenario, seed, index).new_hand())
+    start_scripted_trial(scenario, seed, index, world)
     return world.run()
 
 

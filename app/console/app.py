@@ -309,14 +309,13 @@ class Console:
     def _store_estop(self, record: RunRecord, kind: str) -> None:
         """A run halted by the E-stop: not stored as a trial or run; the event is."""
         what = {"trial": "demonstration", "assisted": "assisted run", "baseline": "baseline"}
-        sx, sy = record.signals["slave_xy"][-1] if len(record.t) else (float("nan"),) * 2
-        mx, my = record.signals["master_xy"][-1] if len(record.t) else (float("nan"),) * 2
-        halted = record.t[-1] if len(record.t) else 0.0
-        fields = {}
-        if len(record.t):
-            fields = {"master_xy": (float(mx), float(my)), "slave_xy": (float(sx), float(sy))}
+        halted, fields = 0.0, {}
+        if len(record.t):  # where both robots were held
+            halted = float(record.t[-1])
+            fields = {name: tuple(map(float, record.signals[name][-1]))
+                      for name in ("master_xy", "slave_xy")}  # fmt: skip
         self.state.record_event(
-            "estop", during=record.mode, sim_time=float(halted),
+            "estop", during=record.mode, sim_time=halted,
             detail=f"the {what.get(kind, kind)} was halted at {halted:.2f} s and not stored",
             **fields,
         )  # fmt: skip

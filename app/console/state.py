@@ -24,9 +24,9 @@ from app.pipeline import (
     next_id,
     relearn,
     set_baseline,
+    start_scripted_trial,
 )
 from app.session import Session, SessionEvent, now_iso, replace
-from app.sim.therapist import scripted_therapist
 from app.sim.world import RunRecord, World
 from app.store import SessionFileError, SessionStore, parse_session
 
@@ -199,7 +199,7 @@ class ConsoleState:
             with self.lock:
                 index = next_id(self.session.trials)  # a trial of its own, also after discards
             self._check_halt(batch, index)
-            world.reset("demonstration", hand=scripted_therapist(scenario, seed, index).new_hand())
+            start_scripted_trial(scenario, seed, index, world)
             if batch.halt.is_set():  # pressed during the reset, which releases the brakes
                 world.emergency_stop()
             record = world.run()
@@ -244,7 +244,9 @@ class ConsoleState:
     # --- safety -------------------------------------------------------------------------------
     def record_event(self, kind: str, **fields) -> None:
         """Append an event (emergency stop, release, limits changed, interrupted) and save."""
-        event = SessionEvent(time=now_iso(), kind=kind, **fields)
+        self._append_event(SessionEvent(time=now_iso(), kind=kind, **fields))
+
+    def _append_event(self, event: SessionEvent) -> None:
         self.apply(lambda s: replace(s, events=[*s.events, event]), EVENTS)
 
     def set_safety(self, safety: SafetyConfig) -> bool:
@@ -323,7 +325,7 @@ class ConsoleState:
             event = SessionEvent(time=now_iso(), kind="interrupted", during=_as_run(item.mode),
                                  detail=item.describe())  # fmt: skip
             if item.session == self.session.name:
-                self.apply(lambda s: replace(s, events=[*s.events, event]), EVENTS)
+                self._append_event(event)
             elif item.session in self.store.names():
                 try:
                     other = self.store.load(item.session)
