@@ -2,17 +2,21 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 from viser_client import wait_until
 
 from app.console import recovery
+from app.console.app import Console
 from app.console.server import build_console
 from app.store import SessionStore
 
@@ -36,6 +40,27 @@ def dead_pid() -> int:
     proc = subprocess.Popen([sys.executable, "-c", "pass"])
     proc.wait()
     return proc.pid
+
+
+def left_by_a_killed_console(
+    store: SessionStore, session: str, mode: str, started: str = "2026-12-13T10:00:00+00:00"
+) -> Path:
+    """The run marker a console killed during a run of ``mode`` leaves (its pid is dead)."""
+    recovery.mark_running(store, session, mode, started)
+    marker = recovery.marker_path(store, session)
+    marker.write_text(json.dumps(json.loads(marker.read_text()) | {"pid": dead_pid()}))
+    return marker
+
+
+@contextlib.contextmanager
+def console_on(store: SessionStore, name: str | None) -> Iterator[Console]:
+    """A console on ``store`` (session ``name``, or the latest), stopped afterwards."""
+    console = build_console(store, name, port=0)
+    try:
+        yield console
+    finally:
+        console.close()
+        console.server.stop()
 
 
 def test_estop_halts_a_dragged_demonstration_within_one_step_and_is_recorded(console):
@@ -155,16 +180,12 @@ def test_a_run_leaves_a_marker_until_it_ends(console):
 def test_after_a_crash_the_console_offers_to_continue_the_session(tmp_path, demo_session):
     store = SessionStore(tmp_path / "sessions")
     store.save(demo_session)
-    recovery.mark_running(store, "demo", "demonstration", "2026-12-13T10:00:00+00:00")
-    marker = recovery.marker_path(store, "demo")
-    payload = json.loads(marker.read_text()) | {"pid": dead_pid()}
-    marker.write_text(json.dumps(payload))
+    marker = left_by_a_killed_console(store, "demo", "demonstration")
     stale = store.directory / ".demo.json.abc.tmp"
     stale.write_text('{"half": ')
     old = time.time() - 3600
     os.utime(stale, (old, old))
-    console = build_console(store, None, port=0)
-    try:
+    with console_on(store, None) as console:
         assert not stale.exists(), "a half-written temporary of the killed console is removed"
         assert console.state.session.name == "demo"
         assert console.recover.folder.visible
@@ -176,27 +197,18 @@ def test_after_a_crash_the_console_offers_to_continue_the_session(tmp_path, demo
         (event,) = events(console, "interrupted")
         assert event.during == "demonstration"
         assert len(saved(console).trials) == 5
-    finally:
-        console.close()
-        console.server.stop()
 
 
 def test_a_new_session_can_be_started_instead(tmp_path, demo_session):
     store = SessionStore(tmp_path / "sessions")
     store.save(demo_session)
-    recovery.mark_running(store, "demo", "assisted", "2026-12-13T10:00:00+00:00")
-    marker = recovery.marker_path(store, "demo")
-    marker.write_text(json.dumps(json.loads(marker.read_text()) | {"pid": dead_pid()}))
-    console = build_console(store, None, port=0)
-    try:
+    marker = left_by_a_killed_console(store, "demo", "assisted")
+    with console_on(store, None) as console:
         console.recover.start_new()
         assert console.state.session.name != "demo" and not marker.exists()
         assert [e.kind for e in store.load("demo").events] == ["interrupted"]
         with pytest.raises(RuntimeError, match="no interrupted session"):
             console.recover.continue_session()
-    finally:
-        console.close()
-        console.server.stop()
 
 
 def test_a_marker_of_a_live_console_is_no_interruption(tmp_path):
@@ -328,11 +340,8 @@ def test_a_marker_names_its_process_so_a_reused_pid_is_no_alibi(tmp_path):
 def test_a_double_click_on_continue_notes_the_interruption_once(tmp_path, demo_session):
     store = SessionStore(tmp_path / "sessions")
     store.save(demo_session)
-    recovery.mark_running(store, "demo", "demonstration", "2026-12-13T10:00:00+00:00")
-    marker = recovery.marker_path(store, "demo")
-    marker.write_text(json.dumps(json.loads(marker.read_text()) | {"pid": dead_pid()}))
-    console = build_console(store, None, port=0)
-    try:
+    left_by_a_killed_console(store, "demo", "demonstration")
+    with console_on(store, None) as console:
         clicks = [threading.Thread(target=console.callback(console.recover.continue_session),
                                    args=(None,)) for _ in range(2)]  # fmt: skip
         for c in clicks:
@@ -340,27 +349,18 @@ def test_a_double_click_on_continue_notes_the_interruption_once(tmp_path, demo_s
         for c in clicks:
             c.join(10)
         assert [e.kind for e in store.load("demo").events] == ["interrupted"]
-    finally:
-        console.close()
-        console.server.stop()
 
 
 def test_an_interrupted_session_that_is_not_open_gets_its_note_too(tmp_path, demo_session):
     store = SessionStore(tmp_path / "sessions")
     store.save(demo_session)
-    recovery.mark_running(store, "demo", "assisted", "2026-12-13T10:00:00+00:00")
-    marker = recovery.marker_path(store, "demo")
-    marker.write_text(json.dumps(json.loads(marker.read_text()) | {"pid": dead_pid()}))
-    console = build_console(store, "other", port=0)  # another session is opened
-    try:
+    marker = left_by_a_killed_console(store, "demo", "assisted")
+    with console_on(store, "other") as console:  # another session is opened
         assert console.recover.folder.visible
         assert "its completed trials are in its file" in console.recover.info.content
         console.recover.start_new()
         assert [e.kind for e in store.load("demo").events] == ["interrupted"]
         assert not marker.exists() and console.state.session.name not in ("demo", "other")
-    finally:
-        console.close()
-        console.server.stop()
 
 
 def test_every_stop_button_halts_a_run(console):
@@ -455,17 +455,11 @@ def test_a_double_click_on_continue_never_takes_the_next_offer(tmp_path, demo_se
     store = SessionStore(tmp_path / "sessions")
     for name, started in (("a", "2026-12-13T09:00:00+00:00"), ("b", "2026-12-13T10:00:00+00:00")):
         store.save(demo_session.model_copy(update={"name": name}))
-        recovery.mark_running(store, name, "demonstration", started)
-        marker = recovery.marker_path(store, name)
-        marker.write_text(json.dumps(json.loads(marker.read_text()) | {"pid": dead_pid()}))
-    console = build_console(store, "b", port=0)
-    try:
+        left_by_a_killed_console(store, name, "demonstration", started)
+    with console_on(store, "b") as console:
         assert console.recover.continue_button.label == "Continue session b"
         console.recover.continue_session()
         assert console.recover.continue_button.label == "Continue session a"
         with pytest.raises(RuntimeError, match="dealt with just now; the panel now offers 'a'"):
             console.recover.continue_session()  # the second click of a double click
         assert console.state.session.name == "b" and console.recover.offer.session == "a"
-    finally:
-        console.close()
-        console.server.stop()
