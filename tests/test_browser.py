@@ -11,10 +11,12 @@ Set ``UPDATE_SCREENSHOT=1`` to refresh the README's screenshot (static/console.p
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shutil
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -63,79 +65,86 @@ def number_input(page, label: str):
     return control(page, label).locator("xpath=..").locator("input.mantine-NumberInput-input")
 
 
-def test_console_in_chromium(console, tmp_path):
+@contextlib.contextmanager
+def console_page(console, **options) -> Iterator:
+    """A Chromium page on the console, connected; closed afterwards (a demonstration left
+    running is cancelled)."""
     sync_playwright = _browser_or_skip()
-    url = f"http://127.0.0.1:{console.server.get_port()}"
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
         try:
-            page = browser.new_page(viewport={"width": 1500, "height": 950}, accept_downloads=True)
-            page.goto(url)
+            page = browser.new_page(viewport={"width": 1500, "height": 950}, **options)
+            page.goto(f"http://127.0.0.1:{console.server.get_port()}")
             wait_until(lambda: len(console.server.get_clients()) == 1, 30, "the page to connect")
-            for folder in ("Session", "Demonstrate", "Learn", "Gains", "Assisted replay"):
-                page.get_by_text(folder, exact=True).first.wait_for(timeout=20_000)
-            for slider in (
-                "mT [kg]",
-                "cT [N s/m]",
-                "kT [N/m]",
-                "mN [kg]",
-                "cN [N s/m]",
-                "kN [N/m]",
-            ):
-                assert number_input(page, slider).count() == 1, slider
-
-            # scripted demonstrations -> learnt automatically
-            page.get_by_role("button", name="Scripted demonstrations (5)").click()
-            wait_until(lambda: console.state.session.model is not None, 30, "the model")
-            assert len(console.state.session.trials) == 5
-            wait_until(lambda: console.preview.last is not None, 20, "the first preview")
-
-            # a gain slider moved in the page changes the gains and the preview on the server
-            box = number_input(page, "kT [N/m]")
-            box.fill("1200")
-            box.press("Enter")
-            wait_until(lambda: console.state.gains.tangential.k == 1200.0, 20, "kT = 1200")
-            wait_until(
-                lambda: console.preview.last.gains.tangential.k == 1200.0, 20, "the new preview"
-            )
-
-            # play the assisted run (speed picked in the page) and store it
-            control(page, "Speed").click()
-            page.get_by_role("option", name="×0.5").click()
-            wait_until(lambda: console.replay.speed.value == "×0.5", 10, "speed x0.5")
-            control(page, "Speed").click()
-            page.get_by_role("option", name="×1", exact=True).click()
-            wait_until(lambda: console.replay.speed.value == "×1", 10, "speed x1")
-            # the screenshot shows the scene, not the notices (e.g. "Software WebGL rendering")
-            page.add_style_tag(content=".mantine-Notifications-root { display: none; }")
-            page.get_by_role("button", name="Play assisted").click()
-            wait_until(lambda: console.loop.mode == "assisted", 10, "the replay to start")
-            wait_until(lambda: console.loop.sim_time() > 2.5, 10, "the run to be under way")
-            # while the scene moves, software WebGL leaves the page little time for input:
-            # a dispatched click skips Playwright's wait for a still page
-            page.get_by_role("button", name="Pause").dispatch_event("click")
-            wait_until(lambda: console.loop.paused, 10, "the pause")
-            paused_at = console.loop.sim_time()
-            page.wait_for_timeout(1500)  # software WebGL draws a few frames a second
-            shot = tmp_path / "console.png"
-            page.screenshot(path=str(shot))
-            assert console.loop.sim_time() == paused_at and paused_at < 6.0
-            page.get_by_role("button", name="Resume").dispatch_event("click")
-            wait_until(lambda: len(console.state.session.runs) == 1, 30, "the run to be stored")
-            assert console.state.session.runs[0].gains.tangential.k == 1200.0
-
-            # export: the downloaded file is a valid session with all of it
-            with page.expect_download(timeout=20_000) as info:
-                page.get_by_role("button", name="Export session (JSON)").click()
-            path = tmp_path / "export.json"
-            info.value.save_as(path)
-            exported = read_session(path)
-            assert len(exported.trials) == 5 and len(exported.runs) == 1
-            assert shot.stat().st_size > 20_000
-            if os.environ.get("UPDATE_SCREENSHOT") == "1":
-                shutil.copy(shot, README_SHOT)
+            yield page
         finally:
             browser.close()
+            if console.loop.mode == "demonstration":
+                console.demonstrate.cancel_trial()
+
+
+def test_console_in_chromium(console, tmp_path):
+    with console_page(console, accept_downloads=True) as page:
+        for folder in ("Session", "Demonstrate", "Learn", "Gains", "Assisted replay"):
+            page.get_by_text(folder, exact=True).first.wait_for(timeout=20_000)
+        for slider in (
+            "mT [kg]",
+            "cT [N s/m]",
+            "kT [N/m]",
+            "mN [kg]",
+            "cN [N s/m]",
+            "kN [N/m]",
+        ):
+            assert number_input(page, slider).count() == 1, slider
+
+        # scripted demonstrations -> learnt automatically
+        page.get_by_role("button", name="Scripted demonstrations (5)").click()
+        wait_until(lambda: console.state.session.model is not None, 30, "the model")
+        assert len(console.state.session.trials) == 5
+        wait_until(lambda: console.preview.last is not None, 20, "the first preview")
+
+        # a gain slider moved in the page changes the gains and the preview on the server
+        box = number_input(page, "kT [N/m]")
+        box.fill("1200")
+        box.press("Enter")
+        wait_until(lambda: console.state.gains.tangential.k == 1200.0, 20, "kT = 1200")
+        wait_until(lambda: console.preview.last.gains.tangential.k == 1200.0, 20, "the new preview")
+
+        # play the assisted run (speed picked in the page) and store it
+        control(page, "Speed").click()
+        page.get_by_role("option", name="×0.5").click()
+        wait_until(lambda: console.replay.speed.value == "×0.5", 10, "speed x0.5")
+        control(page, "Speed").click()
+        page.get_by_role("option", name="×1", exact=True).click()
+        wait_until(lambda: console.replay.speed.value == "×1", 10, "speed x1")
+        # the screenshot shows the scene, not the notices (e.g. "Software WebGL rendering")
+        page.add_style_tag(content=".mantine-Notifications-root { display: none; }")
+        page.get_by_role("button", name="Play assisted").click()
+        wait_until(lambda: console.loop.mode == "assisted", 10, "the replay to start")
+        wait_until(lambda: console.loop.sim_time() > 2.5, 10, "the run to be under way")
+        # while the scene moves, software WebGL leaves the page little time for input:
+        # a dispatched click skips Playwright's wait for a still page
+        page.get_by_role("button", name="Pause").dispatch_event("click")
+        wait_until(lambda: console.loop.paused, 10, "the pause")
+        paused_at = console.loop.sim_time()
+        page.wait_for_timeout(1500)  # software WebGL draws a few frames a second
+        shot = tmp_path / "console.png"
+        page.screenshot(path=str(shot))
+        assert console.loop.sim_time() == paused_at and paused_at < 6.0
+        page.get_by_role("button", name="Resume").dispatch_event("click")
+        wait_until(lambda: len(console.state.session.runs) == 1, 30, "the run to be stored")
+        assert console.state.session.runs[0].gains.tangential.k == 1200.0
+
+        # export: the downloaded file is a valid session with all of it
+        with page.expect_download(timeout=20_000) as info:
+            page.get_by_role("button", name="Export session (JSON)").click()
+        path = tmp_path / "export.json"
+        info.value.save_as(path)
+        exported = read_session(path)
+        assert len(exported.trials) == 5 and len(exported.runs) == 1
+        assert shot.stat().st_size > 20_000
+        if os.environ.get("UPDATE_SCREENSHOT") == "1":
+            shutil.copy(shot, README_SHOT)
 
 
 def _rotation(wxyz) -> np.ndarray:
@@ -165,72 +174,52 @@ def pixel_of(page, client):
 
 def test_a_demonstration_dragged_with_the_mouse(console):
     """The therapist's handle follows a mouse drag of its X arrow all the way to box B."""
-    sync_playwright = _browser_or_skip()
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-        try:
-            page = browser.new_page(viewport={"width": 1500, "height": 950})
-            page.goto(f"http://127.0.0.1:{console.server.get_port()}")
-            wait_until(lambda: len(console.server.get_clients()) == 1, 30, "the page to connect")
-            client = next(iter(console.server.get_clients().values()))
-            page.get_by_role("button", name="Start trial").click()
-            wait_until(lambda: console.loop.mode == "demonstration", 10, "the trial to start")
-            page.wait_for_timeout(1500)  # software WebGL draws the handle
-            project = pixel_of(page, client)
-            hand = np.array(console.scene.hand_control.position, float)
-            bx = console.state.scenario.field.box_b.center[0]
-            arrow = np.array([0.05, 0.0, 0.0])  # on the X arrow (the gizmo's scale is 8 cm)
-            x0, y0 = project(hand + arrow)
-            x1, y1 = project(np.array([bx, hand[1], hand[2]]) + arrow)
-            page.mouse.move(x0, y0)
-            page.wait_for_timeout(600)  # the arrow highlights under the pointer
-            page.mouse.down()
-            start, s = time.monotonic(), 0.0
-            while s < 1.0:  # paced by the clock: each move may take a few hundred ms here
-                s = min(1.0, (time.monotonic() - start) / 3.0)
-                page.mouse.move(x0 + s * (x1 - x0), y0 + s * (y1 - y0))
-            page.wait_for_timeout(300)
-            page.mouse.up()
-            wait_until(lambda: console.scene.hand_control.position[0] > bx - 0.01, 10, "B")
-            hand = console.demonstrate.hand
-            assert hand.hand(1e9, 0, 0, 1e-3)[0] > bx - 0.01  # the simulated hand got there
-            wait_until(lambda: console.loop.world.slave.x > 0.0, 10, "the slave to follow")
-        finally:
-            browser.close()
-            if console.loop.mode == "demonstration":
-                console.demonstrate.cancel_trial()
+    with console_page(console) as page:
+        client = next(iter(console.server.get_clients().values()))
+        page.get_by_role("button", name="Start trial").click()
+        wait_until(lambda: console.loop.mode == "demonstration", 10, "the trial to start")
+        page.wait_for_timeout(1500)  # software WebGL draws the handle
+        project = pixel_of(page, client)
+        hand = np.array(console.scene.hand_control.position, float)
+        bx = console.state.scenario.field.box_b.center[0]
+        arrow = np.array([0.05, 0.0, 0.0])  # on the X arrow (the gizmo's scale is 8 cm)
+        x0, y0 = project(hand + arrow)
+        x1, y1 = project(np.array([bx, hand[1], hand[2]]) + arrow)
+        page.mouse.move(x0, y0)
+        page.wait_for_timeout(600)  # the arrow highlights under the pointer
+        page.mouse.down()
+        start, s = time.monotonic(), 0.0
+        while s < 1.0:  # paced by the clock: each move may take a few hundred ms here
+            s = min(1.0, (time.monotonic() - start) / 3.0)
+            page.mouse.move(x0 + s * (x1 - x0), y0 + s * (y1 - y0))
+        page.wait_for_timeout(300)
+        page.mouse.up()
+        wait_until(lambda: console.scene.hand_control.position[0] > bx - 0.01, 10, "B")
+        hand = console.demonstrate.hand
+        assert hand.hand(1e9, 0, 0, 1e-3)[0] > bx - 0.01  # the simulated hand got there
+        wait_until(lambda: console.loop.world.slave.x > 0.0, 10, "the slave to follow")
 
 
 def test_the_emergency_stop_in_the_page_halts_a_trial(console):
-    """The red button at the top of the page halts both robots mid-trial, latched until released."""
-    sync_playwright = _browser_or_skip()
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-        try:
-            page = browser.new_page(viewport={"width": 1500, "height": 950})
-            page.goto(f"http://127.0.0.1:{console.server.get_port()}")
-            wait_until(lambda: len(console.server.get_clients()) == 1, 30, "the page to connect")
-            page.get_by_role("button", name="Start trial").click()
-            wait_until(lambda: console.loop.mode == "demonstration", 10, "the trial to start")
-            wait_until(lambda: console.loop.sim_time() > 1.0, 10, "1 s of the trial")
-            stops = page.get_by_role("button", name="EMERGENCY STOP", exact=True)
-            assert stops.count() == 3  # top of the panel, Demonstrate, Assisted replay
-            stops.nth(1).click(timeout=20_000)  # a real click, on the one beside Start trial
-            wait_until(lambda: console.loop.stopped, 10, "the emergency stop")
-            wait_until(lambda: not console.loop.running, 10, "the halted trial to end")
-            world = console.loop.world
-            assert world.halted and world.master.vx == world.slave.vx == 0.0
-            assert console.state.session.trials == []
-            (stop,) = [e for e in console.state.session.events if e.kind == "estop"]
-            assert stop.during == "demonstration" and stop.sim_time >= 1.0
-            release = page.get_by_role("button", name="Release emergency stop")
-            release.wait_for(timeout=10_000)
-            assert page.get_by_role("button", name="Start trial").is_disabled()
-            release.click()
-            wait_until(lambda: not console.loop.stopped, 10, "the release")
-            kinds = [e.kind for e in console.state.session.events]
-            assert kinds == ["estop", "estop_released"]
-        finally:
-            browser.close()
-            if console.loop.mode == "demonstration":
-                console.demonstrate.cancel_trial()
+    """The red button beside Start trial halts both robots mid-trial, latched until released."""
+    with console_page(console) as page:
+        page.get_by_role("button", name="Start trial").click()
+        wait_until(lambda: console.loop.mode == "demonstration", 10, "the trial to start")
+        wait_until(lambda: console.loop.sim_time() > 1.0, 10, "1 s of the trial")
+        stops = page.get_by_role("button", name="EMERGENCY STOP", exact=True)
+        assert stops.count() == 3  # top of the panel, Demonstrate, Assisted replay
+        stops.nth(1).click(timeout=20_000)  # a real click, on the one beside Start trial
+        wait_until(lambda: console.loop.stopped, 10, "the emergency stop")
+        wait_until(lambda: not console.loop.running, 10, "the halted trial to end")
+        world = console.loop.world
+        assert world.halted and world.master.vx == world.slave.vx == 0.0
+        assert console.state.session.trials == []
+        (stop,) = [e for e in console.state.session.events if e.kind == "estop"]
+        assert stop.during == "demonstration" and stop.sim_time >= 1.0
+        release = page.get_by_role("button", name="Release emergency stop")
+        release.wait_for(timeout=10_000)
+        assert page.get_by_role("button", name="Start trial").is_disabled()
+        release.click()
+        wait_until(lambda: not console.loop.stopped, 10, "the release")
+        kinds = [e.kind for e in console.state.session.events]
+        assert kinds == ["estop", "estop_released"]
