@@ -1,9 +1,8 @@
 """Metrics of every trial and run: task success, timing, deviation and force in T-N, work.
 
-T-N quantities are taken in the frame of the learnt GMR mean (the controller's frame, Fig. 11) at
-each sample's model time; without a model they are None. The model time of a sample is its own
-time (held at the end) for the baseline and assisted runs, and the linear time normalisation of
-the data set (5) for demonstrations.
+Functions over arrays: nothing here knows the simulator or the learner. The T-N signals they
+are given are taken in the frame of the learnt GMR mean (the controller's frame, Fig. 11) by
+:meth:`app.assist.reference.ReferenceTrajectory.to_tn`; without a model they are None.
 """
 
 from __future__ import annotations
@@ -11,8 +10,6 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from app.assist.frame import to_tn_vector
-from app.assist.reference import ReferenceTrajectory
 from app.config import FieldConfig
 
 
@@ -72,18 +69,6 @@ class Metrics(BaseModel):
         if self.success != (self.time_to_b is not None):
             raise ValueError("time_to_b: must be given exactly when success is true")
         return self
-
-
-def tn_signals(
-    reference: ReferenceTrajectory,
-    model_time: np.ndarray,
-    master_xy: np.ndarray,
-    forces_xy: dict[str, np.ndarray],
-) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """Deviation of the master from mu_t (22) and each force (21) in the T-N frame, (N, 2) each."""
-    mean, theta = reference.at(model_time)
-    forces = {name: to_tn_vector(theta, f) for name, f in forces_xy.items()}
-    return to_tn_vector(theta, master_xy - mean), forces
 
 
 def _rms(a: np.ndarray) -> float:

@@ -10,7 +10,7 @@ import numpy as np
 from app.assist.reference import ReferenceTrajectory, reference_for
 from app.config import AssistGains, Scenario
 from app.learn.model import TrajectoryModel, learn_trajectory
-from app.metrics import compute_metrics, tn_signals
+from app.metrics import compute_metrics
 from app.session import ModelRecord, Recording, Tube, now_iso, replace
 from app.sim.field import TokenState
 from app.sim.master import PlanarArm
@@ -41,7 +41,7 @@ def _evaluate(
             forces["f_therapist_tn"] = fields["f_therapist_xy"]
         reference = reference_for(model, scenario.control.heading_speed)
         tm = model_time(kind, fields["t"], model)
-        out["dev_tn"], tn = tn_signals(reference, tm, fields["master_xy"], forces)
+        out["dev_tn"], tn = reference.to_tn(tm, fields["master_xy"], forces)
         out |= tn
     out["metrics"] = compute_metrics(
         t=fields["t"],

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.assist.frame import heading
+from app.assist.frame import heading, to_tn_vector
 from app.learn.geometry import tube_outline
 from app.learn.model import TrajectoryModel
 
@@ -72,6 +72,15 @@ class ReferenceTrajectory:
         At the control grid's times this is exactly what :class:`TargetTable` holds.
         """
         return self.model.regress(t, covariance=False).mean, self.heading_at(t)
+
+    def to_tn(
+        self, t: np.ndarray, master_xy: np.ndarray, forces_xy: dict[str, np.ndarray]
+    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Deviation of the master from mu_t (22) and each force (21) in the T-N frame at model
+        times t, (n, 2) each."""
+        mean, theta = self.at(t)
+        forces = {name: to_tn_vector(theta, f) for name, f in forces_xy.items()}
+        return to_tn_vector(theta, master_xy - mean), forces
 
     def table(self, dt: float) -> TargetTable:
         """The per-step table for a control loop of period dt."""
