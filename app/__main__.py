@@ -29,6 +29,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from app.config import Scenario, format_validation_error
+from app.kinds import RecordingKind
 from app.learn.dataset import LearningInputError
 from app.session import Recording, Session, check_name, replace
 from app.store import SessionFileError, SessionStore, read_session, write_atomic
@@ -41,11 +42,11 @@ class UserError(Exception):
 
 
 def _label(rec: Recording) -> str:
-    if rec.kind == "unassisted":
+    if rec.kind is RecordingKind.UNASSISTED:
         return "unassisted"
-    if rec.kind == "demonstration":
-        return f"demonstration {rec.id + 1}"
-    return rec.gains.preset or f"assisted {rec.id + 1}"
+    if rec.kind is RecordingKind.DEMONSTRATION:
+        return f"demonstration {rec.id}"
+    return rec.gains.preset or f"assisted {rec.id}"
 
 
 def summary_rows(session: Session) -> list[dict]:
@@ -138,7 +139,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     _check_writable(out, f"--out {out}")
     progress = None if args.json else (lambda msg: print(f"  {msg} ...", file=sys.stderr))
     session = run_demo(scenario, seed=args.seed, name=name, store=store, progress=progress)
-    failed = [t.id + 1 for t in session.trials if not t.metrics.success]
+    failed = [t.id for t in session.trials if not t.metrics.success]
     if failed:
         print(
             f"warning: demonstrations {failed} did not place the token; the model learnt "
@@ -188,20 +189,10 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 0
 
 
-def _with_k(session: Session, k: int) -> Session:
-    """The session with K = k in its learning settings (validated as the scenario is)."""
-    scenario = session.scenario
-    learn = {**scenario.learn.model_dump(), "n_components": k}
-    return replace(
-        session, scenario=Scenario.model_validate({**scenario.model_dump(), "learn": learn})
-    )
-
-
 def cmd_learn(args: argparse.Namespace) -> int:
     """Re-learn a session's model from its trials that placed the token in B, and save it."""
     from app.assist.reference import reference_for
-    from app.learn.model import learning_notes
-    from app.pipeline import current_model, relearn
+    from app.pipeline import NothingToLearnError, learn_placed
 
     path = Path(args.file)
     session = read_session(path)
@@ -211,36 +202,24 @@ def cmd_learn(args: argparse.Namespace) -> int:
         if name != session.name:  # a store finds a session by its file's name
             session = replace(session, name=name)
     _check_writable(out, str(out))
-    if args.k is not None:
-        try:
-            session = _with_k(session, args.k)
-        except ValidationError as e:
-            raise UserError(f"--k {args.k}: {format_validation_error(e)}") from None
-    if not session.trials:
-        raise UserError(
-            f"{path}: there is no demonstration to learn from: record trials first "
-            "(python -m app serve, or python -m app demo)"
-        )
-    placed = [t for t in session.trials if t.metrics.success]
-    if not placed:
-        raise UserError(
-            f"{path}: none of the {len(session.trials)} trial(s) placed the token in B: a failed "
-            "demonstration is no path to learn; record one that reaches B"
-        )
     try:
-        learnt = relearn(session, [t.id for t in placed])
+        learnt = learn_placed(session, args.k)
+    except ValidationError as e:
+        raise UserError(f"--k {args.k}: {format_validation_error(e)}") from None
+    except NothingToLearnError as e:
+        hint = "" if session.trials else " (python -m app serve, or python -m app demo)"
+        raise UserError(f"{path}: {e}{hint}") from None
     except LearningInputError as e:
         raise UserError(f"{path}: cannot learn from these demonstrations: {e}") from None
     write_atomic(out, learnt.model_dump_json())
 
-    record, model, config = learnt.model, current_model(learnt), learnt.scenario.learn
+    model, config = learnt.model, learnt.scenario.learn
     left, right = reference_for(model, learnt.scenario.control.heading_speed).tube_borders(1.0)
     sd_n = 0.5 * np.hypot(*(left - right).T)  # sigma_N of (16) along the normal of (19)
-    skipped = [t.id + 1 for t in session.trials if not t.metrics.success]
+    skipped = [t.id for t in session.trials if not t.metrics.success]
     print(
-        f"learnt from trial{'s' if len(record.trial_ids) > 1 else ''} "
-        f"{', '.join(str(i + 1) for i in record.trial_ids)} of session "
-        f"{learnt.name!r}"
+        f"learnt from trial{'s' if len(model.trial_ids) > 1 else ''} "
+        f"{', '.join(map(str, model.trial_ids))} of session {learnt.name!r}"
         + (
             f" (not from trial(s) {', '.join(map(str, skipped))}: they did not place the token "
             "in B)"
@@ -249,22 +228,16 @@ def cmd_learn(args: argparse.Namespace) -> int:
         )
     )
     print(
-        f"  model: K = {record.n_components}, version {record.version}, duration "
-        f"{record.duration:.2f} s, log-likelihood {record.log_likelihood:.1f}, "
-        f"{'converged' if record.converged else 'NOT converged'} in {record.n_iter} "
-        f"iterations, covariance rule {record.covariance_rule}"
+        f"  model: K = {model.n_components}, version {model.version}, duration "
+        f"{model.duration:.2f} s, log-likelihood {model.log_likelihood:.1f}, "
+        f"{'converged' if model.converged else 'NOT converged'} in {model.n_iter} "
+        f"iterations, covariance rule {model.covariance_rule}"
     )
     print(
         f"  tube: sd along the normal {sd_n.min() * 1e3:.2f} to {sd_n.max() * 1e3:.2f} mm "
         f"(regularisation width {config.reg_position * 1e3:.2f} mm)"
     )
-    notes = learning_notes(
-        [(t.t, t.master_xy) for t in placed],
-        config,
-        model,
-        labels=[f"trial {t.id + 1}" for t in placed],
-    )
-    for note in notes:
+    for note in model.notes:
         print(f"note: {note}")
     print(f"session saved to {out}")
     return 0

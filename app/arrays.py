@@ -21,7 +21,7 @@ from contextvars import ContextVar
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import BeforeValidator, PlainSerializer, WithJsonSchema
+from pydantic import BaseModel, BeforeValidator, ConfigDict, PlainSerializer, WithJsonSchema
 
 ENCODING = "shuffle-zlib-base64"
 MAX_ELEMENTS = 20_000_000  # per array: 160 MB of float64, far beyond any session
@@ -196,3 +196,12 @@ Planar = ArrayField(2, 2)  # (N, 2)
 Covariances2 = ArrayField(3, 2, 2)  # (N, 2, 2)
 Vector3 = ArrayField(2, 3)  # (K, 3)
 Covariances3 = ArrayField(3, 3, 3)  # (K, 3, 3)
+
+
+MAX_COUNT = 2**63 - 1  # ids, seeds, versions: whole numbers a program can count to
+
+
+class Stored(BaseModel):
+    """The base of every model stored in a session file: unknown fields and NaN refused."""
+
+    model_config = ConfigDict(extra="forbid", arbitrary_types_allowed=True, allow_inf_nan=False)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import re
-from typing import Annotated, Literal
+from typing import Annotated, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
@@ -22,6 +22,22 @@ def Pair(**bounds: float):  # noqa: N802 - used as a type
     """Two floats, each within ``bounds`` (gt, ge, lt, le): errors name the entry and the bound."""
     item = Annotated[float, Field(allow_inf_nan=False, **bounds)]
     return tuple[item, item]
+
+
+def bounds(model: type[BaseModel], name: str) -> tuple[float | None, float | None]:
+    """The (lower, upper) bounds a config model's field accepts (None where it has none), for
+    sliders and messages that must not restate them."""
+    field = model.model_fields[name]
+    metadata = list(field.metadata)
+    args = get_args(field.annotation)
+    if not metadata and args:  # a Pair: the bounds of its entries
+        for info in get_args(args[0])[1:]:
+            metadata += getattr(info, "metadata", [])
+    lo = hi = None
+    for item in metadata:
+        lo = getattr(item, "ge", getattr(item, "gt", lo))
+        hi = getattr(item, "le", getattr(item, "lt", hi))
+    return lo, hi
 
 
 class _Model(BaseModel):

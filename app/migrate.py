@@ -9,6 +9,9 @@ not know (newer, or never written) is refused with a message that says what to d
   ``events`` (emergency stops, limit changes); a pseudonym that breaks version 2's rules (it may
   be a real name) is replaced by a random code; both changes are noted in ``events``;
   files written before ``models_learnt`` existed get the newest model version they mention.
+- 2 -> 3: ids count from 1, as the console shows them (every recording's id and the model's
+  ``trial_ids`` are raised by one); the model may carry its learning ``notes`` (none in older
+  files).
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from typing import Any
 
 from app.config import MAX_FORCE_LIMIT, PSEUDONYM
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 OLDEST_READABLE = 1
 
 
@@ -82,13 +85,34 @@ def _v1_to_v2(raw: dict[str, Any]) -> dict[str, Any]:
     return raw
 
 
+def _v2_to_v3(raw: dict[str, Any]) -> dict[str, Any]:
+    raw = dict(raw)
+
+    def bumped(rec: Any) -> Any:
+        if isinstance(rec, dict) and _number(rec.get("id")) and rec["id"] >= 0:
+            return {**rec, "id": rec["id"] + 1}
+        return rec  # validation says what is wrong with it
+
+    if "baseline" in raw:
+        raw["baseline"] = bumped(raw["baseline"])
+    for name in ("trials", "runs"):
+        if isinstance(raw.get(name), list):
+            raw[name] = [bumped(r) for r in raw[name]]
+    model = raw.get("model")
+    if isinstance(model, dict) and isinstance(model.get("trial_ids"), list):
+        ids = model["trial_ids"]
+        raw["model"] = {**model, "trial_ids": [i + 1 if _number(i) else i for i in ids]}
+    raw["schema_version"] = 3
+    return raw
+
+
 def _shown(value: Any) -> str:
     """repr(value), its middle cut out if long (a file may hold a number of 4000 digits)."""
     text = repr(value)
     return text if len(text) <= 40 else f"{text[:20]}...{text[-10:]}"
 
 
-MIGRATIONS: dict[int, Callable[[dict[str, Any]], dict[str, Any]]] = {1: _v1_to_v2}
+MIGRATIONS: dict[int, Callable[[dict[str, Any]], dict[str, Any]]] = {1: _v1_to_v2, 2: _v2_to_v3}
 
 
 def migrate(raw: dict[str, Any]) -> tuple[dict[str, Any], int]:

@@ -12,29 +12,33 @@ from app.assist.controller import TNAssistController
 from app.assist.presets import table1_presets
 from app.assist.reference import reference_for
 from app.config import AssistGains, Scenario
-from app.learn.model import TrajectoryModel
-from app.records import learn, model_from_record, model_record, to_recording, with_model
+from app.evaluate import learn, to_recording, with_model
+from app.kinds import RecordingKind
+from app.learn.dataset import LearningInputError
+from app.learn.trajectory import TrajectoryModel
 from app.session import Recording, Session, replace
 from app.sim.therapist import scripted_therapist
-from app.sim.world import RunRecord, World
+from app.sim.world import SimRun, World
 from app.store import SessionStore
 
 
-def record_baseline(scenario: Scenario, world: World | None = None) -> RunRecord:
+def record_baseline(scenario: Scenario, world: World | None = None) -> SimRun:
     """The unassisted run of the spring child (Fig. 7)."""
     world = world or World(scenario)
-    world.reset("unassisted")
+    world.reset(RecordingKind.UNASSISTED)
     return world.run()
 
 
 def start_scripted_trial(scenario: Scenario, seed: int, index: int, world: World) -> None:
     """Reset ``world`` for demonstration ``index`` with the scripted therapist's hand."""
-    world.reset("demonstration", hand=scripted_therapist(scenario, seed, index).new_hand())
+    world.reset(
+        RecordingKind.DEMONSTRATION, hand=scripted_therapist(scenario, seed, index).new_hand()
+    )
 
 
 def record_scripted_trial(
     scenario: Scenario, seed: int, index: int, world: World | None = None
-) -> RunRecord:
+) -> SimRun:
     """One demonstration with the scripted therapist (Fig. 2 teleoperation)."""
     world = world or World(scenario)
     start_scripted_trial(scenario, seed, index, world)
@@ -43,31 +47,70 @@ def record_scripted_trial(
 
 def record_assisted(
     scenario: Scenario, model: TrajectoryModel, gains: AssistGains, world: World | None = None
-) -> RunRecord:
+) -> SimRun:
     """One assisted run (Fig. 5) with the T-N impedance ``gains``."""
     world = world or World(scenario)
     table = reference_for(model, scenario.control.heading_speed).table(world.dt)
-    world.reset("assisted", controller=TNAssistController(table, gains))
+    world.reset(RecordingKind.ASSISTED, controller=TNAssistController(table, gains))
     return world.run()
 
 
 def next_id(records: Sequence[Recording]) -> int:
-    """An id not used in ``records`` (ids are kept when recordings are discarded)."""
-    return max((r.id for r in records), default=-1) + 1
+    """An id not used in ``records``, counting from 1 (ids are kept when recordings are
+    discarded; the console, the CSV and the file show the same number)."""
+    return max((r.id for r in records), default=0) + 1
 
 
 def current_model(session: Session) -> TrajectoryModel | None:
-    """The session's learnt model as a core object, or None."""
-    return None if session.model is None else model_from_record(session.model)
+    """The session's learnt model, or None."""
+    return session.model
 
 
-def set_baseline(session: Session, record: RunRecord) -> Session:
+def with_k(session: Session, n_components: int) -> Session:
+    """The session with K = ``n_components`` for the next learning (validated as the scenario
+    is: a K out of bounds raises pydantic's ValidationError naming learn.n_components)."""
+    scenario = session.scenario
+    if n_components == scenario.learn.n_components:
+        return session
+    learn_settings = {**scenario.learn.model_dump(), "n_components": n_components}
+    return replace(
+        session,
+        scenario=Scenario.model_validate({**scenario.model_dump(), "learn": learn_settings}),
+    )
+
+
+class NothingToLearnError(LearningInputError):
+    """No trial, or no trial that placed the token in B: record one first."""
+
+
+def learn_placed(session: Session, n_components: int | None = None) -> Session:
+    """Learn from the trials that placed the token in B (with K = ``n_components`` if given):
+    the rule of the console's *Learn* and of ``python -m app learn``.
+
+    The other trials stay in the session, unlearnt. Raises :class:`LearningInputError`, saying
+    what to record, when there is no trial or none placed the token; the model's ``notes`` say
+    what it does not show.
+    """
+    if n_components is not None:
+        session = with_k(session, n_components)
+    if not session.trials:
+        raise NothingToLearnError("there is no demonstration to learn from: record trials first")
+    placed = [t.id for t in session.trials if t.metrics.success]
+    if not placed:
+        raise NothingToLearnError(
+            f"none of the {len(session.trials)} trial(s) placed the token in B: a failed "
+            "demonstration is no path to learn; record one that reaches B"
+        )
+    return relearn(session, placed)
+
+
+def set_baseline(session: Session, record: SimRun) -> Session:
     """The session with ``record`` as its unassisted baseline."""
-    rec = to_recording(session.scenario, record, 0, model=current_model(session))
+    rec = to_recording(session.scenario, record, 1, model=current_model(session))
     return replace(session, baseline=rec)
 
 
-def add_trial(session: Session, record: RunRecord, seed: int | None = None) -> Session:
+def add_trial(session: Session, record: SimRun, seed: int | None = None) -> Session:
     """The session with one more demonstration (T-N signals against the current model, if any)."""
     rec = to_recording(
         session.scenario, record, next_id(session.trials), seed=seed, model=current_model(session)
@@ -96,14 +139,13 @@ def relearn(
         raise ValueError(f"there are no trials with ids {unknown}")
     version = session.models_learnt
     if not ids:
-        model, record = None, None
+        model = None
     else:
-        model = learn(scenario, [t for t in trials if t.id in ids])
         version += 1
-        record = model_record(model, sorted(ids), version)
+        model = learn(scenario, [t for t in trials if t.id in ids], version)
     baseline = session.baseline and with_model(scenario, session.baseline, model)
     trials = [with_model(scenario, t, model) for t in trials]
-    return replace(session, model=record, models_learnt=version, baseline=baseline, trials=trials)
+    return replace(session, model=model, models_learnt=version, baseline=baseline, trials=trials)
 
 
 def discard_trial(session: Session, trial_id: int) -> Session:
@@ -123,7 +165,7 @@ def discard_trial(session: Session, trial_id: int) -> Session:
 
 def add_run(
     session: Session,
-    record: RunRecord,
+    record: SimRun,
     gains: AssistGains,
     model: TrajectoryModel | None = None,
     model_version: int | None = None,

@@ -14,31 +14,20 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import (
     AfterValidator,
-    BaseModel,
-    ConfigDict,
     Field,
     StrictInt,
     field_validator,
     model_validator,
 )
 
-from app.arrays import (
-    Covariances2,
-    Covariances3,
-    Planar,
-    Series,
-    SignalPlanar,
-    Vector3,
-    stored_length,
-)
+from app.arrays import MAX_COUNT, Series, SignalPlanar, Stored, stored_length
 from app.config import AssistGains, Scenario
+from app.kinds import RecordingKind
+from app.learn.trajectory import TrajectoryModel
 from app.metrics import Metrics
 from app.migrate import SCHEMA_VERSION
 
-MAX_COMPONENTS = 30
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
-MAX_COUNT = 2**63 - 1  # ids, seeds, versions: whole numbers a program can count to
-MIN_EIGENVALUE = 1e-14  # GMM covariances: far below any regularisation, far above 0/0 in GMR
 
 
 def _iso_time(v: str) -> str:
@@ -52,8 +41,7 @@ def _iso_time(v: str) -> str:
 IsoTime = Annotated[str, AfterValidator(_iso_time)]
 
 
-class _Base(BaseModel):
-    model_config = ConfigDict(extra="forbid", arbitrary_types_allowed=True, allow_inf_nan=False)
+_Base = Stored
 
 
 class Recording(_Base):
@@ -62,7 +50,7 @@ class Recording(_Base):
     id: int = Field(
         ge=0, le=MAX_COUNT, description="unique within its list; kept when others are discarded"
     )
-    kind: Literal["unassisted", "demonstration", "assisted"]
+    kind: RecordingKind
     created: IsoTime = Field(description="ISO 8601 time the recording finished")
     seed: int | None = Field(
         default=None, ge=0, le=MAX_COUNT, description="seed of a scripted demonstration"
@@ -121,9 +109,9 @@ class Recording(_Base):
             if isinstance(value, np.ndarray) and len(value) != n:
                 raise ValueError(f"{name}: has {len(value)} samples, t has {n}")
         needs = {
-            "demonstration": ("handle_xy", "f_therapist_xy"),
-            "assisted": ("target_xy", "x_des_xy", "gains"),
-            "unassisted": (),
+            RecordingKind.DEMONSTRATION: ("handle_xy", "f_therapist_xy"),
+            RecordingKind.ASSISTED: ("target_xy", "x_des_xy", "gains"),
+            RecordingKind.UNASSISTED: (),
         }[self.kind]
         for name in needs:
             if getattr(self, name) is None:
@@ -140,92 +128,6 @@ class Recording(_Base):
 
 
 _SIGNALS = [name for name in Recording.model_fields if name.endswith(("_xy", "_tn"))]
-_TUBE_LENGTHS = "tube: t, mean and cov must have the same length, at least 2"
-
-
-class Tube(_Base):
-    """GMR mean and covariance on the model's time grid (the variability tube, Fig. 8c)."""
-
-    t: Series = Field(description="time on the model's time base [s]")
-    mean: Planar = Field(description="GMR mean (16) [m]")
-    cov: Covariances2 = Field(description="GMR covariance (16) [m^2]")
-
-    @model_validator(mode="before")
-    @classmethod
-    def _stored_lengths(cls, data: Any) -> Any:
-        """Encoded arrays of different lengths are refused before any is inflated."""
-        if isinstance(data, dict):
-            lengths = {stored_length(data.get(name)) for name in ("t", "mean", "cov")}
-            if len(lengths - {None}) > 1:
-                raise ValueError(_TUBE_LENGTHS)
-        return data
-
-    @model_validator(mode="after")
-    def _lengths(self) -> Tube:
-        if not len(self.t) == len(self.mean) == len(self.cov) or len(self.t) < 2:
-            raise ValueError(_TUBE_LENGTHS)
-        if np.any(np.diff(self.t) <= 0) or self.t[0] < 0:
-            raise ValueError("tube.t: times must start at >= 0 and increase")
-        if not np.allclose(self.cov, np.swapaxes(self.cov, 1, 2), rtol=1e-9, atol=1e-15):
-            raise ValueError("tube.cov: must be symmetric")
-        if np.any(np.linalg.eigvalsh(self.cov) < -1e-15):
-            raise ValueError("tube.cov: must be positive semi-definite")
-        return self
-
-
-_K_ENTRIES = "priors, means and covariances must each have K = {k} entries"
-
-
-class ModelRecord(_Base):
-    """The learnt GMM (6)-(9) and its GMR tube."""
-
-    n_components: int = Field(ge=1, le=MAX_COMPONENTS, description="K")
-    priors: Series = Field(description="h_i, summing to 1 (9)")
-    means: Vector3 = Field(description="mu_i over [x1 m, x2 m, t s]")
-    covariances: Covariances3 = Field(description="Sigma_i over [x1, x2, t]")
-    time_base: Literal["normalised"] = Field(
-        default="normalised", description="trials linearly time-normalised to the mean duration"
-    )
-    duration: float = Field(gt=0, description="length of the time base [s]")
-    version: int = Field(
-        default=1, ge=1, le=MAX_COUNT, description="raised by one at every re-learning"
-    )
-    trial_ids: list[int] = Field(min_length=1, description="ids of the trials learnt from")
-    log_likelihood: float = Field(description="total log-likelihood of D (physical units)")
-    converged: bool
-    n_iter: int = Field(ge=0, le=MAX_COUNT)
-    covariance_rule: Literal["exact", "paper_w2"]
-    tube: Tube
-
-    @model_validator(mode="before")
-    @classmethod
-    def _stored_lengths(cls, data: Any) -> Any:
-        """Encoded parameters of another length than K are refused before any is inflated."""
-        if isinstance(data, dict):
-            k = data.get("n_components")
-            lengths = {stored_length(data.get(n)) for n in ("priors", "means", "covariances")}
-            if type(k) is int and 1 <= k <= MAX_COMPONENTS and lengths - {None, k}:
-                raise ValueError(_K_ENTRIES.format(k=k))
-        return data
-
-    @model_validator(mode="after")
-    def _shapes(self) -> ModelRecord:
-        k = self.n_components
-        if len(self.priors) != k or len(self.means) != k or len(self.covariances) != k:
-            raise ValueError(_K_ENTRIES.format(k=k))
-        if np.any(self.priors <= 0) or abs(self.priors.sum() - 1) > 1e-6:
-            raise ValueError("priors: each must be > 0 and they must sum to 1 (9)")
-        if not np.allclose(self.covariances, np.swapaxes(self.covariances, 1, 2)):
-            raise ValueError("covariances: must be symmetric")
-        if np.any(np.linalg.eigvalsh(self.covariances) < MIN_EIGENVALUE):
-            raise ValueError(
-                f"covariances: must be positive definite (every eigenvalue >= {MIN_EIGENVALUE})"
-            )
-        if len(set(self.trial_ids)) != len(self.trial_ids):
-            raise ValueError(f"trial_ids: must be unique, got {self.trial_ids}")
-        if self.tube.t[-1] > self.duration * (1 + 1e-9):
-            raise ValueError("tube.t: runs past the model's duration")
-        return self
 
 
 class SessionEvent(_Base):
@@ -234,7 +136,7 @@ class SessionEvent(_Base):
 
     time: IsoTime = Field(description="ISO 8601 time of the event")
     kind: Literal["estop", "estop_released", "limits_changed", "interrupted", "migrated"]
-    during: Literal["unassisted", "demonstration", "assisted"] | None = Field(
+    during: RecordingKind | None = Field(
         default=None, description="the kind of run in progress, if any"
     )
     sim_time: float | None = Field(default=None, ge=0.0, description="time into that run [s]")
@@ -258,7 +160,7 @@ class Session(_Base):
     scenario: Scenario
     baseline: Recording | None = None
     trials: list[Recording] = Field(default_factory=list)
-    model: ModelRecord | None = None
+    model: TrajectoryModel | None = None
     models_learnt: int = Field(
         default=0,
         ge=0,
@@ -287,11 +189,11 @@ class Session(_Base):
 
     @model_validator(mode="after")
     def _consistent(self) -> Session:
-        if self.baseline is not None and self.baseline.kind != "unassisted":
+        if self.baseline is not None and self.baseline.kind is not RecordingKind.UNASSISTED:
             raise ValueError("baseline: must be a recording of kind 'unassisted'")
         for label, items, kind in (
-            ("trials", self.trials, "demonstration"),
-            ("runs", self.runs, "assisted"),
+            ("trials", self.trials, RecordingKind.DEMONSTRATION),
+            ("runs", self.runs, RecordingKind.ASSISTED),
         ):
             for i, r in enumerate(items):
                 if r.kind != kind:

@@ -37,7 +37,6 @@ from app.learn.dataset import common_time_base  # noqa: E402
 from app.learn.gmr import gmr as project_gmr  # noqa: E402
 from app.learn.model import learn_trajectory  # noqa: E402
 from app.pipeline import record_scripted_trial, run_demo  # noqa: E402
-from app.records import model_record  # noqa: E402
 from app.sim.world import World  # noqa: E402
 from app.store import SessionStore, read_session  # noqa: E402
 
@@ -184,8 +183,7 @@ def gmr_figures(rows: list[Row], repeat: int, quick: bool) -> None:
     # learning from 5 demonstrations of ~10 s at 1 kHz
     def ours_learn() -> None:
         m = learn_trajectory(trials, sc.learn)
-        ReferenceTrajectory(m, sc.control.heading_speed).table(sc.control.dt)
-        model_record(m, range(5))
+        ReferenceTrajectory(m, sc.control.heading_speed).table(sc.control.dt)  # the tube is on m
 
     learn_s = timed(ours_learn, repeat)
     full = np.vstack([np.column_stack([xy, t]) for t, xy in trials])  # x1, x2, t at 1 kHz

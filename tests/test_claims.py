@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from app.assist.frame import heading
+from app.evaluate import model_time
 from app.pipeline import run_demo
-from app.records import model_from_record, model_time
 
 
 def _runs(session):
@@ -26,7 +26,7 @@ def claim2_demonstrations_succeed_and_lie_in_the_tube(session):
     assert len(session.trials) == 5
     assert all(t.metrics.success for t in session.trials)
     model, field = session.model, session.scenario.field
-    assert model.trial_ids == [0, 1, 2, 3, 4]
+    assert model.trial_ids == [1, 2, 3, 4, 5]
     # the mean starts in box A and ends where the coil drops the token in box B
     assert field.box_a.contains(*model.tube.mean[0])
     assert field.box_b.contains(*model.tube.mean[-1], margin=field.token_radius)
@@ -36,7 +36,7 @@ def claim2_demonstrations_succeed_and_lie_in_the_tube(session):
     normal = np.column_stack([-np.sin(theta), np.cos(theta)])
     sigma_n = np.sqrt(np.einsum("na,nab,nb->n", normal, tube.cov, normal))
     for trial in session.trials:
-        tm = model_time("demonstration", trial.t, model_from_record(model))
+        tm = model_time("demonstration", trial.t, model)
         inside = np.abs(trial.dev_tn[:, 1]) <= 3 * np.interp(tm, tube.t, sigma_n)
         assert inside.mean() > 0.9
 

@@ -196,7 +196,7 @@ def test_learn_relearns_the_model_and_saves_it(tmp_path, demo_session, capsys):
     assert lines[3:] == [f"session saved to {path}"]  # 5 different trials: nothing to note
     saved = read_session(path)
     assert saved.model.n_components == 3 and saved.model.version == 2
-    assert saved.scenario.learn.n_components == 3 and saved.model.trial_ids == [0, 1, 2, 3, 4]
+    assert saved.scenario.learn.n_components == 3 and saved.model.trial_ids == [1, 2, 3, 4, 5]
     assert saved.trials[0].dev_tn is not None  # re-evaluated against the new model
 
 
@@ -206,7 +206,7 @@ def test_learn_from_one_trial_says_what_the_tube_shows(tmp_path, demo_session, c
     out = capsys.readouterr().out.splitlines()
     assert out[0] == "learnt from trial 1 of session 'demo'"
     assert out[-2:] == [ONE_TRIAL_NOTE, f"session saved to {path}"]
-    assert read_session(path).model.trial_ids == [0]
+    assert read_session(path).model.trial_ids == [1]
 
 
 def test_learn_skips_trials_that_missed_b_and_saves_to_out(tmp_path, demo_session, capsys):
@@ -222,7 +222,7 @@ def test_learn_skips_trials_that_missed_b_and_saves_to_out(tmp_path, demo_sessio
     )
     assert path.read_bytes() == before  # the input is left alone
     copy = SessionStore(out.parent).load("other")  # named after its file, as a store wants
-    assert copy.model.trial_ids == [0, 1, 2, 3] and len(copy.trials) == 5
+    assert copy.model.trial_ids == [1, 2, 3, 4] and len(copy.trials) == 5
 
 
 def _refusal_cases(session):
@@ -303,4 +303,4 @@ def test_check_says_which_version_a_file_was_written_in(capsys):
     v1 = Path(__file__).parent / "data" / "session_v1.json"
     assert main(["check", str(v1)]) == 0
     out = capsys.readouterr().out
-    assert "valid session (schema version 1, read as 2)" in out
+    assert "valid session (schema version 1, read as 3)" in out

@@ -84,7 +84,7 @@ def test_dragged_demonstration_is_stored_when_the_token_reaches_b(console):
     assert np.allclose(trial.handle_xy[-1], field.box_b.center, atol=1e-6)
     assert np.hypot(*(trial.slave_xy[-1] - np.array(field.box_b.center))) < 0.01
     # one trial cannot be learnt from with K = 6 only if the data is too short; it is learnt
-    assert session.model is not None and session.model.trial_ids == [0]
+    assert session.model is not None and session.model.trial_ids == [1]
     assert not console.scene.hand_control.visible
     assert "| 1 | yes |" in console.demonstrate.trials_table.content
 
@@ -110,7 +110,7 @@ def test_learning_uses_only_the_trials_that_reached_b(learnt):
     assert learnt.loop.wait_idle(10)
     session = saved(learnt)
     assert len(session.trials) == 6 and not session.trials[-1].metrics.success
-    assert session.model.trial_ids == [0, 1, 2, 3, 4]
+    assert session.model.trial_ids == [1, 2, 3, 4, 5]
 
 
 def test_drag_is_clamped_to_the_table_and_nan_is_refused(console):
@@ -167,9 +167,9 @@ def test_buttons_refuse_what_cannot_be_done_with_a_notification(console):
 
 def test_scripted_demonstrations_fill_five_trials_and_learn(learnt):
     session = saved(learnt)
-    assert [t.id for t in session.trials] == [0, 1, 2, 3, 4]
+    assert [t.id for t in session.trials] == [1, 2, 3, 4, 5]
     assert all(t.metrics.success for t in session.trials)
-    assert session.model.trial_ids == [0, 1, 2, 3, 4]
+    assert session.model.trial_ids == [1, 2, 3, 4, 5]
     assert "converged" in learnt.learn.diagnostics.content
 
 
@@ -177,8 +177,8 @@ def test_discard_trial_relearns_without_it(learnt):
     learnt.demonstrate.pick.value = "Trial 2"
     learnt.demonstrate.discard_trial()
     session = saved(learnt)
-    assert [t.id for t in session.trials] == [0, 2, 3, 4]
-    assert session.model.trial_ids == [0, 2, 3, 4]
+    assert [t.id for t in session.trials] == [1, 3, 4, 5]  # "Trial 2" is the trial of id 2
+    assert session.model.trial_ids == [1, 3, 4, 5]
     assert learnt.demonstrate.pick.options == ("Trial 1", "Trial 3", "Trial 4", "Trial 5")
 
 
@@ -211,7 +211,7 @@ def test_learn_layers_show_k_ellipses_the_mean_and_the_tube(learnt):
     assert all(layers.visible(name) for name in ("ellipses_1", "ellipses_2", "mean", "tube"))
     assert layers.nodes["ellipses_1"].points.shape == (k * 48, 2, 3)
     model = learnt.state.model
-    tube = model.tube()
+    tube = model.tube
     # the mean drawn is the GMR mean on the tube grid, at the table plane
     assert np.allclose(layers.nodes["mean"].points[:, 0, :2], tube.mean[:-1], atol=1e-9)
     # the tube's half width along the normal is n sigma of the GMR covariance
@@ -367,7 +367,7 @@ def test_export_json_round_trips_and_csv_has_one_row_per_sample(learnt):
     trials = learnt.state.session.trials
     assert len(rows) - 1 == sum(len(t.t) for t in trials)
     first = rows[1]
-    assert first[:2] == ["demonstration", "0"]
+    assert first[:2] == ["demonstration", "1"]  # the id the console shows
     assert float(first[COLUMNS.index("master_x_m")]) == pytest.approx(trials[0].master_xy[0, 0])
     assert first[COLUMNS.index("target_x_m")] == ""  # demonstrations have no moving target
 

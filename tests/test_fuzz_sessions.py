@@ -472,9 +472,21 @@ def test_arrays_of_different_lengths_are_named(data, plain):
 # 6. schema versions -----------------------------------------------------------------------------
 
 
+def _as_version_2(doc: dict) -> dict:
+    """The session as the version-2 program wrote it (ids from 0, no learning notes)."""
+    doc = json.loads(json.dumps(doc))
+    for rec in [doc["baseline"], *doc["trials"], *doc["runs"]]:
+        if rec is not None:
+            rec["id"] -= 1
+    if doc["model"] is not None:
+        doc["model"]["trial_ids"] = [i - 1 for i in doc["model"]["trial_ids"]]
+        doc["model"].pop("notes")
+    return doc
+
+
 def _as_version_1(doc: dict) -> dict:
     """The session as the version-1 program wrote it (force limit in control, no events)."""
-    doc = json.loads(json.dumps(doc))
+    doc = _as_version_2(doc)
     safety = doc["scenario"].pop("safety")
     doc["scenario"]["control"]["master_force_limit"] = safety["master_force_limit"]
     del doc["events"], doc["models_learnt"]
@@ -489,7 +501,7 @@ class Digits(int):
 
 
 VERSIONS = st.one_of(
-    st.sampled_from([1, 2, MISSING]),
+    st.sampled_from([1, 2, 3, MISSING]),
     st.integers(),
     st.integers(-(10**400), 10**400),
     st.integers(4301, 20_000).map(Digits),
@@ -506,7 +518,8 @@ VERSIONS = st.one_of(
 @given(version=VERSIONS)
 @counted("schema versions")
 def test_schema_versions_migrate_load_or_say_why_not(version):
-    doc = _as_version_1(DOC) if version == 1 and type(version) is int else _fresh()
+    old = {1: _as_version_1, 2: _as_version_2}
+    doc = old[version](DOC) if type(version) is int and version in old else _fresh()
     if version is MISSING:
         del doc["schema_version"]
         assert "no schema_version: this is not a session file" in _refusal(json.dumps(doc))
@@ -523,7 +536,7 @@ def test_schema_versions_migrate_load_or_say_why_not(version):
     elif version == 1:
         expected = replace(BASE, events=[]).model_dump_json()
         assert parse_session(text, SOURCE).model_dump_json() == expected
-    elif version == 2:
+    elif version in (2, 3):
         assert parse_session(text, SOURCE).model_dump_json() == TEXT
     else:
         message = _refusal(text)

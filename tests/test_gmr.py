@@ -9,7 +9,7 @@ from scipy.stats import multivariate_normal
 from app.assist.frame import heading
 from app.assist.reference import ReferenceTrajectory
 from app.learn.gmr import gmr
-from app.learn.model import TrajectoryModel
+from app.learn.trajectory import TrajectoryModel, Tube, regress, tube_time
 
 
 def _spd(rng, scale):
@@ -118,8 +118,21 @@ def test_heading_is_held_at_standstill():
 
 def _model(mixture) -> TrajectoryModel:
     priors, means, covs = mixture
-    return TrajectoryModel(priors, means, covs, duration=4.0, log_likelihood=0.0,
-                           converged=True, n_iter=1, covariance_rule="exact")  # fmt: skip
+    t = tube_time(4.0, 100.0)
+    tube = regress(priors, means, covs, 4.0, "exact", t)
+    return TrajectoryModel(
+        n_components=len(priors),
+        priors=priors,
+        means=means,
+        covariances=covs,
+        duration=4.0,
+        log_likelihood=0.0,
+        converged=True,
+        n_iter=1,
+        covariance_rule="exact",
+        trial_ids=[1],
+        tube=Tube(t=t, mean=tube.mean, cov=tube.covariance),
+    )
 
 
 def test_table_matches_gmr_on_its_grid_and_holds_after_the_end(mixture):

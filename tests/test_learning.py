@@ -102,9 +102,9 @@ def test_learnt_model_follows_the_demonstrations():
     model = learn_trajectory(trials, LearnConfig(n_components=5))
     res = model.regress(np.array([0.0, 3.0, 6.0]))
     assert res.mean[1] == pytest.approx([0.0, -0.07 + 0.03], abs=2e-3)
-    tube = model.tube()
+    tube = model.tube
     assert tube.t[-1] == pytest.approx(6.0) and len(tube.t) == 601
-    assert np.all(np.linalg.eigvalsh(tube.covariance) > 0)
+    assert np.all(np.linalg.eigvalsh(tube.cov) > 0)
     ell = model.ellipses(n_sigma=2.0, n_points=32)
     assert ell.shape == (5, 32, 2)
     left, right = ReferenceTrajectory(model, heading_speed=0.005).tube_borders(2.0)

@@ -27,7 +27,8 @@ from app.console.shapes import finite_runs, finite_segments, ribbon
 from app.console.state import SETTINGS
 from app.learn import model as model_module
 from app.learn.dataset import LearningInputError
-from app.learn.model import check_finite, learn_trajectory, learning_notes
+from app.learn.model import check_finite, learn_trajectory
+from app.learn.trajectory import regress
 from app.pipeline import record_scripted_trial
 from app.session import replace
 
@@ -48,7 +49,7 @@ def _curve(duration=5.0, bend=0.03, rate=1000.0):
 def _resampled(trial, model):
     """The trial's path at the model's tube times (linear time normalisation of (5))."""
     t, xy = trial
-    tq = t[0] + model.tube_time() / model.duration * (t[-1] - t[0])
+    tq = t[0] + model.tube.t / model.duration * (t[-1] - t[0])
     return np.column_stack([np.interp(tq, t, xy[:, 0]), np.interp(tq, t, xy[:, 1])])
 
 
@@ -80,7 +81,7 @@ def _normal_sd(model):
 )
 def test_one_straight_trial_matches_the_closed_form(trial, notes):
     model = learn_trajectory([trial], LearnConfig(n_components=1))
-    tube = model.tube()
+    tube = model.tube
     tg = tube.t  # the common time grid (401 samples at 100 Hz, the tube's rate)
     c_t = np.var(tg)  # C_t, ddof 0 as in EM's M-step
     v = np.array([0.2, 0.2]) / 4.0  # [m/s]
@@ -93,10 +94,9 @@ def test_one_straight_trial_matches_the_closed_form(trial, notes):
     err = np.hypot(*(tube.mean - path).T)
     assert err.max() == pytest.approx(bound, rel=1e-6) and bound < 0.02 * RP  # 10.6 um
     expected_cov = RP**2 * np.eye(2) + np.outer(v, v) * c_t * RT**2 / (c_t + RT**2)  # (13)
-    assert np.allclose(tube.covariance, expected_cov, rtol=0, atol=1e-15)
+    assert np.allclose(tube.cov, expected_cov, rtol=0, atol=1e-15)
     assert _normal_sd(model) == pytest.approx(np.full(len(tg), RP), rel=1e-6)  # exactly rp across
-    assert model.notes == notes
-    assert learning_notes([trial], LearnConfig(n_components=1), model) == notes
+    assert tuple(model.notes) == notes
 
 
 def test_identical_trials_learn_what_one_trial_does():
@@ -113,43 +113,43 @@ def test_identical_trials_learn_what_one_trial_does():
     assert three_t.means == pytest.approx(one_t.means, abs=1e-6)
     assert three.means[:, :2] == pytest.approx(one.means[:, :2], abs=0.05 * RP)
     assert three.converged
-    tube = three.tube()
+    tube = three.tube
     # the mean reproduces the trial's resampled path to within rp: the fit floors every
     # position variance at rp^2 and cannot resolve a path closer than that (here the K = 6
     # blend of straight pieces leaves 0.47 mm on this bend, the same with 1 or 3 copies)
     assert np.hypot(*(tube.mean - _resampled(trial, three)).T).max() < RP
     # (13) is a Schur complement of S_i = C_i + diag(rp^2, rp^2, rt^2) with C_i >= 0, so
     # S_i_hat >= rp^2 I and the exact (16) mixture covariance >= sum w_i S_i_hat >= rp^2 I
-    assert np.linalg.eigvalsh(tube.covariance).min() >= RP**2 * (1 - 1e-9)
+    assert np.linalg.eigvalsh(tube.cov).min() >= RP**2 * (1 - 1e-9)
     sd = _normal_sd(three)
     assert np.all(np.isfinite(sd)) and sd.min() >= RP * (1 - 1e-9)
     assert sd.max() < 1.5 * RP  # no spread between identical trials: the tube is ~ rp wide
-    assert three.notes == (
+    assert tuple(three.notes) == (
         "the 3 trials are identical: the tube shows only the regularisation width "
         "(reg_position = 1.00 mm); record trials that differ for a meaningful variability",
     )
-    assert one.notes == (ONE_TRIAL_NOTE,)
+    assert tuple(one.notes) == (ONE_TRIAL_NOTE,)
 
 
 def test_paper_rule_tube_keeps_its_regularisation_bound():
     # (16) as printed, sum w_i^2 S_i_hat >= (sum w_i^2) rp^2 I >= rp^2 / K I
     model = learn_trajectory([_curve()] * 2, LearnConfig(covariance_rule="paper_w2"))
-    eig = np.linalg.eigvalsh(model.tube().covariance)
+    eig = np.linalg.eigvalsh(model.tube.cov)
     assert np.all(np.isfinite(eig)) and eig.min() >= RP**2 / model.n_components * (1 - 1e-9)
 
 
 def test_notes_name_copies_and_trials_closer_than_the_regularisation():
     a, b = _curve(bend=0.03), _curve(bend=0.05)
-    assert learn_trajectory([a, b, a, a], CFG).notes == (
+    assert tuple(learn_trajectory([a, b, a, a], CFG).notes) == (
         "trial 3, trial 4 are copies of trial 1: a copy adds no variability and weighs that path "
         "more; discard them unless meant",
     )
     near = (a[0], a[1] + [0.0, 4e-4])  # 0.40 mm above trial 1 everywhere
-    assert learn_trajectory([a, near], CFG).notes == (
+    assert tuple(learn_trajectory([a, near], CFG).notes) == (
         "the 2 trials differ by at most 0.40 mm, less than the regularisation width "
         "(reg_position = 1.00 mm): the tube shows mostly the regularisation",
     )
-    assert learn_trajectory([a, b], CFG).notes == ()
+    assert tuple(learn_trajectory([a, b], CFG).notes) == ()
 
 
 # --- refusals -----------------------------------------------------------------------------------
@@ -256,15 +256,15 @@ def test_three_samples_over_seconds_are_learnt_with_a_note():
     t = np.array([0.0, 2.0, 4.0])
     xy = np.array([[-0.1, -0.07], [0.0, -0.03], [0.1, -0.07]])
     model = learn_trajectory([(t, xy)], LearnConfig(n_components=2))
-    tube = model.tube()
-    assert np.all(np.isfinite(tube.mean)) and np.all(np.isfinite(tube.covariance))
+    tube = model.tube
+    assert np.all(np.isfinite(tube.mean)) and np.all(np.isfinite(tube.cov))
     for tq in (0.5, 3.5):  # away from the corner, where one component has all the weight (14)
         u = tq / 2.0 if tq < 2 else (tq - 2.0) / 2.0
         seg = (xy[0], xy[1]) if tq < 2 else (xy[1], xy[2])
         on_path = seg[0] + u * (seg[1] - seg[0])
         assert np.hypot(*(model.regress(np.array([tq])).mean[0] - on_path)) < RP
-    assert np.linalg.eigvalsh(tube.covariance).min() >= RP**2 * (1 - 1e-9)  # (13) >= rp^2 I
-    assert model.notes == (
+    assert np.linalg.eigvalsh(tube.cov).min() >= RP**2 * (1 - 1e-9)  # (13) >= rp^2 I
+    assert tuple(model.notes) == (
         ONE_TRIAL_NOTE,
         "trial 1 has only 3 samples for the 401 of the common time base: between them its path "
         "is a straight-line interpolation",
@@ -294,7 +294,7 @@ def test_a_covariance_that_is_not_positive_definite_is_refused():
     covs = model.covariances.copy()
     covs[0] = np.diag([1e-6, -1e-6, 1.0])
     with pytest.raises(LearningInputError, match=r"component\(s\) 1 not positive definite"):
-        check_finite(dataclasses.replace(model, covariances=covs))
+        check_finite(model.model_copy(update=dict(covariances=covs)))
 
 
 # --- never a NaN drawn --------------------------------------------------------------------------
@@ -325,7 +325,10 @@ def test_no_nan_reaches_the_scene(console, caplog):
     model = learn_trajectory([_curve(), _curve(bend=0.05)], CFG)
     means, covs = model.means.copy(), model.covariances.copy()
     means[1, 0], covs[2, 0, 0] = np.nan, np.inf  # components 2 and 3 broken: GMR is NaN everywhere
-    bad = ReferenceTrajectory(dataclasses.replace(model, means=means, covariances=covs), 0.005)
+    gmr = regress(model.priors, means, covs, model.duration, "exact", model.tube.t)
+    tube = model.tube.model_copy(update=dict(mean=gmr.mean, cov=gmr.covariance))  # all NaN
+    broken = model.model_copy(update=dict(means=means, covariances=covs, tube=tube))
+    bad = ReferenceTrajectory(broken, 0.005)
     trial = console.state.session.trials  # none yet: a recording-like trial with NaN samples
     assert trial == []
     t, xy = _curve()
@@ -398,7 +401,7 @@ def test_console_learns_one_trial_and_refuses_a_k_the_data_cannot_support(consol
         drop_time=scripted.drop_time / 4,
     )  # fmt: skip
     console.state.add_trial(fast)
-    console.state.discard_trial(0)  # re-learns from no trial: the model goes
+    console.state.discard_trial(1)  # re-learns from no trial: the model goes
     duration = fast.t[-1] - fast.t[0]
     n = int(round(duration * 10.0)) + 1  # the time base of (5) at 10 Hz
     with pytest.raises(LearningInputError) as e:

@@ -26,23 +26,23 @@ def three_trials(scenario):
 
 
 def test_trials_get_ids_and_learning_versions_the_model(three_trials):
-    assert [t.id for t in three_trials.trials] == [0, 1, 2]
+    assert [t.id for t in three_trials.trials] == [1, 2, 3]
     assert three_trials.model is None and three_trials.trials[0].dev_tn is None
     learnt = relearn(three_trials)
-    assert learnt.model.version == 1 and learnt.model.trial_ids == [0, 1, 2]
+    assert learnt.model.version == 1 and learnt.model.trial_ids == [1, 2, 3]
     assert all(t.dev_tn is not None for t in learnt.trials)
     assert relearn(learnt).model.version == 2
 
 
 def test_discarding_a_learnt_trial_relearns_and_keeps_the_other_ids(three_trials):
     learnt = relearn(three_trials)
-    after = discard_trial(learnt, 1)
-    assert [t.id for t in after.trials] == [0, 2]
-    assert after.model.trial_ids == [0, 2] and after.model.version == 2
+    after = discard_trial(learnt, 2)
+    assert [t.id for t in after.trials] == [1, 3]
+    assert after.model.trial_ids == [1, 3] and after.model.version == 2
     added = add_trial(after, record_scripted_trial(after.scenario, 0, 3), seed=0)
-    assert [t.id for t in added.trials] == [0, 2, 3]
+    assert [t.id for t in added.trials] == [1, 3, 4]
     assert added.trials[-1].dev_tn is not None  # evaluated against the current model
-    assert added.model.trial_ids == [0, 2]  # not learnt from until the next relearn
+    assert added.model.trial_ids == [1, 3]  # not learnt from until the next relearn
     with pytest.raises(ValueError, match="no trial with id 7"):
         discard_trial(added, 7)
 
@@ -53,7 +53,7 @@ def test_discarding_every_trial_removes_the_model_but_keeps_the_runs(three_trial
     gains = table1("T<N", 2)
     session = add_run(session, record_assisted(session.scenario, model, gains), gains)
     assert session.runs[0].model_version == 1
-    for tid in (0, 1, 2):
+    for tid in (1, 2, 3):
         session = discard_trial(session, tid)
     assert session.model is None and session.trials == []
     assert len(session.runs) == 1 and session.runs[0].metrics.success
@@ -72,9 +72,9 @@ def test_runs_older_than_the_model_are_told_apart(three_trials):
 
 
 def test_discarding_relearns_from_the_models_own_trials_only(three_trials):
-    session = relearn(three_trials, trial_ids=[0, 1])
-    assert session.model.trial_ids == [0, 1]
-    session = discard_trial(session, 0)
-    assert session.model.trial_ids == [1] and [t.id for t in session.trials] == [1, 2]
+    session = relearn(three_trials, trial_ids=[1, 2])
+    assert session.model.trial_ids == [1, 2]
+    session = discard_trial(session, 1)
+    assert session.model.trial_ids == [2] and [t.id for t in session.trials] == [2, 3]
     with pytest.raises(ValueError, match="no trials with ids \\[9\\]"):
         relearn(session, trial_ids=[9])

@@ -13,8 +13,8 @@ from app.assist.controller import TNAssistController
 from app.assist.reference import reference_for
 from app.config import AssistGains, ChildConfig, FieldConfig, ImpedanceGains, SafetyConfig, Scenario
 from app.console.panels.gains import RANGES
+from app.evaluate import learn
 from app.pipeline import record_scripted_trial
-from app.records import learn
 from app.sim.safety import MasterSafety
 from app.sim.therapist import scripted_therapist
 from app.sim.world import World

@@ -194,13 +194,14 @@ def test_new_session_is_valid_and_saves(tmp_path, scenario):
     assert read_session(path).trials == []
 
 
-def test_stored_model_rebuilds_the_same_regression(demo_session):
-    from app.records import model_from_record
+def test_stored_model_rebuilds_the_same_regression(demo_session, tmp_path):
+    from app.store import SessionStore
 
     rec = demo_session.model
-    model = model_from_record(rec)
-    tube = model.tube()
-    assert np.array_equal(tube.t, rec.tube.t)
+    store = SessionStore(tmp_path)
+    store.save(demo_session)
+    model = store.load(demo_session.name).model  # the file's model computes as the learnt one
+    tube = model.regress(rec.tube.t)
     assert tube.mean == pytest.approx(rec.tube.mean, abs=1e-15)
     assert tube.covariance == pytest.approx(rec.tube.cov, abs=1e-18)
     assert model.n_components == rec.n_components
@@ -231,12 +232,12 @@ def test_run_demo_saves_after_every_completed_step(tmp_path, scenario, monkeypat
 @pytest.mark.parametrize(
     "mutate, match",
     [
-        (lambda d: d["model"].update(trial_ids=[0, 99]), "trials \\[99\\] are not in the session"),
+        (lambda d: d["model"].update(trial_ids=[1, 99]), "trials \\[99\\] are not in the session"),
         (lambda d: d["runs"][0]["metrics"].update(success=True), "time_to_b"),
         (lambda d: d.update(schema_version="1"), "schema_version"),
         (lambda d: d.update(schema_version=True), "schema_version"),
-        (lambda d: d["trials"][1].update(id=0), "ids must be unique"),
-        (lambda d: d["model"].update(trial_ids=[0, 0, 1]), "trial_ids: must be unique"),
+        (lambda d: d["trials"][1].update(id=1), "ids must be unique"),
+        (lambda d: d["model"].update(trial_ids=[1, 1, 2]), "trial_ids: must be unique"),
         (lambda d: d["model"].update(trial_ids=[]), "trial_ids"),
         (lambda d: d["runs"][1]["metrics"].update(time_to_b=-3.0), "time_to_b"),
         (lambda d: d["runs"][1].update(drop_time=-3.0), "drop_time"),
@@ -288,6 +289,10 @@ def as_version_1(d: dict) -> dict:
     d["scenario"]["control"]["master_force_limit"] = safety["master_force_limit"]
     d.pop("events")
     d.pop("models_learnt")
+    for rec in [d["baseline"], *d["trials"], *d["runs"]]:
+        rec["id"] -= 1  # ids counted from 0 before version 3
+    d["model"]["trial_ids"] = [i - 1 for i in d["model"]["trial_ids"]]
+    d["model"].pop("notes")
     d["schema_version"] = 1
     return d
 

@@ -7,8 +7,8 @@ import pytest
 
 from app.assist.presets import table1
 from app.config import ControlConfig, SafetyConfig, Scenario
+from app.evaluate import learn
 from app.pipeline import record_assisted, record_baseline, record_scripted_trial
-from app.records import learn
 from app.sim.child import SpringChild
 from app.sim.field import TokenState
 from app.sim.therapist import minimum_jerk, scripted_therapist
@@ -225,7 +225,8 @@ def test_live_samples_and_the_frame_for_the_view(scenario, demo_session):
 
 
 def test_a_stored_recording_replays_the_live_pose(scenario, demo_session):
-    from app.records import pose_at, to_recording
+    from app.console.poses import pose_at
+    from app.evaluate import to_recording
 
     world, model, reference = _assisted_world(scenario, demo_session)
     while not world.done:

@@ -12,7 +12,7 @@ import numpy as np
 
 from app.assist.frame import heading, to_tn_vector
 from app.learn.geometry import tube_outline
-from app.learn.model import TrajectoryModel
+from app.learn.trajectory import TrajectoryModel
 
 
 class TargetTable:
@@ -88,21 +88,16 @@ class ReferenceTrajectory:
 
     def tube_borders(self, n_sigma: float) -> tuple[np.ndarray, np.ndarray]:
         """Left and right borders of the tube at n_sigma along the mean's normal (Fig. 8c)."""
-        res = self.model.tube()
-        return tube_outline(res.mean, res.covariance, self.heading_at(res.t), n_sigma)
-
-
-_last: ReferenceTrajectory | None = None
+        tube = self.model.tube
+        return tube_outline(tube.mean, tube.cov, self.heading_at(tube.t), n_sigma)
 
 
 def reference_for(model: TrajectoryModel, heading_speed: float) -> ReferenceTrajectory:
-    """The reference of ``model``, built once for a run of calls on the same model.
+    """The reference of ``model``, built once per model and heading speed and kept on the model.
 
     Re-learning evaluates every trial against one model and each assisted run is recorded and
     then evaluated against it: they share one reference (its heading grid costs a few ms).
     """
-    global _last
-    ref = _last
-    if ref is None or ref.model is not model or ref.heading_speed != heading_speed:
-        ref = _last = ReferenceTrajectory(model, heading_speed)
-    return ref
+    return model.derived(
+        ("reference", heading_speed), lambda: ReferenceTrajectory(model, heading_speed)
+    )

@@ -26,7 +26,7 @@ from app.console.loop import RealTimeLoop
 from app.console.preview import PreviewResult, PreviewWorker
 from app.console.scene import RobotScene
 from app.console.state import MODEL, SESSION, TRIALS, ConsoleState
-from app.sim.world import RunRecord, World
+from app.sim.world import SimRun, World
 
 log = logging.getLogger(__name__)
 
@@ -282,7 +282,7 @@ class Console:
         self.layers.draw_preview(result.record.signals["master_xy"])
         self.replay.show_preview_metrics(result)
 
-    def _run_finished(self, record: RunRecord, tag: object) -> None:
+    def _run_finished(self, record: SimRun, tag: object) -> None:
         """A run of the real-time loop ended: store it (in the loop's thread)."""
         try:
             kind, payload, session_name = tag
@@ -306,7 +306,7 @@ class Console:
         except Exception as e:
             self.report(e, None, "storing the run")
 
-    def _store_estop(self, record: RunRecord, kind: str) -> None:
+    def _store_estop(self, record: SimRun, kind: str) -> None:
         """A run halted by the E-stop: not stored as a trial or run; the event is."""
         what = {"trial": "demonstration", "assisted": "assisted run", "baseline": "baseline"}
         halted, fields = 0.0, {}
@@ -329,7 +329,7 @@ class Console:
             self.scene.show_hand(False)
         self.refresh_controls()
 
-    def _store_trial(self, record: RunRecord) -> None:
+    def _store_trial(self, record: SimRun) -> None:
         length = record.duration if len(record.t) else 0.0
         if length < MIN_TRIAL_S:
             self.notify(
@@ -345,7 +345,7 @@ class Console:
             placed = "token placed in B" if record.token_in_b else "token not in B"
             self.notify(
                 "Trial stored",
-                f"trial {trial.id + 1}: {placed}, {record.duration:.1f} s",
+                f"trial {trial.id}: {placed}, {record.duration:.1f} s",
                 "success",
             )
             if auto:

@@ -132,7 +132,7 @@ class ModelLayers:
             model = reference.model
             for layer, n in (("ellipses_1", 1.0), ("ellipses_2", 2.0)):
                 self._set_lines(layer, closed_outlines(model.ellipses(n, 48), Z[layer]))
-            tube = model.tube()
+            tube = model.tube
             self._set_lines("mean", _path_segments("mean", [tube.mean], None, Z["mean"]))
             self._draw_tube(reference)
 

@@ -16,7 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from app.config import Scenario
-from app.sim.world import AssistController, HandSource, Mode, Pose, RunRecord, World
+from app.sim.world import AssistController, HandSource, Mode, Pose, SimRun, World
 
 log = logging.getLogger(__name__)
 
@@ -44,7 +44,7 @@ class RealTimeLoop:
         self,
         world: World,
         on_frame: Callable[[Pose], None],
-        on_finished: Callable[[RunRecord, object], None],
+        on_finished: Callable[[SimRun, object], None],
         frame_rate_hz: float = FRAME_RATE_HZ,
         on_idle: Callable[[int], None] | None = None,
     ) -> None:

@@ -13,9 +13,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from app.config import AssistGains, Scenario
-from app.learn.model import TrajectoryModel
+from app.learn.trajectory import TrajectoryModel
 from app.pipeline import record_assisted
-from app.sim.world import RunRecord, World
+from app.sim.world import SimRun, World
 
 log = logging.getLogger(__name__)
 
@@ -24,7 +24,7 @@ log = logging.getLogger(__name__)
 class PreviewResult:
     gains: AssistGains
     model: TrajectoryModel
-    record: RunRecord
+    record: SimRun
     requested: float  # perf_counter() of the request it answers
 
 

@@ -15,19 +15,19 @@ from dataclasses import dataclass, field
 from app.assist.presets import table1
 from app.config import AssistGains, ChildConfig, SafetyConfig, Scenario
 from app.console import recovery
-from app.learn.model import TrajectoryModel
+from app.learn.trajectory import TrajectoryModel
 from app.pipeline import (
     add_run,
     add_trial,
-    current_model,
     discard_trial,
+    learn_placed,
     next_id,
-    relearn,
     set_baseline,
     start_scripted_trial,
+    with_k,
 )
 from app.session import Session, SessionEvent, now_iso, replace
-from app.sim.world import RunRecord, World
+from app.sim.world import SimRun, World
 from app.store import SessionFileError, SessionStore, parse_session
 
 log = logging.getLogger(__name__)
@@ -41,17 +41,6 @@ IMPORT_LIMIT_BYTES = 50 * 1024 * 1024  # an uploaded session file; a default dem
 
 class SaveError(RuntimeError):
     """The session changed in memory but could not be written; the next change retries."""
-
-
-def _with_k(session: Session, n_components: int) -> Session:
-    """The session with K = n_components in its learning settings (validated: 1..30)."""
-    if n_components == session.scenario.learn.n_components:
-        return session
-    scenario = Scenario.model_validate(
-        {**session.scenario.model_dump(), "learn": {**session.scenario.learn.model_dump(),
-                                                     "n_components": n_components}}
-    )  # fmt: skip
-    return replace(session, scenario=scenario)
 
 
 def default_session_name() -> str:
@@ -69,8 +58,6 @@ class ConsoleState:
         self.session = session
         self.gains: AssistGains = table1("T<N", 2)
         self.listeners: list[Callable[[set[str]], None]] = []
-        self._model: TrajectoryModel | None = None
-        self._model_of: object = None
         self.unsaved = False
         self._scripted = threading.Lock()
         self._batch: _Batch | None = None  # the scripted demonstrations being recorded
@@ -118,12 +105,8 @@ class ConsoleState:
 
     @property
     def model(self) -> TrajectoryModel | None:
-        """The session's model as a core object (built once per learnt model)."""
-        with self.lock:
-            record = self.session.model
-            if record is not self._model_of:
-                self._model, self._model_of = current_model(self.session), record
-            return self._model
+        """The session's learnt model."""
+        return self.session.model
 
     # --- changing -----------------------------------------------------------------------------
     def apply(self, change: Callable[[Session], Session], *what: str) -> Session:
@@ -151,7 +134,7 @@ class ConsoleState:
             except Exception:  # a broken view must not undo a saved change
                 log.exception("a console view failed to refresh")
 
-    def add_trial(self, record: RunRecord, seed: int | None = None, learn: bool = False) -> None:
+    def add_trial(self, record: SimRun, seed: int | None = None, learn: bool = False) -> None:
         """Store a finished demonstration; then re-learn from all trials if ``learn``.
 
         The trial is saved before learning: if learning fails (the error is raised), the trial
@@ -224,7 +207,7 @@ class ConsoleState:
         if world is not None:
             where = dict(sim_time=world.halted_at, master_xy=(world.master.x, world.master.y),
                          slave_xy=world.slave.position)  # fmt: skip
-            what = f"halted in trial {index + 1}, which was not stored"
+            what = f"halted in trial {index}, which was not stored"
         else:
             where, what = (
                 {},
@@ -338,36 +321,23 @@ class ConsoleState:
 
     def set_n_components(self, n_components: int) -> None:
         """K for the next learning (kept in the session's scenario)."""
-        self.apply(lambda s: _with_k(s, n_components), SETTINGS)
+        self.apply(lambda s: with_k(s, n_components), SETTINGS)
 
     def learn(self, n_components: int | None = None) -> None:
         """Fit the GMM (with K = ``n_components`` if given) on the trials that placed the token
         in B (the others stay in the session, unlearnt); raises if it cannot."""
 
-        def change(s: Session) -> Session:
-            if n_components is not None:
-                s = _with_k(s, n_components)
-            if not s.trials:
-                raise ValueError("there is no demonstration to learn from: record a trial first")
-            placed = [t.id for t in s.trials if t.metrics.success]
-            if not placed:
-                raise ValueError(
-                    f"none of the {len(s.trials)} trial(s) placed the token in B: a failed "
-                    "demonstration is no path to learn; record one that reaches B"
-                )
-            return relearn(s, placed)
-
-        self.apply(change, MODEL, TRIALS)
+        self.apply(lambda s: learn_placed(s, n_components), MODEL, TRIALS)
 
     def discard_trial(self, trial_id: int) -> None:
         self.apply(lambda s: discard_trial(s, trial_id), TRIALS, MODEL)
 
-    def set_baseline(self, record: RunRecord) -> None:
+    def set_baseline(self, record: SimRun) -> None:
         self.apply(lambda s: set_baseline(s, record), BASELINE)
 
     def add_run(
         self,
-        record: RunRecord,
+        record: SimRun,
         gains: AssistGains,
         model: TrajectoryModel | None = None,
         model_version: int | None = None,

@@ -19,7 +19,7 @@ by :func:`app.learn.model.learn_trajectory` before fitting) refuses what is no d
   one message (discard them); if no trial moved at all, the message says so instead.
 
 A fit from one trial, or from identical trials, is sound (the GMM's regularisation keeps every
-covariance positive definite), so those are not refused: :func:`app.learn.model.learning_notes`
+covariance positive definite), so those are not refused: the model's ``notes``
 says what such a model does and does not show.
 """
 

@@ -10,15 +10,15 @@ to do: no trial, a malformed, non-finite, jumping or motionless trial (see
 the time base supports, and a fit whose parameters or tube are not finite (nothing non-finite is
 ever handed on). One trial, or identical trials, are learnt: the regularisation keeps every
 covariance positive definite and the tube is then the regularisation width;
-:func:`learning_notes` says so in sentences the CLI prints (the model's ``notes``).
+the model's ``notes`` say so in sentences the console and the CLI show.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from app.config import LearnConfig
 from app.learn.dataset import (
@@ -29,60 +29,12 @@ from app.learn.dataset import (
 )
 from app.learn.geometry import component_ellipses
 from app.learn.gmm import TrajectoryGMM, max_components
-from app.learn.gmr import CovarianceRule, GMRResult, gmr
+from app.learn.gmr import GMRResult
+from app.learn.trajectory import TrajectoryModel, Tube, regress, tube_time
 
 TUBE_RATE_HZ = 100.0  # the stored tube: finer than any figure needs, small in the file
 IDENTICAL = 1e-9  # [m]: resampled trials closer than this everywhere are identical copies
 MAX_FLATTENING = 0.01  # the time regularisation may shrink the mean's slope by at most 1 %
-
-
-@dataclass(frozen=True)
-class TrajectoryModel:
-    """A fitted GMM over [x1, x2, t] on a time base of ``duration`` seconds."""
-
-    priors: np.ndarray
-    means: np.ndarray
-    covariances: np.ndarray
-    duration: float
-    log_likelihood: float
-    converged: bool
-    n_iter: int
-    covariance_rule: CovarianceRule
-    tube_rate_hz: float = 100.0
-    notes: tuple[str, ...] = ()  # what the fit does not show (see learning_notes); not stored
-
-    @property
-    def n_components(self) -> int:
-        """K."""
-        return len(self.priors)
-
-    def regress(self, t: np.ndarray, covariance: bool = True) -> GMRResult:
-        """GMR at times t with this model's covariance rule (or without covariance).
-
-        Outside the time base the trajectory is at rest at its end point: times are clamped to
-        [0, duration] and the velocity there is zero.
-        """
-        t = np.atleast_1d(np.asarray(t, float))
-        tq = np.clip(t, 0.0, self.duration)
-        rule = self.covariance_rule if covariance else None
-        res = gmr(self.priors, self.means, self.covariances, tq, rule)
-        outside = tq != t
-        if outside.any():
-            res.velocity[outside] = 0.0
-        return res
-
-    def tube_time(self) -> np.ndarray:
-        """Time grid of the stored tube [s]."""
-        n = max(2, int(round(self.duration * self.tube_rate_hz)) + 1)
-        return np.linspace(0.0, self.duration, n)
-
-    def tube(self) -> GMRResult:
-        """GMR mean and covariance on the tube grid (the variability tube of Fig. 8c)."""
-        return self.regress(self.tube_time())
-
-    def ellipses(self, n_sigma: float = 1.0, n_points: int = 64) -> np.ndarray:
-        """Each component on X1-X2 at n_sigma, (K, n_points, 2) [m] (Fig. 8b)."""
-        return component_ellipses(self.means, self.covariances, n_sigma, n_points)
 
 
 def _mm(x: float) -> str:
@@ -150,22 +102,6 @@ def _notes(data: DemonstrationSet, config: LearnConfig, converged: bool, n_iter:
     return notes
 
 
-def learning_notes(
-    trials: Sequence[tuple[np.ndarray, np.ndarray]],
-    config: LearnConfig,
-    model: TrajectoryModel,
-    labels: Sequence[str] | None = None,
-) -> tuple[str, ...]:
-    """Sentences on what ``model``, learnt from ``trials`` with ``config``, does not show.
-
-    One trial, identical trials or trials closer than the regularisation: the tube is the
-    regularisation width, not a variability; a copy of another trial; a trial with fewer
-    samples than the time base; EM not converged. Empty when there is nothing to say.
-    """
-    data = common_time_base(trials, config.fit_rate_hz, labels)
-    return tuple(_notes(data, config, model.converged, model.n_iter))
-
-
 def check_duration(data: DemonstrationSet, config: LearnConfig) -> None:
     """Refuse a time base too short for the time regularisation.
 
@@ -189,10 +125,11 @@ def check_duration(data: DemonstrationSet, config: LearnConfig) -> None:
         )
 
 
-def check_finite(model: TrajectoryModel) -> None:
+def check_finite(model: TrajectoryModel, rate_hz: float = TUBE_RATE_HZ) -> GMRResult:
     """Refuse a model with a non-finite parameter or tube, or a covariance that is not positive
-    definite (GMR (12)-(16) divides by and inverts them)."""
-    k = model.n_components
+    definite (GMR (12)-(16) divides by and inverts them); returns its tube on the grid of
+    ``rate_hz``. ``model`` may be unvalidated (``model_construct``): this check comes first."""
+    k = len(model.priors)
     problems = []
     for name in ("priors", "means", "covariances"):
         value = np.asarray(getattr(model, name), float)
@@ -214,27 +151,33 @@ def check_finite(model: TrajectoryModel) -> None:
         problems.append(
             f"{'log-likelihood' if np.isfinite(model.duration) else 'duration'} not finite"
         )
+    tube = None
     if not problems:
-        tube = model.tube()
+        tube = regress(model.priors, model.means, model.covariances, model.duration,
+                       model.covariance_rule, tube_time(model.duration, rate_hz))  # fmt: skip
         if not (np.all(np.isfinite(tube.mean)) and np.all(np.isfinite(tube.covariance))):
             problems.append("GMR tube not finite")
-        elif not np.all(np.isfinite(model.ellipses(1.0, 8))):
+        elif not np.all(np.isfinite(component_ellipses(model.means, model.covariances, 1.0, 8))):
             problems.append("component ellipses not finite")
     if problems:
         raise LearningInputError(
             f"the fit gave unusable values ({'; '.join(problems)}), so nothing was learnt; "
             "try another K, or look for an outlying trial and discard it"
         )
+    return tube
 
 
 def learn_trajectory(
     trials: Sequence[tuple[np.ndarray, np.ndarray]],
     config: LearnConfig,
     labels: Sequence[str] | None = None,
+    trial_ids: Sequence[int] | None = None,
+    version: int = 1,
 ) -> TrajectoryModel:
     """Fit the model to trials given as (t, master_xy) pairs.
 
-    ``labels`` name the trials in messages and notes (default ``trial 1``, ``trial 2``, ...).
+    ``labels`` name the trials in messages and notes (default ``trial 1``, ``trial 2``, ...);
+    ``trial_ids`` are stored with the model (default 1, 2, ...), as is its ``version``.
     Raises :class:`LearningInputError` if the trials cannot be learnt from (the message says why
     and what to do); the model's ``notes`` say what it does not show.
     """
@@ -256,8 +199,11 @@ def learn_trajectory(
         reg_time=config.reg_time,
         max_iter=config.max_iter,
         tol=config.tol,
-    ).fit(data.data)  # EM of (6)-(9)
-    model = TrajectoryModel(
+    )
+    with threadpool_limits(1):  # one BLAS thread: a fit never competes with the 1 kHz loop
+        gmm.fit(data.data)  # EM of (6)-(9)
+    fields = dict(
+        n_components=k,
         priors=gmm.priors_,
         means=gmm.means_,
         covariances=gmm.covariances_,
@@ -266,8 +212,10 @@ def learn_trajectory(
         converged=gmm.converged_,
         n_iter=gmm.n_iter_,
         covariance_rule=config.covariance_rule,
-        tube_rate_hz=min(config.fit_rate_hz, TUBE_RATE_HZ),
-        notes=tuple(_notes(data, config, gmm.converged_, gmm.n_iter_)),
+        version=version,
+        trial_ids=list(range(1, len(trials) + 1) if trial_ids is None else trial_ids),
+        notes=_notes(data, config, gmm.converged_, gmm.n_iter_),
     )
-    check_finite(model)
-    return model
+    tube = check_finite(TrajectoryModel.model_construct(**fields),
+                        min(config.fit_rate_hz, TUBE_RATE_HZ))  # fmt: skip
+    return TrajectoryModel(**fields, tube=Tube(t=tube.t, mean=tube.mean, cov=tube.covariance))

@@ -10,7 +10,7 @@ One :class:`World` runs one trial or run at a time in one of three modes:
   force into x_des (the T-N impedance); the master PID-tracks x_des, the slave tracks the master.
 
 ``step()`` advances one control period; ``run()`` steps until the trial ends and returns its
-:class:`RunRecord`. The world is deterministic: the same inputs give the same samples.
+:class:`SimRun`. The world is deterministic: the same inputs give the same samples.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from typing import Literal, Protocol
 import numpy as np
 
 from app.config import Scenario
+from app.kinds import RecordingKind
 from app.sim.child import SpringChild
 from app.sim.field import PlayField, TokenState
 from app.sim.master import PlanarArm
@@ -29,14 +30,21 @@ from app.sim.slave import SlaveRobot
 from app.sim.teleop import CartesianPID
 from app.sim.therapist import TherapistCoupling
 
-Mode = Literal["unassisted", "demonstration", "assisted"]
+Mode = RecordingKind  # the world runs in the mode of the recording it makes
+U, D, A = RecordingKind.UNASSISTED, RecordingKind.DEMONSTRATION, RecordingKind.ASSISTED
 
 COMMON = ("t", "mx", "my", "sx", "sy", "kx", "ky", "fcx", "fcy", "fmx", "fmy")
-EXTRA: dict[str, tuple[str, ...]] = {
-    "unassisted": (),
-    "demonstration": ("hx", "hy", "ftx", "fty"),
-    "assisted": ("tx", "ty", "dx", "dy"),
+EXTRA: dict[RecordingKind, tuple[str, ...]] = {
+    U: (),
+    D: ("hx", "hy", "ftx", "fty"),
+    A: ("tx", "ty", "dx", "dy"),
 }
+
+
+class Latch(Protocol):
+    """The emergency stop's latch (a :class:`threading.Event` is one)."""
+
+    def is_set(self) -> bool: ...
 
 
 class HandSource(Protocol):
@@ -91,7 +99,7 @@ class Pose:
 
 
 @dataclass
-class RunRecord:
+class SimRun:
     """Samples and events of one trial or run, all at the control rate."""
 
     mode: Mode
@@ -129,8 +137,11 @@ _PAIRS = {
 class World:
     """Everything that moves, advanced at the control rate."""
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, scenario: Scenario, latch: Latch | None = None) -> None:
+        """``latch`` is the emergency stop shared with whoever may press it (any thread): once
+        set, the world halts from its next step on (see :meth:`emergency_stop`)."""
         self.scenario = scenario
+        self.latch = latch
         self.dt = scenario.control.dt
         self.master = PlanarArm(scenario.master)
         self.slave = SlaveRobot(scenario.slave)
@@ -142,7 +153,7 @@ class World:
         self.master_pid = CartesianPID(ctl.master_pid, scenario.safety.master_force_limit)
         self.slave_pid = CartesianPID(ctl.slave_pid, ctl.slave_force_limit)
         self.reflection = ctl.force_reflection
-        self.mode: Mode = "unassisted"
+        self.mode: Mode = U
         self.hand_source: HandSource | None = None
         self.controller: AssistController | None = None
         self.reset()
@@ -150,14 +161,15 @@ class World:
     # --- set-up -----------------------------------------------------------------------------
     def reset(
         self,
-        mode: Mode = "unassisted",
+        mode: Mode = U,
         hand: HandSource | None = None,
         controller: AssistController | None = None,
     ) -> None:
         """Child pulled to box A and released at t = 0, token in A, loops cleared."""
-        if mode == "demonstration" and hand is None:
+        mode = RecordingKind(mode)
+        if mode is D and hand is None:
             raise ValueError("a demonstration needs the therapist's hand")
-        if mode == "assisted" and controller is None:
+        if mode is A and controller is None:
             raise ValueError("an assisted run needs an assistance controller")
         self.mode, self.hand_source, self.controller = mode, hand, controller
         ax, ay = self.scenario.field.box_a.center
@@ -184,6 +196,8 @@ class World:
     # --- the control period -----------------------------------------------------------------
     def step(self) -> None:
         """Advance one control period and record its sample."""
+        if self.halted_at is None and self.latch is not None and self.latch.is_set():
+            self.emergency_stop()  # the E-stop, pressed anywhere: effective from this step
         if self.halted_at is not None:
             self._step_halted()
             return
@@ -196,7 +210,7 @@ class World:
         # Slave tracks the master in every mode: x_des,s = x_m (30)
         fsx, fsy = self.slave_pid.command(mx - sx, my - sy, mvx - svx, mvy - svy, dt)
         mode = self.mode
-        if mode == "demonstration":
+        if mode is D:
             hx, hy, hvx, hvy = self.hand_source.hand(t, sx, sy, dt)
             ftx, fty = self.coupling.force(hx, hy, hvx, hvy, sx, sy, svx, svy)
             fmx, fmy = self.reflection * ftx, self.reflection * fty  # DFR, Fig. 2
@@ -204,7 +218,7 @@ class World:
             fsx, fsy = fsx + ftx, fsy + fty  # F_ext,s = F_th (physical sign), (4)
             self._rows.extend((t, mx, my, sx, sy, kx, ky, fcx, fcy, fmx, fmy, hx, hy, ftx, fty))
             self.hand, self.f_therapist = (hx, hy, hvx, hvy), (ftx, fty)
-        elif mode == "assisted":
+        elif mode is A:
             dx, dy, dvx, dvy, tx, ty = self.controller.step(self.k, fcx, fcy)
             dx, dy, dvx, dvy = self.safety.limit_target(dx, dy, dvx, dvy, dt)
             fmx, fmy = self.master_pid.command(dx - mx, dy - my, dvx - mvx, dvy - mvy, dt)
@@ -228,7 +242,8 @@ class World:
     def emergency_stop(self) -> None:
         """Halt both robots: from the next control step on (at the latest) the actuators
         command nothing and the brakes hold both robots where they are, whatever the child or
-        the therapist does. The run then ends (``stopped == "estop"``). Any thread may call it."""
+        the therapist does. The run then ends (``stopped == "estop"``). Called by the thread that
+        steps the world; other threads set the world's ``latch`` instead."""
         if self.halted_at is None:
             self.halted_at = self.t
         self._brake()
@@ -247,10 +262,10 @@ class World:
         kx, ky = self.field.token_position
         fcx, fcy = self.child.force(mx, my, self.t)  # still felt by the braked handle
         row = [self.t, mx, my, sx, sy, kx, ky, fcx, fcy, 0.0, 0.0]
-        if self.mode == "demonstration":
+        if self.mode is D:
             row += [*self.hand[:2], 0.0, 0.0]
             self.f_therapist = (0.0, 0.0)
-        elif self.mode == "assisted":
+        elif self.mode is A:
             row += [*self.target, mx, my]
             self.x_des = (mx, my)
         self._rows.extend(row)
@@ -290,9 +305,9 @@ class World:
         if self.placed_at is None:
             return False
         trial = self.scenario.trial
-        if self.mode == "demonstration":
+        if self.mode is D:
             settle_from = max(self.placed_at, self.hand_source.finished_at)
-        elif self.mode == "assisted":
+        elif self.mode is A:
             settle_from = max(self.placed_at, self.controller.duration)
         else:
             settle_from = self.placed_at
@@ -303,7 +318,7 @@ class World:
         """True once the token is placed and settled, at the time limit, or after an E-stop."""
         return self.halted_at is not None or self.k >= self._n_max or self._ready_to_stop()
 
-    def run(self) -> RunRecord:
+    def run(self) -> SimRun:
         """Step until done, then return the record."""
         step, n_max = self.step, self._n_max
         while self.k < n_max and self.halted_at is None:
@@ -333,11 +348,11 @@ class World:
                 signals[name] = np.column_stack([col[a], col[b]])
         return signals
 
-    def record(self) -> RunRecord:
-        """The samples so far as a :class:`RunRecord`."""
+    def record(self) -> SimRun:
+        """The samples so far as a :class:`SimRun`."""
         signals = self.samples()
         placed = self.field.state is TokenState.PLACED and self.field.token_in_box_b()
-        return RunRecord(
+        return SimRun(
             mode=self.mode,
             dt=self.dt,
             signals=signals,

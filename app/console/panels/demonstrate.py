@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import viser
 
-from app.config import ChildConfig
+from app.config import ChildConfig, bounds
 from app.console.scene import HAND_HEIGHT
 from app.console.state import SESSION, TRIALS
 from app.pipeline import next_id
@@ -20,15 +20,15 @@ if TYPE_CHECKING:
 
 NO_TRIAL = "(no trial)"
 IDENTITY = (1.0, 0.0, 0.0, 0.0)
-# the sliders span what the scenario accepts (app.config.ChildConfig)
-K_RANGE = (0.0, 2000.0)
-TREMOR_RANGE = (0.0, 10.0)
-TREMOR_HZ_RANGE = (0.0, 20.0)
+# the sliders span what the scenario accepts
+K_RANGE = bounds(ChildConfig, "stiffness")
+TREMOR_RANGE = bounds(ChildConfig, "tremor_amplitude")
+TREMOR_HZ_RANGE = bounds(ChildConfig, "tremor_hz")
 
 
 def trial_label(trial_id: int) -> str:
-    """How the console names a trial (ids count from 0, people from 1)."""
-    return f"Trial {trial_id + 1}"
+    """How the console names a trial: by its id, as the files and the CSV do."""
+    return f"Trial {trial_id}"
 
 
 class DemonstratePanel:
@@ -105,7 +105,7 @@ class DemonstratePanel:
             console.scene.reset_hand_control((*field.box_a.center, HAND_HEIGHT))
             raise
         console.refresh_controls()
-        n = next_id(console.state.session.trials) + 1
+        n = next_id(console.state.session.trials)
         console.notify(
             "Trial started", f"demonstration {n}: drag the pink handle from A to B", client=client
         )
@@ -258,7 +258,7 @@ class DemonstratePanel:
             tb = f"{m.time_to_b:.2f}" if m.time_to_b is not None else "–"
             rn = f"{m.rms_dev_n * 1e3:.1f}" if m.rms_dev_n is not None else "–"
             rows.append(
-                f"| {t.id + 1} | {'yes' if m.success else 'no'} | {tb} | {float(t.t[-1]):.1f} "
+                f"| {t.id} | {'yes' if m.success else 'no'} | {tb} | {float(t.t[-1]):.1f} "
                 f"| {rn} | {'✓' if t.id in learnt else ''} |"
             )
         self.trials_table.content = "\n".join(rows) if session.trials else "_No trials yet._"

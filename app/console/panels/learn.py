@@ -6,15 +6,15 @@ from typing import TYPE_CHECKING
 
 import viser
 
+from app.config import LearnConfig, bounds
 from app.console.layers import LAYER_LABELS, LAYERS
 from app.console.panels.sessions import md_escape
 from app.console.state import MODEL, SESSION, TRIALS
-from app.learn.model import learning_notes
 
 if TYPE_CHECKING:
     from app.console.app import Console
 
-K_MAX = 30  # what the scenario accepts (app.config.LearnConfig); 5 trials support up to ~30
+K_MIN, K_MAX = (int(v) for v in bounds(LearnConfig, "n_components"))  # what the scenario takes
 SIGMA_RANGE = (0.5, 3.0)
 
 
@@ -26,10 +26,8 @@ class LearnPanel:
         gui, cb = console.server.gui, console.callback
         k = console.state.scenario.learn.n_components
         self._syncing = False
-        self._notes_of: object = None
-        self._notes_cache: tuple[str, ...] = ()
         with gui.add_folder("Learn"):
-            self.k = gui.add_slider("Components K", 1, K_MAX, 1, k)
+            self.k = gui.add_slider("Components K", K_MIN, K_MAX, 1, k)
             self.auto = gui.add_checkbox("Learn after each new trial", True)
             self.learn_button = gui.add_button("Learn", color="blue")
             self.diagnostics = gui.add_markdown("")
@@ -90,7 +88,7 @@ class LearnPanel:
         self._syncing = True
         try:
             fallback = self.console.state.scenario.learn.n_components
-            return int(self.console.clamp_number(self.k, 1, K_MAX, fallback, client))
+            return int(self.console.clamp_number(self.k, K_MIN, K_MAX, fallback, client))
         finally:
             self._syncing = False
 
@@ -126,7 +124,7 @@ class LearnPanel:
             "| fit | |",
             "|---|---|",
             f"| components K | {model.n_components} |",
-            f"| trials | {', '.join(str(i + 1) for i in model.trial_ids)} |",
+            f"| trials | {', '.join(map(str, model.trial_ids))} |",
             f"| log-likelihood | {model.log_likelihood:.1f} |",
             f"| EM | {'converged' if model.converged else 'not converged'}, "
             f"{model.n_iter} iterations |",
@@ -135,25 +133,6 @@ class LearnPanel:
             f"| model version | {model.version} |",
         ]
         if stale:
-            lines.append(f"\n_Trials {', '.join(str(i + 1) for i in stale)} are not learnt yet._")
-        lines += [f"\n_Note: {md_escape(note)}._" for note in self._notes()]
+            lines.append(f"\n_Trials {', '.join(map(str, stale))} are not learnt yet._")
+        lines += [f"\n_Note: {md_escape(note)}._" for note in model.notes]
         self.diagnostics.content = "\n".join(lines)
-
-    def _notes(self) -> tuple[str, ...]:
-        """What the open model does not show (one or identical trials...), once per model."""
-        state = self.console.state
-        record = state.session.model
-        if record is None:
-            return ()
-        if self._notes_of is not record:
-            model = state.model
-            trials = [t for t in state.session.trials if t.id in set(record.trial_ids)]
-            try:
-                self._notes_cache = learning_notes(
-                    [(t.t, t.master_xy) for t in trials], state.scenario.learn, model,
-                    [f"trial {t.id + 1}" for t in trials],
-                )  # fmt: skip
-            except ValueError:  # the notes only add to the table
-                self._notes_cache = ()
-            self._notes_of = record
-        return self._notes_cache

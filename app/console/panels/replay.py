@@ -14,7 +14,7 @@ from app.console.loop import SPEEDS
 from app.console.panels.demonstrate import trial_label
 from app.console.state import BASELINE, MODEL, RUNS, SESSION, TRIALS
 from app.session import Recording
-from app.sim.world import RunRecord
+from app.sim.world import SimRun
 
 if TYPE_CHECKING:
     from app.console.app import Console
@@ -29,7 +29,7 @@ PLOT_RATE_HZ = 100.0  # samples drawn per second of a recording
 def run_label(rec: Recording) -> str:
     if rec.kind == "unassisted":
         return BASELINE_LABEL
-    return f"Run {rec.id + 1}: {rec.gains.preset or 'custom gains'}"
+    return f"Run {rec.id}: {rec.gains.preset or 'custom gains'}"
 
 
 def _series(label: str, color: str) -> dict:
@@ -167,7 +167,7 @@ class ReplayPanel:
 
     # --- view ---------------------------------------------------------------------------------
     @staticmethod
-    def summary(record: RunRecord) -> str:
+    def summary(record: SimRun) -> str:
         placed = (
             f"token in B at {record.drop_time:.2f} s" if record.token_in_b else "token not in B"
         )
