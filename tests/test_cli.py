@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 import pytest
+from messages import assert_says
 
 from app.__main__ import format_table, main, summary_rows
 from app.session import replace
@@ -130,7 +131,7 @@ def test_learning_error_is_reported(tmp_path, capsys):
     out = tmp_path / "o.json"
     assert main(["demo", "--scenario", str(scen), "--out", str(out)]) == 1
     err = capsys.readouterr().err
-    assert "cannot learn" in err and "K = 30 is too large" in err
+    assert_says(err, "cannot learn", "K = 30", "too large")
     # what was recorded before learning failed is kept
     from app.store import read_session
 
@@ -147,13 +148,16 @@ def test_failed_demonstrations_are_warned_about(tmp_path, capsys):
     scen = tmp_path / "s.json"
     scen.write_text(json.dumps({"trial": {"time_limit": 2.0}, "n_demonstrations": 2}))
     assert main(["demo", "--scenario", str(scen), "--out", str(tmp_path / "o.json")]) == 0
-    assert "warning: demonstrations [1, 2] did not place the token" in capsys.readouterr().err
+    assert_says(capsys.readouterr().err, "warning:", "demonstrations [1, 2]", "did not place")
 
 
 # --- learn -----------------------------------------------------------------------------------
+# the CLI prints a one-trial model's note: what the tube shows, its width, what to do
 ONE_TRIAL_NOTE = (
-    "note: one trial: the tube shows only the regularisation width (reg_position = 1.00 mm); "
-    "record more trials for a meaningful variability"
+    "note: one trial",
+    "regularisation width",
+    "reg_position = 1.00 mm",
+    "more trials",
 )
 
 
@@ -186,14 +190,13 @@ def test_learn_relearns_the_model_and_saves_it(tmp_path, demo_session, capsys):
     path = _saved(tmp_path, demo_session)
     assert main(["learn", str(path), "--k", "3"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0] == "learnt from trials 1, 2, 3, 4, 5 of session 'demo'"
-    assert lines[1].startswith("  model: K = 3, version 2, duration ")
-    sd = re.fullmatch(
-        r"  tube: sd along the normal ([\d.]+) to ([\d.]+) mm \(regularisation width 1.00 mm\)",
-        lines[2],
-    )
+    assert_says(lines[0], "learnt", "trials 1, 2, 3, 4, 5", "'demo'")
+    assert_says(lines[1], "model", "K = 3", "version 2", "duration")
+    sd = re.search(r"tube: .*normal ([\d.]+) to ([\d.]+) mm", lines[2])
+    assert_says(lines[2], "regularisation width 1.00 mm")
     assert sd and 1.0 <= float(sd[1]) <= float(sd[2])  # (13): never below reg_position
-    assert lines[3:] == [f"session saved to {path}"]  # 5 different trials: nothing to note
+    assert len(lines) == 4  # 5 different trials: nothing to note
+    assert_says(lines[3], "saved", str(path))
     saved = read_session(path)
     assert saved.model.n_components == 3 and saved.model.version == 2
     assert saved.scenario.learn.n_components == 3 and saved.model.trial_ids == [0, 1, 2, 3, 4]
@@ -204,8 +207,9 @@ def test_learn_from_one_trial_says_what_the_tube_shows(tmp_path, demo_session, c
     path = _saved(tmp_path, demo_session, trials=demo_session.trials[:1], model=None, runs=[])
     assert main(["learn", str(path)]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert out[0] == "learnt from trial 1 of session 'demo'"
-    assert out[-2:] == [ONE_TRIAL_NOTE, f"session saved to {path}"]
+    assert_says(out[0], "learnt", "trial 1 ", "'demo'")
+    assert_says(out[-2], *ONE_TRIAL_NOTE)
+    assert_says(out[-1], "saved", str(path))
     assert read_session(path).model.trial_ids == [0]
 
 
@@ -216,10 +220,10 @@ def test_learn_skips_trials_that_missed_b_and_saves_to_out(tmp_path, demo_sessio
     out = tmp_path / "copies" / "other.json"
     assert main(["learn", str(path), "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert text.startswith(
-        "learnt from trials 1, 2, 3, 4 of session 'other' (not from trial(s) 5: they did not "
-        "place the token in B)\n"
-    )
+    assert_says(
+        text.splitlines()[0], "learnt", "trials 1, 2, 3, 4 ", "'other'",
+        re.compile(r"not from trial\(s\) 5\b"), "did not place the token in B",
+    )  # fmt: skip
     assert path.read_bytes() == before  # the input is left alone
     copy = SessionStore(out.parent).load("other")  # named after its file, as a store wants
     assert copy.model.trial_ids == [0, 1, 2, 3] and len(copy.trials) == 5
@@ -237,50 +241,54 @@ def _refusal_cases(session):
         "no trials": (
             dict(trials=[], model=None, runs=[]),
             [],
-            "there is no demonstration to learn from: record trials first (python -m app serve, "
-            "or python -m app demo)",
+            ("no demonstration", "record trials", "python -m app serve", "python -m app demo"),
         ),
         "none in B": (
             dict(trials=no_b),
             [],
-            "none of the 5 trial(s) placed the token in B: a failed demonstration is no path to "
-            "learn; record one that reaches B",
+            ("none of the 5 trial(s)", "placed the token in B", "record one that reaches B"),
         ),
         "K too large": (  # ~0.8 s trials on a 10 Hz time base: 9 samples, K <= 4
             dict(trials=faster, scenario=fast, model=None, runs=[]),
             ["--k", "6"],
-            "cannot learn from these demonstrations: K = 6 is too large for these "
-            f"demonstrations: their common time base has {n} samples ({t_bar * 1e3:.1f} ms at "
-            "10 Hz) and each Gaussian needs at least 2 of them, so the data supports at most "
-            f"K = {n // 2}; learn with K <= {n // 2}, or record longer demonstrations",
-        ),
+            (
+                "cannot learn",
+                "K = 6",
+                "too large",
+                f"{n} samples",
+                f"{t_bar * 1e3:.1f} ms at 10 Hz",
+                f"at most K = {n // 2}",
+                f"K <= {n // 2}",
+                "record longer demonstrations",
+            ),
+        ),  # fmt: skip
     }
 
 
 @pytest.mark.parametrize("case", ["no trials", "none in B", "K too large"])
 def test_learn_refusals_leave_the_file_alone(case, tmp_path, demo_session, capsys):
-    changes, extra, message = _refusal_cases(demo_session)[case]
+    changes, extra, facts = _refusal_cases(demo_session)[case]
     path = _saved(tmp_path, demo_session, **changes)
     before = path.read_bytes()
     assert main(["learn", str(path), *extra]) == 1
     captured = capsys.readouterr()
     assert captured.out == ""
-    assert captured.err == f"error: {path}: {message}\n"
+    assert captured.err.startswith(f"error: {path}: ") and captured.err.count("\n") == 1
+    assert_says(captured.err, *facts)
     assert path.read_bytes() == before
 
 
 def test_learn_refuses_an_unreadable_file_and_a_bad_k(tmp_path, demo_session, capsys):
     missing = tmp_path / "missing.json"
     assert main(["learn", str(missing)]) == 1
-    assert (
-        capsys.readouterr().err == f"error: {missing}: cannot be read (No such file or directory)\n"
-    )
+    assert_says(capsys.readouterr().err, f"error: {missing}: ", "cannot be read", "No such file")
     path = _saved(tmp_path, demo_session)
     before = path.read_bytes()
     assert main(["learn", str(path), "--k", "0"]) == 1
-    assert capsys.readouterr().err == (
-        "error: --k 0: learn.n_components: Input should be greater than or equal to 1 (got 0)\n"
-    )
+    assert_says(
+        capsys.readouterr().err, re.compile(r"^error: --k 0: learn\.n_components: "),
+        "greater than or equal to 1", "(got 0)",
+    )  # fmt: skip
     assert main(["learn", str(path), "--out", str(tmp_path / "x.txt")]) == 1
     assert "must end in .json" in capsys.readouterr().err
     assert path.read_bytes() == before
@@ -303,4 +311,4 @@ def test_check_says_which_version_a_file_was_written_in(capsys):
     v1 = Path(__file__).parent / "data" / "session_v1.json"
     assert main(["check", str(v1)]) == 0
     out = capsys.readouterr().out
-    assert "valid session (schema version 1, read as 2)" in out
+    assert_says(out, "valid session", "schema version 1", "read as 2")

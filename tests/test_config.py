@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
+from messages import assert_says
 from pydantic import ValidationError
 
 from app.config import (
@@ -41,7 +44,7 @@ def test_negative_mass_names_the_field_and_the_bound():
 def test_negative_link_mass_of_the_master():
     with pytest.raises(ValidationError) as e:
         MasterConfig(link_masses=(1.0, -0.5))
-    assert _message(e) == "link_masses.1: Input should be greater than 0 (got -0.5)"
+    assert_says(_message(e), re.compile(r"^link_masses\.1: "), "greater than 0", "(got -0.5)")
 
 
 def test_k_below_one():
@@ -98,6 +101,6 @@ def test_overlapping_boxes():
 def test_regularisation_below_ten_micrometres_is_refused():
     with pytest.raises(ValidationError) as e:
         LearnConfig(reg_position=1e-9)
-    assert (
-        _message(e) == "reg_position: Input should be greater than or equal to 0.00001 (got 1e-09)"
+    assert_says(
+        _message(e), re.compile(r"^reg_position: "), "greater than or equal to 0.00001", "1e-09"
     )

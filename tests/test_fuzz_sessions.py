@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from messages import assert_says
 
 from app import arrays
 from app.assist.presets import table1_presets
@@ -421,7 +422,7 @@ def test_arrays_of_matching_length_that_inflate_a_thousandfold_are_refused_quick
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    assert "inflate to far more than a session of its size holds" in message
+    assert_says(message, "inflate", "far more than a session of its size")
     assert message.count("baseline") >= 1 and elapsed < 1.5, elapsed
     assert peak < 200 * 2**20, peak / 2**20
 
@@ -509,17 +510,17 @@ def test_schema_versions_migrate_load_or_say_why_not(version):
     doc = _as_version_1(DOC) if version == 1 and type(version) is int else _fresh()
     if version is MISSING:
         del doc["schema_version"]
-        assert "no schema_version: this is not a session file" in _refusal(json.dumps(doc))
+        assert_says(_refusal(json.dumps(doc)), "no schema_version", "not a session file")
         return
     if isinstance(version, Digits):
         doc["schema_version"] = "<digits>"
         text = json.dumps(doc).replace('"<digits>"', "7" * version)
-        assert "not a readable JSON text (a number with too many digits)" in _refusal(text)
+        assert_says(_refusal(text), "not a readable JSON", "number with too many digits")
         return
     doc["schema_version"] = version
     text = json.dumps(doc)
     if type(version) is not int:
-        assert "schema_version: must be a whole number" in _refusal(text)
+        assert_says(_refusal(text), "schema_version: ", "whole number")
     elif version == 1:
         expected = replace(BASE, events=[]).model_dump_json()
         assert parse_session(text, SOURCE).model_dump_json() == expected
@@ -530,9 +531,9 @@ def test_schema_versions_migrate_load_or_say_why_not(version):
         shown = str(version) if len(str(version)) <= 40 else f"{str(version)[:20]}..."
         assert f"schema_version: {shown}" in message, message
         if version > 2:
-            assert "was written by a newer version of this program" in message, message
+            assert_says(message, "newer version", "reads versions 1 to 2", "update")
         else:
-            assert "is not a version this program ever wrote" in message, message
+            assert_says(message, re.compile(r"not a version .*ever wrote"), "reads versions 1 to 2")
 
 
 # 7. deep nesting --------------------------------------------------------------------------------

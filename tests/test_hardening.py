@@ -4,11 +4,13 @@ its files are private, pseudonyms only, and bad names get a clear message everyw
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from messages import assert_says
 
 from app.config import ChildConfig
 from app.session import check_name
@@ -76,7 +78,8 @@ def test_a_refused_pseudonym_reads_as_one_line_in_the_console(console):
     console.demonstrate.pseudonym.value = "mail@example.org"
     console.callback(console.demonstrate.apply_child)(None)
     body = [m for m in console.messages if m.kind == "error"][-1].body
-    assert body.startswith("pseudonym: 'mail@example.org' is not allowed") and "\n" not in body
+    assert_says(body, re.compile(r"^pseudonym: "), "'mail@example.org'", "not allowed")
+    assert "\n" not in body
     assert console.state.scenario.child.pseudonym == "child-1"
 
 
@@ -135,7 +138,7 @@ def test_serve_warns_when_another_host_exposes_the_console(tmp_path):
             if line.startswith("console: "):
                 break
         text = "".join(lines)
-        assert "warning: --host 0.0.0.0 exposes the console" in text and "no login" in text
+        assert_says(text, "warning:", "--host 0.0.0.0", "exposes", "no login")
     finally:
         proc.terminate()
         proc.wait(10)

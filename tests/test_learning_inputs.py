@@ -17,9 +17,11 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import re
 
 import numpy as np
 import pytest
+from messages import assert_notes_say, assert_says
 
 from app.assist.reference import ReferenceTrajectory
 from app.config import LearnConfig, Scenario
@@ -33,10 +35,8 @@ from app.session import replace
 
 CFG = LearnConfig()  # reg_position 1 mm, reg_time 10 ms, fit at 100 Hz, K = 6
 RP, RT = CFG.reg_position, CFG.reg_time
-ONE_TRIAL_NOTE = (
-    "one trial: the tube shows only the regularisation width (reg_position = 1.00 mm); record "
-    "more trials for a meaningful variability"
-)
+# what the note on a one-trial model must say: what the tube shows, the width, what to do
+ONE_TRIAL_NOTE = ("one trial", "regularisation width", "reg_position = 1.00 mm", "more trials")
 
 
 def _curve(duration=5.0, bend=0.03, rate=1000.0):
@@ -71,8 +71,7 @@ def _normal_sd(model):
             (np.array([0.0, 4.0]), np.array([[-0.1, -0.1], [0.1, 0.1]])),
             (
                 ONE_TRIAL_NOTE,
-                "trial 1 has only 2 samples for the 401 of the common time base: between them "
-                "its path is a straight-line interpolation",
+                ("trial 1", "only 2 samples", "401", "common time base", "straight-line"),
             ),
         ),
     ],
@@ -95,8 +94,8 @@ def test_one_straight_trial_matches_the_closed_form(trial, notes):
     expected_cov = RP**2 * np.eye(2) + np.outer(v, v) * c_t * RT**2 / (c_t + RT**2)  # (13)
     assert np.allclose(tube.covariance, expected_cov, rtol=0, atol=1e-15)
     assert _normal_sd(model) == pytest.approx(np.full(len(tg), RP), rel=1e-6)  # exactly rp across
-    assert model.notes == notes
-    assert learning_notes([trial], LearnConfig(n_components=1), model) == notes
+    assert_notes_say(model.notes, *notes)
+    assert learning_notes([trial], LearnConfig(n_components=1), model) == model.notes
 
 
 def test_identical_trials_learn_what_one_trial_does():
@@ -124,11 +123,11 @@ def test_identical_trials_learn_what_one_trial_does():
     sd = _normal_sd(three)
     assert np.all(np.isfinite(sd)) and sd.min() >= RP * (1 - 1e-9)
     assert sd.max() < 1.5 * RP  # no spread between identical trials: the tube is ~ rp wide
-    assert three.notes == (
-        "the 3 trials are identical: the tube shows only the regularisation width "
-        "(reg_position = 1.00 mm); record trials that differ for a meaningful variability",
+    assert_notes_say(
+        three.notes,
+        ("3 trials", "identical", "regularisation width", "reg_position = 1.00 mm", "differ"),
     )
-    assert one.notes == (ONE_TRIAL_NOTE,)
+    assert_notes_say(one.notes, ONE_TRIAL_NOTE)
 
 
 def test_paper_rule_tube_keeps_its_regularisation_bound():
@@ -140,14 +139,14 @@ def test_paper_rule_tube_keeps_its_regularisation_bound():
 
 def test_notes_name_copies_and_trials_closer_than_the_regularisation():
     a, b = _curve(bend=0.03), _curve(bend=0.05)
-    assert learn_trajectory([a, b, a, a], CFG).notes == (
-        "trial 3, trial 4 are copies of trial 1: a copy adds no variability and weighs that path "
-        "more; discard them unless meant",
+    assert_notes_say(
+        learn_trajectory([a, b, a, a], CFG).notes,
+        (re.compile(r"^trial 3, trial 4 "), "copies of trial 1", "no variability", "discard them"),
     )
     near = (a[0], a[1] + [0.0, 4e-4])  # 0.40 mm above trial 1 everywhere
-    assert learn_trajectory([a, near], CFG).notes == (
-        "the 2 trials differ by at most 0.40 mm, less than the regularisation width "
-        "(reg_position = 1.00 mm): the tube shows mostly the regularisation",
+    assert_notes_say(
+        learn_trajectory([a, near], CFG).notes,
+        ("2 trials", "at most 0.40 mm", "regularisation width", "reg_position = 1.00 mm"),
     )
     assert learn_trajectory([a, b], CFG).notes == ()
 
@@ -171,79 +170,114 @@ def _jump():
     return t, xy
 
 
+# each refusal must name the trial(s), say what is wrong with the numbers, and say what to do;
+# ``^trial 2:`` also says that no other trial is named before it
+STILL = ("did not move", "within 0.20 mm", "more than 1 mm")
 REFUSALS = {
-    "no trial": ([], CFG, "no demonstrations to learn from: record at least one trial"),
+    "no trial": ([], CFG, ("no demonstrations", "record at least one trial")),
     "one still": (
         [_curve(), _still(), _curve(bend=0.02)],
         CFG,
-        "trial 2: the handle did not move (it stayed within 0.20 mm; a demonstration moves it "
-        "more than 1 mm): no path to learn from; discard it",
+        (re.compile(r"^trial 2: "), *STILL, "discard it"),
     ),
     "two still": (
         [_still(), _curve(), _still(0.05)],
         CFG,
-        "trial 1, trial 3: the handle did not move (it stayed within 0.20 mm; a demonstration "
-        "moves it more than 1 mm): no path to learn from; discard them",
+        (re.compile(r"^trial 1, trial 3: "), *STILL, "discard them"),
     ),
     "all still": (
         [_still(), _still()],
         CFG,
-        "the handle did not move in any of the 2 trials (it stayed within 0.20 mm; a "
-        "demonstration moves it more than 1 mm): there is no path to learn; record a "
-        "demonstration that carries the token from A to B",
+        ("any of the 2 trials", *STILL, "record a demonstration", "from A to B"),
     ),
     "only still": (
         [(np.array([0.0, 1.0, 2.0]), np.zeros((3, 2)))],
         CFG,
-        "the handle did not move in the trial (it stayed within 0.00 mm; a demonstration moves "
-        "it more than 1 mm): there is no path to learn; record a demonstration that carries the "
-        "token from A to B",
-    ),
+        (
+            "in the trial",
+            "did not move",
+            "within 0.00 mm",
+            "more than 1 mm",
+            "record a demonstration",
+            "from A to B",
+        ),
+    ),  # fmt: skip
     "NaN position": (
         [_curve(), _with(_with(_curve(), slice(100, 103), np.nan), 200, np.inf, 0)],
         CFG,
-        "trial 2: 4 handle positions are NaN or infinite (the first at t = 0.100 s): a recording "
-        "fault; discard the trial",
-    ),
+        (
+            re.compile(r"^trial 2: "),
+            "4 handle positions",
+            "NaN or infinite",
+            "t = 0.100 s",
+            "recording fault",
+            "discard the trial",
+        ),
+    ),  # fmt: skip
     "NaN time": (
         [(np.array([0.0, np.nan, 2.0]), np.zeros((3, 2)))],
         CFG,
-        "trial 1: 1 sample time is NaN or infinite (the first is sample 1): a recording fault; "
-        "discard the trial",
-    ),
+        (
+            re.compile(r"^trial 1: "),
+            "1 sample time",
+            "NaN or infinite",
+            "sample 1",
+            "recording fault",
+            "discard the trial",
+        ),
+    ),  # fmt: skip
     "jump": (
         [_curve(), _jump()],
         CFG,
-        "trial 2: the handle jumped 300.0 mm in 1.0 ms, from t = 1.999 s to 2.000 s (300 m/s; no "
-        "hand moves faster than 20 m/s): a recording fault, not a demonstration; discard the "
-        "trial",
-    ),
+        (
+            re.compile(r"^trial 2: "),
+            "jumped 300.0 mm in 1.0 ms",
+            "t = 1.999 s",
+            "2.000 s",
+            "300 m/s",
+            "20 m/s",
+            "recording fault",
+            "discard the trial",
+        ),
+    ),  # fmt: skip
     "K too large": (
         [_curve(duration=5.0)],
         LearnConfig(fit_rate_hz=10.0, n_components=30),
-        "K = 30 is too large for these demonstrations: their common time base has 51 samples "
-        "(5.00 s at 10 Hz) and each Gaussian needs at least 2 of them, so the data supports at "
-        "most K = 25; learn with K <= 25, or record longer demonstrations",
-    ),
+        (
+            "K = 30",
+            "too large",
+            "51 samples",
+            "5.00 s at 10 Hz",
+            "at least 2",
+            "at most K = 25",
+            "K <= 25",
+            "record longer demonstrations",
+        ),
+    ),  # fmt: skip
     # 3 samples at 1 kHz (4 mm in 2 ms: fast, no jump): C^t = 6.7e-7 s^2 against rt^2 = 1e-4 s^2,
     # so (12) would shrink the mean's slope to C^t / (C^t + rt^2) = 0.7 % of the trial's
     "3 samples in 2 ms": (
         [(np.array([0.0, 0.001, 0.002]), np.array([[0.0, 0.0], [0.002, 0.0], [0.004, 0.0]]))],
         LearnConfig(n_components=1),
-        "the demonstrations last 2.0 ms on average, too short for the time regularisation "
-        "(reg_time = 10.0 ms): the learnt mean would cover only 1.0% of the demonstrated motion "
-        "(they must last 344.7 ms or more); record complete demonstrations from A to B, or "
-        "lower learn.reg_time",
-    ),
+        (
+            "2.0 ms on average",
+            "too short",
+            "reg_time = 10.0 ms",
+            "1.0%",
+            "344.7 ms or more",
+            "record complete demonstrations",
+            "lower learn.reg_time",
+        ),
+    ),  # fmt: skip
 }
 
 
 @pytest.mark.parametrize("case", REFUSALS)
 def test_refusals_say_why_and_what_to_do(case):
-    trials, config, message = REFUSALS[case]
+    trials, config, facts = REFUSALS[case]
     with pytest.raises(LearningInputError) as e:
         learn_trajectory(trials, config)
-    assert str(e.value) == message
+    assert_says(str(e.value), *facts)
 
 
 def test_labels_name_the_trials_as_the_console_numbers_them():
@@ -264,10 +298,10 @@ def test_three_samples_over_seconds_are_learnt_with_a_note():
         on_path = seg[0] + u * (seg[1] - seg[0])
         assert np.hypot(*(model.regress(np.array([tq])).mean[0] - on_path)) < RP
     assert np.linalg.eigvalsh(tube.covariance).min() >= RP**2 * (1 - 1e-9)  # (13) >= rp^2 I
-    assert model.notes == (
+    assert_notes_say(
+        model.notes,
         ONE_TRIAL_NOTE,
-        "trial 1 has only 3 samples for the 401 of the common time base: between them its path "
-        "is a straight-line interpolation",
+        ("trial 1", "only 3 samples", "401", "common time base", "straight-line"),
     )
 
 
@@ -283,10 +317,10 @@ def test_a_fit_that_is_not_finite_is_refused(monkeypatch):
     monkeypatch.setattr(model_module.TrajectoryGMM, "fit", poisoned)
     with pytest.raises(LearningInputError) as e:
         learn_trajectory([_curve()], CFG)
-    assert str(e.value) == (
-        "the fit gave unusable values (means of component(s) 3 not finite), so nothing was "
-        "learnt; try another K, or look for an outlying trial and discard it"
-    )
+    assert_says(
+        str(e.value), "means of component(s) 3 not finite", "nothing was learnt", "another K",
+        "outlying trial",
+    )  # fmt: skip
 
 
 def test_a_covariance_that_is_not_positive_definite_is_refused():
@@ -343,8 +377,8 @@ def test_no_nan_reaches_the_scene(console, caplog):
     assert len(layers.nodes["ellipses_1"].points) == (model.n_components - 2) * 48
     assert not layers.visible("mean") and not layers.visible("tube")  # nothing finite: hidden
     assert not layers.nodes["tube"].visible and not layers.tube_border.visible
-    assert "trials: 1 path(s) hold non-finite points" in caplog.text
-    assert "tube: no finite cross-section to draw; the layer is hidden" in caplog.text
+    assert_says(caplog.text, re.compile(r"trials: 1 path\(s\) .*non-finite"))
+    assert_says(caplog.text, re.compile(r"tube: no finite .*hidden"))
     # a good model afterwards is drawn in full again
     layers.draw_model(ReferenceTrajectory(model, 0.005))
     assert layers.visible("mean") and layers.visible("tube")
@@ -371,10 +405,10 @@ def test_console_refuses_a_trial_where_nothing_moved(console, scripted):
     console.state.add_trial(still)  # "placed in B" (its token signals are the scripted ones)
     assert console.state.session.trials[1].metrics.success
     console.learn.learn_button.value = True  # a click
-    assert _errors(console)[-1] == (
-        "trial 2: the handle did not move (it stayed within 0.00 mm; a demonstration moves it "
-        "more than 1 mm): no path to learn from; discard it"
-    )
+    assert_says(
+        _errors(console)[-1], re.compile(r"^trial 2: "), "did not move", "within 0.00 mm",
+        "more than 1 mm", "discard it",
+    )  # fmt: skip
     assert console.state.session.model is None
     assert console.state.store.load("therapy").model is None  # nothing saved
 
@@ -403,12 +437,10 @@ def test_console_learns_one_trial_and_refuses_a_k_the_data_cannot_support(consol
     n = int(round(duration * 10.0)) + 1  # the time base of (5) at 10 Hz
     with pytest.raises(LearningInputError) as e:
         console.state.learn(30)
-    assert str(e.value) == (
-        f"K = 30 is too large for these demonstrations: their common time base has {n} samples "
-        f"({duration:.2f} s at 10 Hz) and each Gaussian needs at least 2 of them, so the data "
-        f"supports at most K = {n // 2}; learn with K <= {n // 2}, or record longer "
-        "demonstrations"
-    )
+    assert_says(
+        str(e.value), "K = 30", "too large", f"{n} samples", f"{duration:.2f} s at 10 Hz",
+        f"at most K = {n // 2}", f"K <= {n // 2}", "record longer demonstrations",
+    )  # fmt: skip
     assert console.state.session.model is None and console.state.store.load("therapy").model is None
     console.learn.k.value = 30  # the same through the panel (K slider, learning automatic)
     assert _errors(console)[-1] == str(e.value)
@@ -417,8 +449,8 @@ def test_console_learns_one_trial_and_refuses_a_k_the_data_cannot_support(consol
 def test_the_console_shows_what_a_one_trial_model_does_not(console):
     console.state.add_scripted_trials(1, learn=True)
     assert console.state.session.model is not None
-    assert "Note: one trial: the tube shows only the regularisation width" in (
-        console.learn.diagnostics.content
+    assert_says(
+        console.learn.diagnostics.content, "Note: one trial", "regularisation width", "more trials"
     )
     console.state.add_scripted_trials(2, learn=True)
     assert "Note: one trial" not in console.learn.diagnostics.content

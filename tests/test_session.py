@@ -142,8 +142,8 @@ def _dump(demo_session) -> dict:
 @pytest.mark.parametrize(
     "mutate, match",
     [
-        (lambda d: d.update(schema_version=99), "99 was written by a newer version"),
-        (lambda d: d.update(schema_version=0), "0 is not a version this program ever wrote"),
+        (lambda d: d.update(schema_version=99), r"schema_version: 99 .*newer version.*update"),
+        (lambda d: d.update(schema_version=0), r"schema_version: 0 is not a version .*ever wrote"),
         (lambda d: d.pop("schema_version"), "not a session file"),
         (
             lambda d: d["trials"][0].update(master_xy=[[0, 0]] * 3),
