@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test lint format demo bench clean
+.PHONY: run test test-fast lint format demo bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -25,6 +25,12 @@ test: $(STAMP)
 	$(PY) -m ruff check app tests bench
 	$(PY) -m ruff format --check app tests bench
 	$(PY) -m pytest
+
+## test-fast: lint and the tests not marked slow (no crash, browser, fuzz, property or real-time console tests)
+test-fast: $(STAMP)
+	$(PY) -m ruff check app tests bench
+	$(PY) -m ruff format --check app tests bench
+	$(PY) -m pytest -m "not slow"
 
 ## bench: speed and size figures against the targets and the peers (installs the gmr peer)
 bench: $(STAMP)

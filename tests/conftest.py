@@ -1,14 +1,33 @@
-"""Shared fixtures: the default demo session (computed once per test run) and the console."""
+"""Shared fixtures (the default demo session, computed once per test run, and the console) and
+the ``slow`` marker."""
 
 from __future__ import annotations
 
 import pytest
+from hypothesis import is_hypothesis_test
 
 from app.config import Scenario
 from app.console.server import build_console
 from app.pipeline import run_demo
 from app.session import Session
 from app.store import SessionStore
+
+# Modules whose every test is slow (`make test-fast` runs `pytest -m "not slow"` without them); and
+# every hypothesis property test, wherever it is, is slow too. docs/testing.md lists them.
+SLOW_MODULES = {
+    "test_crash.py": "kills and restarts real console processes",
+    "test_browser.py": "drives Chromium",
+    "test_fuzz_sessions.py": "fuzzes the session reader with hypothesis",
+    "test_properties.py": "hypothesis property tests",
+    "test_console.py": "replays and drags in real time on a live console",
+}
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark the tests of SLOW_MODULES and every hypothesis test ``slow``."""
+    for item in items:
+        if item.path.name in SLOW_MODULES or is_hypothesis_test(getattr(item, "obj", None)):
+            item.add_marker(pytest.mark.slow)
 
 
 @pytest.fixture(scope="session")
