@@ -1,4 +1,5 @@
-"""Metrics of every trial and run: task success, timing, deviation and force in T-N, work.
+"""Metrics of every trial and run: task success, timing, deviation and force in T-N, work;
+and movement quality (smoothness, straightness, the robot's help), from :mod:`app.movement`.
 
 Functions over arrays: nothing here knows the simulator or the learner. The T-N signals they
 are given are taken in the frame of the learnt GMR mean (the controller's frame, Fig. 11) by
@@ -7,10 +8,46 @@ are given are taken in the frame of the learnt GMR mean (the controller's frame,
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+from scipy.signal import butter, filtfilt
 
 from app.config import FieldConfig
+from app.movement import (
+    as_planar,
+    as_series,
+    initial_direction_error,
+    ldlj,
+    movement_span,
+    movement_time,
+    n_speed_peaks,
+    path_length_ratio,
+    share_in_tube,
+    share_opposing,
+    sparc,
+    work,
+)
+
+__all__ = [
+    "Metrics",
+    "MovementMetrics",
+    "MovementSettings",
+    "compute_metrics",
+    "handle_velocity",
+    "initial_direction_error",
+    "ldlj",
+    "movement_metrics",
+    "movement_span",
+    "movement_time",
+    "n_speed_peaks",
+    "path_length_ratio",
+    "share_in_tube",
+    "share_opposing",
+    "sparc",
+    "work",
+]
 
 
 class Metrics(BaseModel):
@@ -122,3 +159,128 @@ def compute_metrics(
             peak_f_child_n=float(np.max(np.abs(f_child_tn[:, 1]))),
         )
     return Metrics(**out)
+
+
+# --- everything for one recording ---------------------------------------------------------------
+
+
+class MovementSettings(BaseModel):
+    """How :func:`movement_metrics` derives the speed and applies the thresholds."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    lowpass_hz: float | None = Field(
+        default=20.0,
+        gt=0.0,
+        description="cut-off of the zero-phase 2nd-order Butterworth low-pass (applied "
+        "forward and backward) on the positions before differentiation; None: no filter [Hz]",
+    )
+    onset_share: float = Field(
+        default=0.1, gt=0.0, lt=1.0, description="onset/offset at this share of peak speed [-]"
+    )
+    peak_height: float = Field(
+        default=0.1, gt=0.0, lt=1.0, description="a speed peak reaches this share of the peak [-]"
+    )
+    peak_prominence: float = Field(
+        default=0.05, gt=0.0, lt=1.0, description="least prominence of a peak, share of peak [-]"
+    )
+    peak_interval: float = Field(
+        default=0.1, ge=0.0, le=10.0, description="least time between speed peaks [s]"
+    )
+    direction_distance: float = Field(
+        default=0.01, gt=0.0, le=1.0, description="initial direction taken after this path [m]"
+    )
+    tube_sigma: float = Field(default=1.0, gt=0.0, le=10.0, description="tube half-width [sigma]")
+    speed_dead_band: float = Field(
+        default=0.005, ge=0.0, le=1.0, description="below this speed no force opposes [m/s]"
+    )
+
+
+class MovementMetrics(BaseModel):
+    """Movement quality of one recording (the handle's path, the child's and robot's forces)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    sparc: float = Field(le=0.0, description="spectral arc length of the speed, onset-offset [-]")
+    ldlj: float = Field(description="log dimensionless jerk of the speed, onset-offset [-]")
+    peak_speed: float = Field(gt=0.0, description="largest handle speed [m/s]")
+    movement_time: float = Field(ge=0.0, description="onset to offset [s]")
+    n_speed_peaks: int = Field(ge=1, description="number of speed peaks (sub-movements) [-]")
+    path_length_ratio: float = Field(ge=0.0, description="path length over |B - A| [-]")
+    initial_direction_error: float | None = Field(
+        ge=-math.pi, le=math.pi, description="initial direction minus the line A->B [rad]"
+    )
+    share_in_tube: float | None = Field(
+        default=None, ge=0.0, le=1.0, description="share of samples within the GMR tube [-]"
+    )
+    work_child: float = Field(description="work of the child's force on the handle [J]")
+    work_robot: float = Field(description="work of the robot's force on the handle [J]")
+    share_opposing: float = Field(
+        ge=0.0, le=1.0, description="share of samples the robot resists the motion [-]"
+    )
+
+
+def handle_velocity(t: np.ndarray, xy: np.ndarray, lowpass_hz: float | None) -> np.ndarray:
+    """Velocity [m/s] of ``xy`` sampled uniformly at ``t``: central differences
+    (``np.gradient``) of the positions, low-pass filtered first if ``lowpass_hz`` is given."""
+    t = as_series("t", t, 3)
+    xy = as_planar("xy", xy, n=len(t), min_len=3)
+    step = np.diff(t)
+    dt = float(np.mean(step))
+    if np.any(step <= 0) or np.any(np.abs(step - dt) > 1e-6 * dt):
+        raise ValueError("t: samples must be uniformly spaced and increasing")
+    if lowpass_hz is not None:
+        nyquist = 0.5 / dt
+        if not 0 < lowpass_hz < nyquist:
+            raise ValueError(f"lowpass_hz: must lie in (0, {nyquist:g}) Hz, got {lowpass_hz}")
+        bb, aa = butter(2, lowpass_hz / nyquist)
+        if len(xy) <= 3 * max(len(aa), len(bb)):  # filtfilt's default padding
+            raise ValueError(f"xy: {len(xy)} samples are too few to low-pass filter")
+        xy = filtfilt(bb, aa, xy, axis=0)
+    return np.gradient(xy, dt, axis=0)
+
+
+def movement_metrics(
+    t: np.ndarray,
+    xy: np.ndarray,
+    f_child_xy: np.ndarray,
+    f_robot_xy: np.ndarray,
+    a: np.ndarray,
+    b: np.ndarray,
+    tube: tuple[np.ndarray, np.ndarray] | None = None,
+    settings: MovementSettings | None = None,
+) -> MovementMetrics:
+    """All movement metrics of one recording (arrays as a Recording holds them).
+
+    ``xy`` is the master handle's position (the child's hand) at the uniformly spaced times
+    ``t``, ``f_child_xy`` the child's force on it and ``f_robot_xy`` the master's actuator force
+    (F_m); ``a``, ``b`` are the centres of boxes A and B; ``tube`` the GMR (mean, cov) on the
+    recording's times, if a model exists. The speed is the norm of :func:`handle_velocity`
+    (low-pass per ``settings``). SPARC and LDLJ are computed on the movement from onset to
+    offset (:func:`movement_span`), the other metrics on the whole recording.
+    """
+    s = settings or MovementSettings()
+    t = as_series("t", t, 3)
+    xy = as_planar("xy", xy, n=len(t), min_len=3)
+    f_child_xy = as_planar("f_child_xy", f_child_xy, n=len(t))
+    f_robot_xy = as_planar("f_robot_xy", f_robot_xy, n=len(t))
+    velocity = handle_velocity(t, xy, s.lowpass_hz)
+    speed = np.linalg.norm(velocity, axis=1)
+    fs = 1.0 / float(np.mean(np.diff(t)))
+    i, j = movement_span(speed, s.onset_share)
+    if j - i < 2:
+        raise ValueError("xy: the movement lasts fewer than 3 samples: nothing to measure")
+    segment = speed[i : j + 1]
+    return MovementMetrics(
+        sparc=sparc(segment, fs),
+        ldlj=ldlj(segment, fs),
+        peak_speed=float(np.max(speed)),
+        movement_time=movement_time(t, speed, s.onset_share),
+        n_speed_peaks=n_speed_peaks(speed, fs, s.peak_height, s.peak_prominence, s.peak_interval),
+        path_length_ratio=path_length_ratio(xy, a, b),
+        initial_direction_error=initial_direction_error(xy, a, b, s.direction_distance),
+        share_in_tube=None if tube is None else share_in_tube(xy, *tube, n_sigma=s.tube_sigma),
+        work_child=work(f_child_xy, xy),
+        work_robot=work(f_robot_xy, xy),
+        share_opposing=share_opposing(f_robot_xy, velocity, s.speed_dead_band),
+    )
