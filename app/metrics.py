@@ -176,7 +176,7 @@ class MovementSettings(BaseModel):
         "forward and backward) on the positions before differentiation; None: no filter [Hz]",
     )
     onset_share: float = Field(
-        default=0.1, gt=0.0, lt=1.0, description="onset/offset at this share of peak speed [-]"
+        default=0.05, gt=0.0, lt=1.0, description="onset/offset at this share of peak speed [-]"
     )
     peak_height: float = Field(
         default=0.1, gt=0.0, lt=1.0, description="a speed peak reaches this share of the peak [-]"
@@ -257,7 +257,9 @@ def movement_metrics(
     (F_m); ``a``, ``b`` are the centres of boxes A and B; ``tube`` the GMR (mean, cov) on the
     recording's times, if a model exists. The speed is the norm of :func:`handle_velocity`
     (low-pass per ``settings``). SPARC and LDLJ are computed on the movement from onset to
-    offset (:func:`movement_span`), the other metrics on the whole recording.
+    offset (:func:`movement_span`), the other metrics on the whole recording. SPARC hardly
+    depends on that segmentation; LDLJ does, through T: a minimum-jerk reach gives -5.32 over
+    its whole duration, -4.41 between the 5 % crossings and -4.03 between the 10 % crossings.
     """
     s = settings or MovementSettings()
     t = as_series("t", t, 3)

@@ -146,7 +146,7 @@ def ldlj(speed: np.ndarray, fs: float) -> float:
     v_peak = np.max(np.abs(v))
     jerk = np.diff(v, 2) / dt**2  # d^2 v / dt^2
     integral = np.sum(jerk**2) * dt
-    if integral == 0:
+    if np.max(np.abs(np.diff(v, 2))) <= 1e-12 * v_peak:  # zero but for rounding
         raise ValueError(
             "speed: its second derivative is zero everywhere (a constant or linear profile): "
             "the log dimensionless jerk is undefined"
@@ -171,7 +171,7 @@ def path_length_ratio(xy: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1)) / dist)
 
 
-def movement_span(speed: np.ndarray, threshold: float = 0.1) -> tuple[int, int]:
+def movement_span(speed: np.ndarray, threshold: float = 0.05) -> tuple[int, int]:
     """Indices of onset and offset: the first and the last sample whose speed is at least
     ``threshold`` times the peak speed (pauses in between belong to the movement)."""
     v = _speed(speed)
@@ -180,11 +180,11 @@ def movement_span(speed: np.ndarray, threshold: float = 0.1) -> tuple[int, int]:
     return int(moving[0]), int(moving[-1])
 
 
-def movement_time(t: np.ndarray, speed: np.ndarray, threshold: float = 0.1) -> float:
+def movement_time(t: np.ndarray, speed: np.ndarray, threshold: float = 0.05) -> float:
     """Time from onset to offset of the movement [s].
 
     Convention: onset is the first sample and offset the last sample at which the speed is at
-    least ``threshold`` (a share of the peak speed, 10 % by default) times the peak speed, so a
+    least ``threshold`` (a share of the peak speed, 5 % by default) times the peak speed, so a
     pause within the movement counts in its time (see :func:`movement_span`).
     """
     t = as_series("t", t)
