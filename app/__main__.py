@@ -13,6 +13,8 @@
   cannot learn (no trials, none in B, K too large, a trial that did not move...), it says why,
   exits 1 and leaves the file as it was.
 - ``scenario``: print the default scenario as JSON, a starting point for ``--scenario``.
+- ``export SESSION --bids DIR [--sessions DIR]``: write a session (a file, or a session name in
+  ``--sessions``) as a Motion-BIDS dataset into the new or empty folder DIR.
 
 User errors end with a one-paragraph message and a non-zero exit, never a traceback.
 """
@@ -276,6 +278,43 @@ def cmd_scenario(_args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    """Write a session in a standard format (Motion-BIDS)."""
+    from app.bids import BidsExportError, export_bids
+
+    given = Path(args.session)
+    if given.is_file():
+        session = read_session(given)
+    else:
+        store = SessionStore(args.sessions)
+        try:
+            path = store.path(args.session)
+        except ValueError:
+            path = None
+        if path is None or not path.is_file():
+            raise UserError(
+                f"{args.session}: no such session file, nor a session of that name in "
+                f"{store.directory}/ (give a file path, or --sessions DIR)"
+            )
+        session = store.load(args.session)
+    try:
+        files = export_bids(session, args.bids)
+    except BidsExportError as e:
+        raise UserError(str(e)) from None
+    print(f"session {session.name!r} written as Motion-BIDS to {args.bids} ({len(files)} files)")
+    return 0
+
+
+def _add_export(sub: argparse._SubParsersAction) -> None:
+    export = sub.add_parser("export", help="write a session as a Motion-BIDS dataset")
+    export.add_argument("session", help="session file, or a session name in --sessions")
+    export.add_argument("--bids", required=True, help="new or empty folder for the dataset")
+    export.add_argument(
+        "--sessions", default="sessions", help="folder of session files (default sessions/)"
+    )
+    export.set_defaults(func=cmd_export)
+
+
 def _seed(text: str) -> int:
     try:
         value = int(text)
@@ -359,6 +398,7 @@ def build_parser() -> argparse.ArgumentParser:
     learn.set_defaults(func=cmd_learn)
     scen = sub.add_parser("scenario", help="print the default scenario as JSON")
     scen.set_defaults(func=cmd_scenario)
+    _add_export(sub)
     return parser
 
 
