@@ -13,8 +13,9 @@
   cannot learn (no trials, none in B, K too large, a trial that did not move...), it says why,
   exits 1 and leaves the file as it was.
 - ``scenario``: print the default scenario as JSON, a starting point for ``--scenario``.
-- ``export SESSION --bids DIR [--sessions DIR]``: write a session (a file, or a session name in
-  ``--sessions``) as a Motion-BIDS dataset into the new or empty folder DIR.
+- ``export SESSION [--bids DIR] [--c3d DIR] [--sessions DIR]``: write a session (a file, or a
+  session name in ``--sessions``) as a Motion-BIDS dataset into the new or empty folder given
+  to ``--bids``, and/or as one C3D file per recording into ``--c3d`` (needs the [c3d] extra).
 
 User errors end with a one-paragraph message and a non-zero exit, never a traceback.
 """
@@ -279,9 +280,12 @@ def cmd_scenario(_args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    """Write a session in a standard format (Motion-BIDS)."""
+    """Write a session in standard formats (Motion-BIDS, C3D)."""
     from app.bids import BidsExportError, export_bids
+    from app.c3d import C3DExportError, export_c3d
 
+    if args.bids is None and args.c3d is None:
+        raise UserError("export: give --bids DIR and/or --c3d DIR (where to write)")
     given = Path(args.session)
     if given.is_file():
         session = read_session(given)
@@ -298,17 +302,25 @@ def cmd_export(args: argparse.Namespace) -> int:
             )
         session = store.load(args.session)
     try:
-        files = export_bids(session, args.bids)
-    except BidsExportError as e:
+        if args.bids is not None:
+            files = export_bids(session, args.bids)
+            print(
+                f"session {session.name!r} written as Motion-BIDS to {args.bids} "
+                f"({len(files)} files)"
+            )
+        if args.c3d is not None:
+            files = export_c3d(session, args.c3d)
+            print(f"session {session.name!r} written as C3D to {args.c3d} ({len(files)} files)")
+    except (BidsExportError, C3DExportError) as e:
         raise UserError(str(e)) from None
-    print(f"session {session.name!r} written as Motion-BIDS to {args.bids} ({len(files)} files)")
     return 0
 
 
 def _add_export(sub: argparse._SubParsersAction) -> None:
-    export = sub.add_parser("export", help="write a session as a Motion-BIDS dataset")
+    export = sub.add_parser("export", help="write a session as Motion-BIDS and/or C3D")
     export.add_argument("session", help="session file, or a session name in --sessions")
-    export.add_argument("--bids", required=True, help="new or empty folder for the dataset")
+    export.add_argument("--bids", help="new or empty folder for the Motion-BIDS dataset")
+    export.add_argument("--c3d", help="folder for the C3D files, one per recording")
     export.add_argument(
         "--sessions", default="sessions", help="folder of session files (default sessions/)"
     )

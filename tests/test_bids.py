@@ -262,3 +262,5 @@ def test_cli_export(session, tmp_path, capsys):
     assert main(["export", str(bad), "--bids", str(tmp_path / "c")]) == 1
     assert "bad.json" in capsys.readouterr().err
     assert not (tmp_path / "c").exists()
+    assert main(["export", str(path)]) == 1
+    assert "give --bids DIR and/or --c3d DIR" in capsys.readouterr().err
