@@ -324,7 +324,9 @@ def export_bids(session: Session, out_dir: str | Path) -> list[Path]:
     """Write ``session`` as a Motion-BIDS dataset in ``out_dir``; returns the files written.
 
     The dataset is written into a temporary folder beside ``out_dir`` and renamed into place,
-    so a failed export leaves nothing half-written. ``out_dir`` must not exist or be empty.
+    so a failed export leaves nothing half-written. ``out_dir`` must not exist or be empty. The
+    folder is private to the user (mode 0700, as the session store's): it holds a child's data;
+    share it on purpose.
     """
     out = Path(out_dir)
     if out.exists():

@@ -89,7 +89,7 @@ def sparc(
 ) -> float:
     """Spectral arc length (SPARC) of a speed profile [-]; closer to 0 is smoother.
 
-    Definition (Balasubramanian et al. 2015, J NeuroEng Rehabil 12:112, eqs. 8-9): the speed is
+    Definition (Balasubramanian et al. 2015, J NeuroEng Rehabil 12:112): the speed is
     zero-padded to ``2**(ceil(log2 N) + padlevel)`` samples; its FFT magnitude ``V(f)`` is
     normalised by its DC value, ``V^(f) = V(f) / V(0)`` (for a speed, which is >= 0, V(0) is
     also the maximum); the spectrum is kept up to ``fc`` and then cut adaptively at the last
