@@ -14,8 +14,10 @@ file: ``acq-baseline``, ``acq-demonstration`` or ``acq-assisted`` tells the phas
 is the recording's id in the session plus one. Labels: BIDS labels are letters and digits only,
 so the child's pseudonym and the session's name are mapped to labels by dropping every other
 character (``child-07`` -> ``sub-child07``, ``demo_2`` -> ``ses-demo2``); the pseudonym itself is
-kept in participants.tsv. Signals are written as text with 7 significant digits (the session
-stores them as float32, so nothing is lost); the sample latencies to the microsecond.
+kept in participants.tsv. The mapping is not one-to-one (``child-1`` and ``child_1`` both give
+``child1``): an export holds one child, but merging exports of children whose pseudonyms differ
+only in punctuation would mix them. Signals are written as text with 7 significant digits (the
+session stores them as float32, so nothing is lost); the sample latencies to the microsecond.
 """
 
 from __future__ import annotations
