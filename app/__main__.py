@@ -13,6 +13,9 @@
   cannot learn (no trials, none in B, K too large, a trial that did not move...), it says why,
   exits 1 and leaves the file as it was.
 - ``scenario``: print the default scenario as JSON, a starting point for ``--scenario``.
+- ``report SESSION [--sessions DIR] [--out report.html] [--trial N] [--run N]``: the session
+  (a file, or a name in DIR) as one self-contained HTML report (Figs. 7-11, metrics, fit);
+  ``report --child PSEUDONYM [--sessions DIR] [--out progress.html]``: a child's progress.
 
 User errors end with a one-paragraph message and a non-zero exit, never a traceback.
 """
@@ -270,6 +273,26 @@ def cmd_learn(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    """Write a session's HTML report, or a child's progress page."""
+    from app.report.build import ReportError, write_progress, write_report
+
+    if (args.session is None) == (args.child is None):
+        raise UserError("report: give either a SESSION (file or name) or --child PSEUDONYM")
+    try:
+        if args.child is not None:
+            done = write_progress(args.child, args.sessions, args.out or "progress.html")
+        else:
+            out = args.out or "report.html"
+            done = write_report(args.session, args.sessions, out, args.trial, args.run)
+    except ReportError as e:
+        raise UserError(str(e)) from None
+    if done.skipped:
+        print(f"warning: {done.skipped} session file(s) could not be read", file=sys.stderr)
+    print(f"report written to {done.path} ({done.size / 1e6:.2f} MB, {done.seconds:.1f} s)")
+    return 0
+
+
 def cmd_scenario(_args: argparse.Namespace) -> int:
     """Print the default scenario."""
     print(Scenario().model_dump_json(indent=2))
@@ -357,6 +380,14 @@ def build_parser() -> argparse.ArgumentParser:
     learn.add_argument("--k", type=int, help="number of Gaussians K (default: the session's)")
     learn.add_argument("--out", help="save to this session file instead (NAME.json)")
     learn.set_defaults(func=cmd_learn)
+    report = sub.add_parser("report", help="a session's HTML report, or a child's progress")
+    report.add_argument("session", nargs="?", help="session file, or a session name in --sessions")
+    report.add_argument("--child", help="a child's progress page over the sessions in --sessions")
+    report.add_argument("--sessions", default="sessions", help="session folder (default sessions/)")
+    report.add_argument("--out", help="HTML file (default report.html; progress.html with --child)")
+    report.add_argument("--trial", type=int, help="Fig. 9 for this demonstration only (from 1)")
+    report.add_argument("--run", type=int, help="Fig. 11 for this run (from 1; default T<N ST=2)")
+    report.set_defaults(func=cmd_report)
     scen = sub.add_parser("scenario", help="print the default scenario as JSON")
     scen.set_defaults(func=cmd_scenario)
     return parser
