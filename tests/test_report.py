@@ -345,6 +345,8 @@ def test_progress_page(demo_session, child_store):
         rate.get_xdata(), date2num([progress.session_date(s) for s in sessions])
     )
     np.testing.assert_allclose(rate.get_ydata(), [100 * expected[0], 0.0, np.nan])
+    (k_t,) = lines(fig, "k_T")
+    assert list(k_t.get_ydata()) == [r.gains.tangential.k for s in sessions for r in s.runs]
 
 
 def test_a_new_metric_gets_a_progress_row(monkeypatch):

@@ -137,10 +137,13 @@ def fig_progress(summaries: list[SessionSummary]) -> Figure:
         ax.set_title(title, fontsize=9)
         ax.legend(fontsize=7, loc="best")
     ax = axes[3, 0]
-    for axis, color in (("tangential", "tab:orange"), ("normal", "tab:green")):
+    for axis, style, color in (("tangential", "o", "tab:orange"), ("normal", "x", "tab:green")):
         px = [xi for xi, s in zip(x, summaries, strict=True) for _ in s.runs]
         py = [getattr(r.gains, axis).k for s in summaries for r in s.runs]
-        ax.plot(px, py, "o", mfc="none", color=color, gid=f"k_{axis[0]}", label=f"$k_{axis[0]}$")
+        letter = axis[0].upper()
+        ax.plot(
+            px, py, style, mfc="none", ms=7, color=color, gid=f"k_{letter}", label=f"$k_{letter}$"
+        )
     ax.set_ylabel("stiffness [N/m]")
     ax.set_title("(d) assistance used (virtual stiffness of each run)", fontsize=9)
     ax.legend(fontsize=7, loc="best")
