@@ -136,6 +136,8 @@ def test_figures_and_tables_present(demo_page):
     for n in (7, 8, 9, 10, 11):
         assert demo_page.figures[f"fig{n}"]["caption"].startswith(f"Fig. {n}.")
     assert "T<N ST=2" in demo_page.figures["fig11"]["caption"]
+    assert "(a) N<T, more" in demo_page.figures["fig10"]["caption"]
+    assert "(b) T<N, more" in demo_page.figures["fig10"]["caption"]
     assert "fig11-multiples-1" in demo_page.figures
     assert {"metrics-table", "fit-table"} <= set(demo_page.tables)
     assert demo_page.missing == []
@@ -285,6 +287,7 @@ def test_user_text_is_escaped(demo_session):
     assert "<script>" not in html and "<b>x" not in html
     assert "&lt;script&gt;alert(1)&lt;/script&gt; &amp; co" in html
     assert "run 1: &lt;b&gt;x" in html
+    assert "tube: (a) gains outside Table 1." in html  # Fig. 10's one panel
     page = Page(html)
     assert page.tables["events-table"][1]["cells"][3]["text"] == event.detail
 

@@ -233,15 +233,21 @@ def _family(rec: Recording) -> str:
     return family if family in PANEL_ORDER else "other gains"
 
 
+def fig10_panels(session: Session) -> dict[str, list[Recording]]:
+    """The runs of each panel of Fig. 10, in panel order: N<T, T<N, other gains."""
+    groups: dict[str, list[Recording]] = {}
+    for rec in session.runs:
+        groups.setdefault(_family(rec), []).append(rec)
+    return {f: groups[f] for f in (*PANEL_ORDER, "other gains") if f in groups}
+
+
 def fig10_assisted(session: Session) -> Figure | None:
     """Fig. 10: the slave's X1-X2 path of every assisted run over the tube, one panel per
     Table 1 family (N<T: softer normal, T<N: softer tangential) and one for other gains."""
     if not session.runs:
         return None
-    groups: dict[str, list[Recording]] = {}
-    for rec in session.runs:
-        groups.setdefault(_family(rec), []).append(rec)
-    order = [f for f in (*PANEL_ORDER, "other gains") if f in groups]
+    groups = fig10_panels(session)
+    order = list(groups)
     fig, axes = new_figure(3.0 * len(order) + 0.2, nrows=len(order))
     field = session.scenario.field
     for i, family in enumerate(order):

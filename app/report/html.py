@@ -228,10 +228,17 @@ def _fig10(session: Session) -> list[str]:
     if fig is None:
         return [missing("runs")]
     parts = [] if session.model is not None else [missing("model")]
+    meaning = {
+        "N<T": "N<T, more flexibility in the normal direction",
+        "T<N": "T<N, more flexibility in the tangential direction",
+        "other gains": "gains outside Table 1",
+    }
+    panels = ", ".join(
+        f"({'abc'[i]}) {meaning[family]}" for i, family in enumerate(fg.fig10_panels(session))
+    )
     caption = (
         "Fig. 10. The slave's X1-X2 path of each assisted run, labelled with its gains "
-        "setting, over the GMR mean and tube: (a) N<T, more flexibility in the normal "
-        "direction, (b) T<N, more flexibility in the tangential direction."
+        f"setting, over the GMR mean and tube: {panels}."
     )
     parts.append(figure_html(fig, "fig10", caption))
     return parts
