@@ -292,7 +292,7 @@ def _files(session: Session) -> dict[str, str]:
     for _, rec in session.recordings():
         stem = (
             f"sub-{sub}_ses-{ses}_task-{TASK}_tracksys-{TRACKSYS}_acq-{PHASES[rec.kind]}"
-            f"_run-{rec.id + 1}"
+            f"_run-{rec.id}"
         )
         motion = f"motion/{stem}_motion.tsv"
         files[f"{base}/{motion}"] = _motion_tsv(rec)

@@ -9,7 +9,7 @@ Needs the optional extra ``[c3d]`` (ezc3d). Each file holds, at the control rate
 - events (EVENT): ``pick`` and ``drop`` at their times from the first frame;
 - SUBJECTS:NAMES: the child's pseudonym.
 
-Files are named ``<session>_<phase>-<id + 1>.c3d`` (phase: baseline, demonstration, assisted),
+Files are named ``<session>_<phase>-<id>.c3d`` (phase: baseline, demonstration, assisted),
 like the runs of the BIDS export. C3D stores float32, as the session does: values round-trip.
 """
 
@@ -95,7 +95,7 @@ def export_c3d(session: Session, out_dir: str | Path) -> list[Path]:
     _ezc3d()
     out = Path(out_dir)
     names = [
-        (out / f"{session.name}_{PHASES[rec.kind]}-{rec.id + 1}.c3d", rec)
+        (out / f"{session.name}_{PHASES[rec.kind]}-{rec.id}.c3d", rec)
         for _, rec in session.recordings()
     ]
     taken = [p.name for p, _ in names if p.exists()]

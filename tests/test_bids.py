@@ -53,8 +53,7 @@ def read_tsv(path: Path) -> list[dict[str, str]]:
 def recording_files(root: Path, rec: Recording) -> dict[str, Path]:
     folder = root / "sub-child1" / "ses-demo1" / "motion"
     stem = (
-        f"sub-child1_ses-demo1_task-pickplace_tracksys-robots_acq-{PHASES[rec.kind]}"
-        f"_run-{rec.id + 1}"
+        f"sub-child1_ses-demo1_task-pickplace_tracksys-robots_acq-{PHASES[rec.kind]}_run-{rec.id}"
     )
     return {
         kind: folder / f"{stem}_{kind}"

@@ -170,7 +170,7 @@ def test_fit_table_holds_the_model(demo_session, demo_page):
     m = demo_session.model
     got = {r["attrs"]["data-key"]: r["cells"][1] for r in demo_page.tables["fit-table"][1:]}
     assert int(got["n_components"]["attrs"]["data-value"]) == m.n_components == 6
-    assert got["trial_ids"]["text"] == ", ".join(str(i + 1) for i in m.trial_ids)
+    assert got["trial_ids"]["text"] == ", ".join(map(str, m.trial_ids))
     assert float(got["log_likelihood"]["attrs"]["data-value"]) == m.log_likelihood
     assert got["converged"]["attrs"]["data-value"] == str(m.converged).lower()
     assert int(got["n_iter"]["attrs"]["data-value"]) == m.n_iter

@@ -65,15 +65,15 @@ def load_session(arg: str, sessions_dir: str | Path) -> Session:
 
 
 def _id(session: Session, kind: str, number: int | None) -> int | None:
-    """The stored id of trial or run ``number`` as the console numbers them (from 1)."""
+    """The stored id of trial or run ``number`` (the console shows the same number)."""
     if number is None:
         return None
     items = session.trials if kind == "trial" else session.runs
-    numbers = [r.id + 1 for r in items]
+    numbers = [r.id for r in items]
     if number not in numbers:
         shown = ", ".join(map(str, numbers)) or "none"
         raise ReportError(f"--{kind} {number}: the session has no {kind} {number} (it has {shown})")
-    return number - 1
+    return number
 
 
 def write_report(

@@ -51,8 +51,8 @@ def recording_label(rec: Recording) -> str:
     if rec.kind == "unassisted":
         return "unassisted baseline"
     if rec.kind == "demonstration":
-        return f"demonstration {rec.id + 1}"
-    return f"run {rec.id + 1}: {gains_label(rec.gains)}"
+        return f"demonstration {rec.id}"
+    return f"run {rec.id}: {gains_label(rec.gains)}"
 
 
 def gains_label(gains: AssistGains) -> str:
@@ -168,7 +168,7 @@ def fig8_demonstrations(session: Session) -> Figure | None:
     _draw_field(ax, field)
     for rec in session.trials:
         style = "-" if rec.id in learnt or not learnt else ":"
-        ax.plot(*rec.master_xy.T, ls=style, lw=1.0, gid=f"trial:{rec.id}", label=f"{rec.id + 1}")
+        ax.plot(*rec.master_xy.T, ls=style, lw=1.0, gid=f"trial:{rec.id}", label=f"{rec.id}")
     _zoom(ax, field, paths)
     ax.legend(title="trial", fontsize=7, title_fontsize=7, loc="lower center", ncol=5)
     ax.set_title("(a) demonstrations (master handle)", fontsize=9)
@@ -217,7 +217,7 @@ def fig9_therapist_forces(session: Session, trial_id: int | None = None) -> Figu
                 rec.f_therapist_tn[:, row],
                 lw=0.9,
                 gid=f"trial:{rec.id}",
-                label=f"trial {rec.id + 1}",
+                label=f"trial {rec.id}",
             )
         ax.set_ylabel(f"$F_{{th,{axis}}}$ [N]")
         ax.set_title(f"({'ab'[row]}) therapist's force, {name} direction", fontsize=9)

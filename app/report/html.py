@@ -15,8 +15,6 @@ from html import escape
 
 from matplotlib.figure import Figure
 
-from app.learn.model import learning_notes
-from app.pipeline import current_model
 from app.report import figures as fg
 from app.session import Recording, Session, now_iso
 
@@ -198,7 +196,7 @@ def _fig8(session: Session) -> list[str]:
         parts.append(missing("model"))
         caption = "Fig. 8. (a) The demonstrations' master-handle paths (no model learnt)."
     else:
-        learnt = ", ".join(str(i + 1) for i in session.model.trial_ids)
+        learnt = ", ".join(map(str, session.model.trial_ids))
         caption = (
             f"Fig. 8. (a) The demonstrations' master-handle paths (dotted: not learnt from), "
             f"(b) the GMM components projected on X1-X2 at 1 and 2 sigma, (c) the GMR mean "
@@ -215,7 +213,7 @@ def _fig9(session: Session, trial_id: int | None) -> list[str]:
     fig = fg.fig9_therapist_forces(session, trial_id)
     if fig is None:
         return [missing("tn")]
-    which = "each demonstration" if trial_id is None else f"demonstration {trial_id + 1}"
+    which = "each demonstration" if trial_id is None else f"demonstration {trial_id}"
     caption = (
         f"Fig. 9. The therapist's force along T (a) and N (b) of the GMR mean's frame over "
         f"time, for {which}."
@@ -309,7 +307,7 @@ def fit_rows(session: Session) -> list[tuple[str, str, object, str]]:
     m = session.model
     return [
         ("n_components", "K (Gaussians)", m.n_components, str(m.n_components)),
-        ("trial_ids", "trials learnt", m.trial_ids, ", ".join(str(i + 1) for i in m.trial_ids)),
+        ("trial_ids", "trials learnt", m.trial_ids, ", ".join(map(str, m.trial_ids))),
         ("log_likelihood", "log-likelihood", m.log_likelihood, f"{m.log_likelihood:.1f}"),
         ("converged", "converged", m.converged, "yes" if m.converged else "no"),
         ("n_iter", "EM iterations", m.n_iter, str(m.n_iter)),
@@ -342,13 +340,7 @@ def _fit(session: Session) -> list[str]:
         )
     elif session.runs:
         parts.append('<p id="stale-runs">Every assisted run followed the current model.</p>')
-    learnt = [t for t in session.trials if t.id in session.model.trial_ids]
-    notes = learning_notes(
-        [(t.t, t.master_xy) for t in learnt],
-        session.scenario.learn,
-        current_model(session),
-        labels=[f"trial {t.id + 1}" for t in learnt],
-    )
+    notes = session.model.notes  # stored with the model when it was learnt
     if notes:
         items = "".join(f"<li>{escape(n)}</li>" for n in notes)
         parts.append(f'<p>What the fit does not show:</p><ul id="fit-notes">{items}</ul>')
