@@ -356,6 +356,12 @@ class TrialConfig(_Model):
         le=10.0,
         description="after the token is placed (and the target stopped), keep recording [s]",
     )
+    min_length: float = Field(
+        default=0.2,
+        ge=0.0,
+        le=5.0,
+        description="a shorter demonstration is a slip of the mouse and is not stored [s]",
+    )
 
 
 class Scenario(_Model):

@@ -110,8 +110,23 @@ def set_baseline(session: Session, record: SimRun) -> Session:
     return replace(session, baseline=rec)
 
 
+class TooShortError(ValueError):
+    """A demonstration shorter than ``scenario.trial.min_length``: not stored."""
+
+
 def add_trial(session: Session, record: SimRun, seed: int | None = None) -> Session:
-    """The session with one more demonstration (T-N signals against the current model, if any)."""
+    """The session with one more demonstration (T-N signals against the current model, if any).
+
+    A demonstration shorter than ``trial.min_length`` (a slip of the mouse) raises
+    :class:`TooShortError`.
+    """
+    length = record.duration if len(record.t) else 0.0
+    shortest = session.scenario.trial.min_length
+    if length < shortest:
+        raise TooShortError(
+            f"the trial lasted {length:.2f} s; a demonstration needs {shortest:g} s or more "
+            "(trial.min_length): it was not stored"
+        )
     rec = to_recording(
         session.scenario, record, next_id(session.trials), seed=seed, model=current_model(session)
     )

@@ -220,25 +220,29 @@ def test_a_marker_of_a_live_console_is_no_interruption(tmp_path):
 
 
 def test_the_stop_button_halts_even_when_every_worker_is_busy(console):
-    """A click halts the run from viser's event loop while the session lock is held (as by a
-    fit) and every thread-pool worker waits; the event is recorded once the lock is free."""
+    """A click halts the run from viser's event loop while the owner thread is held (as by a
+    save) and every thread-pool worker waits: not one control step runs after the press; the
+    event is recorded once the owner is free."""
     from viser_client import RawClient
 
     console.demonstrate.start_trial()
     assert wait_until(lambda: console.loop.sim_time() > 0.2)
-    busy = threading.Event()
+    busy, holding = threading.Event(), threading.Event()
     pool = console.server.gui._thread_executor
     blockers = [pool.submit(busy.wait, 20) for _ in range(64)]
     client = RawClient(console.server.get_port())
     try:
         assert wait_until(lambda: len(console.server.get_clients()) == 1)
-        with console.state.lock:
-            uuid = console.safety.stop_buttons[-1]._impl.uuid  # the one in Assisted replay
-            client.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": True}})
-            assert wait_until(lambda: console.loop.world.halted, timeout=2.0)
-            assert console.loop.stopped and events(console, "estop") == []
-            busy.set()
+        console.owner.submit(lambda: (holding.set(), busy.wait(20)))  # the owner is held
+        assert holding.wait(5)
+        held_at = console.loop.sim_time()
+        uuid = console.safety.stop_buttons[-1]._impl.uuid  # the one in Assisted replay
+        client.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": True}})
+        assert wait_until(lambda: console.state.latch.is_set(), timeout=2.0)
+        assert console.loop.stopped and events(console, "estop") == []
+        busy.set()
         assert wait_until(lambda: len(events(console, "estop")) == 1, timeout=10)
+        assert console.loop.world.halted_at == held_at  # halted at the first step after it
         assert events(console, "estop")[0].during == "demonstration"
     finally:
         busy.set()
@@ -400,26 +404,33 @@ def test_a_run_that_ends_before_start_returns_leaves_no_marker(console, monkeypa
     assert not marker.exists() and console.state._active == {}
 
 
-def test_an_estop_right_after_a_cancel_is_recorded(console, monkeypatch):
-    """The worker has left its loop on the Cancel when the E-stop comes: recorded all the same."""
-    console.demonstrate.start_trial()
-    assert wait_until(lambda: console.loop.sim_time() > 0.2)
-    loop = console.loop
-    real_record = loop.world.record
-    pressed = []
-
-    def record():  # the worker is ending the cancelled run: the stop comes now
-        if not pressed:
-            pressed.append(console.halt_now())
-        return real_record()
-
-    monkeypatch.setattr(loop.world, "record", record)
-    loop.cancel()
-    console.halt_now()
-    assert loop.wait_idle(2.0)
-    (stop,) = events(console, "estop")
-    assert stop.during == "demonstration"
-    console.release_stop()
+def test_an_estop_and_a_cancel_at_once_are_recorded_in_the_order_they_come(console):
+    """The owner takes a Cancel and a press that come together one after the other: a press
+    before the Cancel is taken halts the run (recorded as the halted demonstration); a press
+    after it finds nothing running (recorded as such). Never lost, never twice."""
+    for press_first in (True, False):
+        console.demonstrate.start_trial()
+        assert wait_until(lambda: console.loop.sim_time() > 0.2)
+        go_on = threading.Event()
+        console.owner.submit(go_on.wait, 10)  # both arrive while the owner is busy
+        if press_first:
+            console.halt_now()
+            console.owner.submit(console.loop.cancel)
+        else:
+            console.owner.submit(console.loop.cancel)
+        go_on.set()
+        if not press_first:
+            assert console.loop.wait_idle(2.0)
+            console.halt_now()
+        console.emergency_stop(halted=True)
+        assert console.loop.wait_idle(2.0)
+        stop = events(console, "estop")[-1]
+        if press_first:
+            assert stop.during == "demonstration" and "halted" in stop.detail
+        else:
+            assert stop.during is None and "no run in progress" in stop.detail
+        console.release_stop()
+    assert [e.kind for e in console.state.session.events] == ["estop", "estop_released"] * 2
 
 
 def test_one_press_halts_one_thing_and_release_waits_for_the_batch(console, monkeypatch):

@@ -75,7 +75,7 @@ def anchors(path: Path) -> set[str]:
 
 def _documents() -> list[Path]:
     docs = [ROOT / "README.md", *sorted(DOCS.glob("*.md")), ROOT / "bench" / "RESULTS.md"]
-    docs += sorted(ROOT.glob("*/README.md"))  # the folders' own notes (sessions/, static/)
+    docs += sorted(p for p in ROOT.glob("*/README.md") if not p.parent.name.startswith("."))
     return [p for p in docs if p.exists()]
 
 

@@ -1,8 +1,10 @@
 """The therapist console: one viser server, one shared session, five GUI folders.
 
-:class:`Console` wires the core to the GUI: the real-time loop draws poses into the scene, the
-panels turn GUI events into calls on :class:`~app.console.state.ConsoleState`, and every change of
-the session redraws what depends on it. All tabs of all browsers see the same state.
+:class:`Console` wires the core to the GUI. Every GUI callback runs as a command on the owner
+thread of :class:`~app.console.state.ConsoleState` (see :mod:`app.console.owner`), which also
+steps the real-time run and redraws, after each command, what depends on what changed. All tabs
+of all browsers see the same state. The E-stop alone acts at once, from viser's event loop: it
+sets the latch the simulated world reads at every step.
 """
 
 from __future__ import annotations
@@ -10,9 +12,9 @@ from __future__ import annotations
 import contextlib
 import functools
 import logging
-import threading
 from collections import deque
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
+from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,10 +24,13 @@ from pydantic import ValidationError
 from app.assist.reference import ReferenceTrajectory, reference_for
 from app.config import format_validation_error
 from app.console.layers import ModelLayers
-from app.console.loop import RealTimeLoop
-from app.console.preview import PreviewResult, PreviewWorker
+from app.console.loop import LoopState, RealTimeLoop, RunRequest
+from app.console.owner import owned
+from app.console.preview import Preview, PreviewResult
 from app.console.scene import RobotScene
-from app.console.state import MODEL, SESSION, TRIALS, ConsoleState
+from app.console.state import CONTROLS, MODEL, SESSION, TRIALS, ConsoleState
+from app.kinds import RecordingKind
+from app.pipeline import TooShortError
 from app.sim.world import SimRun, World
 
 log = logging.getLogger(__name__)
@@ -41,7 +46,6 @@ class Message:
 
 
 COLORS = {"info": "blue", "success": "green", "error": "red"}
-MIN_TRIAL_S = 0.2  # a shorter demonstration is a slip of the mouse, not a trial
 
 
 class Console:
@@ -58,6 +62,7 @@ class Console:
 
         self.server = server
         self.state = state
+        self.owner = state.owner
         self.messages: deque[Message] = deque(maxlen=500)  # the latest, for tests and logs
         server.gui.configure_theme(
             show_share_button=False, control_width="large", dark_mode=False,
@@ -67,13 +72,11 @@ class Console:
         self.scene = RobotScene(server, state.scenario)
         self.layers = ModelLayers(server)
         self.loop = RealTimeLoop(
-            World(state.scenario), self.scene.draw_pose, self._run_finished,
-            on_idle=self._loop_idle,
+            self.owner, World(state.scenario, state.latch), state.latch, self.scene.draw_pose,
+            self._run_finished, self._run_idle,
         )  # fmt: skip
-        self.preview = PreviewWorker(self._preview_ready)
-        self._run_tokens: dict[int, int] = {}  # loop run id -> its marker's token (recovery)
-        self._token_lock = threading.Lock()
-        self._stop_lock = threading.Lock()  # the E-stop's latches change together
+        self.preview = Preview(self.owner, self._preview_ready)
+        self._run_token: int | None = None  # the live run's marker (recovery)
         self.safety = SafetyPanel(self)  # first: the E-stop is the top of the panel
         self.recover = RecoverPanel(self)
         self.sessions = SessionsPanel(self)
@@ -81,8 +84,11 @@ class Console:
         self.learn = LearnPanel(self)
         self.gains = GainsPanel(self)
         self.replay = ReplayPanel(self)
+        state.run_loaded = lambda: self.loop.running
+        self.owner.tick = self.loop.advance
+        self.owner.busy = lambda: self.loop.state in (LoopState.RUNNING, LoopState.PAUSED)
         state.listeners.append(self.refresh)
-        self.refresh({SESSION})
+        self.owner.call(self.refresh, {SESSION})
 
     # --- shared services for the panels ------------------------------------------------------
     @property
@@ -109,15 +115,20 @@ class Console:
             except Exception:  # the client left meanwhile
                 log.debug("notification to a gone client dropped")
 
-    def callback(self, fn: Callable[..., Any]) -> Callable[[Any], None]:
-        """A GUI event handler calling ``fn(client)``; any failure becomes a notification, so no
-        message from a client can stop the server or leave it half-changed."""
+    def callback(self, fn: Callable[..., Any], on_owner: bool = True) -> Callable[[Any], None]:
+        """A GUI event handler calling ``fn(client)`` as a command on the owner thread (or, with
+        ``on_owner=False``, in viser's thread for work that only reads the session, such as an
+        export); it waits for the command and any job it starts. Any failure becomes a
+        notification, so no message from a client can stop the server or leave it half-changed."""
 
         @functools.wraps(fn)
         def handler(event: Any) -> None:
             client = getattr(event, "client", None)
             try:
-                fn(client)
+                if on_owner:
+                    self.owner.call(fn, client)
+                else:
+                    fn(client)
             except Exception as e:
                 self.report(e, client, getattr(fn, "__name__", "action"))
 
@@ -129,23 +140,22 @@ class Console:
         if client is not None:
             self.notify("Import refused", reason, "error", client)
 
-    def report(self, error: Exception, client: viser.ClientHandle | None, action: str) -> None:
+    def report(self, error: BaseException, client: viser.ClientHandle | None, action: str) -> None:
         """An error as a notification: a user's mistake says what to do, a fault is logged."""
         if isinstance(error, ValidationError):  # one line per field, not pydantic's dump
             self.notify("Not done", format_validation_error(error), "error", client)
         elif isinstance(error, (ValueError, RuntimeError, OSError)):
             self.notify("Not done", str(error), "error", client)
         else:
-            log.exception("%s failed", action)
+            log.error("%s failed", action, exc_info=error)
             self.notify(
                 "Internal error", f"{action}: {type(error).__name__}: {error}", "error", client
             )
 
-    @contextlib.contextmanager
-    def busy(
-        self, title: str, body: str, client: viser.ClientHandle | None = None
-    ) -> Iterator[None]:
-        """A notification with a spinner while the block runs (to ``client``, or to all)."""
+    def busy_until(
+        self, done: Future, title: str, body: str, client: viser.ClientHandle | None = None
+    ) -> Future:
+        """A notification with a spinner (to ``client``, or to all) until ``done`` is done."""
         clients = [client] if client is not None else list(self.server.get_clients().values())
         shown = []
         for c in clients:
@@ -153,12 +163,14 @@ class Console:
                 shown.append(c.add_notification(title, body, loading=True, with_close_button=False))
             except Exception:
                 log.debug("busy notice to a gone client dropped")
-        try:
-            yield
-        finally:
+
+        def remove(_done: Future) -> None:
             for handle in shown:
                 with contextlib.suppress(Exception):
                     handle.remove()
+
+        done.add_done_callback(remove)
+        return done
 
     def clamp_number(
         self,
@@ -191,68 +203,79 @@ class Console:
         return v
 
     def refresh_controls(self) -> None:
-        """Enable and disable every panel's buttons for the loop's state (a run started/ended)."""
-        for panel in self._panels():
-            panel.refresh(set())
+        """Enable and disable every panel's buttons (after the current command)."""
+        self.owner.changed.add(CONTROLS)
 
     def _panels(self) -> tuple:
         return (self.safety, self.recover, self.sessions, self.demonstrate, self.learn,
                 self.gains, self.replay)  # fmt: skip
 
-    def start_run(self, mode: str, **kwargs: Any) -> None:
-        """Start a run of the real-time loop in the open session (call under the state's lock),
-        with a run marker until it ends (see :mod:`app.console.recovery`)."""
+    @owned
+    def start_run(self, request: RunRequest) -> int:
+        """Start a run of the real-time loop in the open session, with a run marker until it
+        ends (see :mod:`app.console.recovery`)."""
         if self.state.recording_scripted:
             raise RuntimeError("scripted demonstrations are being recorded: wait for them")
-        token = self.state.mark_running(mode)  # before the run: it may end at once
-        with self._token_lock:  # the run's end (_loop_idle) takes the token of its own run
-            try:
-                run_id = self.loop.start(mode, **kwargs)
-            except BaseException:
-                self.state.clear_running(token)
-                raise
-            self._run_tokens[run_id] = token
+        token = self.state.mark_running(request.kind)  # before the run: it may end at once
+        self._run_token = token  # cleared by the run's end (_run_idle), however soon
+        try:
+            run_id = self.loop.start(request)
+        except BaseException:
+            self._run_token = None
+            self.state.clear_running(token)
+            raise
+        self.refresh_controls()
+        return run_id
 
     def halt_now(self) -> bool:
-        """The E-stop's first act: halt the live run and any scripted batch and latch both. It
-        takes no session lock and returns at once; True if something was halted."""
-        with self._stop_lock:
-            run = self.loop.emergency_stop()
-            batch = self.state.halt_scripted()
-        return run or batch
+        """The E-stop's first act, from any thread and holding nothing: the latch is set, so
+        the live run and any scripted trial halt from their next control step on. True if
+        something was moving."""
+        self.state.presses += 1  # before the latch: whatever ends halted covers this press
+        self.state.latch.set()
+        return self.loop.running or self.state.recording_scripted
 
     def emergency_stop(
         self, client: viser.ClientHandle | None = None, halted: bool | None = None
     ) -> None:
         """Halt both robots within one control step, whatever runs; latched until released.
 
-        The halt comes first and never waits for the session lock (a fit or a save may hold it);
-        a halted run's event is recorded when it has ended, a stop with nothing running at once.
-        ``halted`` says what :meth:`halt_now` found, when it was called already."""
+        The halt comes first (:meth:`halt_now`, unless ``halted`` says it was done already);
+        a halted run's or batch's event is recorded when it has ended, a stop with nothing
+        running here."""
         if halted is None:
-            halted = self.halt_now()
-        if not halted:  # recorded first: nothing after may keep it out of the session
-            self.state.record_event("estop", detail="pressed with no run in progress")
+            self.halt_now()
+        self.owner.call(self.stop_pressed, self.state.presses)
+
+    def stop_pressed(self, press: int) -> None:
+        """(Owner.) Press number ``press`` of the E-stop: recorded here if nothing was moving
+        (a halted run or batch records it as it ends), controls refreshed, everyone told."""
+        state = self.state
+        moving = self.loop.running or state.recording_scripted
+        if not moving and press > state.presses_recorded:
+            state.record_stop(detail="pressed with no run in progress")
+        if not moving:
+            self.loop.state = LoopState.HALTED
         self.refresh_controls()
         self.notify(
             "EMERGENCY STOP",
             "both robots are halted; press 'Release emergency stop' to go on", "error",
         )  # fmt: skip
 
+    @owned
     def release_stop(self, client: viser.ClientHandle | None = None) -> None:
         """Release the emergency stop (recorded): runs may start again."""
-        with self._stop_lock:
-            if not self.loop.stopped and not self.state.stopped:
-                raise RuntimeError("the emergency stop is not engaged")
-            if self.loop.running or self.state.recording_scripted:
-                raise RuntimeError("the halted run is still being ended: try again in a moment")
-            self.loop.release()
-            self.state.release()
+        if not self.state.latch.is_set():
+            raise RuntimeError("the emergency stop is not engaged")
+        if self.loop.running or self.state.recording_scripted:
+            raise RuntimeError("the halted run is still being ended: try again in a moment")
+        self.state.latch.clear()
+        self.loop.state = LoopState.IDLE
         self.state.record_event("estop_released")
         self.refresh_controls()
         self.notify("Emergency stop released", "runs may start again", "success", client)
 
-    # --- reacting to the core ----------------------------------------------------------------
+    # --- reacting to the core (owner thread) -------------------------------------------------
     def refresh(self, what: set[str]) -> None:
         """Redraw what depends on the changed parts of the session."""
         session = self.state.session
@@ -282,77 +305,67 @@ class Console:
         self.layers.draw_preview(result.record.signals["master_xy"])
         self.replay.show_preview_metrics(result)
 
-    def _run_finished(self, record: SimRun, tag: object) -> None:
-        """A run of the real-time loop ended: store it (in the loop's thread)."""
+    def _run_finished(self, record: SimRun, request: RunRequest) -> None:
+        """A run of the real-time loop ended: store it (or its E-stop)."""
         try:
-            kind, payload, session_name = tag
             if record.stopped == "estop":
-                self._store_estop(record, kind)
+                self._store_estop(record)
                 return
-            if session_name != self.state.session.name:  # cannot happen: opening waits for runs
+            if request.session_name != self.state.session.name:  # opening waits for runs
                 raise RuntimeError(
-                    f"the run belonged to session {session_name!r}, which is no longer open: "
-                    "it was not stored"
+                    f"the run belonged to session {request.session_name!r}, which is no longer "
+                    "open: it was not stored"
                 )
-            if kind == "trial":
+            if request.kind is RecordingKind.DEMONSTRATION:
                 self._store_trial(record)
-            elif kind == "assisted":
-                gains, model, version = payload
-                self.state.add_run(record, gains, model, version)
+            elif request.kind is RecordingKind.ASSISTED:
+                self.state.add_run(record, request.gains, request.model)
                 self.notify("Assisted run stored", self.replay.summary(record), "success")
-            elif kind == "baseline":
+            else:
                 self.state.set_baseline(record)
                 self.notify("Baseline stored", self.replay.summary(record), "success")
         except Exception as e:
             self.report(e, None, "storing the run")
 
-    def _store_estop(self, record: SimRun, kind: str) -> None:
+    def _store_estop(self, record: SimRun) -> None:
         """A run halted by the E-stop: not stored as a trial or run; the event is."""
-        what = {"trial": "demonstration", "assisted": "assisted run", "baseline": "baseline"}
         halted, fields = 0.0, {}
         if len(record.t):  # where both robots were held
             halted = float(record.t[-1])
             fields = {name: tuple(map(float, record.signals[name][-1]))
                       for name in ("master_xy", "slave_xy")}  # fmt: skip
-        self.state.record_event(
-            "estop", during=record.mode, sim_time=halted,
-            detail=f"the {what.get(kind, kind)} was halted at {halted:.2f} s and not stored",
-            **fields,
+        what = {RecordingKind.DEMONSTRATION: "demonstration", RecordingKind.ASSISTED:
+                "assisted run", RecordingKind.UNASSISTED: "baseline"}[record.mode]  # fmt: skip
+        self.state.record_stop(
+            during=record.mode, sim_time=halted,
+            detail=f"the {what} was halted at {halted:.2f} s and not stored", **fields,
         )  # fmt: skip
 
-    def _loop_idle(self, run_id: int) -> None:
-        """Run ``run_id`` is over: its marker goes; hide what belonged to it, enable buttons."""
-        with self._token_lock:
-            token = self._run_tokens.pop(run_id, None)
+    def _run_idle(self, request: RunRequest) -> None:
+        """The run is over: its marker goes; hide what belonged to it, enable buttons."""
+        token, self._run_token = self._run_token, None
         self.state.clear_running(token)
-        if self.loop.mode != "demonstration":
-            self.scene.show_hand(False)
+        self.scene.show_hand(False)
         self.refresh_controls()
 
     def _store_trial(self, record: SimRun) -> None:
-        length = record.duration if len(record.t) else 0.0
-        if length < MIN_TRIAL_S:
-            self.notify(
-                "Trial not stored",
-                f"it lasted {length:.2f} s; a demonstration needs {MIN_TRIAL_S} s or more",
-                "error",
-            )
-            return
         auto = self.learn.auto_learn
-        with self.state.lock:
-            self.state.add_trial(record, learn=False)
-            trial = self.state.session.trials[-1]
-            placed = "token placed in B" if record.token_in_b else "token not in B"
-            self.notify(
-                "Trial stored",
-                f"trial {trial.id}: {placed}, {record.duration:.1f} s",
-                "success",
+        try:
+            learning = self.state.add_trial(record, learn=auto)
+        except TooShortError as e:
+            self.notify("Trial not stored", str(e), "error")
+            return
+        trial = self.state.session.trials[-1]
+        placed = "token placed in B" if record.token_in_b else "token not in B"
+        self.notify(
+            "Trial stored", f"trial {trial.id}: {placed}, {record.duration:.1f} s", "success"
+        )
+        if auto:
+            self.busy_until(learning, "Learning", "fitting the model on the trials…")
+            learning.add_done_callback(
+                lambda done: done.exception() and self.report(done.exception(), None, "learning")
             )
-            if auto:
-                with self.busy("Learning", "fitting the model on the trials…"):
-                    self.state.learn()
 
     def close(self) -> None:
-        """Stop the workers (the server is the caller's)."""
-        self.loop.close()
-        self.preview.close()
+        """Stop the owner thread (the server is the caller's)."""
+        self.state.close()

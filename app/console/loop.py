@@ -1,29 +1,61 @@
-"""The real-time loop: a worker thread that steps a :class:`World` at its control rate, paced to
-the wall clock (times a replay speed), and hands a :class:`Pose` to the scene 50 times a second.
+"""The real-time run: a :class:`World` stepped at its control rate, paced to the wall clock (times a
+replay speed), with a :class:`Pose` for the scene 50 times a second.
 
-It never runs on viser's event loop. A run is started with :meth:`RealTimeLoop.start`; when the
-world is done (token placed and settled, or time limit), or :meth:`finish` is called, the loop
-calls ``on_finished`` with the run's record in the worker thread. :meth:`cancel` drops a run.
-After every run, stored or dropped, ``on_idle`` is called once the loop takes new runs.
+It has no thread of its own: the console's owner thread (:mod:`app.console.owner`) calls
+:meth:`RealTimeLoop.advance` every 2 ms while a run is loaded, between its commands, and every
+control method runs on that thread too (callers elsewhere wait for it). Its state is one
+:class:`LoopState`. When the world is done (token placed and settled, time limit, E-stop) or
+:meth:`finish` is called, ``on_finished`` gets the run's record and its :class:`RunRequest`;
+:meth:`cancel` drops the run. After every run ``on_idle`` gets its request.
 """
 
 from __future__ import annotations
 
 import logging
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import Enum
+from typing import TYPE_CHECKING
 
-from app.config import Scenario
-from app.sim.world import AssistController, HandSource, Mode, Pose, SimRun, World
+from app.config import AssistGains, Scenario
+from app.console.owner import Owner, owned
+from app.kinds import RecordingKind
+from app.learn.trajectory import TrajectoryModel
+from app.sim.world import AssistController, HandSource, Latch, Pose, SimRun, World
+
+if TYPE_CHECKING:
+    pass
 
 log = logging.getLogger(__name__)
 
 SPEEDS = (0.5, 1.0, 2.0, 4.0)
 FRAME_RATE_HZ = 50.0
-TICK_S = 0.002  # the worker wakes every 2 ms and steps the world up to the wall clock
 MAX_CATCH_UP_S = 0.25  # after a stall longer than this the run is slowed instead of jumping
+
+
+class LoopState(Enum):
+    """What the real-time loop is doing."""
+
+    IDLE = "idle"  # no run loaded
+    RUNNING = "running"
+    PAUSED = "paused"  # loaded, simulated time standing still
+    STORING = "storing"  # ended; its record is being stored
+    HALTED = "halted"  # the emergency stop is engaged: nothing starts until it is released
+
+
+@dataclass(frozen=True)
+class RunRequest:
+    """One run of the loop: what to simulate, and what its record is stored as."""
+
+    kind: RecordingKind
+    session_name: str  # the session it belongs to (stored there only)
+    scenario: Scenario
+    speed: float = 1.0
+    hand: HandSource | None = None  # demonstrations: the therapist's hand
+    controller: AssistController | None = None  # assisted runs: the T-N impedance
+    gains: AssistGains | None = None  # assisted runs: the gains it uses
+    model: TrajectoryModel | None = None  # assisted runs: the model it follows
 
 
 @dataclass
@@ -38,254 +70,163 @@ class LoopStats:
 
 
 class RealTimeLoop:
-    """Steps one world in a daemon thread; one run at a time."""
+    """One world, one run at a time, stepped by the owner thread."""
 
     def __init__(
         self,
+        owner: Owner,
         world: World,
+        latch: Latch,
         on_frame: Callable[[Pose], None],
-        on_finished: Callable[[SimRun, object], None],
+        on_finished: Callable[[SimRun, RunRequest], None],
+        on_idle: Callable[[RunRequest], None],
         frame_rate_hz: float = FRAME_RATE_HZ,
-        on_idle: Callable[[int], None] | None = None,
     ) -> None:
+        self.owner = owner
         self.world = world
-        self.on_frame = on_frame
-        self.on_finished = on_finished
-        self.on_idle = on_idle
+        self.latch = latch
+        self.on_frame, self.on_finished, self.on_idle = on_frame, on_finished, on_idle
         self.frame_period = 1.0 / frame_rate_hz
         self.stats = LoopStats()
-        self._cv = threading.Condition()
-        self._running = False  # a run is loaded (it may be paused)
-        self._paused = False
+        self.state = LoopState.IDLE
+        self.request: RunRequest | None = None
         self._speed = 1.0
-        self._tag: object = None
-        self._finish_now = False
-        self._cancel = False
-        self._closed = False
-        self._storing = False  # a finished run is being handed to on_finished
-        self._stopped = False  # the emergency stop is engaged: no run starts until released
-        self._settling = False  # on_idle of the last run is under way
-        self._run_id = 0  # raised at every start; on_idle is given the id of the run that ended
-        self._thread = threading.Thread(target=self._work, name="realtime-loop", daemon=True)
-        self._thread.start()
+        self._run_id = 0
+        self._anchor = (0.0, 0.0)  # (wall clock, simulated time) the pacing counts from
+        self._next_frame = 0.0
 
-    # --- control, from any thread -------------------------------------------------------------
-    def start(
-        self,
-        mode: Mode,
-        *,
-        hand: HandSource | None = None,
-        controller: AssistController | None = None,
-        speed: float = 1.0,
-        tag: object = None,
-        scenario: Scenario | None = None,
-    ) -> int:
-        """Reset the world into ``mode`` and run it; ``tag`` is handed back with the record.
-        Returns the run's id, which ``on_idle`` is given when the run has ended.
-
-        A ``scenario`` other than the world's gives a new world for it first. Refused (raises)
-        while a run is loaded or the last one is still being stored.
-        """
-        if speed not in SPEEDS:
-            raise ValueError(f"speed must be one of {SPEEDS}, got {speed!r}")
-        with self._cv:
-            if self._stopped:
-                raise RuntimeError("the emergency stop is engaged: release it first")
-            if self._running or self._storing:
-                raise RuntimeError("a run is in progress: finish or cancel it first")
-            if scenario is not None and scenario is not self.world.scenario:
-                self.world = World(scenario)
-            self.world.reset(mode, hand=hand, controller=controller)
-            self._speed, self._tag, self._paused = speed, tag, False
-            self._finish_now = self._cancel = False
-            self.stats = LoopStats()
-            self._running = True
-            self._run_id += 1
-            self._cv.notify_all()
-            return self._run_id
-
+    # --- reading (any thread: plain attributes) ----------------------------------------------
     @property
     def running(self) -> bool:
         """A run is loaded (possibly paused) or its record is being stored."""
-        return self._running or self._storing
+        return self.state in (LoopState.RUNNING, LoopState.PAUSED, LoopState.STORING)
 
     @property
-    def mode(self) -> Mode | None:
-        """Mode of the loaded run (None when none is loaded, also while one is being stored)."""
-        return self.world.mode if self._running else None
-
-    @property
-    def tag(self) -> object:
-        """The tag of the loaded run."""
-        return self._tag
+    def mode(self) -> RecordingKind | None:
+        """The kind of the loaded run (None when none is loaded, also while it is stored)."""
+        request = self.request
+        live = self.state in (LoopState.RUNNING, LoopState.PAUSED)
+        return request.kind if live and request is not None else None
 
     @property
     def paused(self) -> bool:
-        return self._paused
+        return self.state is LoopState.PAUSED
 
     @property
     def speed(self) -> float:
         return self._speed
 
+    @property
+    def stopped(self) -> bool:
+        """The emergency stop is engaged."""
+        return self.latch.is_set()
+
     def sim_time(self) -> float:
         """Simulated time of the current run [s]."""
         return self.world.t
 
+    # --- control (on the owner thread; callers elsewhere wait) -------------------------------
+    @owned
+    def start(self, request: RunRequest) -> int:
+        """Reset the world for ``request`` and run it; returns the run's id. Refused while the
+        emergency stop is engaged or a run is loaded."""
+        if request.speed not in SPEEDS:
+            raise ValueError(f"speed must be one of {SPEEDS}, got {request.speed!r}")
+        if self.latch.is_set():
+            raise RuntimeError("the emergency stop is engaged: release it first")
+        if self.running:
+            raise RuntimeError("a run is in progress: finish or cancel it first")
+        if request.scenario is not self.world.scenario:
+            self.world = World(request.scenario, self.latch)
+        self.world.reset(request.kind, hand=request.hand, controller=request.controller)
+        self.request, self._speed = request, request.speed
+        self.stats = LoopStats()
+        self._anchor = (time.perf_counter(), 0.0)
+        self._next_frame = self._anchor[0]
+        self.state = LoopState.RUNNING
+        self._run_id += 1
+        return self._run_id
+
+    @owned
     def set_speed(self, speed: float) -> None:
         """Replay speed (x0.5 to x4), applied from the current instant."""
         if speed not in SPEEDS:
             raise ValueError(f"speed must be one of {SPEEDS}, got {speed!r}")
-        with self._cv:
-            self._speed = speed
-            self._cv.notify_all()
+        self._reanchor()
+        self._speed = speed
 
+    @owned
     def set_paused(self, paused: bool) -> None:
-        """Hold or resume the run; the simulated time stands still while paused."""
-        with self._cv:
-            if self.world.halted:  # a halted run ends; it cannot be held
-                return
-            self._paused = bool(paused)
-            self._cv.notify_all()
+        """Hold or resume the run; the simulated time stands still while paused. A halted run
+        ends: it cannot be held."""
+        if self.state not in (LoopState.RUNNING, LoopState.PAUSED) or self.latch.is_set():
+            return
+        self._reanchor()
+        self.state = LoopState.PAUSED if paused else LoopState.RUNNING
 
+    @owned
     def finish(self) -> None:
         """End the run now and hand its record to ``on_finished``."""
-        with self._cv:
-            self._finish_now = True
-            self._cv.notify_all()
+        if self.state in (LoopState.RUNNING, LoopState.PAUSED):
+            self._end(store=True)
 
+    @owned
     def cancel(self) -> None:
-        """Drop the run without a record."""
-        with self._cv:
-            self._cancel = True
-            self._cv.notify_all()
-
-    def emergency_stop(self) -> bool:
-        """Halt both robots now (the world brakes them from its next step on) and end the run;
-        no run starts until :meth:`release`. Returns True if a run was halted. The run's record
-        reaches ``on_finished`` with ``stopped == "estop"``."""
-        with self._cv:
-            self._stopped = True
-            halted = self._running
-            if halted:  # a Stop or Cancel already asked for is overruled: the run ends halted
-                self.world.emergency_stop()
-                self._paused = False  # a paused run must reach its end too
-            self._cv.notify_all()
-        return halted
-
-    def release(self) -> None:
-        """Release the emergency stop: runs may start again."""
-        with self._cv:
-            self._stopped = False
-
-    @property
-    def stopped(self) -> bool:
-        """The emergency stop is engaged."""
-        return self._stopped
+        """Drop the run without a record (a run the E-stop halted is recorded all the same)."""
+        if self.state in (LoopState.RUNNING, LoopState.PAUSED):
+            self._end(store=False)
 
     def wait_idle(self, timeout: float = 30.0) -> bool:
-        """Block until no run is loaded (for scripts and tests)."""
-        with self._cv:  # ... and until on_idle has run for the last one
-            return self._cv.wait_for(
-                lambda: not (self._running or self._storing or self._settling), timeout
-            )
+        """Block until no run is loaded and nothing is pending (for scripts and tests)."""
+        return self.owner.wait_idle(lambda: not self.running, timeout)
 
-    def close(self) -> None:
-        """Stop the worker thread."""
-        with self._cv:
-            self._closed, self._cancel = True, True
-            self._cv.notify_all()
-        self._thread.join(timeout=2.0)
-
-    # --- the worker ---------------------------------------------------------------------------
-    def _work(self) -> None:
-        while True:
-            with self._cv:
-                while not self._running and not self._closed:
-                    self._cv.wait()
-                if self._closed:
-                    self._running = False
-                    self._cv.notify_all()
-                    return
-            run_id = self._run_id
-            try:
-                self._run_one(run_id)
-            except Exception:  # a fault in one run must not stop the loop for the next ones
-                log.exception("the real-time loop's run failed")
-                with self._cv:
-                    self._running = self._storing = False
-                    self._cv.notify_all()
-                self._idle(run_id)
-
-    def _run_one(self, run_id: int) -> None:
+    # --- the owner's tick ---------------------------------------------------------------------
+    def advance(self) -> None:
+        """Step the world up to the wall clock (x speed); a frame when one is due; the end."""
+        if self.state is not LoopState.RUNNING:
+            if self.state is LoopState.PAUSED and self.latch.is_set():
+                self._end(store=True)  # a paused run must reach its end too
+            return
         world, dt = self.world, self.world.dt
-        anchor_wall, anchor_sim = time.perf_counter(), world.t
-        speed, paused = self._speed, self._paused
-        next_frame = anchor_wall
-        outcome = "cancel"
-        while True:
-            with self._cv:
-                if world.halted:  # before Cancel and Pause: a halted run is always recorded
-                    outcome = "finish"
-                    break
-                if self._cancel:
-                    break
-                if self._finish_now:
-                    outcome = "finish"
-                    break
-                if (speed, paused) != (self._speed, self._paused):
-                    speed, paused = self._speed, self._paused
-                    anchor_wall, anchor_sim = time.perf_counter(), world.t
-                if paused:
-                    self._cv.wait(0.05)
-                    continue
-            now = time.perf_counter()
-            target = anchor_sim + (now - anchor_wall) * speed
-            lag = target - world.t
-            if lag > MAX_CATCH_UP_S * speed:  # stalled (e.g. the machine was busy): give it up
-                self.stats.stalls += 1
-                anchor_wall, anchor_sim = now, world.t
-                target = world.t
-            self.stats.max_lag_s = max(self.stats.max_lag_s, lag)
-            while world.t + 0.5 * dt <= target and not world.done:
-                world.step()
-                self.stats.steps += 1
-            if now >= next_frame or world.done:
-                try:
-                    self.on_frame(world.pose())
-                except Exception:  # drawing is best effort; the simulation goes on
-                    log.exception("drawing a frame failed")
-                self.stats.frames += 1
-                next_frame = max(next_frame + self.frame_period, now)
-            if world.done:
-                outcome = "finish"
-                break
-            time.sleep(TICK_S)
-        with self._cv:  # under the lock: an E-stop now is in this record, or too late for it
-            if world.halted:
-                world.emergency_stop()  # brakes again, after a step that was under way
-                outcome = "finish"  # pressed after a Cancel: the halted run is recorded
-            record = world.record() if outcome == "finish" else None
-            tag, self._running, self._storing = self._tag, False, record is not None
-            self._cv.notify_all()
-        try:
-            if record is not None:
-                self.on_finished(record, tag)
-        finally:
-            with self._cv:
-                self._storing = False
-                self._cv.notify_all()
-            self._idle(run_id)
+        now = time.perf_counter()
+        wall0, sim0 = self._anchor
+        target = sim0 + (now - wall0) * self._speed
+        lag = target - world.t
+        if lag > MAX_CATCH_UP_S * self._speed:  # stalled (e.g. the machine was busy): give it up
+            self.stats.stalls += 1
+            self._anchor = (now, world.t)
+            target = world.t
+        self.stats.max_lag_s = max(self.stats.max_lag_s, lag)
+        while world.t + 0.5 * dt <= target and not world.done:
+            world.step()
+            self.stats.steps += 1
+        if now >= self._next_frame or world.done:
+            try:
+                self.on_frame(world.pose())
+            except Exception:  # drawing is best effort; the simulation goes on
+                log.exception("drawing a frame failed")
+            self.stats.frames += 1
+            self._next_frame = max(self._next_frame + self.frame_period, now)
+        if world.done:
+            self._end(store=True)
 
-    def _idle(self, run_id: int) -> None:
-        """The run ``run_id`` is over (the loop takes new runs): tell ``on_idle``."""
-        with self._cv:
-            self._settling = True
+    def _reanchor(self) -> None:
+        self._anchor = (time.perf_counter(), self.world.t)
+
+    def _end(self, store: bool) -> None:
+        """The run is over: its record to ``on_finished`` (stored, or halted), then idle."""
+        world, request = self.world, self.request
+        if self.latch.is_set():  # pressed meanwhile, even after a Cancel: the halt is recorded
+            world.emergency_stop()
+            store = True
+        self.state = LoopState.STORING
         try:
-            if self.on_idle is not None:
-                self.on_idle(run_id)
-        except Exception:
-            log.exception("the end of a run was not handled")
+            if store:
+                self.on_finished(world.record(), request)
         finally:
-            with self._cv:
-                self._settling = False
-                self._cv.notify_all()
+            self.state = LoopState.HALTED if self.latch.is_set() else LoopState.IDLE
+            self.request = None
+            try:
+                self.on_idle(request)
+            except Exception:
+                log.exception("the end of a run was not handled")

@@ -1,23 +1,34 @@
 """The assisted-path preview: the whole assisted run for the current gains, simulated off-line.
 
 Slider moves arrive faster than a run can be simulated (~60 ms for 6 s at 1 kHz), so requests
-are coalesced: the worker always simulates the newest one and drops those it has not started.
+are coalesced: one simulation at a time runs on the owner's job thread, and when it ends only
+the newest request still waiting is simulated next. Requests and results are handled on the
+owner thread.
 """
 
 from __future__ import annotations
 
 import logging
-import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import Future
 from dataclasses import dataclass
 
 from app.config import AssistGains, Scenario
+from app.console.owner import Owner, owned
 from app.learn.trajectory import TrajectoryModel
 from app.pipeline import record_assisted
 from app.sim.world import SimRun, World
 
 log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class PreviewRequest:
+    scenario: Scenario
+    model: TrajectoryModel
+    gains: AssistGains
+    requested: float  # perf_counter() of the request
 
 
 @dataclass(frozen=True)
@@ -28,57 +39,51 @@ class PreviewResult:
     requested: float  # perf_counter() of the request it answers
 
 
-class PreviewWorker:
-    """Simulates the newest requested preview in a daemon thread and hands it to ``on_result``."""
+class Preview:
+    """The newest preview request, simulated when the job thread is free."""
 
-    def __init__(self, on_result: Callable[[PreviewResult], None]) -> None:
+    def __init__(self, owner: Owner, on_result: Callable[[PreviewResult], None]) -> None:
+        self.owner = owner
         self.on_result = on_result
         self.last: PreviewResult | None = None
         self.last_latency_s: float | None = None  # request to drawn, of the last result
-        self._cv = threading.Condition()
-        self._request: tuple[Scenario, TrajectoryModel, AssistGains, float] | None = None
+        self._waiting: PreviewRequest | None = None
         self._busy = False
-        self._closed = False
-        self._world: World | None = None
-        self._thread = threading.Thread(target=self._work, name="preview", daemon=True)
-        self._thread.start()
+        self._world: World | None = None  # used on the job thread only
 
+    @owned
     def request(self, scenario: Scenario, model: TrajectoryModel, gains: AssistGains) -> None:
         """Preview ``gains`` on ``model``; replaces any request not yet started."""
-        with self._cv:
-            self._request = (scenario, model, gains, time.perf_counter())
-            self._cv.notify_all()
+        self._waiting = PreviewRequest(scenario, model, gains, time.perf_counter())
+        if not self._busy:
+            self._next()
 
     def wait_idle(self, timeout: float = 10.0) -> bool:
         """Block until every request has been answered (for scripts and tests)."""
-        with self._cv:
-            return self._cv.wait_for(lambda: self._request is None and not self._busy, timeout)
+        return self.owner.wait_idle(lambda: self._waiting is None and not self._busy, timeout)
 
-    def close(self) -> None:
-        with self._cv:
-            self._closed = True
-            self._cv.notify_all()
-        self._thread.join(timeout=2.0)
+    def _next(self) -> None:
+        request, self._waiting = self._waiting, None
+        if request is None:
+            return
+        self._busy = True
+        self.owner.job(lambda: self._simulate(request), lambda done: self._done(request, done))
 
-    def _work(self) -> None:
-        while True:
-            with self._cv:
-                while self._request is None and not self._closed:
-                    self._cv.wait()
-                if self._closed:
-                    return
-                scenario, model, gains, requested = self._request
-                self._request, self._busy = None, True
-            try:
-                if self._world is None or self._world.scenario is not scenario:
-                    self._world = World(scenario)
-                record = record_assisted(scenario, model, gains, self._world)
-                result = PreviewResult(gains, model, record, requested)
-                self.on_result(result)
-                self.last, self.last_latency_s = result, time.perf_counter() - requested
-            except Exception:  # a failed preview leaves the last one drawn
-                log.exception("the assisted-path preview failed")
-            finally:
-                with self._cv:
-                    self._busy = False
-                    self._cv.notify_all()
+    def _simulate(self, request: PreviewRequest) -> SimRun:
+        """On the job thread: the assisted run, in a world of its own (no E-stop latch: the
+        preview moves no robot)."""
+        if self._world is None or self._world.scenario is not request.scenario:
+            self._world = World(request.scenario)
+        return record_assisted(request.scenario, request.model, request.gains, self._world)
+
+    def _done(self, request: PreviewRequest, done: Future) -> None:
+        self._busy = False
+        try:
+            if done.exception() is not None:  # a failed preview leaves the last one drawn
+                log.error("the assisted-path preview failed", exc_info=done.exception())
+                return
+            result = PreviewResult(request.gains, request.model, done.result(), request.requested)
+            self.on_result(result)
+            self.last, self.last_latency_s = result, time.perf_counter() - request.requested
+        finally:
+            self._next()

@@ -1,8 +1,11 @@
-"""The console's state: one session shared by every browser tab, changed under one lock.
+"""The console's state: one session shared by every browser tab, owned by one thread.
 
-Every change goes through :meth:`ConsoleState.apply`, which validates the new session, keeps it
-and saves it to the store at once, then tells the listeners (the panels and the scene) what
-changed. Nothing here imports viser: scripts and tests use it as they would the pipeline.
+Every change runs on the owner thread (:mod:`app.console.owner`) through the core's
+``Session -> Session`` functions: :meth:`ConsoleState.apply` keeps the new session, saves it and
+notes what changed; the listeners (the panels and the scene) are told after the command, holding
+no lock. Fits and scripted trials run on the owner's job thread and come back as commands.
+Callers on other threads wait for a method (and for the job it starts). Nothing here imports
+viser: scripts and tests use it as they would the pipeline.
 """
 
 from __future__ import annotations
@@ -10,11 +13,15 @@ from __future__ import annotations
 import logging
 import threading
 from collections.abc import Callable
+from concurrent.futures import Future
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 from app.assist.presets import table1
 from app.config import AssistGains, ChildConfig, SafetyConfig, Scenario
 from app.console import recovery
+from app.console.owner import Owner, owned
+from app.kinds import RecordingKind
 from app.learn.trajectory import TrajectoryModel
 from app.pipeline import (
     add_run,
@@ -22,8 +29,8 @@ from app.pipeline import (
     discard_trial,
     learn_placed,
     next_id,
+    record_scripted_trial,
     set_baseline,
-    start_scripted_trial,
     with_k,
 )
 from app.session import Session, SessionEvent, now_iso, replace
@@ -32,10 +39,25 @@ from app.store import SessionFileError, SessionStore, parse_session
 
 log = logging.getLogger(__name__)
 
-# what changed, for the listeners
-SESSION, TRIALS, MODEL, RUNS, BASELINE = "session", "trials", "model", "runs", "baseline"
-SETTINGS = "settings"  # the scenario's learning settings (K)
-EVENTS, SAFETY = "events", "safety"  # the session's event log; its safety limits
+
+class Changed(StrEnum):
+    """What changed, for the listeners."""
+
+    SESSION = "session"  # another session (or its child profile)
+    TRIALS = "trials"
+    MODEL = "model"
+    RUNS = "runs"
+    BASELINE = "baseline"
+    SETTINGS = "settings"  # the scenario's learning settings (K)
+    EVENTS = "events"  # the session's event log
+    SAFETY = "safety"  # its safety limits
+    CONTROLS = "controls"  # what may be started now (a run, a batch or the E-stop changed)
+
+
+SESSION, TRIALS, MODEL, RUNS, BASELINE = (Changed.SESSION, Changed.TRIALS, Changed.MODEL,
+                                          Changed.RUNS, Changed.BASELINE)  # fmt: skip
+SETTINGS, EVENTS, SAFETY, CONTROLS = (Changed.SETTINGS, Changed.EVENTS, Changed.SAFETY,
+                                      Changed.CONTROLS)  # fmt: skip
 IMPORT_LIMIT_BYTES = 50 * 1024 * 1024  # an uploaded session file; a default demo is ~5 MB
 
 
@@ -49,24 +71,39 @@ def default_session_name() -> str:
     return f"session-{stamp}"
 
 
+@dataclass
+class _Batch:
+    """A batch of scripted demonstrations being recorded (owner thread only)."""
+
+    world: World  # simulated on the job thread, one trial at a time
+    scenario: Scenario
+    name: str  # the session it fills
+    n: int
+    seed: int
+    learn: bool
+    done: Future = field(default_factory=Future)
+    token: int = 0  # its run marker
+    stored: int = 0
+    recorded: bool = False  # its emergency stop is in the session's events
+
+
 class ConsoleState:
-    """The open session, its learnt model and the store it is saved in."""
+    """The open session, the store it is saved in, the gains in use and the E-stop latch."""
 
     def __init__(self, store: SessionStore, session: Session) -> None:
         self.store = store
-        self.lock = threading.RLock()
         self.session = session
+        self.owner = Owner()
+        self.latch = threading.Event()  # the emergency stop: set from any thread, read per step
         self.gains: AssistGains = table1("T<N", 2)
-        self.listeners: list[Callable[[set[str]], None]] = []
         self.unsaved = False
-        self._scripted = threading.Lock()
-        self._batch: _Batch | None = None  # the scripted demonstrations being recorded
-        self._halt_lock = threading.Lock()
-        self.stopped = False  # the emergency stop is engaged (scripted trials refused)
         self.interrupted: list[recovery.Interrupted] = []  # set by open()
-        self._markers_lock = threading.Lock()
-        self._active: dict[int, tuple[str, str]] = {}  # run token -> (session, mode)
+        self.batch: _Batch | None = None  # the scripted demonstrations being recorded
+        self.run_loaded: Callable[[], bool] = lambda: False  # the console's live run, if any
+        self._active: dict[int, tuple[str, str]] = {}  # run marker token -> (session, mode)
         self._next_token = 0
+        self.presses = 0  # E-stop presses so far (counted where pressed)
+        self.presses_recorded = 0  # presses covered by an event in the session
 
     @classmethod
     def open(cls, store: SessionStore, name: str | None = None) -> ConsoleState:
@@ -77,28 +114,34 @@ class ConsoleState:
         """
         interrupted = recovery.find_interrupted(store)
         recovery.remove_stale_temporaries(store)
-        state = cls._open(store, name)
+        state = cls(store, cls._read(store, name))
         state.interrupted = interrupted
         return state
 
-    @classmethod
-    def _open(cls, store: SessionStore, name: str | None) -> ConsoleState:
+    @staticmethod
+    def _read(store: SessionStore, name: str | None) -> Session:
         if name is None:
             for latest in sorted(store.names(), key=lambda n: store.path(n).stat().st_mtime,
                                  reverse=True):  # fmt: skip
                 try:
-                    return cls(store, store.load(latest))
+                    return store.load(latest)
                 except SessionFileError as e:  # not a session, or damaged: left as it is
                     log.warning("not opened: %s", e)
             name = default_session_name()
         if name in store.names():
-            session = store.load(name)
-        else:
-            session = Session.new(name, Scenario())
-            store.save(session)
-        return cls(store, session)
+            return store.load(name)
+        session = Session.new(name, Scenario())
+        store.save(session)
+        return session
 
-    # --- reading ------------------------------------------------------------------------------
+    def close(self) -> None:
+        self.owner.close()
+
+    # --- reading (any thread: the session is replaced whole, never changed) -------------------
+    @property
+    def listeners(self) -> list[Callable[[set[str]], None]]:
+        return self.owner.listeners
+
     @property
     def scenario(self) -> Scenario:
         return self.session.scenario
@@ -108,184 +151,244 @@ class ConsoleState:
         """The session's learnt model."""
         return self.session.model
 
-    # --- changing -----------------------------------------------------------------------------
+    @property
+    def stopped(self) -> bool:
+        """The emergency stop is engaged."""
+        return self.latch.is_set()
+
+    @property
+    def recording_scripted(self) -> bool:
+        """A batch of scripted demonstrations is being recorded."""
+        return self.batch is not None
+
+    # --- changing (owner thread) --------------------------------------------------------------
+    @owned
     def apply(self, change: Callable[[Session], Session], *what: str) -> Session:
-        """Replace the session by ``change(session)``, save it, and tell the listeners."""
-        with self.lock:
-            new = change(self.session)
-            self.session = new
-            try:
-                self.store.save(new)
-                self.unsaved = False
-            except OSError as e:
-                self.unsaved = True
-                raise SaveError(
-                    f"session {new.name!r} could not be saved ({e.strerror or e}); it is kept "
-                    "in memory and saved again at the next change"
-                ) from None
-            finally:
-                self._tell(set(what))
+        """Replace the session by ``change(session)``, save it, and note what changed."""
+        new = change(self.session)
+        self.session = new
+        self.owner.changed |= set(what)
+        try:
+            self.store.save(new)
+            self.unsaved = False
+        except OSError as e:
+            self.unsaved = True
+            raise SaveError(
+                f"session {new.name!r} could not be saved ({e.strerror or e}); it is kept "
+                "in memory and saved again at the next change"
+            ) from None
         return new
 
-    def _tell(self, what: set[str]) -> None:
-        for listener in list(self.listeners):
-            try:
-                listener(what)
-            except Exception:  # a broken view must not undo a saved change
-                log.exception("a console view failed to refresh")
+    def _in_job(self, change: Callable[[Session], Session], *what: str) -> Future:
+        """``change`` (a fit: slow, pure) computed on the job thread from the session of now,
+        then applied; if the session changed meanwhile (a trial stored), computed again from
+        the new one; if another session was opened, refused."""
+        start = self.session
 
-    def add_trial(self, record: SimRun, seed: int | None = None, learn: bool = False) -> None:
+        def then(done: Future) -> Session | Future:
+            result = done.result()  # a refusal (LearningInputError...) is the caller's
+            if self.session is start:
+                return self.apply(lambda _s: result, *what)
+            if self.session.name != start.name:
+                raise RuntimeError("another session was opened meanwhile: nothing was changed")
+            return self._in_job(change, *what)
+
+        return self.owner.job(lambda: change(start), then)
+
+    @owned
+    def add_trial(self, record: SimRun, seed: int | None = None, learn: bool = False) -> Future:
         """Store a finished demonstration; then re-learn from all trials if ``learn``.
 
         The trial is saved before learning: if learning fails (the error is raised), the trial
-        is kept all the same.
+        is kept all the same. Returns a future of the learning (done at once without it).
         """
-        with self.lock:  # nothing else (Open, New) comes between the trial and its learning
-            self.apply(lambda s: add_trial(s, record, seed), TRIALS)
-            if learn:
-                self.learn()
+        self.apply(lambda s: add_trial(s, record, seed), TRIALS)
+        if learn:
+            return self.learn()
+        done: Future = Future()
+        self.owner.resolve(done, True, self.session)
+        return done
 
-    def add_scripted_trials(self, n: int, seed: int = 0, learn: bool = True) -> None:
+    @owned
+    def learn(self, n_components: int | None = None) -> Future:
+        """Fit the GMM (with K = ``n_components`` if given) on the trials that placed the token
+        in B (the others stay in the session, unlearnt), on the job thread; the future raises
+        if it cannot."""
+        return self._in_job(lambda s: learn_placed(s, n_components), MODEL, TRIALS)
+
+    @owned
+    def discard_trial(self, trial_id: int) -> Future:
+        """Remove a trial (the model is re-learnt without it, on the job thread, if it used it)."""
+        return self._in_job(lambda s: discard_trial(s, trial_id), TRIALS, MODEL)
+
+    @owned
+    def set_n_components(self, n_components: int) -> None:
+        """K for the next learning (kept in the session's scenario)."""
+        self.apply(lambda s: with_k(s, n_components), SETTINGS)
+
+    @owned
+    def set_baseline(self, record: SimRun) -> None:
+        self.apply(lambda s: set_baseline(s, record), BASELINE)
+
+    @owned
+    def add_run(
+        self,
+        record: SimRun,
+        gains: AssistGains,
+        model: TrajectoryModel | None = None,
+    ) -> None:
+        """Store an assisted run, evaluated against the model it followed (default: current)."""
+        version = None if model is None else model.version
+        self.apply(lambda s: add_run(s, record, gains, model, version), RUNS)
+
+    @owned
+    def set_gains(self, gains: AssistGains) -> None:
+        """The gains of the next assisted run and of the preview."""
+        self.gains = gains
+
+    # --- scripted demonstrations --------------------------------------------------------------
+    @owned
+    def add_scripted_trials(self, n: int, seed: int = 0, learn: bool = True) -> Future:
         """n demonstrations by the scripted therapist (each saved), then one re-learning.
 
-        One batch at a time: a second request while one is recorded is refused. The E-stop
-        (:meth:`halt_scripted`) halts the trial being simulated within one control step, stores
-        nothing more and skips the learning; the batch records the stop in the session.
+        Each trial is simulated on the job thread, in a world that reads the E-stop latch: a
+        press halts it within one control step, stores nothing more and skips the learning;
+        the batch records the stop in the session. One batch at a time, never beside a live
+        run. The future is done when the batch is (it raises if it was halted).
         """
-        if not self._scripted.acquire(blocking=False):
+        if self.batch is not None:
             raise RuntimeError("scripted demonstrations are already being recorded")
+        if self.latch.is_set():
+            raise RuntimeError("the emergency stop is engaged: release it first")
+        if self.run_loaded():  # one E-stop press, one halted thing: never both at once
+            raise RuntimeError("a run is in progress: finish or stop it first")
+        scenario = self.scenario
+        batch = _Batch(World(scenario, self.latch), scenario, self.session.name, n, seed, learn)
+        self.batch = batch
+        self.owner.changed.add(CONTROLS)
+        batch.token = self.mark_running("scripted")
+        self._next_scripted(batch)
+        return batch.done
+
+    def _next_scripted(self, batch: _Batch) -> None:
         try:
-            batch = _Batch(World(self.scenario), n)
-            with self._halt_lock:
-                if self.stopped:
-                    raise RuntimeError("the emergency stop is engaged: release it first")
-                self._batch = batch
-            token = self.mark_running("scripted")
-            try:
-                self._add_scripted_trials(batch, seed, learn)
-            finally:
-                with self._halt_lock:
-                    self._batch = None
-                self.clear_running(token)
-                if batch.halt.is_set() and not batch.recorded:  # pressed as the batch ended
-                    self.record_event(
-                        "estop", during="demonstration",
-                        detail=f"pressed as the scripted demonstrations ended ({batch.stored} "
-                        f"of {n} stored)",
-                    )  # fmt: skip
-        finally:
-            self._scripted.release()
-
-    def _add_scripted_trials(self, batch: _Batch, seed: int, learn: bool) -> None:
-        scenario, name, world = self.scenario, self.session.name, batch.world
-        for _ in range(batch.n):
-            with self.lock:
-                index = next_id(self.session.trials)  # a trial of its own, also after discards
-            self._check_halt(batch, index)
-            start_scripted_trial(scenario, seed, index, world)
-            if batch.halt.is_set():  # pressed during the reset, which releases the brakes
-                world.emergency_stop()
-            record = world.run()
-            if record.stopped == "estop":
-                self._check_halt(batch, index, world)
-            with self.lock:
-                now = self.session
-                if now.name != name or now.scenario.child != scenario.child:
-                    raise RuntimeError("the session changed while the scripted trials ran")
-                self.apply(lambda s, r=record: add_trial(s, r, seed), TRIALS)
-            batch.stored += 1
-        self._check_halt(batch, None)
-        if learn:
-            self.learn()
-
-    def _check_halt(self, batch: _Batch, index: int | None, world: World | None = None) -> None:
-        """If the E-stop was pressed: record it once (where the robots were halted, if they
-        were) and end the batch."""
-        if not batch.halt.is_set():
-            return
-        n, done = batch.n, batch.stored
-        if world is not None:
-            where = dict(sim_time=world.halted_at, master_xy=(world.master.x, world.master.y),
-                         slave_xy=world.slave.position)  # fmt: skip
-            what = f"halted in trial {index}, which was not stored"
-        else:
-            where, what = (
-                {},
-                "halted between trials" if index is not None else "halted before learning",
+            if self.latch.is_set():
+                self._halted(batch, "halted between trials" if batch.stored else "halted")
+                return
+            index = next_id(self.session.trials)  # a trial of its own, also after discards
+            self.owner.job(
+                lambda: record_scripted_trial(batch.scenario, batch.seed, index, batch.world),
+                lambda done: self._scripted_done(batch, index, done),
             )
-        batch.recorded = True
-        self.record_event(
-            "estop", during="demonstration",
-            detail=f"scripted demonstrations {what}; {done} of {n} stored, no more recorded"
-            + (" and nothing learnt" if index is None else ""),
+        except Exception as e:
+            self._end_batch(batch, e)
+
+    def _scripted_done(self, batch: _Batch, index: int, done: Future) -> None:
+        try:
+            record = done.result()
+            if record.stopped == "estop" or self.latch.is_set():
+                self._halted(batch, f"halted in trial {index}, which was not stored", record)
+                return
+            now = self.session
+            if now.name != batch.name or now.scenario.child != batch.scenario.child:
+                raise RuntimeError("the session changed while the scripted trials ran")
+            self.apply(lambda s: add_trial(s, record, batch.seed), TRIALS)
+            batch.stored += 1
+            if batch.stored < batch.n:
+                self._next_scripted(batch)
+            elif self.latch.is_set():
+                self._halted(batch, "halted before learning")
+            elif batch.learn:
+                self.owner.after(self.learn(), lambda f: self._end_batch(batch, f.exception()))
+            else:
+                self._end_batch(batch, None)
+        except Exception as e:
+            self._end_batch(batch, e)
+
+    def _halted(self, batch: _Batch, what: str, record: SimRun | None = None) -> None:
+        """The E-stop halted the batch: recorded once (where the robots were held, if they
+        were), nothing more stored or learnt."""
+        where = {}
+        if record is not None and len(record.t):
+            where = dict(sim_time=float(record.t[-1]),
+                         master_xy=tuple(map(float, record.signals["master_xy"][-1])),
+                         slave_xy=tuple(map(float, record.signals["slave_xy"][-1])))  # fmt: skip
+        self.record_stop(
+            during=RecordingKind.DEMONSTRATION,
+            detail=f"scripted demonstrations {what}; {batch.stored} of {batch.n} stored, no "
+            "more recorded" + (" and nothing learnt" if batch.learn else ""),
             **where,
         )  # fmt: skip
-        raise RuntimeError(
-            f"scripted demonstrations halted by the emergency stop: {done} of {n} stored"
-        )
+        batch.recorded = True
+        self._end_batch(batch, RuntimeError(
+            f"scripted demonstrations halted by the emergency stop: {batch.stored} of "
+            f"{batch.n} stored"))  # fmt: skip
+
+    def _end_batch(self, batch: _Batch, error: BaseException | None) -> None:
+        if self.batch is batch:
+            self.batch = None
+            self.clear_running(batch.token)
+            self.owner.changed.add(CONTROLS)
+        if not batch.recorded and self.latch.is_set() and self.presses > self.presses_recorded:
+            batch.recorded = True  # pressed while the last trial was learnt from
+            self.record_stop(
+                during=RecordingKind.DEMONSTRATION,
+                detail=f"pressed as the scripted demonstrations ended ({batch.stored} of "
+                f"{batch.n} stored)",
+            )  # fmt: skip
+        if error is None:
+            self.owner.resolve(batch.done, True, self.session)
+        else:
+            self.owner.resolve(batch.done, False, error)
 
     # --- safety -------------------------------------------------------------------------------
+    @owned
     def record_event(self, kind: str, **fields) -> None:
         """Append an event (emergency stop, release, limits changed, interrupted) and save."""
         self._append_event(SessionEvent(time=now_iso(), kind=kind, **fields))
 
+    def record_stop(self, **fields) -> None:
+        """An emergency stop's event: it covers every press so far."""
+        self.presses_recorded = self.presses
+        self.record_event("estop", **fields)
+
     def _append_event(self, event: SessionEvent) -> None:
         self.apply(lambda s: replace(s, events=[*s.events, event]), EVENTS)
 
+    @owned
     def set_safety(self, safety: SafetyConfig) -> bool:
         """Use these safety limits from the next run on (recorded as an event); False if they
-        are the ones in use."""
-        with self.lock:
-            old = self.scenario.safety
-            if safety == old:
-                return False
-            scenario = Scenario.model_validate({**self.scenario.model_dump(), "safety": safety})
-            changed = ", ".join(
-                f"{name} {getattr(old, name):g} -> {getattr(safety, name):g}"
-                for name in SafetyConfig.model_fields
-                if getattr(old, name) != getattr(safety, name)
-            )
-            self.apply(lambda s: replace(s, scenario=scenario), SAFETY)
-            self.record_event("limits_changed", detail=changed)
-            return True
+        are the ones in use. Refused while a run is loaded."""
+        if self.run_loaded():
+            raise RuntimeError("a run is in progress: the limits change between runs")
+        old = self.scenario.safety
+        if safety == old:
+            return False
+        scenario = Scenario.model_validate({**self.scenario.model_dump(), "safety": safety})
+        changed = ", ".join(
+            f"{name} {getattr(old, name):g} -> {getattr(safety, name):g}"
+            for name in SafetyConfig.model_fields
+            if getattr(old, name) != getattr(safety, name)
+        )
+        self.apply(lambda s: replace(s, scenario=scenario), SAFETY)
+        self.record_event("limits_changed", detail=changed)
+        return True
 
-    @property
-    def recording_scripted(self) -> bool:
-        """A batch of scripted demonstrations is being recorded (or is ending)."""
-        return self._batch is not None or self._scripted.locked()
-
-    def halt_scripted(self) -> bool:
-        """E-stop: halt the scripted demonstrations being recorded (the batch records it) and
-        refuse new ones until :meth:`release`. True if a batch was halted. Takes no session
-        lock."""
-        with self._halt_lock:
-            self.stopped = True
-            batch = self._batch
-            if batch is None:
-                return False
-            batch.halt.set()
-            batch.world.emergency_stop()
-            return True
-
-    def release(self) -> None:
-        self.stopped = False
-
+    # --- run markers (recovery) ---------------------------------------------------------------
     def mark_running(self, mode: str) -> int:
         """A run starts in the open session: its marker stays until :meth:`clear_running` with
-        the returned token (a scripted batch and a live run may overlap)."""
-        with self._markers_lock:
-            self._next_token += 1
-            token = self._next_token
-            self._active[token] = (self.session.name, mode)
-            self._write_marker(self.session.name)
+        the returned token."""
+        self._next_token += 1
+        token = self._next_token
+        self._active[token] = (self.session.name, mode)
+        self._write_marker(self.session.name)
         return token
 
     def clear_running(self, token: int | None) -> None:
         """The run of ``token`` ended (stored, dropped or halted)."""
-        with self._markers_lock:
-            item = self._active.pop(token, None)
-            if item is not None:
-                self._write_marker(item[0])
+        item = self._active.pop(token, None)
+        if item is not None:
+            self._write_marker(item[0])
 
     def _write_marker(self, name: str) -> None:
         modes = [mode for session, mode in self._active.values() if session == name]
@@ -297,80 +400,63 @@ class ConsoleState:
         except OSError as e:  # the runs go on: the marker only improves a recovery
             log.warning("run marker of %s not updated: %s", name, e)
 
+    @owned
     def resolve_interrupted(self, item: recovery.Interrupted) -> bool:
         """The user chose what to do about an interrupted run: it is noted in its session (open
         or not) and its marker goes (unless a run of this console uses it). False if it was dealt
         with already (a second click)."""
-        with self.lock:
-            if item not in self.interrupted:
-                return False
-            self.interrupted.remove(item)
-            event = SessionEvent(time=now_iso(), kind="interrupted", during=_as_run(item.mode),
-                                 detail=item.describe())  # fmt: skip
-            if item.session == self.session.name:
-                self._append_event(event)
-            elif item.session in self.store.names():
-                try:
-                    other = self.store.load(item.session)
-                    self.store.save(replace(other, events=[*other.events, event]))
-                except (SessionFileError, OSError) as e:
-                    log.warning("interruption not noted in %s: %s", item.session, e)
-            with self._markers_lock:
-                self._write_marker(item.session)  # removed, or rewritten for a run of ours
-            return True
+        if item not in self.interrupted:
+            return False
+        self.interrupted.remove(item)
+        event = SessionEvent(time=now_iso(), kind="interrupted", during=_as_run(item.mode),
+                             detail=item.describe())  # fmt: skip
+        if item.session == self.session.name:
+            self._append_event(event)
+        elif item.session in self.store.names():
+            try:
+                other = self.store.load(item.session)
+                self.store.save(replace(other, events=[*other.events, event]))
+            except (SessionFileError, OSError) as e:
+                log.warning("interruption not noted in %s: %s", item.session, e)
+        self._write_marker(item.session)  # removed, or rewritten for a run of ours
+        return True
 
-    def set_n_components(self, n_components: int) -> None:
-        """K for the next learning (kept in the session's scenario)."""
-        self.apply(lambda s: with_k(s, n_components), SETTINGS)
+    # --- sessions -----------------------------------------------------------------------------
+    def _idle(self) -> None:
+        if self.run_loaded() or self.batch is not None:
+            raise RuntimeError("a run is in progress: finish or stop it before changing sessions")
 
-    def learn(self, n_components: int | None = None) -> None:
-        """Fit the GMM (with K = ``n_components`` if given) on the trials that placed the token
-        in B (the others stay in the session, unlearnt); raises if it cannot."""
-
-        self.apply(lambda s: learn_placed(s, n_components), MODEL, TRIALS)
-
-    def discard_trial(self, trial_id: int) -> None:
-        self.apply(lambda s: discard_trial(s, trial_id), TRIALS, MODEL)
-
-    def set_baseline(self, record: SimRun) -> None:
-        self.apply(lambda s: set_baseline(s, record), BASELINE)
-
-    def add_run(
-        self,
-        record: SimRun,
-        gains: AssistGains,
-        model: TrajectoryModel | None = None,
-        model_version: int | None = None,
-    ) -> None:
-        """Store an assisted run, evaluated against the model it followed (default: current)."""
-        self.apply(lambda s: add_run(s, record, gains, model, model_version), RUNS)
-
+    @owned
     def set_child(self, child: ChildConfig) -> bool:
         """Use this child profile. An empty session changes in place and True is returned;
         a session with recordings is kept as it is and a new one is opened (False)."""
-        with self.lock:
-            s = self.session
-            scenario = Scenario.model_validate({**s.scenario.model_dump(), "child": child})
-            if s.baseline is None and not s.trials and not s.runs:
-                self.apply(lambda s: replace(s, scenario=scenario), SESSION)
-                return True
-            self.new_session(scenario=scenario)
-            return False
+        self._idle()
+        s = self.session
+        scenario = Scenario.model_validate({**s.scenario.model_dump(), "child": child})
+        if s.baseline is None and not s.trials and not s.runs:
+            self.apply(lambda s: replace(s, scenario=scenario), SESSION)
+            return True
+        self.new_session(scenario=scenario)
+        return False
 
+    @owned
     def new_session(self, name: str | None = None, scenario: Scenario | None = None) -> None:
         """Open a new, empty session (same scenario unless given) and save it."""
-        with self.lock:
-            name = self._free_name(name or default_session_name())
-            session = Session.new(name, scenario or self.scenario)
-            self.apply(lambda _s: session, SESSION)
+        self._idle()
+        name = self._free_name(name or default_session_name())
+        session = Session.new(name, scenario or self.scenario)
+        self.apply(lambda _s: session, SESSION)
 
+    @owned
     def load(self, name: str) -> None:
         """Open a session from the store; on a bad file raises SessionFileError, nothing changes."""
+        self._idle()
         session = self.store.load(name)
         self.apply(lambda _s: session, SESSION)
 
     def import_file(self, content: bytes, filename: str = "upload") -> str:
-        """Validate an uploaded session file and open it; returns the name it is stored under.
+        """Validate an uploaded session file (in the caller's thread) and open it; returns the
+        name it is stored under.
 
         A bad file raises SessionFileError and the current session stays open. A session whose
         name is taken in the store is stored under a free name.
@@ -380,12 +466,15 @@ class ConsoleState:
                 f"{filename}: {len(content) / 2**20:.1f} MB is over the import limit of "
                 f"{IMPORT_LIMIT_BYTES // 2**20} MB"
             )
-        session = parse_session(content, filename)
-        with self.lock:
-            name = self._free_name(session.name)
-            if name != session.name:
-                session = replace(session, name=name)
-            self.apply(lambda _s: session, SESSION)
+        return self._open_imported(parse_session(content, filename))
+
+    @owned
+    def _open_imported(self, session: Session) -> str:
+        self._idle()
+        name = self._free_name(session.name)
+        if name != session.name:
+            session = replace(session, name=name)
+        self.apply(lambda _s: session, SESSION)
         return name
 
     def _free_name(self, name: str) -> str:
@@ -400,18 +489,8 @@ class ConsoleState:
         return candidate
 
 
-@dataclass
-class _Batch:
-    """A batch of scripted demonstrations being recorded."""
-
-    world: World
-    n: int
-    halt: threading.Event = field(default_factory=threading.Event)
-    stored: int = 0
-    recorded: bool = False  # its emergency stop is in the session's events
-
-
-def _as_run(mode: str) -> str | None:
+def _as_run(mode: str) -> RecordingKind | None:
     """The event's ``during`` for a marker's mode (scripted trials are demonstrations)."""
-    return {"scripted": "demonstration"}.get(mode, mode if mode in (
-        "unassisted", "demonstration", "assisted") else None)  # fmt: skip
+    if mode == "scripted":
+        return RecordingKind.DEMONSTRATION
+    return RecordingKind(mode) if mode in tuple(RecordingKind) else None

@@ -4,14 +4,18 @@ from __future__ import annotations
 
 import asyncio
 import math
+from concurrent.futures import Future
 from typing import TYPE_CHECKING
 
 import numpy as np
 import viser
 
 from app.config import ChildConfig, bounds
+from app.console.loop import RunRequest
+from app.console.owner import owned
 from app.console.scene import HAND_HEIGHT
 from app.console.state import SESSION, TRIALS
+from app.kinds import RecordingKind
 from app.pipeline import next_id
 from app.sim.therapist import DraggedHand
 
@@ -36,6 +40,7 @@ class DemonstratePanel:
 
     def __init__(self, console: Console) -> None:
         self.console = console
+        self.owner = console.owner
         self._last_drag = console.state.scenario.field.box_a.center
         gui, cb = console.server.gui, console.callback
         child = console.state.scenario.child
@@ -82,19 +87,18 @@ class DemonstratePanel:
         hand = self.console.loop.world.hand_source
         return hand if isinstance(hand, DraggedHand) else None
 
-    # --- callbacks ----------------------------------------------------------------------------
+    # --- callbacks (on the owner thread, except the drags) ------------------------------------
+    @owned
     def start_trial(self, client: viser.ClientHandle | None = None) -> None:
         """Child released at A, token ready; the therapist's handle appears on the slave."""
         console = self.console
         state = console.state
-        with state.lock:  # no session is opened between reading it and starting its trial
-            scenario = state.scenario
-            field = scenario.field
-            hand = DraggedHand.over_table(field, field.box_a.center)
-            # the loop refuses a second start (two clicks, two tabs): only then is the scene
-            # touched
-            tag = ("trial", None, state.session.name)
-            console.start_run("demonstration", hand=hand, tag=tag, scenario=scenario)
+        scenario = state.scenario
+        field = scenario.field
+        hand = DraggedHand.over_table(field, field.box_a.center)
+        # the loop refuses a second start (two clicks, two tabs): only then is the scene touched
+        console.start_run(RunRequest(RecordingKind.DEMONSTRATION, state.session.name, scenario,
+                                     hand=hand))  # fmt: skip
         self._last_drag = field.box_a.center
         try:
             console.scene.clear_traces()
@@ -129,7 +133,11 @@ class DemonstratePanel:
         except Exception as e:
             self.console.report(e, client, "drag")
             used, refused = None, True
-        if used is None and not refused and self.console.loop.mode != "demonstration":
+        if (
+            used is None
+            and not refused
+            and self.console.loop.mode is not RecordingKind.DEMONSTRATION
+        ):
             return  # no trial: the (hidden) handle is put in place when the next one starts
         want = np.array([*(used or self._last_drag), HAND_HEIGHT])
         if refused or not np.allclose(position, want, atol=1e-9) or not np.allclose(wxyz, IDENTITY):
@@ -144,7 +152,7 @@ class DemonstratePanel:
         table), or None when no demonstration is running (the drag is ignored). A position that
         is not a number is refused. With ``correct`` the handle is moved to the position used."""
         loop, hand = self.console.loop, self.hand
-        if loop.mode != "demonstration" or hand is None:
+        if loop.mode is not RecordingKind.DEMONSTRATION or hand is None:
             return None
         control = self.console.scene.hand_control
         if not (math.isfinite(x) and math.isfinite(y)):
@@ -157,41 +165,51 @@ class DemonstratePanel:
             control.position = (cx, cy, HAND_HEIGHT)
         return cx, cy
 
+    @owned
     def finish_trial(self, client: viser.ClientHandle | None = None) -> None:
         """End the running demonstration now and store it."""
-        if self.console.loop.mode != "demonstration":
+        if self.console.loop.mode is not RecordingKind.DEMONSTRATION:
             raise RuntimeError("no demonstration is running")
         self.console.loop.finish()
 
+    @owned
     def cancel_trial(self, client: viser.ClientHandle | None = None) -> None:
         """Drop the running demonstration without storing it."""
-        if self.console.loop.mode != "demonstration":
+        if self.console.loop.mode is not RecordingKind.DEMONSTRATION:
             raise RuntimeError("no demonstration is running")
         self.console.loop.cancel()
-        self.console.loop.wait_idle(5.0)
-        self.console.scene.show_hand(False)
-        self.console.refresh_controls()
         self.console.notify("Trial cancelled", "the trial was not stored", client=client)
 
-    def scripted_demonstrations(self, client: viser.ClientHandle | None = None) -> None:
+    @owned
+    def scripted_demonstrations(self, client: viser.ClientHandle | None = None) -> Future:
         """Fill the session with the scripted therapist's trials (and learn, if automatic)."""
-        state = self.console.state
-        n = state.scenario.n_demonstrations
-        if self.console.loop.running:  # one E-stop press, one halted thing: never both at once
-            raise RuntimeError("a run is in progress: finish or stop it first")
-        with self.console.busy("Recording", f"{n} scripted demonstrations and learning…", client):
-            state.add_scripted_trials(n, learn=self.console.learn.auto_learn)
-        self.console.notify("Done", f"{n} scripted demonstrations stored", "success", client)
+        console = self.console
+        n = console.state.scenario.n_demonstrations
+        batch = console.state.add_scripted_trials(n, learn=console.learn.auto_learn)
+        console.busy_until(batch, "Recording", f"{n} scripted demonstrations and learning…", client)
 
-    def discard_trial(self, client: viser.ClientHandle | None = None) -> None:
+        def done(finished: Future) -> None:
+            finished.result()  # a halt or a refusal is the caller's
+            console.notify("Done", f"{n} scripted demonstrations stored", "success", client)
+
+        return self.owner.after(batch, done)
+
+    @owned
+    def discard_trial(self, client: viser.ClientHandle | None = None) -> Future:
         """Remove the trial picked in the list (the model is re-learnt without it if needed)."""
         label = self.pick.value
         ids = {trial_label(t.id): t.id for t in self.console.state.session.trials}
         if label not in ids:
             raise ValueError("pick a trial to discard first")
-        self.console.state.discard_trial(ids[label])
-        self.console.notify("Trial discarded", f"{label} removed from the session", client=client)
 
+        def done(finished: Future) -> None:
+            finished.result()
+            self.console.notify("Trial discarded", f"{label} removed from the session",
+                                client=client)  # fmt: skip
+
+        return self.owner.after(self.console.state.discard_trial(ids[label]), done)
+
+    @owned
     def apply_child(self, client: viser.ClientHandle | None = None) -> None:
         """Use the profile in the sliders; a session with recordings continues in a new one."""
         c = self.console
@@ -207,10 +225,9 @@ class DemonstratePanel:
         if child == old:
             c.notify("Child profile", "unchanged: nothing to apply", client=client)
             return
-        with c.state.lock:  # no run starts between the check and the change
-            if c.loop.running:
-                raise RuntimeError("a run is in progress: finish or stop it first")
-            in_place = c.state.set_child(child)
+        if c.loop.running:
+            raise RuntimeError("a run is in progress: finish or stop it first")
+        in_place = c.state.set_child(child)
         if in_place:
             c.notify("Child profile", "applied to this session", "success", client)
         else:
@@ -226,9 +243,9 @@ class DemonstratePanel:
     def refresh(self, what: set[str]) -> None:
         console = self.console
         session = console.state.session
-        demonstrating = console.loop.mode == "demonstration"
+        demonstrating = console.loop.mode is RecordingKind.DEMONSTRATION
         self.start_button.disabled = console.loop.running or console.loop.stopped
-        self.scripted_button.disabled = console.loop.stopped
+        self.scripted_button.disabled = console.loop.stopped or console.state.recording_scripted
         self.finish_button.disabled = self.cancel_button.disabled = (
             not demonstrating or console.loop.stopped
         )

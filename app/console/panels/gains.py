@@ -7,13 +7,13 @@ clamped or refused on the server.
 
 from __future__ import annotations
 
-import threading
 from typing import TYPE_CHECKING
 
 import viser
 
 from app.assist.presets import table1_presets
 from app.config import AssistGains, ImpedanceGains
+from app.console.owner import owned
 from app.console.state import SESSION
 
 if TYPE_CHECKING:
@@ -33,9 +33,9 @@ class GainsPanel:
         self.console = console
         gui, cb = console.server.gui, console.callback
         gains = console.state.gains
-        # one change at a time (callbacks run in viser's thread pool); _syncing marks the
-        # handlers fired by our own assignments, in the thread that holds the lock
-        self._lock = threading.RLock()
+        # every handler runs on the owner thread, one at a time; _syncing marks the handlers
+        # fired by our own assignments
+        self.owner = console.owner
         self._syncing = False
         self._base = gains  # what "keep xi and omega_n" scales
         self.sliders: dict[tuple[str, str], viser.GuiSliderHandle] = {}
@@ -70,60 +70,52 @@ class GainsPanel:
             handle.on_update(cb(self.scale_moved))
         self._show(gains)
 
-    # --- callbacks ----------------------------------------------------------------------------
+    # --- callbacks (on the owner thread) ------------------------------------------------------
+    @owned
     def set_gains(self, gains: AssistGains) -> None:
         """Use ``gains``: the sliders, readouts and preview follow."""
-        with self._lock:
-            self._use(gains)
-        self.console.request_preview()
+        self._use(gains)
 
     def _use(self, gains: AssistGains, sliders: bool = True) -> None:
-        """(Under the panel's lock.) The preview is requested by the caller once it let go of
-        the lock: requesting it reads the session under the session's lock, which is held, in
-        the other order, by a session change that refreshes this panel."""
-        self.console.state.gains = gains
+        self.console.state.set_gains(gains)
         self._show(gains, sliders)
+        self.console.request_preview()
 
+    @owned
     def preset_picked(self, client: viser.ClientHandle | None = None) -> None:
-        with self._lock:
-            if self._syncing or self.preset.value == CUSTOM:
-                return
-            presets = table1_presets()
-            if self.preset.value not in presets:
-                self._show(self.console.state.gains)
-                raise ValueError(f"unknown preset {self.preset.value!r}")
-            self._base = presets[self.preset.value]
-            self._reset_scales()
-            self._use(self._base)
-        self.console.request_preview()
+        if self._syncing or self.preset.value == CUSTOM:
+            return
+        presets = table1_presets()
+        if self.preset.value not in presets:
+            self._show(self.console.state.gains)
+            raise ValueError(f"unknown preset {self.preset.value!r}")
+        self._base = presets[self.preset.value]
+        self._reset_scales()
+        self._use(self._base)
 
+    @owned
     def slider_moved(self, client: viser.ClientHandle | None = None) -> None:
-        with self._lock:
-            if self._syncing:
-                return
-            old = self.console.state.gains
-            directions = {}
-            for direction in DIRECTIONS:
-                values = {}
-                for name in "mck":
-                    lo, hi, _ = RANGES[name]
-                    fallback = getattr(getattr(old, direction), name)
-                    values[name] = self.console.clamp_number(
-                        self.sliders[direction, name], lo, hi, fallback, client
-                    )
-                directions[direction] = ImpedanceGains(**values)
-            gains = AssistGains(**directions)
-            if gains == old:
-                return
-            self._base = gains
-            self._use(gains, sliders=False)  # they hold these values already
-        self.console.request_preview()
+        if self._syncing:
+            return
+        old = self.console.state.gains
+        directions = {}
+        for direction in DIRECTIONS:
+            values = {}
+            for name in "mck":
+                lo, hi, _ = RANGES[name]
+                fallback = getattr(getattr(old, direction), name)
+                values[name] = self.console.clamp_number(
+                    self.sliders[direction, name], lo, hi, fallback, client
+                )
+            directions[direction] = ImpedanceGains(**values)
+        gains = AssistGains(**directions)
+        if gains == old:
+            return
+        self._base = gains
+        self._use(gains, sliders=False)  # they hold these values already
 
+    @owned
     def keep_toggled(self, client: viser.ClientHandle | None = None) -> None:
-        with self._lock:
-            self._keep_toggled()
-
-    def _keep_toggled(self) -> None:
         keep = bool(self.keep.value)
         self._base = self.console.state.gains
         self._reset_scales()
@@ -132,15 +124,11 @@ class GainsPanel:
             for name in "mck":
                 self.sliders[direction, name].disabled = keep
 
+    @owned
     def scale_moved(self, client: viser.ClientHandle | None = None) -> None:
         """m, c and k of a direction times one factor: xi (31) and omega_n (32) do not change."""
-        with self._lock:
-            if self._syncing or not self.keep.value:
-                return
-            self._scale_moved(client)
-        self.console.request_preview()
-
-    def _scale_moved(self, client: viser.ClientHandle | None) -> None:
+        if self._syncing or not self.keep.value:
+            return
         lo, hi, _ = SCALE_RANGE
         directions = {}
         for direction in DIRECTIONS:
@@ -185,8 +173,7 @@ class GainsPanel:
 
     def refresh(self, what: set[str]) -> None:
         if SESSION in what:
-            with self._lock:
-                self._show(self.console.state.gains)
+            self._show(self.console.state.gains)
 
 
 def _scale_limits(base: ImpedanceGains) -> tuple[float, float]:

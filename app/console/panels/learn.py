@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+from concurrent.futures import Future
 from typing import TYPE_CHECKING
 
 import viser
 
 from app.config import LearnConfig, bounds
 from app.console.layers import LAYER_LABELS, LAYERS
+from app.console.owner import owned
 from app.console.panels.sessions import md_escape
-from app.console.state import MODEL, SESSION, TRIALS
+from app.console.state import MODEL, SESSION, SETTINGS, TRIALS
 
 if TYPE_CHECKING:
     from app.console.app import Console
@@ -23,6 +25,7 @@ class LearnPanel:
 
     def __init__(self, console: Console) -> None:
         self.console = console
+        self.owner = console.owner
         gui, cb = console.server.gui, console.callback
         k = console.state.scenario.learn.n_components
         self._syncing = False
@@ -46,44 +49,46 @@ class LearnPanel:
     def auto_learn(self) -> bool:
         return bool(self.auto.value)
 
-    # --- callbacks ----------------------------------------------------------------------------
-    def learn_now(self, client: viser.ClientHandle | None = None) -> None:
+    # --- callbacks (on the owner thread) ------------------------------------------------------
+    @owned
+    def learn_now(self, client: viser.ClientHandle | None = None) -> Future:
         """Fit the GMM with the K of the slider on every trial; a notification while it fits."""
         console = self.console
-        with console.state.lock:
-            k = self._read_k(client)
-        with console.busy("Learning", f"fitting K = {k} Gaussians…", client):
-            console.state.learn(k)
-        model = console.state.session.model
-        console.notify(
-            "Model learnt",
-            f"K = {model.n_components} from {len(model.trial_ids)} trials, "
-            f"{'converged' if model.converged else 'NOT converged'} in {model.n_iter} iterations",
-            "success",
-            client,
-        )
+        k = self._read_k(client)
+        learning = console.busy_until(console.state.learn(k), "Learning",
+                                      f"fitting K = {k} Gaussians…", client)  # fmt: skip
 
-    def k_changed(self, client: viser.ClientHandle | None = None) -> None:
-        """A new K: re-learn at once when learning is automatic and there are trials.
+        def done(finished: Future) -> None:
+            model = finished.result().model  # a refusal is the caller's
+            console.notify(
+                "Model learnt",
+                f"K = {model.n_components} from {len(model.trial_ids)} trials, "
+                f"{'converged' if model.converged else 'NOT converged'} in {model.n_iter} "
+                "iterations",
+                "success",
+                client,
+            )
 
-        A slider drag sends several values; each handler reads the slider's latest one, so only
-        the first of them (under the session lock) finds K changed and learns.
-        """
+        return self.owner.after(learning, done)
+
+    @owned
+    def k_changed(self, client: viser.ClientHandle | None = None) -> Future | None:
+        """A new K: kept in the session at once, and re-learnt when learning is automatic and
+        there are trials. A slider drag sends several values: only the first that differs from
+        the session's K learns."""
         state = self.console.state
-        with state.lock:
-            if self._syncing:
-                return
-            current = state.scenario.learn.n_components
-            k = self._read_k(client)
-            if k == current:
-                return
-            if self.auto_learn and state.session.trials:
-                self.learn_now(client)
-            else:
-                state.set_n_components(k)
+        if self._syncing:
+            return None
+        k = self._read_k(client)
+        if k == state.scenario.learn.n_components:
+            return None
+        state.set_n_components(k)
+        if self.auto_learn and state.session.trials:
+            return self.learn_now(client)
+        return None
 
     def _read_k(self, client: viser.ClientHandle | None) -> int:
-        """K from the slider, clamped to 1..K_MAX (under the session's lock). The clamp's own
+        """K from the slider, clamped to its bounds (the config's). The clamp's own
         correction of the slider fires ``k_changed`` again, which must not learn a second time."""
         self._syncing = True
         try:
@@ -101,17 +106,16 @@ class LearnPanel:
 
     # --- view ---------------------------------------------------------------------------------
     def refresh(self, what: set[str]) -> None:
-        if not what & {SESSION, MODEL, TRIALS}:
+        if not what & {SESSION, MODEL, TRIALS, SETTINGS}:
             return
         session = self.console.state.session
         model = session.model
-        if SESSION in what:
-            with self.console.state.lock:
-                self._syncing = True
-                try:
-                    self.k.value = session.scenario.learn.n_components
-                finally:
-                    self._syncing = False
+        if what & {SESSION, SETTINGS}:
+            self._syncing = True
+            try:
+                self.k.value = session.scenario.learn.n_components
+            finally:
+                self._syncing = False
         if model is None:
             n = len(session.trials)
             self.diagnostics.content = (

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 
 import viser
 
+from app.console.owner import owned
 from app.console.panels.sessions import md_escape
 from app.console.recovery import Interrupted
 
@@ -21,6 +22,7 @@ class RecoverPanel:
 
     def __init__(self, console: Console) -> None:
         self.console = console
+        self.owner = console.owner
         gui, cb = console.server.gui, console.callback
         with gui.add_folder("Interrupted session", visible=False) as self.folder:
             self.info = gui.add_markdown("")
@@ -36,32 +38,32 @@ class RecoverPanel:
         items = self.console.state.interrupted
         return items[0] if items else None
 
+    @owned
     def continue_session(self, client: viser.ClientHandle | None = None) -> None:
         """Open the interrupted session (if it is not open) and go on with it."""
         state = self.console.state
-        with state.lock:  # one click at a time: a second finds the offer dealt with
-            item = self._take()
-            if self.console.loop.running:
-                raise RuntimeError("a run is in progress: finish or stop it first")
-            if state.session.name != item.session:
-                state.load(item.session)
-            state.resolve_interrupted(item)
-            self._resolved_at = time.monotonic()
+        item = self._take()
+        if self.console.loop.running:
+            raise RuntimeError("a run is in progress: finish or stop it first")
+        if state.session.name != item.session:
+            state.load(item.session)
+        state.resolve_interrupted(item)
+        self._resolved_at = time.monotonic()
         self.console.notify(
             "Session continued",
             f"{item.session}: {len(state.session.trials)} trial(s) kept", "success", client,
         )  # fmt: skip
 
+    @owned
     def start_new(self, client: viser.ClientHandle | None = None) -> None:
         """Leave the interrupted session as it is and start a new one."""
         state = self.console.state
-        with state.lock:
-            item = self._take()
-            if self.console.loop.running:
-                raise RuntimeError("a run is in progress: finish or stop it first")
-            state.resolve_interrupted(item)  # noted in its file, open or not
-            self._resolved_at = time.monotonic()
-            state.new_session()
+        item = self._take()
+        if self.console.loop.running:
+            raise RuntimeError("a run is in progress: finish or stop it first")
+        state.resolve_interrupted(item)  # noted in its file, open or not
+        self._resolved_at = time.monotonic()
+        state.new_session()
         self.console.notify("New session", state.session.name, "success", client)
 
     def _take(self) -> Interrupted:
@@ -75,7 +77,7 @@ class RecoverPanel:
             )
         if item.session not in self.console.state.store.names():
             self.console.state.resolve_interrupted(item)  # its marker goes too
-            self.console.refresh(set())
+            self.console.refresh_controls()
             raise RuntimeError(f"session {item.session!r} is no longer in the session folder")
         return item
 

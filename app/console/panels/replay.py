@@ -10,9 +10,11 @@ import viser
 
 from app.assist.controller import TNAssistController
 from app.assist.reference import reference_for
-from app.console.loop import SPEEDS
+from app.console.loop import SPEEDS, RunRequest
+from app.console.owner import owned
 from app.console.panels.demonstrate import trial_label
 from app.console.state import BASELINE, MODEL, RUNS, SESSION, TRIALS
+from app.kinds import RecordingKind
 from app.session import Recording
 from app.sim.world import SimRun
 
@@ -27,7 +29,7 @@ PLOT_RATE_HZ = 100.0  # samples drawn per second of a recording
 
 
 def run_label(rec: Recording) -> str:
-    if rec.kind == "unassisted":
+    if rec.kind is RecordingKind.UNASSISTED:
         return BASELINE_LABEL
     return f"Run {rec.id}: {rec.gains.preset or 'custom gains'}"
 
@@ -50,7 +52,8 @@ class ReplayPanel:
 
     def __init__(self, console: Console) -> None:
         self.console = console
-        self._last_start: tuple | None = None
+        self.owner = console.owner
+        self._last_start: RecordingKind | None = None
         gui, cb = console.server.gui, console.callback
         empty = (np.zeros(2), np.zeros(2), np.zeros(2))
         with gui.add_folder("Assisted replay"):
@@ -89,77 +92,74 @@ class ReplayPanel:
         self.pick.on_update(cb(lambda client: self.plot_run()))
         self.trial_pick.on_update(cb(lambda client: self.plot_trial()))
 
-    # --- callbacks ----------------------------------------------------------------------------
+    # --- callbacks (on the owner thread) ------------------------------------------------------
+    @owned
     def play_assisted(self, client: viser.ClientHandle | None = None) -> None:
         """The assistance phase with the simulated child and the current gains, in real time."""
-        console = self.console
-        state = console.state
-        with state.lock:  # the model, its version and the gains of one moment
-            model, gains = state.model, state.gains
-            if model is None:
-                raise RuntimeError("no model yet: record demonstrations and learn first")
-            version = state.session.model.version
-            reference = reference_for(model, state.scenario.control.heading_speed)
-            table = reference.table(state.scenario.control.dt)
-            self._start("assisted", TNAssistController(table, gains), (gains, model, version))
+        state = self.console.state
+        model, gains = state.model, state.gains
+        if model is None:
+            raise RuntimeError("no model yet: record demonstrations and learn first")
+        reference = reference_for(model, state.scenario.control.heading_speed)
+        table = reference.table(state.scenario.control.dt)
+        self._start(RecordingKind.ASSISTED, controller=TNAssistController(table, gains),
+                    gains=gains, model=model)  # fmt: skip
 
+    @owned
     def play_baseline(self, client: viser.ClientHandle | None = None) -> None:
         """The child alone with the robots' actuators off (Fig. 7), stored as the baseline."""
-        self._start("unassisted", None, None)
+        self._start(RecordingKind.UNASSISTED)
 
-    def _start(self, mode: str, controller, payload) -> None:
+    def _start(self, kind: RecordingKind, **run) -> None:
         console = self.console
         state = console.state
-        with state.lock:  # no session is opened between reading it and starting its run
-            tag = ("assisted" if mode == "assisted" else "baseline", payload, state.session.name)
-            console.start_run(
-                mode, controller=controller, speed=self._speed(), tag=tag,
-                scenario=state.scenario,
-            )  # fmt: skip
+        request = RunRequest(kind, state.session.name, state.scenario, speed=self._speed(), **run)
+        console.start_run(request)
         console.scene.clear_traces()
         console.scene.show_hand(False)
-        console.scene.show_assist(mode == "assisted")
-        self._last_start = (mode, payload)
-        console.refresh_controls()
+        console.scene.show_assist(kind is RecordingKind.ASSISTED)
+        self._last_start = kind
 
+    def _replaying(self) -> bool:
+        mode = self.console.loop.mode
+        return mode is not None and mode is not RecordingKind.DEMONSTRATION
+
+    @owned
     def toggle_pause(self, client: viser.ClientHandle | None = None) -> None:
         loop = self.console.loop
-        if not loop.running or loop.mode == "demonstration":
+        if not self._replaying():
             raise RuntimeError("no replay is running")
         loop.set_paused(not loop.paused)
-        self.refresh(set())
+        self.console.refresh_controls()
 
+    @owned
     def restart(self, client: viser.ClientHandle | None = None) -> None:
         """The same run again from its start (the current gains for an assisted run)."""
         if self._last_start is None:
             raise RuntimeError("nothing has been played yet")
         loop = self.console.loop
-        if loop.running:
-            if loop.mode == "demonstration":
-                raise RuntimeError("a demonstration is running: finish or cancel it")
-            loop.cancel()
-            loop.wait_idle(5.0)
-        mode, _ = self._last_start
-        if mode == "assisted":
+        if loop.mode is RecordingKind.DEMONSTRATION:
+            raise RuntimeError("a demonstration is running: finish or cancel it")
+        loop.cancel()
+        if self._last_start is RecordingKind.ASSISTED:
             self.play_assisted(client)
         else:
             self.play_baseline(client)
 
+    @owned
     def stop(self, client: viser.ClientHandle | None = None) -> None:
         """End the replay without storing it."""
-        loop = self.console.loop
-        if not loop.running or loop.mode == "demonstration":
+        if not self._replaying():
             raise RuntimeError("no replay is running")
-        loop.cancel()
-        loop.wait_idle(5.0)
+        self.console.loop.cancel()
         self.console.scene.show_assist(False)
-        self.console.refresh_controls()
 
+    @owned
     def speed_changed(self, client: viser.ClientHandle | None = None) -> None:
         if self.speed.value not in SPEED_LABELS:
             self.speed.value = "×1"
             raise ValueError("speed must be one of " + ", ".join(SPEED_LABELS))
-        if self.console.loop.running and self.console.loop.mode != "demonstration":
+        if self._replaying():
             self.console.loop.set_speed(self._speed())
 
     def _speed(self) -> float:
@@ -181,14 +181,14 @@ class ReplayPanel:
 
     def refresh(self, what: set[str]) -> None:
         loop = self.console.loop
-        replaying = loop.running and loop.mode != "demonstration"
+        replaying = self._replaying()
         has_model = self.console.state.session.model is not None
         self.play_button.disabled = loop.running or loop.stopped or not has_model
         self.baseline_button.disabled = loop.running or loop.stopped
         self.pause_button.disabled = self.stop_button.disabled = not replaying or loop.stopped
         self.pause_button.label = "Resume" if replaying and loop.paused else "Pause"
         self.restart_button.disabled = (
-            self._last_start is None or loop.mode == "demonstration" or loop.stopped
+            self._last_start is None or loop.mode is RecordingKind.DEMONSTRATION or loop.stopped
         )
         if not has_model:
             self.preview_md.content = "_The preview appears once a model is learnt._"
@@ -214,7 +214,7 @@ class ReplayPanel:
                 return "–" if v is None else f"{v * 1e3:.1f}"
 
             name = run_label(rec)
-            if rec.kind == "assisted" and rec.model_version != current:
+            if rec.kind is RecordingKind.ASSISTED and rec.model_version != current:
                 name += " (older model)"
             tb = "–" if m.time_to_b is None else f"{m.time_to_b:.2f}"
             rows.append(

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import functools
-import threading
 from typing import TYPE_CHECKING
 
 import viser
 
 from app.config import SafetyConfig
+from app.console.owner import owned
 from app.console.state import SAFETY, SESSION
 
 if TYPE_CHECKING:
@@ -25,6 +24,7 @@ class SafetyPanel:
 
     def __init__(self, console: Console) -> None:
         self.console = console
+        self.owner = console.owner
         gui, cb = console.server.gui, console.callback
         limits = console.state.scenario.safety
         self.stop_buttons: list[viser.GuiButtonHandle] = []
@@ -54,18 +54,21 @@ class SafetyPanel:
             hint="halts both robots at once, whatever runs",
         )  # fmt: skip
         # The stop runs on viser's event loop, not in its thread pool, whose workers may all be
-        # waiting (e.g. for a fit to release the session); the rest of its work goes to a thread.
+        # waiting, nor on the owner thread, which may be busy: it sets the latch the world reads
+        # at every step; recording and redrawing go to the owner as a command.
         button.on_click(self._stop_clicked)
         self.stop_buttons.append(button)
         return button
 
     async def _stop_clicked(self, event: viser.GuiEvent) -> None:
-        halted = self.console.halt_now()
-        rest = functools.partial(self.console.emergency_stop, halted=halted)
-        threading.Thread(
-            target=self.console.callback(rest), args=(event,), name="emergency-stop", daemon=True
-        ).start()
+        console = self.console
+        console.halt_now()
+        done = console.owner.submit(console.stop_pressed, console.state.presses)
+        done.add_done_callback(
+            lambda d: d.exception() and console.report(d.exception(), event.client, "E-stop")
+        )
 
+    @owned
     def apply_limits(self, client: viser.ClientHandle | None = None) -> None:
         """Use the sliders' limits from the next run on (recorded in the session)."""
         c = self.console
@@ -77,10 +80,9 @@ class SafetyPanel:
             {**old.model_dump(), "master_force_limit": force, "master_speed_limit": speed,
              "workspace_margin": margin}
         )  # fmt: skip
-        with c.state.lock:  # no run starts between the check and the change
-            if c.loop.running:
-                raise RuntimeError("a run is in progress: the limits change between runs")
-            changed = c.state.set_safety(new)
+        if c.loop.running:
+            raise RuntimeError("a run is in progress: the limits change between runs")
+        changed = c.state.set_safety(new)
         c.notify("Safety limits", "applied" if changed else "unchanged", "success", client)
 
     def refresh(self, what: set[str]) -> None:

@@ -6,6 +6,7 @@ from typing import TYPE_CHECKING
 
 import viser
 
+from app.console.owner import owned
 from app.console.state import IMPORT_LIMIT_BYTES, SESSION
 from app.export import session_csv
 
@@ -25,6 +26,7 @@ class SessionsPanel:
 
     def __init__(self, console: Console) -> None:
         self.console = console
+        self.owner = console.owner
         gui, cb = console.server.gui, console.callback
         with gui.add_folder("Session"):
             self.info = gui.add_markdown("")
@@ -40,26 +42,27 @@ class SessionsPanel:
             )  # fmt: skip
         self.open_button.on_click(cb(self.open_picked))
         self.new_button.on_click(cb(self.new_session))
-        self.export_json_button.on_click(cb(self.export_json))
-        self.export_csv_button.on_click(cb(self.export_csv))
+        # exports only read the session (an immutable snapshot): not on the owner thread
+        self.export_json_button.on_click(cb(self.export_json, on_owner=False))
+        self.export_csv_button.on_click(cb(self.export_csv, on_owner=False))
 
         self.upload.on_upload(lambda event: self.uploaded(event.target.value, event.client))
 
     # --- callbacks ----------------------------------------------------------------------------
+    @owned
     def open_picked(self, client: viser.ClientHandle | None = None) -> None:
         """Open the session picked in the list (a bad file is reported, nothing changes)."""
         name = self.picker.value
         if name == NO_FILES or name not in self.console.state.store.names():
             raise ValueError("pick a saved session first")
-        with self.console.state.lock:  # no run starts between the check and the opening
-            self._idle()
-            self.console.state.load(name)
+        self._idle()
+        self.console.state.load(name)
         self.console.notify("Session opened", name, "success", client)
 
+    @owned
     def new_session(self, client: viser.ClientHandle | None = None) -> None:
-        with self.console.state.lock:
-            self._idle()
-            self.console.state.new_session()
+        self._idle()
+        self.console.state.new_session()
         self.console.notify("New session", self.console.state.session.name, "success", client)
 
     def export_json(self, client: viser.ClientHandle | None = None) -> tuple[str, bytes]:
@@ -88,10 +91,9 @@ class SessionsPanel:
     def import_file(
         self, filename: str, content: bytes, client: viser.ClientHandle | None = None
     ) -> str:
-        """Validate an uploaded session and open it; a bad file leaves the current one open."""
-        with self.console.state.lock:
-            self._idle()
-            name = self.console.state.import_file(content, filename or "upload")
+        """Validate an uploaded session (in the caller's thread) and open it (on the owner
+        thread); a bad file leaves the current one open."""
+        name = self.console.state.import_file(content, filename or "upload")
         self.console.notify("Session imported", f"{filename} opened as {name!r}", "success", client)
         return name
 

@@ -1,0 +1,210 @@
+"""The one owner of the console's mutable state: a thread that runs commands in order.
+
+Every change of the open session, of the real-time run and of the panels happens on this thread:
+GUI callbacks, scripts and tests *submit* commands (:meth:`Owner.call`), which run one after the
+other, so nothing the owner holds needs a lock. Between commands the owner steps the live run
+(:meth:`Owner.tick`, every 2 ms while one is loaded). Work that takes long and changes nothing
+(fitting a model, simulating the preview or a scripted trial) runs on one job thread
+(:meth:`Owner.job`); its result comes back as a command, which applies it. After each command the
+listeners are told what changed, on the owner thread, holding no lock.
+
+The only things shared with other threads are the emergency-stop latch (a
+:class:`threading.Event` the simulated world reads at every step), the command queue, and the
+therapist's dragged hand (:class:`~app.sim.therapist.DraggedHand`, with its own lock).
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import Any, TypeVar
+
+log = logging.getLogger(__name__)
+
+T = TypeVar("T")
+TICK_S = 0.002  # while a run is loaded, the owner wakes this often to step it
+_EMPTY = object()
+
+
+class Owner:
+    """A command thread. ``tick`` is called between commands while ``busy()`` is true."""
+
+    def __init__(self, name: str = "console-owner") -> None:
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()  # (fn, args, future), None: stop
+        self._jobs = ThreadPoolExecutor(max_workers=1, thread_name_prefix="console-job")
+        self._pending_jobs = 0  # counted on the owner thread only
+        self.changed: set[str] = set()  # what the commands so far changed (told after each)
+        self._settled: list[tuple[Future, bool, Any]] = []  # resolved once the views are told
+        self.listeners: list[Callable[[set[str]], None]] = []
+        self.tick: Callable[[], None] | None = None
+        self.busy: Callable[[], bool] = lambda: False
+        self._closed = False
+        self._thread = threading.Thread(target=self._work, name=name, daemon=True)
+        self._thread.start()
+
+    # --- from any thread ---------------------------------------------------------------------
+    @property
+    def here(self) -> bool:
+        """The caller is the owner thread."""
+        return threading.current_thread() is self._thread
+
+    def submit(self, fn: Callable[..., T], *args: Any) -> Future:
+        """Run ``fn(*args)`` on the owner thread; the future holds its result or error."""
+        future: Future = Future()
+        if self._closed:
+            future.set_exception(RuntimeError("the console is closed"))
+        else:
+            self._queue.put((fn, args, future))
+        return future
+
+    def call(self, fn: Callable[..., Any], *args: Any, timeout: float | None = 60.0) -> Any:
+        """``fn(*args)`` on the owner thread, and its result. On the owner thread it runs at
+        once (a future it returns is returned as it is); elsewhere the caller waits, also for a
+        future that ``fn`` returns (a job and the command that applies its result)."""
+        if self.here:
+            return fn(*args)
+        result = self.submit(fn, *args).result(timeout)
+        while isinstance(result, Future):
+            result = result.result(timeout)
+        return result
+
+    def close(self) -> None:
+        """Stop the owner thread and the job thread (pending commands are dropped)."""
+        self._closed = True
+        self._queue.put(None)
+        if not self.here:
+            self._thread.join(timeout=5.0)
+        self._jobs.shutdown(wait=False, cancel_futures=True)
+
+    # --- on the owner thread -----------------------------------------------------------------
+    def job(self, work: Callable[[], T], then: Callable[[Future], Any]) -> Future:
+        """Run ``work()`` on the job thread, then ``then(done)`` on the owner thread with its
+        finished future. Returns a future of what ``then`` returns (or raises)."""
+        outcome: Future = Future()
+        self._pending_jobs += 1
+
+        def apply(done: Future) -> None:
+            self._pending_jobs -= 1
+            _settle(self, outcome, then, done)
+
+        self._jobs.submit(work).add_done_callback(lambda done: self.submit(apply, done))
+        return outcome
+
+    def after(self, future: Future, then: Callable[[Future], Any]) -> Future:
+        """``then(future)`` on the owner thread once ``future`` is done; a future of its result
+        (or error). ``then`` may return another future to wait for."""
+        outcome: Future = Future()
+        self._pending_jobs += 1
+
+        def apply(done: Future) -> None:
+            self._pending_jobs -= 1
+            _settle(self, outcome, then, done)
+
+        future.add_done_callback(lambda done: self.submit(apply, done))
+        return outcome
+
+    @property
+    def jobs_pending(self) -> int:
+        return self._pending_jobs
+
+    def _work(self) -> None:
+        while True:
+            try:
+                item = self._queue.get(timeout=TICK_S) if self.busy() else self._queue.get()
+            except queue.Empty:
+                item = _EMPTY
+            while item is not _EMPTY:  # every command that is waiting, then one step of the run
+                if item is None:
+                    return
+                self._run(*item)
+                try:
+                    item = self._queue.get_nowait()
+                except queue.Empty:
+                    item = _EMPTY
+            if self.tick is not None and self.busy():
+                try:
+                    self.tick()
+                except Exception:  # a fault in one run must not stop the owner
+                    log.exception("the real-time run failed")
+                self.publish()
+
+    def _run(self, fn: Callable[..., Any], args: tuple, future: Future) -> None:
+        """One command; the listeners are told what it changed before its caller wakes."""
+        try:
+            self.resolve(future, True, fn(*args))
+        except BaseException as e:  # handed to the caller
+            self.resolve(future, False, e)
+        self.publish()
+
+    def resolve(self, future: Future, ok: bool, value: Any) -> None:
+        """(Owner.) Give ``future`` its result (or, if not ``ok``, its error) once the listeners
+        have been told what the current command changed: whoever waits sees the views as they
+        are after it."""
+        self._settled.append((future, ok, value))
+
+    def publish(self) -> None:
+        """Tell the listeners what the commands so far changed (on the owner thread), then
+        resolve the futures those commands settled."""
+        while self.changed:
+            what, self.changed = self.changed, set()
+            for listener in list(self.listeners):
+                try:
+                    listener(what)
+                except Exception:  # a broken view must not undo a saved change
+                    log.exception("a console view failed to refresh")
+        settled, self._settled = self._settled, []
+        for future, ok, value in settled:
+            if future.done():
+                continue
+            if ok:
+                future.set_result(value)
+            else:
+                future.set_exception(value)
+
+    def wait_idle(self, idle: Callable[[], bool], timeout: float = 30.0) -> bool:
+        """Block (not on the owner thread) until ``idle()``, asked on the owner thread, holds
+        with no job pending."""
+        deadline = time.monotonic() + timeout
+        while True:
+            if self.call(lambda: idle() and not self._pending_jobs, timeout=timeout):
+                return True
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.005)
+
+
+def _settle(owner: Owner, outcome: Future, then: Callable[[Future], Any], done: Future) -> None:
+    """(Owner.) ``outcome`` gets what ``then(done)`` returns or raises (or, if that is a future,
+    what it will hold), once the views are told."""
+    try:
+        value = then(done)
+    except BaseException as e:
+        owner.resolve(outcome, False, e)
+        return
+    if isinstance(value, Future):
+        value.add_done_callback(functools.partial(_copy_outcome, outcome))
+    else:
+        owner.resolve(outcome, True, value)
+
+
+def _copy_outcome(target: Future, source: Future) -> None:
+    if source.exception() is not None:
+        target.set_exception(source.exception())
+    else:
+        target.set_result(source.result())
+
+
+def owned(method: Callable[..., T]) -> Callable[..., T]:
+    """A method of an object with an ``owner`` that always runs on the owner thread (callers
+    elsewhere wait for it, and for the job it starts, if any)."""
+
+    @functools.wraps(method)
+    def wrapper(self: Any, *args: Any, **kwargs: Any) -> T:
+        return self.owner.call(functools.partial(method, self, *args, **kwargs))
+
+    return wrapper
