@@ -13,7 +13,7 @@ from app.config import AssistGains, Scenario
 from app.kinds import RecordingKind
 from app.learn.model import learn_trajectory
 from app.learn.trajectory import TrajectoryModel
-from app.metrics import compute_metrics
+from app.metrics import STORED_MOVEMENT, MovementMetrics, compute_metrics, movement_metrics
 from app.session import Recording, now_iso, replace
 from app.sim.world import SimRun
 
@@ -21,11 +21,40 @@ _SIGNALS = ("master_xy", "slave_xy", "token_xy", "f_child_xy", "f_master_xy", "h
             "f_therapist_xy", "target_xy", "x_des_xy")  # fmt: skip
 
 
+def _as_stored(a: np.ndarray | None) -> np.ndarray | None:
+    """A sampled signal rounded to float32, as the Recording stores it: the metrics are those of
+    the stored arrays, and re-evaluating a recording against the same model gives them again."""
+    return None if a is None else np.asarray(a, np.float32).astype(float)
+
+
 def model_time(kind: str, t: np.ndarray, model: TrajectoryModel) -> np.ndarray:
     """Sample times on the model's time base: normalised for trials (5), real time otherwise."""
     if kind == RecordingKind.DEMONSTRATION:
         return (t - t[0]) * (model.duration / (t[-1] - t[0]))
     return np.asarray(t, float)
+
+
+def _movement(
+    scenario: Scenario, kind: str, fields: Mapping[str, Any], model: TrajectoryModel | None
+) -> MovementMetrics | None:
+    """The movement metrics of the master handle (the child's hand) with the master's force on
+    it, F_m; the tube is the GMR (16) at each sample's model time. None if the handle does not
+    move enough to measure: its peak speed stays within the settings' ``speed_dead_band`` (the
+    speed at which a handle counts as standing still), or too few samples, or a speed profile
+    without curvature."""
+    t = fields["t"]
+    tube = None
+    if model is not None:
+        gmr = model.regress(model_time(kind, t, model))
+        tube = (gmr.mean, gmr.covariance)
+    a, b = (np.array(box.center) for box in (scenario.field.box_a, scenario.field.box_b))
+    try:
+        found = movement_metrics(t, fields["master_xy"], fields["f_child_xy"],
+                                 fields["f_master_xy"], a, b, tube, STORED_MOVEMENT)  # fmt: skip
+    except ValueError:  # the arrays are valid (a Recording's): there is no movement to measure
+        return None
+    # a handle at rest has a speed of rounding noise, whose smoothness means nothing
+    return found if found.peak_speed > STORED_MOVEMENT.speed_dead_band else None
 
 
 def _evaluate(
@@ -53,6 +82,7 @@ def _evaluate(
         dev_tn=out["dev_tn"],
         f_child_tn=out["f_child_tn"],
         f_therapist_xy=fields.get("f_therapist_xy"),
+        movement=_movement(scenario, kind, fields, model),
     )
     return out
 
@@ -76,7 +106,7 @@ def to_recording(
             "a run halted by the emergency stop is not stored as a trial or run (its stop is "
             "recorded in the session's events)"
         )
-    fields = {name: record.signals.get(name) for name in _SIGNALS} | {
+    fields = {name: _as_stored(record.signals.get(name)) for name in _SIGNALS} | {
         "t": record.signals["t"],
         "success": record.token_in_b,
         "drop_time": record.drop_time if record.token_in_b else None,

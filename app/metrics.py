@@ -9,6 +9,7 @@ are given are taken in the frame of the learnt GMR mean (the controller's frame,
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -31,6 +32,9 @@ from app.movement import (
 )
 
 __all__ = [
+    "MOVEMENT_FIELDS",
+    "STORED_MOVEMENT",
+    "TUBE_SIGMA",
     "Metrics",
     "MovementMetrics",
     "MovementSettings",
@@ -48,120 +52,6 @@ __all__ = [
     "sparc",
     "work",
 ]
-
-
-class Metrics(BaseModel):
-    """What a therapist or researcher reads off one trial or run."""
-
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-
-    success: bool = Field(description="token placed in box B")
-    time_to_b: float | None = Field(
-        ge=0.0, description="time at which the token was dropped in B [s]"
-    )
-    duration: float = Field(ge=0.0, description="length of the recording [s]")
-    final_distance_to_b: float = Field(
-        ge=0.0, description="slave end-effector to B's centre at the end [m]"
-    )
-    rms_dev_t: float | None = Field(
-        ge=0.0, default=None, description="RMS deviation from mu_t along T [m]"
-    )
-    rms_dev_n: float | None = Field(
-        ge=0.0, default=None, description="RMS deviation from mu_t along N [m]"
-    )
-    max_dev_t: float | None = Field(
-        ge=0.0, default=None, description="largest |deviation| along T [m]"
-    )
-    max_dev_n: float | None = Field(
-        ge=0.0, default=None, description="largest |deviation| along N [m]"
-    )
-    rms_f_child_t: float | None = Field(
-        ge=0.0, default=None, description="RMS child force along T [N]"
-    )
-    rms_f_child_n: float | None = Field(
-        ge=0.0, default=None, description="RMS child force along N [N]"
-    )
-    peak_f_child_t: float | None = Field(
-        ge=0.0, default=None, description="peak |child force| along T [N]"
-    )
-    peak_f_child_n: float | None = Field(
-        ge=0.0, default=None, description="peak |child force| along N [N]"
-    )
-    peak_f_child: float = Field(ge=0.0, description="peak magnitude of the child's force [N]")
-    peak_f_therapist: float | None = Field(
-        ge=0.0,
-        default=None,
-        description="peak magnitude of the therapist's force (demonstrations) [N]",
-    )
-    peak_f_master: float = Field(ge=0.0, description="peak magnitude of the master's command [N]")
-    work_child: float = Field(description="work done by the child on the master handle [J]")
-    work_robot: float = Field(description="work done by the master's actuators on the handle [J]")
-    path_length_ratio: float = Field(
-        ge=0.0,
-        description="slave path length over the straight distance from A's to B's centre [-]",
-    )
-
-    @model_validator(mode="after")
-    def _timing(self) -> Metrics:
-        if self.success != (self.time_to_b is not None):
-            raise ValueError("time_to_b: must be given exactly when success is true")
-        return self
-
-
-def _rms(a: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(a**2)))
-
-
-def compute_metrics(
-    *,
-    t: np.ndarray,
-    master_xy: np.ndarray,
-    slave_xy: np.ndarray,
-    f_child_xy: np.ndarray,
-    f_master_xy: np.ndarray,
-    success: bool,
-    drop_time: float | None,
-    field: FieldConfig,
-    dev_tn: np.ndarray | None = None,
-    f_child_tn: np.ndarray | None = None,
-    f_therapist_xy: np.ndarray | None = None,
-) -> Metrics:
-    """All metrics of one recording."""
-    a, b = np.array(field.box_a.center), np.array(field.box_b.center)
-    step = np.diff(master_xy, axis=0)
-    out = dict(
-        success=bool(success),
-        time_to_b=drop_time if success else None,
-        duration=float(t[-1] - t[0]) if len(t) else 0.0,
-        final_distance_to_b=float(np.linalg.norm(slave_xy[-1] - b)),
-        peak_f_child=float(np.max(np.linalg.norm(f_child_xy, axis=1))),
-        peak_f_master=float(np.max(np.linalg.norm(f_master_xy, axis=1))),
-        work_child=float(np.sum(f_child_xy[:-1] * step)),  # sum F . dx over each period
-        work_robot=float(np.sum(f_master_xy[:-1] * step)),
-        path_length_ratio=float(
-            np.sum(np.linalg.norm(np.diff(slave_xy, axis=0), axis=1)) / np.linalg.norm(b - a)
-        ),
-    )
-    if f_therapist_xy is not None:
-        out["peak_f_therapist"] = float(np.max(np.linalg.norm(f_therapist_xy, axis=1)))
-    if dev_tn is not None:
-        out |= dict(
-            rms_dev_t=_rms(dev_tn[:, 0]),
-            rms_dev_n=_rms(dev_tn[:, 1]),
-            max_dev_t=float(np.max(np.abs(dev_tn[:, 0]))),
-            max_dev_n=float(np.max(np.abs(dev_tn[:, 1]))),
-        )
-    if f_child_tn is not None:
-        out |= dict(
-            rms_f_child_t=_rms(f_child_tn[:, 0]),
-            rms_f_child_n=_rms(f_child_tn[:, 1]),
-            peak_f_child_t=float(np.max(np.abs(f_child_tn[:, 0]))),
-            peak_f_child_n=float(np.max(np.abs(f_child_tn[:, 1]))),
-        )
-    return Metrics(**out)
-
-
-# --- everything for one recording ---------------------------------------------------------------
 
 
 class MovementSettings(BaseModel):
@@ -218,6 +108,184 @@ class MovementMetrics(BaseModel):
     share_opposing: float = Field(
         ge=0.0, le=1.0, description="share of samples the robot resists the motion [-]"
     )
+
+
+TUBE_SIGMA = 2.0  # the stored share in the tube: within 2 sigma, the tube the report draws
+STORED_MOVEMENT = MovementSettings(tube_sigma=TUBE_SIGMA)
+"""The settings of the movement metrics stored with every recording (defaults but the tube)."""
+
+
+def _like(name: str, description: str) -> Any:
+    """An optional field with the bounds of :class:`MovementMetrics`' field ``name``."""
+    limits = {
+        key: getattr(item, key)
+        for item in MovementMetrics.model_fields[name].metadata
+        for key in ("ge", "gt", "le", "lt")
+        if hasattr(item, key)
+    }
+    return Field(default=None, description=description, **limits)
+
+
+class Metrics(BaseModel):
+    """What a therapist or researcher reads off one trial or run.
+
+    The movement metrics (``sparc`` to ``share_opposing``) are those of :func:`movement_metrics`
+    on the master handle, the child's hand, with :data:`STORED_MOVEMENT`: None when the handle
+    does not move enough to measure, in files older than schema version 3 until re-evaluated,
+    and ``share_in_tube`` without a model.
+    """
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    success: bool = Field(description="token placed in box B")
+    time_to_b: float | None = Field(
+        ge=0.0, description="time at which the token was dropped in B [s]"
+    )
+    duration: float = Field(ge=0.0, description="length of the recording [s]")
+    final_distance_to_b: float = Field(
+        ge=0.0, description="slave end-effector to B's centre at the end [m]"
+    )
+    rms_dev_t: float | None = Field(
+        ge=0.0, default=None, description="RMS deviation from mu_t along T [m]"
+    )
+    rms_dev_n: float | None = Field(
+        ge=0.0, default=None, description="RMS deviation from mu_t along N [m]"
+    )
+    max_dev_t: float | None = Field(
+        ge=0.0, default=None, description="largest |deviation| along T [m]"
+    )
+    max_dev_n: float | None = Field(
+        ge=0.0, default=None, description="largest |deviation| along N [m]"
+    )
+    rms_f_child_t: float | None = Field(
+        ge=0.0, default=None, description="RMS child force along T [N]"
+    )
+    rms_f_child_n: float | None = Field(
+        ge=0.0, default=None, description="RMS child force along N [N]"
+    )
+    peak_f_child_t: float | None = Field(
+        ge=0.0, default=None, description="peak |child force| along T [N]"
+    )
+    peak_f_child_n: float | None = Field(
+        ge=0.0, default=None, description="peak |child force| along N [N]"
+    )
+    peak_f_child: float = Field(ge=0.0, description="peak magnitude of the child's force [N]")
+    peak_f_therapist: float | None = Field(
+        ge=0.0,
+        default=None,
+        description="peak magnitude of the therapist's force (demonstrations) [N]",
+    )
+    peak_f_master: float = Field(ge=0.0, description="peak magnitude of the master's command [N]")
+    work_child: float = Field(description="work done by the child on the master handle [J]")
+    work_robot: float = Field(description="work done by the master's actuators on the handle [J]")
+    path_length_ratio: float = Field(
+        ge=0.0,
+        description="slave path length over the straight distance from A's to B's centre [-]",
+    )
+
+    sparc: float | None = _like(
+        "sparc", "spectral arc length of the master handle's speed, onset to offset [-]"
+    )
+    ldlj: float | None = _like(
+        "ldlj", "log dimensionless jerk of the master handle's speed, onset to offset [-]"
+    )
+    peak_speed: float | None = _like("peak_speed", "largest speed of the master handle [m/s]")
+    movement_time: float | None = _like(
+        "movement_time",
+        f"master handle onset to offset, at {STORED_MOVEMENT.onset_share:.0%} of its peak "
+        "speed [s]",
+    )
+    n_speed_peaks: int | None = _like(
+        "n_speed_peaks", "number of peaks of the master handle's speed (sub-movements) [-]"
+    )
+    initial_direction_error: float | None = _like(
+        "initial_direction_error",
+        f"direction of the master handle's first {STORED_MOVEMENT.direction_distance * 100:g} cm "
+        "minus the line from A's to B's centre, counter-clockwise positive [rad]",
+    )
+    share_in_tube: float | None = _like(
+        "share_in_tube",
+        f"share of samples with the master handle within {TUBE_SIGMA:g} sigma (Mahalanobis) of "
+        "the GMR mean (16) at the sample's model time [-]",
+    )
+    share_opposing: float | None = _like(
+        "share_opposing",
+        "share of samples in which the master's force F_m opposes the handle's motion [-]",
+    )
+
+    @model_validator(mode="after")
+    def _timing(self) -> Metrics:
+        if self.success != (self.time_to_b is not None):
+            raise ValueError("time_to_b: must be given exactly when success is true")
+        return self
+
+
+MOVEMENT_FIELDS = tuple(
+    name for name in Metrics.model_fields if name in MovementMetrics.model_fields
+    and name not in ("work_child", "work_robot", "path_length_ratio")
+)  # fmt: skip
+"""The Metrics fields taken from :class:`MovementMetrics` (work and path ratio are computed
+here, the path ratio on the slave's path)."""
+
+
+def _rms(a: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(a**2)))
+
+
+def compute_metrics(
+    *,
+    t: np.ndarray,
+    master_xy: np.ndarray,
+    slave_xy: np.ndarray,
+    f_child_xy: np.ndarray,
+    f_master_xy: np.ndarray,
+    success: bool,
+    drop_time: float | None,
+    field: FieldConfig,
+    dev_tn: np.ndarray | None = None,
+    f_child_tn: np.ndarray | None = None,
+    f_therapist_xy: np.ndarray | None = None,
+    movement: MovementMetrics | None = None,
+) -> Metrics:
+    """All metrics of one recording; the movement metrics are copied from ``movement`` (from
+    :func:`movement_metrics` on ``master_xy``), left None without it."""
+    a, b = np.array(field.box_a.center), np.array(field.box_b.center)
+    step = np.diff(master_xy, axis=0)
+    out = dict(
+        success=bool(success),
+        time_to_b=drop_time if success else None,
+        duration=float(t[-1] - t[0]) if len(t) else 0.0,
+        final_distance_to_b=float(np.linalg.norm(slave_xy[-1] - b)),
+        peak_f_child=float(np.max(np.linalg.norm(f_child_xy, axis=1))),
+        peak_f_master=float(np.max(np.linalg.norm(f_master_xy, axis=1))),
+        work_child=float(np.sum(f_child_xy[:-1] * step)),  # sum F . dx over each period
+        work_robot=float(np.sum(f_master_xy[:-1] * step)),
+        path_length_ratio=float(
+            np.sum(np.linalg.norm(np.diff(slave_xy, axis=0), axis=1)) / np.linalg.norm(b - a)
+        ),
+    )
+    if f_therapist_xy is not None:
+        out["peak_f_therapist"] = float(np.max(np.linalg.norm(f_therapist_xy, axis=1)))
+    if dev_tn is not None:
+        out |= dict(
+            rms_dev_t=_rms(dev_tn[:, 0]),
+            rms_dev_n=_rms(dev_tn[:, 1]),
+            max_dev_t=float(np.max(np.abs(dev_tn[:, 0]))),
+            max_dev_n=float(np.max(np.abs(dev_tn[:, 1]))),
+        )
+    if f_child_tn is not None:
+        out |= dict(
+            rms_f_child_t=_rms(f_child_tn[:, 0]),
+            rms_f_child_n=_rms(f_child_tn[:, 1]),
+            peak_f_child_t=float(np.max(np.abs(f_child_tn[:, 0]))),
+            peak_f_child_n=float(np.max(np.abs(f_child_tn[:, 1]))),
+        )
+    if movement is not None:
+        out |= {name: getattr(movement, name) for name in MOVEMENT_FIELDS}
+    return Metrics(**out)
+
+
+# --- everything for one recording ---------------------------------------------------------------
 
 
 def handle_velocity(t: np.ndarray, xy: np.ndarray, lowpass_hz: float | None) -> np.ndarray:

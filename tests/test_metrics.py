@@ -6,7 +6,16 @@ import numpy as np
 import pytest
 
 from app.config import FieldConfig
-from app.metrics import compute_metrics
+from app.evaluate import with_model
+from app.kinds import RecordingKind
+from app.metrics import (
+    MOVEMENT_FIELDS,
+    STORED_MOVEMENT,
+    TUBE_SIGMA,
+    compute_metrics,
+    movement_metrics,
+)
+from app.session import replace
 
 
 def _straight(n=1001):
@@ -79,3 +88,71 @@ def test_demo_metrics_are_consistent_with_the_stored_signals(demo_session):
     assert np.linalg.norm(run.f_child_tn, axis=1) == pytest.approx(
         np.linalg.norm(run.f_child_xy, axis=1), rel=1e-5, abs=1e-6
     )
+
+
+# --- the movement metrics stored with every recording ----------------------------------------
+
+
+def _tube_at(rec, model):
+    """The GMR mean and covariance at each sample's time on the model's time base, computed
+    here: demonstrations are time-normalised to the model's duration (5), the others not."""
+    t = rec.t
+    if rec.kind is RecordingKind.DEMONSTRATION:
+        t = (t - t[0]) / (t[-1] - t[0]) * model.duration
+    res = model.regress(t)
+    return res.mean, res.covariance
+
+
+def test_stored_movement_metrics_are_those_of_the_stored_arrays(demo_session):
+    f, model = demo_session.scenario.field, demo_session.model
+    a, b = np.array(f.box_a.center), np.array(f.box_b.center)
+    recordings = [demo_session.baseline, *demo_session.trials, *demo_session.runs]
+    for rec in recordings:
+        expected = movement_metrics(
+            rec.t, rec.master_xy, rec.f_child_xy, rec.f_master_xy, a, b,
+            tube=_tube_at(rec, model), settings=STORED_MOVEMENT,
+        )  # fmt: skip
+        stored = rec.metrics.model_dump(include=set(MOVEMENT_FIELDS))
+        assert stored == expected.model_dump(include=set(MOVEMENT_FIELDS)), (rec.kind, rec.id)
+        # the work and the path ratio kept their own definitions (master's work, slave's path)
+        assert rec.metrics.work_child == pytest.approx(expected.work_child, rel=1e-12)
+        assert rec.metrics.work_robot == pytest.approx(expected.work_robot, rel=1e-12)
+        assert rec.metrics.path_length_ratio == pytest.approx(
+            np.sum(np.linalg.norm(np.diff(rec.slave_xy, axis=0), axis=1)) / np.linalg.norm(b - a)
+        )
+    assert all(r.metrics.sparc is not None for r in recordings)
+
+
+def test_the_stored_tube_share_counts_the_samples_within_two_sigma(demo_session):
+    assert TUBE_SIGMA == STORED_MOVEMENT.tube_sigma == 2.0
+    for rec in (demo_session.trials[0], demo_session.runs[1]):
+        mean, cov = _tube_at(rec, demo_session.model)
+        d = rec.master_xy - mean
+        d2 = np.einsum("ni,nij,nj->n", d, np.linalg.inv(cov), d)  # squared Mahalanobis
+        assert rec.metrics.share_in_tube == np.mean(d2 <= 2.0**2)
+    # a demonstration lies in the tube learnt from it; the unassisted baseline does not
+    assert min(t.metrics.share_in_tube for t in demo_session.trials) > 0.9
+    assert demo_session.baseline.metrics.share_in_tube < 0.1
+
+
+def test_to_recording_and_with_model_agree(demo_session):
+    scenario, model = demo_session.scenario, demo_session.model
+    for rec in (demo_session.trials[0], demo_session.runs[0]):
+        assert with_model(scenario, rec, model).metrics == rec.metrics
+
+
+def test_without_a_model_or_a_movement_the_movement_metrics_are_none(demo_session):
+    scenario, rec = demo_session.scenario, demo_session.runs[2]
+    bare = with_model(scenario, rec, None).metrics
+    against_model = {"share_in_tube"} | {
+        f"{q}_{s}" for q in ("rms_dev", "max_dev", "rms_f_child", "peak_f_child") for s in "tn"
+    }
+    assert [getattr(bare, name) for name in against_model] == [None] * len(against_model)
+    assert bare.model_dump(exclude=against_model) == rec.metrics.model_dump(exclude=against_model)
+    still = replace(rec, master_xy=np.tile(rec.master_xy[0], (len(rec.t), 1)))
+    m = with_model(scenario, still, demo_session.model).metrics  # the handle never moved
+    assert [getattr(m, name) for name in MOVEMENT_FIELDS] == [None] * len(MOVEMENT_FIELDS)
+    assert m.work_child == 0.0 and m.rms_dev_n is not None
+    base = demo_session.baseline  # did not place the token: no drop time to keep in range
+    short = replace(base, **{n: v[:4] for n, v in dict(base).items() if isinstance(v, np.ndarray)})
+    assert with_model(scenario, short, None).metrics.sparc is None  # too short to filter

@@ -12,6 +12,7 @@ from pydantic import ValidationError
 
 from app import arrays
 from app.config import Scenario
+from app.metrics import MOVEMENT_FIELDS
 from app.session import SCHEMA_VERSION, Session, replace
 from app.store import SessionFileError, SessionStore, parse_session, read_session, write_atomic
 
@@ -332,6 +333,9 @@ def test_an_old_style_scenario_says_where_the_force_limit_went():
         (lambda d: d["runs"][0]["metrics"].update(rms_dev_n=-1.0), "rms_dev_n"),
         (lambda d: d["trials"][0]["metrics"].update(peak_f_master=-0.5), "peak_f_master"),
         (lambda d: d["trials"][0].update(seed=-1), "trials.0.seed"),
+        (lambda d: d["runs"][0]["metrics"].update(sparc=0.5), "sparc"),
+        (lambda d: d["runs"][0]["metrics"].update(share_in_tube=1.5), "share_in_tube"),
+        (lambda d: d["runs"][0]["metrics"].update(n_speed_peaks=0), "n_speed_peaks"),
         (lambda d: d["trials"][0].update(id=10**30), "trials.0.id"),
         (lambda d: d.update(models_learnt=10**30), "models_learnt"),
     ],
@@ -352,11 +356,37 @@ def test_a_file_the_version_1_program_wrote_loads(tmp_path):
     session = read_session(V1_FILE)
     assert session.scenario.safety.master_force_limit == 30.0
     assert session.events == [] and len(session.trials) == 2 and len(session.runs) == 6
-    assert [r.metrics.model_dump() for r in session.runs] == [r["metrics"] for r in raw["runs"]]
+    for rec, stored in zip(session.runs, raw["runs"], strict=True):
+        dumped = rec.metrics.model_dump()
+        assert {name: dumped[name] for name in stored["metrics"]} == stored["metrics"]
+        assert [dumped[name] for name in MOVEMENT_FIELDS] == [None] * len(MOVEMENT_FIELDS)
     store = SessionStore(tmp_path)
     store.save(session)  # written back as the current version
     again = json.loads(store.path(session.name).read_text())
     assert again["schema_version"] == SCHEMA_VERSION
+    assert store.load(session.name).model_dump_json() == session.model_dump_json()
+
+
+V2_FILE = Path(__file__).parent / "data" / "session_v2.json"  # written by the version-2 program
+
+
+def test_a_file_the_version_2_program_wrote_loads_without_movement_metrics(tmp_path):
+    raw = json.loads(V2_FILE.read_text())
+    assert raw["schema_version"] == 2 and [t["id"] for t in raw["trials"]] == [0, 1]
+    session = read_session(V2_FILE)
+    assert [t.id for t in session.trials] == [1, 2] and session.model.trial_ids == [1, 2]
+    recordings = [session.baseline, *session.trials, *session.runs]
+    stored = [raw["baseline"], *raw["trials"], *raw["runs"]]
+    for rec, old in zip(recordings, stored, strict=True):
+        dumped = rec.metrics.model_dump()
+        assert {name: dumped[name] for name in old["metrics"]} == old["metrics"]
+        assert set(dumped) - set(old["metrics"]) == set(MOVEMENT_FIELDS)  # new in version 3
+        assert [dumped[name] for name in MOVEMENT_FIELDS] == [None] * len(MOVEMENT_FIELDS)
+    store = SessionStore(tmp_path)
+    store.save(session)
+    again = json.loads(store.path(session.name).read_text())
+    assert again["schema_version"] == SCHEMA_VERSION
+    assert again["runs"][0]["metrics"]["sparc"] is None
     assert store.load(session.name).model_dump_json() == session.model_dump_json()
 
 
