@@ -1,4 +1,5 @@
-"""Command line: ``python -m app serve | demo | check | learn | scenario``.
+"""Command line: ``python -m app serve | demo | check | learn | scenario | export | report |
+metrics``.
 
 - ``serve [--host 127.0.0.1] [--port 8080] [--no-browser] [--session NAME] [--sessions DIR]``:
   the therapist's console in the browser.
@@ -19,6 +20,8 @@
 - ``report SESSION [--sessions DIR] [--out report.html] [--trial N] [--run N]``: the session
   (a file, or a name in DIR) as one self-contained HTML report (Figs. 7-11, metrics, fit);
   ``report --child PSEUDONYM [--sessions DIR] [--out progress.html]``: a child's progress.
+- ``metrics SESSION [--csv FILE] [--sessions DIR]``: every metric of every recording of a session
+  (a file, or a name in DIR), one row each, as CSV on the standard output or into FILE.
 
 User errors end with a one-paragraph message and a non-zero exit, never a traceback.
 """
@@ -35,9 +38,9 @@ import numpy as np
 from pydantic import ValidationError
 
 from app.config import Scenario, format_validation_error
-from app.kinds import RecordingKind
 from app.learn.dataset import LearningInputError
-from app.session import Recording, Session, check_name, replace
+from app.metrics_table import format_table, summary_rows
+from app.session import Session, check_name, replace
 from app.store import SessionFileError, SessionStore, read_session, write_atomic
 
 DEFAULT_OUT = Path("sessions") / "demo.json"
@@ -45,54 +48,6 @@ DEFAULT_OUT = Path("sessions") / "demo.json"
 
 class UserError(Exception):
     """A problem with what the user asked for; printed without a traceback."""
-
-
-def _label(rec: Recording) -> str:
-    if rec.kind is RecordingKind.UNASSISTED:
-        return "unassisted"
-    if rec.kind is RecordingKind.DEMONSTRATION:
-        return f"demonstration {rec.id}"
-    return rec.gains.preset or f"assisted {rec.id}"
-
-
-def summary_rows(session: Session) -> list[dict]:
-    """One row per recording: the figures the demo table shows."""
-    recs = ([session.baseline] if session.baseline else []) + session.trials + session.runs
-    rows = []
-    for rec in recs:
-        m = rec.metrics
-        rows.append(
-            {
-                "run": _label(rec),
-                "kind": rec.kind,
-                "success": m.success,
-                "time_to_b_s": m.time_to_b,
-                "rms_dev_t_m": m.rms_dev_t,
-                "rms_dev_n_m": m.rms_dev_n,
-                "peak_f_child_n": m.peak_f_child,
-            }
-        )
-    return rows
-
-
-def format_table(rows: list[dict]) -> str:
-    """The rows as a fixed-width text table (deviations in mm)."""
-
-    def num(v: float | None, scale: float = 1.0, fmt: str = "{:.2f}") -> str:
-        return "-" if v is None else fmt.format(v * scale)
-
-    head = (
-        f"{'run':<16} {'success':>7} {'time to B [s]':>13} {'RMS T [mm]':>10} "
-        f"{'RMS N [mm]':>10} {'peak F_ch [N]':>13}"
-    )
-    lines = [head, "-" * len(head)]
-    for r in rows:
-        lines.append(
-            f"{r['run']:<16} {'yes' if r['success'] else 'no':>7} {num(r['time_to_b_s']):>13} "
-            f"{num(r['rms_dev_t_m'], 1e3):>10} {num(r['rms_dev_n_m'], 1e3):>10} "
-            f"{num(r['peak_f_child_n']):>13}"
-        )
-    return "\n".join(lines)
 
 
 def _load_scenario(path: str | None) -> Scenario:
@@ -275,6 +230,41 @@ def cmd_scenario(_args: argparse.Namespace) -> int:
     return 0
 
 
+def _open_session(given: str, sessions: str) -> Session:
+    """The session in the file ``given``, or of that name in the folder ``sessions``."""
+    if Path(given).is_file():
+        return read_session(given)
+    store = SessionStore(sessions)
+    try:
+        path = store.path(given)
+    except ValueError:
+        path = None
+    if path is None or not path.is_file():
+        raise UserError(
+            f"{given}: no such session file, nor a session of that name in "
+            f"{store.directory}/ (give a file path, or --sessions DIR)"
+        )
+    return store.load(given)
+
+
+def cmd_metrics(args: argparse.Namespace) -> int:
+    """Every metric of every recording of a session, as CSV."""
+    from app.metrics_table import metrics_csv, recordings
+
+    session = _open_session(args.session, args.sessions)
+    text = metrics_csv(session)
+    if args.csv is None:
+        sys.stdout.write(text)
+        return 0
+    out = Path(args.csv)
+    _check_writable(out, f"--csv {out}")
+    write_atomic(out, text)
+    n = len(recordings(session))
+    print(f"metrics of {n} recording{'s' if n != 1 else ''} of session {session.name!r} written "
+          f"to {out}")  # fmt: skip
+    return 0
+
+
 def cmd_export(args: argparse.Namespace) -> int:
     """Write a session in standard formats (Motion-BIDS, C3D)."""
     from app.bids import BidsExportError, export_bids
@@ -282,21 +272,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
     if args.bids is None and args.c3d is None:
         raise UserError("export: give --bids DIR and/or --c3d DIR (where to write)")
-    given = Path(args.session)
-    if given.is_file():
-        session = read_session(given)
-    else:
-        store = SessionStore(args.sessions)
-        try:
-            path = store.path(args.session)
-        except ValueError:
-            path = None
-        if path is None or not path.is_file():
-            raise UserError(
-                f"{args.session}: no such session file, nor a session of that name in "
-                f"{store.directory}/ (give a file path, or --sessions DIR)"
-            )
-        session = store.load(args.session)
+    session = _open_session(args.session, args.sessions)
     try:
         if args.bids is not None:
             files = export_bids(session, args.bids)
@@ -321,6 +297,13 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
         "--sessions", default="sessions", help="folder of session files (default sessions/)"
     )
     export.set_defaults(func=cmd_export)
+    metrics = sub.add_parser("metrics", help="every metric of a session's recordings, as CSV")
+    metrics.add_argument("session", help="session file, or a session name in --sessions")
+    metrics.add_argument("--csv", help="write the CSV to this file (default: standard output)")
+    metrics.add_argument(
+        "--sessions", default="sessions", help="folder of session files (default sessions/)"
+    )
+    metrics.set_defaults(func=cmd_metrics)
 
 
 def _seed(text: str) -> int:

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import re
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +16,8 @@ from messages import assert_says
 from app.__main__ import format_table, main, summary_rows
 from app.session import replace
 from app.store import SessionStore, read_session
+
+V2_FILE = Path(__file__).parent / "data" / "session_v2.json"  # written by the version-2 program
 
 
 def test_demo_json_and_check(tmp_path, capsys):
@@ -312,3 +316,62 @@ def test_check_says_which_version_a_file_was_written_in(capsys):
     assert main(["check", str(v1)]) == 0
     out = capsys.readouterr().out
     assert_says(out, "valid session", "schema version 1", "read as 3")
+
+
+def test_table_shows_the_smoothness_and_the_share_in_the_tube(demo_session):
+    lines = format_table(summary_rows(demo_session)).splitlines()
+    assert lines[0].split()[-5:] == ["[N]", "SPARC", "in", "tube", "[%]"]
+    for line, rec in zip(lines[2:], [demo_session.baseline, *demo_session.trials], strict=False):
+        m = rec.metrics
+        assert line.split()[-2:] == [f"{m.sparc:.2f}", f"{100 * m.share_in_tube:.1f}"]
+    old = summary_rows(read_session(V2_FILE))  # no movement metrics before schema version 3
+    assert format_table(old).splitlines()[2].split()[-2:] == ["-", "-"]
+
+
+def test_metrics_command_writes_every_metric_of_every_recording(demo_session, tmp_path, capsys):
+    from app.metrics import Metrics
+    from app.metrics_table import COLUMNS, RECORDING_COLUMNS
+
+    SessionStore(tmp_path).save(demo_session)
+    out = tmp_path / "tables" / "metrics.csv"
+    assert main(["metrics", "demo", "--sessions", str(tmp_path), "--csv", str(out)]) == 0
+    assert_says(capsys.readouterr().out, "12 recordings", "demo", str(out))
+    header, *rows = list(csv.reader(out.read_text().splitlines()))
+    assert tuple(header) == COLUMNS and len(set(header)) == len(header)
+    assert len(header) == len(RECORDING_COLUMNS) + len(Metrics.model_fields)
+    # the SI unit of each field, as its description gives it, ends the column's name
+    named = {"time_to_b_s", "rms_dev_n_m", "peak_f_child_N", "work_robot_J", "sparc",
+             "peak_speed_m_per_s", "initial_direction_error_rad", "share_in_tube"}  # fmt: skip
+    assert named <= set(header)
+    recordings = [demo_session.baseline, *demo_session.trials, *demo_session.runs]
+    assert len(rows) == len(recordings)
+    for row, rec in zip(rows, recordings, strict=True):
+        cells = dict(zip(header, row, strict=True))
+        assert (cells["phase"], int(cells["id"])) == (rec.kind.phase, rec.id)
+        assert cells["preset"] == (rec.gains.preset if rec.gains else "")
+        values = rec.metrics.model_dump().values()
+        for name, value in zip(header[len(RECORDING_COLUMNS) :], values, strict=True):
+            if value is None:
+                assert cells[name] == ""
+            elif isinstance(value, bool):
+                assert cells[name] == ("true" if value else "false")
+            else:
+                assert float(cells[name]) == value  # every digit
+    assert main(["metrics", str(tmp_path / "demo.json")]) == 0  # a file, to the standard output
+    assert capsys.readouterr().out == out.read_text()
+
+
+def test_metrics_command_says_when_there_is_no_such_session(tmp_path, capsys):
+    assert main(["metrics", "nosuch", "--sessions", str(tmp_path)]) == 1
+    assert_says(capsys.readouterr().err, "nosuch", "no such session file", "--sessions")
+
+
+def test_learn_gives_an_older_file_its_movement_metrics(tmp_path, capsys):
+    path = tmp_path / "old.json"
+    path.write_bytes(V2_FILE.read_bytes())
+    assert read_session(path).trials[0].metrics.sparc is None
+    assert main(["learn", str(path)]) == 0
+    session = read_session(path)
+    for rec in (session.baseline, *session.trials):  # re-evaluated against the new model
+        assert rec.metrics.sparc is not None and rec.metrics.share_in_tube is not None
+    assert session.runs[0].metrics.sparc is None  # a run keeps what it was recorded with

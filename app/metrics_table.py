@@ -1,0 +1,128 @@
+"""A session's metrics as tables, one row per recording: every :class:`~app.metrics.Metrics`
+field as CSV, for a spreadsheet or pandas (``python -m app metrics``); and the main ones as the
+text table ``python -m app demo`` and ``check`` print.
+
+A column is named after its field with the field's SI unit appended, as in the samples CSV of
+:mod:`app.export` (``time_to_b_s``, ``peak_speed_m_per_s``; a ratio or a count has none); the
+unit is read from the field's description, so the table follows the schema. A metric a
+recording does not have (no model, no movement, a file older than schema version 3) is an empty
+cell. Numbers are written with all their digits (``repr``), so the table holds what the file
+holds.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import re
+
+from app.kinds import RecordingKind
+from app.metrics import Metrics
+from app.session import Recording, Session
+
+_UNIT = re.compile(r"\[([^\]]+)\]\s*$")  # a description ends in its unit: "... [m/s]"
+# what a unit becomes in a column name; a dimensionless quantity ([-]) gets no suffix
+_SUFFIX = {"-": "", "m/s": "_m_per_s"}
+RECORDING_COLUMNS = ("phase", "id", "preset", "model_version")
+
+
+def unit(name: str) -> str | None:
+    """The SI unit of the Metrics field ``name`` as its description states it, or None (a
+    yes/no field)."""
+    found = _UNIT.search(Metrics.model_fields[name].description or "")
+    return found[1] if found else None
+
+
+def column(name: str) -> str:
+    """The column of the Metrics field ``name``: the name with its unit (``duration_s``)."""
+    u = unit(name)
+    return name if u is None else name + _SUFFIX.get(u, f"_{u}")
+
+
+METRIC_COLUMNS = tuple(column(name) for name in Metrics.model_fields)
+COLUMNS = RECORDING_COLUMNS + METRIC_COLUMNS
+
+
+def _cell(value: object) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+def recordings(session: Session) -> list[Recording]:
+    """The session's recordings in the order they were made: baseline, trials, runs."""
+    return ([session.baseline] if session.baseline else []) + session.trials + session.runs
+
+
+def metrics_rows(session: Session) -> list[list[str]]:
+    """One row of cells per recording, in the order of :data:`COLUMNS`."""
+    rows = []
+    for rec in recordings(session):
+        preset = rec.gains.preset if rec.gains is not None else None
+        head = [rec.kind.phase, rec.id, preset, rec.model_version]
+        rows.append([_cell(v) for v in head + list(rec.metrics.model_dump().values())])
+    return rows
+
+
+def metrics_csv(session: Session) -> str:
+    """The session's metrics as CSV text, a header and one row per recording."""
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(COLUMNS)
+    writer.writerows(metrics_rows(session))
+    return out.getvalue()
+
+
+# --- the main ones, as text ---------------------------------------------------------------------
+
+
+def _label(rec: Recording) -> str:
+    if rec.kind is RecordingKind.UNASSISTED:
+        return "unassisted"
+    if rec.kind is RecordingKind.DEMONSTRATION:
+        return f"demonstration {rec.id}"
+    return rec.gains.preset or f"assisted {rec.id}"
+
+
+def summary_rows(session: Session) -> list[dict]:
+    """One row per recording: the figures the demo table shows."""
+    rows = []
+    for rec in recordings(session):
+        m = rec.metrics
+        rows.append(
+            {
+                "run": _label(rec),
+                "kind": rec.kind,
+                "success": m.success,
+                "time_to_b_s": m.time_to_b,
+                "rms_dev_t_m": m.rms_dev_t,
+                "rms_dev_n_m": m.rms_dev_n,
+                "peak_f_child_n": m.peak_f_child,
+                "sparc": m.sparc,
+                "share_in_tube": m.share_in_tube,
+            }
+        )
+    return rows
+
+
+def format_table(rows: list[dict]) -> str:
+    """The rows as a fixed-width text table (deviations in mm, the share in the tube in %)."""
+
+    def num(v: float | None, scale: float = 1.0, fmt: str = "{:.2f}") -> str:
+        return "-" if v is None else fmt.format(v * scale)
+
+    head = (
+        f"{'run':<16} {'success':>7} {'time to B [s]':>13} {'RMS T [mm]':>10} "
+        f"{'RMS N [mm]':>10} {'peak F_ch [N]':>13} {'SPARC':>6} {'in tube [%]':>11}"
+    )
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(
+            f"{r['run']:<16} {'yes' if r['success'] else 'no':>7} {num(r['time_to_b_s']):>13} "
+            f"{num(r['rms_dev_t_m'], 1e3):>10} {num(r['rms_dev_n_m'], 1e3):>10} "
+            f"{num(r['peak_f_child_n']):>13} {num(r['sparc']):>6} "
+            f"{num(r['share_in_tube'], 100, '{:.1f}'):>11}"
+        )
+    return "\n".join(lines)
