@@ -75,7 +75,9 @@ def anchors(path: Path) -> set[str]:
 
 def _documents() -> list[Path]:
     docs = [ROOT / "README.md", *sorted(DOCS.glob("*.md")), ROOT / "bench" / "RESULTS.md"]
-    docs += sorted(ROOT.glob("*/README.md"))  # the folders' own notes (sessions/, static/)
+    # the folders' own notes (sessions/, static/), not those of hidden ones (a package may put
+    # its README into .venv/)
+    docs += sorted(p for p in ROOT.glob("*/README.md") if not p.parent.name.startswith("."))
     return [p for p in docs if p.exists()]
 
 
