@@ -353,15 +353,20 @@ def test_progress_page(demo_session, child_store):
 
 
 def test_a_new_metric_gets_a_progress_row(monkeypatch):
-    class WithSparc(Metrics):
-        sparc: float | None = None  # a smoothness metric as the lead plans it
+    stored = {c.name: c.unit for c in progress.numeric_metrics()}
+    assert stored["sparc"] == "-" and stored["n_speed_peaks"] == "-"  # the movement metrics
+    assert stored["peak_speed"] == "m/s" and "share_in_tube" in stored
 
-    WithSparc.model_fields["sparc"].description = "spectral arc length [-]"
-    monkeypatch.setattr(progress, "Metrics", WithSparc)
+    class WithMore(Metrics):
+        mean_speed: float | None = None  # a metric added later
+
+    WithMore.model_fields["mean_speed"].description = "mean speed of the handle [m/s]"
+    monkeypatch.setattr(progress, "Metrics", WithMore)
     names = [c.name for c in progress.numeric_metrics()]
-    assert names[-1] == "sparc" and "success" not in names
+    assert names[-1] == "mean_speed" and "success" not in names
     units = {c.name: c.unit for c in progress.numeric_metrics()}
     assert units["rms_dev_n"] == "mm" and units["work_child"] == "J" and units["sparc"] == "-"
+    assert units["mean_speed"] == "m/s"
 
 
 def test_cli_report_and_exit_codes(demo_session, child_store, tmp_path, capsys):
