@@ -41,7 +41,7 @@ from app.pipeline import (
     relearn,
     set_baseline,
 )
-from app.session import Session, SessionEvent, now_iso, replace
+from app.session import SCHEMA_VERSION, Session, SessionEvent, now_iso, replace
 from app.sim.world import World
 from app.store import SessionFileError, parse_session, read_session
 
@@ -543,10 +543,11 @@ def test_schema_versions_migrate_load_or_say_why_not(version):
         message = _refusal(text)
         shown = str(version) if len(str(version)) <= 40 else f"{str(version)[:20]}..."
         assert f"schema_version: {shown}" in message, message
-        if version > 2:
-            assert_says(message, "newer version", "reads versions 1 to 2", "update")
+        readable = f"reads versions 1 to {SCHEMA_VERSION}"
+        if version > SCHEMA_VERSION:
+            assert_says(message, "newer version", readable, "update")
         else:
-            assert_says(message, re.compile(r"not a version .*ever wrote"), "reads versions 1 to 2")
+            assert_says(message, re.compile(r"not a version .*ever wrote"), readable)
 
 
 # 7. deep nesting --------------------------------------------------------------------------------
