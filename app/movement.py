@@ -105,8 +105,8 @@ def sparc(
         raise ValueError(f"fc: must be > 0 and at most fs/2 = {fs / 2:g} Hz, got {fc!r}")
     amp_th = _share("amp_th", amp_th)
     nfft = 2 ** (math.ceil(math.log2(len(v))) + int(padlevel))
-    f = np.arange(nfft) * fs / nfft
-    mag = np.abs(np.fft.fft(v, nfft))
+    f = np.arange(nfft // 2 + 1) * fs / nfft  # the speed is real: bins 0..fs/2 say it all
+    mag = np.abs(np.fft.rfft(v, nfft))
     mag = mag / mag[0]  # V^(f) = V(f) / V(0)
     keep = f <= fc
     f, mag = f[keep], mag[keep]
