@@ -1,0 +1,165 @@
+"""One case of a sweep, headless: baseline, scripted demonstrations, learning, assisted runs.
+
+``run_case`` is pure and seeded: its rows depend on the case only (not on the process, the
+backend or the order in which cases run).
+"""
+
+from __future__ import annotations
+
+import re
+from enum import StrEnum
+from typing import Any
+
+import numpy as np
+
+from app.assist.presets import table1_presets
+from app.learn.dataset import LearningInputError
+from app.metrics import Metrics
+from app.pipeline import (
+    add_run,
+    add_trial,
+    current_model,
+    record_assisted,
+    record_baseline,
+    record_scripted_trial,
+    relearn,
+    set_baseline,
+)
+from app.session import Session
+from app.sim.world import World
+from app.sweep.spec import SEED_BOUND, Case
+
+# what a step may raise on extreme parameters (a validation error is a ValueError): the case
+# gets a row saying so, the sweep goes on
+CASE_ERRORS = (ValueError, ArithmeticError, LearningInputError)
+
+
+class Phase(StrEnum):
+    """The ``phase`` column: which step of the method a row is."""
+
+    BASELINE = "baseline"
+    DEMONSTRATION = "demonstration"
+    ASSISTED = "assisted"
+
+
+PHASE_ORDER = {p.value: i for i, p in enumerate(Phase)}
+
+
+def _unit_suffix(description: str | None) -> str:
+    """``_s`` for '... [s]', ``_n`` for '[N]', ``_n_s_per_m`` for '[N s/m]'; '' for '[-]'."""
+    found = re.search(r"\[([^\]]+)\]\s*$", description or "")
+    if not found or found.group(1).strip() == "-":
+        return ""
+    unit = found.group(1).strip().lower().replace("/", " per ")
+    return "_" + "_".join(unit.split())
+
+
+# the Metrics model's fields with their SI unit in the name: time_to_b -> time_to_b_s
+METRIC_COLUMNS = {
+    name: name + _unit_suffix(field.description) for name, field in Metrics.model_fields.items()
+}
+assert len(set(METRIC_COLUMNS.values())) == len(METRIC_COLUMNS), "metric column names collide"
+ID_COLUMNS = ["case", "phase", "demo_seed", "therapist_seed", "trial", "gains"]
+TAIL_COLUMNS = ["n_learnt", "note"]
+
+
+def columns(param_columns: list[str]) -> list[str]:
+    """Every column of runs.csv, in order."""
+    return ID_COLUMNS + param_columns + list(METRIC_COLUMNS.values()) + TAIL_COLUMNS
+
+
+def therapist_seed(entropy: int, case: int, demo_seed: int) -> int:
+    """The scripted therapist's seed for one series of demonstrations of a case.
+
+    numpy ``SeedSequence(entropy, spawn_key=(case, demo_seed))``: the case's sequence
+    ``spawn_key=(case,)`` with the demo seed as a further child key; 63 bits, as the CLI takes.
+    """
+    state = np.random.SeedSequence(entropy, spawn_key=(case, demo_seed)).generate_state(
+        1, np.uint64
+    )
+    return int(state[0]) % SEED_BOUND
+
+
+def _metric_cells(metrics: Metrics | None) -> dict[str, Any]:
+    values = metrics.model_dump() if metrics is not None else {"success": False}
+    return {col: values.get(name) for name, col in METRIC_COLUMNS.items()}
+
+
+def _row(
+    case: Case, ids: dict[str, Any], phase: Phase, metrics: Metrics | None, note: str | None
+) -> dict[str, Any]:
+    return {
+        "case": case.index,
+        "phase": phase.value,
+        **ids,
+        "trial": None,
+        "gains": None,
+        **case.params,
+        **_metric_cells(metrics),
+        "n_learnt": None,
+        "note": note,
+    }
+
+
+def _error(e: Exception) -> str:
+    text = " ".join(str(e).split())
+    return f"{type(e).__name__}: {text[:300]}"
+
+
+def run_case(case: Case) -> list[dict[str, Any]]:
+    """The rows of one case: per demo seed its baseline, demonstrations and assisted runs."""
+    scenario = case.scenario
+    world = World(scenario)
+    presets = table1_presets()
+    try:
+        baseline, baseline_error = record_baseline(scenario, world), None
+    except CASE_ERRORS as e:
+        baseline, baseline_error = None, _error(e)
+    rows: list[dict[str, Any]] = []
+    for demo_seed in case.demo_seeds:
+        seed = therapist_seed(case.entropy, case.index, demo_seed)
+        ids = {"demo_seed": demo_seed, "therapist_seed": seed}
+
+        session = Session.new(f"case-{case.index}", scenario)
+        if baseline is not None:
+            session = set_baseline(session, baseline)
+        trial_errors: dict[int, str] = {}
+        for i in range(scenario.n_demonstrations):
+            try:
+                session = add_trial(
+                    session, record_scripted_trial(scenario, seed, i, world), seed=seed
+                )
+            except CASE_ERRORS as e:
+                trial_errors[i] = _error(e)
+        placed = [t.id for t in session.trials if t.metrics.success]
+        learn_note = None
+        if not placed:
+            learn_note = "no demonstration placed the token in B: nothing to learn"
+        else:
+            try:
+                session = relearn(session, placed)  # re-evaluates baseline and trials in T-N
+            except CASE_ERRORS as e:
+                learn_note = f"cannot learn: {_error(e)}"
+        model = current_model(session)
+        base = session.baseline
+        rows.append(_row(case, ids, Phase.BASELINE, base and base.metrics, baseline_error))
+        stored = iter(session.trials)  # in order; a trial that raised was not stored
+        for i in range(scenario.n_demonstrations):
+            rec = None if i in trial_errors else next(stored)
+            failed = rec is not None and not rec.metrics.success
+            note = trial_errors.get(i) or ("did not place the token in B" if failed else None)
+            rows.append(_row(case, ids, Phase.DEMONSTRATION, rec and rec.metrics, note))
+            rows[-1]["trial"] = i
+        for name in case.gains:
+            gains = presets[name]
+            metrics, run_note = None, learn_note
+            if model is not None:
+                try:
+                    run = record_assisted(scenario, model, gains, world)
+                    session = add_run(session, run, gains)
+                    metrics = session.runs[-1].metrics
+                except CASE_ERRORS as e:
+                    run_note = _error(e)
+            rows.append(_row(case, ids, Phase.ASSISTED, metrics, run_note))
+            rows[-1] |= {"gains": name, "n_learnt": len(placed)}
+    return rows

@@ -1,0 +1,344 @@
+"""The sweep spec: a base scenario, a grid and random draws of dotted scenario keys, gains, seeds.
+
+Every case's scenario is built here and validated as a scenario file is, before anything runs;
+a problem is reported with its place in the spec (``grid.child.stifness: ...``).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from app.assist.presets import table1_presets
+from app.config import Scenario, format_validation_error
+
+DEFAULT_BASE = "default"
+MAX_CASES = 100_000
+SEED_BOUND = 2**63  # the CLI's bound on a scripted therapist's seed
+
+
+class SpecError(ValueError):
+    """A sweep spec that cannot run; the message names the place in the spec."""
+
+
+class _Spec(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class RandomSpec(_Spec):
+    """``n`` cases drawn uniformly from ``uniform`` (pairs element-wise), generator seeded by
+    ``seed``."""
+
+    n: int = Field(ge=1, le=MAX_CASES, description="number of random cases")
+    seed: int = Field(default=0, ge=0, lt=SEED_BOUND, description="seed of the draws")
+    uniform: dict[str, list[Any]] = Field(
+        min_length=1,
+        description="dotted key -> [low, high], or one [low, high] per entry of a pair",
+    )
+
+
+class SweepSpec(_Spec):
+    """A population sweep (see docs/sweeps.md)."""
+
+    base: str = Field(
+        default=DEFAULT_BASE,
+        description="'default' or a scenario JSON file (relative to the spec's folder)",
+    )
+    grid: dict[str, list[Any]] | None = Field(
+        default=None, description="dotted key -> values; the cases are their cartesian product"
+    )
+    random: RandomSpec | None = None
+    gains: list[str] = Field(min_length=1, description="Table 1 settings, one assisted run each")
+    demo_seeds: list[int] = Field(
+        default=[0], min_length=1, description="one series of demonstrations per seed"
+    )
+    seed: int = Field(
+        default=0,
+        ge=0,
+        lt=SEED_BOUND,
+        description="entropy of the per-case seeds (numpy SeedSequence, spawn key = case)",
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> SweepSpec:
+        presets = table1_presets()
+        for i, name in enumerate(self.gains):
+            if name not in presets:
+                raise ValueError(
+                    f"gains.{i}: {name!r} is not a Table 1 setting; use one of: "
+                    + ", ".join(presets)
+                )
+        for label, items in (("gains", self.gains), ("demo_seeds", self.demo_seeds)):
+            if len(set(items)) != len(items):
+                raise ValueError(f"{label}: each entry may appear once, got {items}")
+        for i, s in enumerate(self.demo_seeds):
+            if not 0 <= s < SEED_BOUND:
+                raise ValueError(f"demo_seeds.{i}: {s} is out of range: use 0 <= seed < 2**63")
+        for key, values in (self.grid or {}).items():
+            if not values:
+                raise ValueError(f"grid.{key}: give at least one value")
+        if self.grid is None and self.random is None:
+            raise ValueError("nothing to run: give a grid (an empty one runs the base) or random")
+        return self
+
+
+class Case(_Spec):
+    """One scenario of the sweep, all a worker needs to run it."""
+
+    index: int = Field(ge=0)
+    params: dict[str, Any] = Field(description="the swept keys' values, flattened")
+    scenario: Scenario
+    gains: list[str]
+    demo_seeds: list[int]
+    entropy: int = Field(ge=0, description="the spec's seed")
+
+    @property
+    def n_rows(self) -> int:
+        """Rows of a finished case: per demo seed a baseline, the demonstrations, the runs."""
+        return len(self.demo_seeds) * (1 + self.scenario.n_demonstrations + len(self.gains))
+
+
+# --- dotted keys ---------------------------------------------------------------------------
+
+
+def _section(model: type[BaseModel], where: str) -> str:
+    return f"{where} has: {', '.join(model.model_fields)}"
+
+
+def check_key(key: str, label: str) -> tuple[str, ...]:
+    """The path of dotted ``key`` if it names a value (not a section) of the scenario."""
+    parts = tuple(key.split("."))
+    model: type[BaseModel] = Scenario
+    for depth, part in enumerate(parts):
+        where = ".".join(parts[:depth]) or "the scenario"
+        if part not in model.model_fields:
+            raise SpecError(
+                f"{label}.{key}: no such field in the scenario ({_section(model, where)})"
+            )
+        ann = model.model_fields[part].annotation
+        nested = isinstance(ann, type) and issubclass(ann, BaseModel)
+        last = depth == len(parts) - 1
+        if last and nested:
+            raise SpecError(
+                f"{label}.{key}: is a section, not a value ({_section(ann, key)}): name a field"
+            )
+        if not last and not nested:
+            raise SpecError(
+                f"{label}.{key}: {'.'.join(parts[: depth + 1])} is a value, not a section"
+            )
+        if nested:
+            model = ann
+    return parts
+
+
+def get_path(data: Any, parts: tuple[str, ...]) -> Any:
+    """The value at ``parts`` in a scenario dict or model."""
+    for p in parts:
+        data = data[p] if isinstance(data, dict) else getattr(data, p)
+    return data
+
+
+def set_path(data: dict, parts: tuple[str, ...], value: Any) -> dict:
+    """A copy of the nested dict ``data`` with ``value`` at ``parts``."""
+    head, *rest = parts
+    out = dict(data)
+    out[head] = set_path(data[head], tuple(rest), value) if rest else value
+    return out
+
+
+def flatten(key: str, value: Any) -> dict[str, Any]:
+    """``{key: v}``, or ``{key.0: v0, key.1: v1}`` for a pair (recursively)."""
+    if isinstance(value, list | tuple):
+        out: dict[str, Any] = {}
+        for i, v in enumerate(value):
+            out |= flatten(f"{key}.{i}", v)
+        return out
+    return {key: value}
+
+
+def _field_errors(base: dict, parts: tuple[str, ...], value: Any) -> list[str]:
+    """Errors of ``base`` with ``value`` at ``parts`` that concern that key only."""
+    try:
+        Scenario.model_validate(set_path(base, parts, value))
+    except ValidationError as e:
+        dotted = ".".join(parts)
+        return [
+            line
+            for line in format_validation_error(e).splitlines()
+            if line.startswith((dotted + ":", dotted + "."))
+        ]
+    return []
+
+
+# --- loading and cases ---------------------------------------------------------------------
+
+
+def load_spec(path: str | Path) -> tuple[SweepSpec, Scenario]:
+    """The spec in file ``path`` and its base scenario (raises SpecError with the place)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise SpecError(f"{path}: cannot be read ({e.strerror})") from None
+    except UnicodeDecodeError:
+        raise SpecError(f"{path}: not a UTF-8 text file (a sweep spec is JSON)") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise SpecError(
+            f"{path}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})"
+        ) from None
+    return parse_spec(data, path.parent)
+
+
+def parse_spec(data: Any, folder: Path = Path(".")) -> tuple[SweepSpec, Scenario]:
+    """Validate a spec given as parsed JSON; ``folder`` resolves a relative ``base``."""
+    try:
+        spec = SweepSpec.model_validate(data)
+    except ValidationError as e:
+        raise SpecError(format_validation_error(e)) from None
+    return spec, load_base(spec, folder)
+
+
+def load_base(spec: SweepSpec, folder: Path) -> Scenario:
+    """The spec's base scenario."""
+    if spec.base == DEFAULT_BASE:
+        return Scenario()
+    path = folder / spec.base
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise SpecError(f"base: {path}: cannot be read ({e.strerror})") from None
+    except UnicodeDecodeError:
+        raise SpecError(f"base: {path}: not a UTF-8 text file (a scenario is JSON)") from None
+    try:
+        return Scenario.model_validate_json(text)
+    except ValidationError as e:
+        lines = format_validation_error(e).replace("\n", "\n  ")
+        raise SpecError(f"base: {path}: invalid scenario\n  {lines}") from None
+
+
+def _uniform_ranges(key: str, ranges: list, base_value: Any) -> list[tuple[float, float]]:
+    """[(low, high)] per entry of the key's value (one for a scalar)."""
+    label = f"random.uniform.{key}: {json.dumps(ranges)}"
+    scalar = not isinstance(base_value, list | tuple)
+    items = [ranges] if scalar else ranges
+    want = "[low, high]" if scalar else f"{len(base_value)} ranges [[low, high], ...]"
+    if (not scalar and len(items) != len(base_value)) or any(
+        not isinstance(r, list)
+        or len(r) != 2
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in r)
+        for r in items
+    ):
+        raise SpecError(f"{label}: give {want} of numbers")
+    if scalar and not isinstance(base_value, int | float):
+        raise SpecError(f"{label}: {key} is not a number and cannot be drawn uniformly")
+    for lo, hi in items:
+        if not (np.isfinite(lo) and np.isfinite(hi)):
+            raise SpecError(f"{label}: the ends must be finite numbers")
+        if lo > hi:
+            raise SpecError(f"{label}: the low end {lo} is above the high end {hi}: swap them")
+    return [(float(lo), float(hi)) for lo, hi in items]
+
+
+def make_cases(spec: SweepSpec, base: Scenario) -> list[Case]:
+    """Every case of the sweep, validated (raises SpecError listing the problems)."""
+    base_dict = base.model_dump(mode="json")
+    grid = spec.grid or {}
+    uniform = spec.random.uniform if spec.random else {}
+    paths = {("grid", k): check_key(k, "grid") for k in grid}
+    paths |= {("random.uniform", k): check_key(k, "random.uniform") for k in uniform}
+    errors: list[str] = []
+    for key, values in grid.items():  # each value on its own, against the base
+        for v in values:
+            errors += [f"grid.{key}: {json.dumps(v)}: {e}" for e in
+                       _field_errors(base_dict, paths["grid", key], v)]  # fmt: skip
+    ranges, scalar = {}, {}
+    for key, rng_spec in uniform.items():
+        parts = paths["random.uniform", key]
+        scalar[key] = not isinstance(get_path(base_dict, parts), list)
+        ranges[key] = _uniform_ranges(key, rng_spec, get_path(base_dict, parts))
+        for end in (0, 1):  # the bounds of each field hold over an interval: test its ends
+            v = [r[end] for r in ranges[key]]
+            errors += [f"random.uniform.{key}: {json.dumps(rng_spec)}: {e}" for e in
+                       _field_errors(base_dict, parts, v[0] if scalar[key] else v)]  # fmt: skip
+    if errors:
+        raise SpecError("\n".join(dict.fromkeys(errors)))
+
+    values: list[dict[str, Any]] = []
+    if spec.grid is not None:
+        combos = itertools.product(*grid.values())  # the first key varies slowest
+        values += [dict(zip(grid, combo, strict=True)) for combo in combos]
+    if spec.random is not None:
+        rng = np.random.default_rng(spec.random.seed)
+        for _ in range(spec.random.n):  # draws in the spec's key order, entry by entry
+            draw = {k: [float(rng.uniform(lo, hi)) for lo, hi in r] for k, r in ranges.items()}
+            values.append({k: v[0] if scalar[k] else v for k, v in draw.items()})
+    if len(values) > MAX_CASES:
+        raise SpecError(f"the spec makes {len(values)} cases; at most {MAX_CASES} are allowed")
+    swept = {k: p for (_, k), p in paths.items()}
+    cases = []
+    for i, case_values in enumerate(values):
+        data = base_dict
+        for k, v in case_values.items():
+            data = set_path(data, swept[k], v)
+        try:
+            scenario = Scenario.model_validate(data)
+        except ValidationError as e:
+            shown = ", ".join(f"{k}={json.dumps(v)}" for k, v in case_values.items())
+            lines = format_validation_error(e).replace("\n", "\n  ")
+            errors.append(f"case {i} ({shown}): invalid scenario\n  {lines}")
+            continue
+        params: dict[str, Any] = {}
+        for k, p in swept.items():
+            params |= flatten(k, get_path(scenario, p))
+        cases.append(
+            Case(
+                index=i,
+                params=params,
+                scenario=scenario,
+                gains=spec.gains,
+                demo_seeds=spec.demo_seeds,
+                entropy=spec.seed,
+            )
+        )
+    if errors:
+        shown = errors[:10] + ([f"... and {len(errors) - 10} more"] if len(errors) > 10 else [])
+        raise SpecError("\n".join(shown))
+    return cases
+
+
+def param_columns(spec: SweepSpec, base: Scenario) -> list[str]:
+    """The flattened names of the swept keys, in the spec's order (grid, then random)."""
+    keys = list(spec.grid or {}) + [k for k in (spec.random.uniform if spec.random else {})]
+    out: list[str] = []
+    for k in dict.fromkeys(keys):
+        out += [c for c in flatten(k, get_path(base, tuple(k.split(".")))) if c not in out]
+    return out
+
+
+def inert_warnings(cases: list[Case]) -> list[str]:
+    """Swept tremor settings that do nothing: the child's tremor needs both a frequency and an
+    amplitude (``SpringChild.force`` adds it only when ``tremor_hz > 0``)."""
+    swept = set().union(*(c.params for c in cases)) if cases else set()
+    out = []
+    child = [c.scenario.child for c in cases]
+    silent = [c for c in child if c.tremor_amplitude > 0 and c.tremor_hz == 0]
+    if silent:
+        out.append(
+            f"child.tremor_amplitude > 0 with child.tremor_hz = 0 in {len(silent)} of "
+            f"{len(cases)} cases: no tremor without a frequency; sweep or set child.tremor_hz"
+        )
+    if "child.tremor_hz" in swept:
+        still = [c for c in child if c.tremor_amplitude == 0]
+        if still:
+            out.append(
+                f"child.tremor_hz is swept but child.tremor_amplitude is 0 in {len(still)} of "
+                f"{len(cases)} cases: no tremor without an amplitude"
+            )
+    return out
