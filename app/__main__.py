@@ -13,6 +13,8 @@
   cannot learn (no trials, none in B, K too large, a trial that did not move...), it says why,
   exits 1 and leaves the file as it was.
 - ``scenario``: print the default scenario as JSON, a starting point for ``--scenario``.
+- ``sweep SPEC.json --out DIR [--workers N] [--backend loky|dask] [--scheduler ADDRESS]
+  [--resume]``: the method on a population of scenarios (docs/sweeps.md).
 
 User errors end with a one-paragraph message and a non-zero exit, never a traceback.
 """
@@ -276,6 +278,19 @@ def cmd_scenario(_args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Run a population sweep (docs/sweeps.md)."""
+    from app.sweep.run import SweepInputError, sweep_command
+
+    try:
+        return sweep_command(
+            args.spec, args.out, workers=args.workers, backend=args.backend,
+            scheduler=args.scheduler, resume=args.resume,
+        )  # fmt: skip
+    except SweepInputError as e:
+        raise UserError(str(e)) from None
+
+
 def _seed(text: str) -> int:
     try:
         value = int(text)
@@ -294,6 +309,16 @@ def _port(text: str) -> int:
     if not 0 <= port <= 65535:
         raise argparse.ArgumentTypeError(f"a port is 0..65535, got {port}")
     return port
+
+
+def _workers(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if not 1 <= value <= 1024:
+        raise argparse.ArgumentTypeError(f"{value}: use 1 to 1024 workers")
+    return value
 
 
 def _session_name(text: str) -> str:
@@ -359,6 +384,16 @@ def build_parser() -> argparse.ArgumentParser:
     learn.set_defaults(func=cmd_learn)
     scen = sub.add_parser("scenario", help="print the default scenario as JSON")
     scen.set_defaults(func=cmd_scenario)
+    from app.sweep.engine import Backend
+
+    sweep = sub.add_parser("sweep", help="run the method on a population of scenarios")
+    sweep.add_argument("spec", help="sweep spec JSON file (docs/sweeps.md)")
+    sweep.add_argument("--out", required=True, help="output folder (runs.csv, plots, ...)")
+    sweep.add_argument("--workers", type=_workers, default=1, help="worker processes (default 1)")
+    sweep.add_argument("--backend", type=Backend, choices=list(Backend), default=Backend.LOKY)
+    sweep.add_argument("--scheduler", help="address of a Dask scheduler (with --backend dask)")
+    sweep.add_argument("--resume", action="store_true", help="skip the cases already in --out")
+    sweep.set_defaults(func=cmd_sweep)
     return parser
 
 
