@@ -262,9 +262,10 @@ def write_plots(
         fig.savefig(out / DEVIATION_PLOT, dpi=100)
         plt.close(fig)
         written.append(out / DEVIATION_PLOT)
-    numeric = [p for p in params if all(isinstance(r[p], int | float) for r in assisted)]
-    if len(params) == 2 and len(numeric) == 2 and assisted:
-        x, y = params
+    varying = [p for p in params if len({r[p] for r in assisted}) > 1]  # one value: not swept
+    numeric = all(isinstance(r[p], int | float) for p in varying for r in assisted)
+    if len(varying) == 2 and numeric:
+        x, y = varying
         n = len(gains)
         cols = min(n, 3)
         fig, axes = plt.subplots(
