@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test lint format demo bench clean
+.PHONY: run test lint format demo bench bench-sweep clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -30,6 +30,10 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) -c 'import gmr' 2>/dev/null || $(PY) -m pip install --quiet -e '.[test,bench]'
 	$(PY) bench/bench.py
+
+## bench-sweep: sweep cases per second on 1 and 2 workers, and its overhead over a bare loop
+bench-sweep: $(STAMP)
+	$(PY) bench/sweep_bench.py
 
 lint: $(STAMP)
 	$(PY) -m ruff check app tests bench

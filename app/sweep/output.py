@@ -257,7 +257,7 @@ def write_plots(
         fig, ax = plt.subplots(figsize=(1.2 * len(gains) + 3, 4))
         ax.boxplot([d or [math.nan] for d in data], tick_labels=gains)
         ax.set_ylabel("RMS deviation along N [mm]")
-        ax.set_title(f"Assisted runs: RMS normal deviation per setting ({len(assisted)} runs)")
+        ax.set_title(f"RMS normal deviation of the {sum(map(len, data))} assisted runs")
         fig.tight_layout()
         fig.savefig(out / DEVIATION_PLOT, dpi=100)
         plt.close(fig)
@@ -268,8 +268,9 @@ def write_plots(
         x, y = varying
         n = len(gains)
         cols = min(n, 3)
+        rows_ = math.ceil(n / cols)
         fig, axes = plt.subplots(
-            math.ceil(n / cols), cols, figsize=(4 * cols, 3.6 * math.ceil(n / cols)), squeeze=False
+            rows_, cols, figsize=(4 * cols + 1, 3.6 * rows_), squeeze=False, layout="constrained"
         )
         for ax, g in zip(axes.flat, gains, strict=False):
             cases: dict[int, list[dict[str, Any]]] = {}
