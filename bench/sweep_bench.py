@@ -45,35 +45,46 @@ def _size(folder: Path) -> int:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cases", type=int, default=8, help="cases per measurement (default 8)")
+    parser.add_argument("--cases", type=int, default=12, help="cases per measurement (default 12)")
+    parser.add_argument("--repeat", type=int, default=2, help="repetitions, best kept (default 2)")
     args = parser.parse_args()
     sweep_spec, base = parse_spec(spec(args.cases))
     cases = make_cases(sweep_spec, base)
-    print(f"{len(cases)} cases, {len(GAINS)} gains settings, 5 demonstrations each")
+    print(
+        f"{len(cases)} cases, {len(GAINS)} gains settings, 5 demonstrations each; "
+        f"best of {args.repeat}"
+    )
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
 
-    t0 = time.perf_counter()
-    with threadpool_limits(limits=1):
-        direct = [run_case(c) for c in cases]
-    t_direct = time.perf_counter() - t0
-    times = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        for workers in (1, 2):
-            out = Path(tmp) / f"w{workers}"
-            t0 = time.perf_counter()
-            result = run_sweep(
-                sweep_spec, base, cases, out, workers=workers, backend=Backend.LOKY,
-                stderr=open(os.devnull, "w"),  # noqa: SIM115 - no progress line in the figures
-            )  # fmt: skip
-            times[workers] = time.perf_counter() - t0
-            assert len(result.rows) == sum(map(len, direct)), "rows lost"
-        size = _size(Path(tmp) / "w1")
+    t_direct, times = float("inf"), {1: float("inf"), 2: float("inf")}
+    cold: dict[int, float] = {}
+    for _ in range(args.repeat):  # the best of each: the others' load only ever slows a run
+        t0 = time.perf_counter()
+        with threadpool_limits(limits=1):
+            direct = [run_case(c) for c in cases]
+        t_direct = min(t_direct, time.perf_counter() - t0)
+        with tempfile.TemporaryDirectory() as tmp:
+            for workers in (1, 2):
+                out = Path(tmp) / f"w{workers}"
+                t0 = time.perf_counter()
+                result = run_sweep(
+                    sweep_spec, base, cases, out, workers=workers, backend=Backend.LOKY,
+                    stderr=open(os.devnull, "w"),  # noqa: SIM115 - no progress line here
+                )  # fmt: skip
+                elapsed = time.perf_counter() - t0
+                cold.setdefault(workers, elapsed)  # the first 2-worker run starts loky's workers
+                times[workers] = min(times[workers], elapsed)
+                assert len(result.rows) == sum(map(len, direct)), "rows lost"
+            size = _size(Path(tmp) / "w1")
     rate = {w: len(cases) / t for w, t in times.items()}
     overhead = times[1] / t_direct - 1
     speedup = rate[2] / rate[1]
     print(f"run_case in a loop: {t_direct:.2f} s, {len(cases) / t_direct:.3f} cases/s")
     print(f"sweep, 1 worker:    {times[1]:.2f} s, {rate[1]:.3f} cases/s")
-    print(f"sweep, 2 workers:   {times[2]:.2f} s, {rate[2]:.3f} cases/s (loky)")
+    print(
+        f"sweep, 2 workers:   {times[2]:.2f} s, {rate[2]:.3f} cases/s (loky; the first run, "
+        f"which started the workers: {cold[2]:.2f} s)"
+    )
     ok = {True: "yes", False: "NO"}
     print(f"speed-up 2 vs 1 worker: {speedup:.2f}x (target >= 1.8x) {ok[speedup >= 1.8]}")
     print(f"overhead over the loop: {overhead * 100:+.1f} % (target <= 10 %) {ok[overhead <= 0.1]}")
