@@ -10,12 +10,15 @@ the load average is printed with them.
 from __future__ import annotations
 
 import argparse
+import math
 import os
+import resource
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+from joblib.externals.loky import get_reusable_executor
 from threadpoolctl import threadpool_limits
 
 from app.sweep.case import run_case
@@ -39,6 +42,12 @@ def spec(n: int) -> dict:
     }
 
 
+def _children_cpu() -> float:
+    """User + system CPU time of this process's finished children [s]."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def _size(folder: Path) -> int:
     return sum(p.stat().st_size for p in folder.iterdir())
 
@@ -56,38 +65,46 @@ def main() -> int:
     )
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
 
-    t_direct, times = float("inf"), {1: float("inf"), 2: float("inf")}
-    cold: dict[int, float] = {}
-    for _ in range(args.repeat):  # the best of each: the others' load only ever slows a run
-        t0 = time.perf_counter()
-        with threadpool_limits(limits=1):
-            direct = [run_case(c) for c in cases]
-        t_direct = min(t_direct, time.perf_counter() - t0)
-        with tempfile.TemporaryDirectory() as tmp:
+    best = {"loop": math.inf, 1: math.inf, 2: math.inf}  # wall times [s]
+    cpu = {"loop": math.inf, 1: math.inf}  # this process's CPU time [s]
+    cores = 0.0  # CPU seconds of the 2 workers per wall second: the cores the machine gave
+    with tempfile.TemporaryDirectory() as tmp:
+        for rep in range(args.repeat):  # the best of each: others' load only slows a run
+            w0, c0 = time.perf_counter(), time.process_time()
+            with threadpool_limits(limits=1):
+                direct = [run_case(c) for c in cases]
+            best["loop"] = min(best["loop"], time.perf_counter() - w0)
+            cpu["loop"] = min(cpu["loop"], time.process_time() - c0)
             for workers in (1, 2):
-                out = Path(tmp) / f"w{workers}"
-                t0 = time.perf_counter()
+                out = Path(tmp) / f"{rep}-{workers}"
+                w0, c0, k0 = time.perf_counter(), time.process_time(), _children_cpu()
                 result = run_sweep(
                     sweep_spec, base, cases, out, workers=workers, backend=Backend.LOKY,
                     stderr=open(os.devnull, "w"),  # noqa: SIM115 - no progress line here
                 )  # fmt: skip
-                elapsed = time.perf_counter() - t0
-                cold.setdefault(workers, elapsed)  # the first 2-worker run starts loky's workers
-                times[workers] = min(times[workers], elapsed)
+                wall = time.perf_counter() - w0
                 assert len(result.rows) == sum(map(len, direct)), "rows lost"
-            size = _size(Path(tmp) / "w1")
-    rate = {w: len(cases) / t for w, t in times.items()}
-    overhead = times[1] / t_direct - 1
+                best[workers] = min(best[workers], wall)
+                if workers == 1:
+                    cpu[1] = min(cpu[1], time.process_time() - c0)
+                else:  # stop loky's workers so that their CPU time is counted (and each
+                    # repetition starts them again: the 2-worker time includes that)
+                    get_reusable_executor().shutdown(wait=True)
+                    cores = max(cores, (_children_cpu() - k0) / wall)
+        size = _size(Path(tmp) / "0-1")
+    rate = {k: len(cases) / t for k, t in best.items()}
+    overhead, overhead_cpu = best[1] / best["loop"] - 1, cpu[1] / cpu["loop"] - 1
     speedup = rate[2] / rate[1]
-    print(f"run_case in a loop: {t_direct:.2f} s, {len(cases) / t_direct:.3f} cases/s")
-    print(f"sweep, 1 worker:    {times[1]:.2f} s, {rate[1]:.3f} cases/s")
-    print(
-        f"sweep, 2 workers:   {times[2]:.2f} s, {rate[2]:.3f} cases/s (loky; the first run, "
-        f"which started the workers: {cold[2]:.2f} s)"
-    )
     ok = {True: "yes", False: "NO"}
+    print(f"run_case in a loop: {best['loop']:.2f} s, {rate['loop']:.3f} cases/s")
+    print(f"sweep, 1 worker:    {best[1]:.2f} s, {rate[1]:.3f} cases/s")
+    print(
+        f"sweep, 2 workers:   {best[2]:.2f} s, {rate[2]:.3f} cases/s (loky, starting its workers)"
+    )
     print(f"speed-up 2 vs 1 worker: {speedup:.2f}x (target >= 1.8x) {ok[speedup >= 1.8]}")
-    print(f"overhead over the loop: {overhead * 100:+.1f} % (target <= 10 %) {ok[overhead <= 0.1]}")
+    print(f"  the 2 workers got {cores:.2f} cores' worth of CPU time (2.00 on an idle machine)")
+    print(f"overhead over the loop: {overhead * 100:+.1f} % wall, {overhead_cpu * 100:+.1f} % CPU "
+          f"(target <= 10 %) {ok[overhead <= 0.1]}")  # fmt: skip
     print(f"output folder: {size / 1e3:.0f} kB ({size / len(cases) / 1e3:.1f} kB per case)")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     return 0
