@@ -156,10 +156,14 @@ def test_a_base_file_is_read_relative_to_the_spec(tmp_path):
     assert case.scenario.child.stiffness == (30.0, 33.0) and case.params == {}
 
 
-def test_dask_missing_says_how_to_install_it(monkeypatch):
+def test_dask_missing_says_how_to_install_it(monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "dask.distributed", None)  # import raises ImportError
     with pytest.raises(EngineError, match=r"pip install -e '\.\[cluster\]'"):
         run_cases(cases_of(SMALL), 2, Backend.DASK)
+    spec, base = parse_spec(SMALL)
+    with pytest.raises(EngineError, match="needs Dask distributed"):
+        run_sweep(spec, base, make_cases(spec, base), tmp_path / "out", backend=Backend.DASK)
+    assert not (tmp_path / "out").exists()  # refused before writing anything
 
 
 # --- one case ------------------------------------------------------------------------------
@@ -275,9 +279,11 @@ def test_resume_runs_only_the_missing_cases(small, tmp_path):
     assert (part / "runs.csv").read_bytes() == (out / "runs.csv").read_bytes()
     again = run_sweep(spec, base, cases, part, resume=True)
     assert again.ran == [] and again.skipped == 3
-    other, _ = parse_spec(SMALL | {"seed": 12})
-    with pytest.raises(OutputError, match="another spec than the one given"):
-        run_sweep(other, base, make_cases(other, base), part, resume=True)
+    reordered = {"grid": dict(reversed(SMALL["grid"].items()))}  # other case indices
+    for change in ({"seed": 12}, reordered):
+        other, _ = parse_spec(SMALL | change)
+        with pytest.raises(OutputError, match="another spec than the one given"):
+            run_sweep(other, base, make_cases(other, base), part, resume=True)
 
 
 def test_ctrl_c_keeps_the_finished_cases(small, tmp_path, monkeypatch):

@@ -94,17 +94,23 @@ def run_cases(
     ``workers`` single-threaded processes, or connects to ``scheduler`` (its workers then run
     the cases and must have this package installed).
     """
+    check_backend(workers, backend, scheduler)
+    if backend is Backend.DASK:
+        return _dask(cases, workers, scheduler)
+    return _serial(cases) if workers == 1 else _loky(cases, workers)
+
+
+def check_backend(workers: int, backend: Backend, scheduler: str | None) -> None:
+    """Raise EngineError now, before any output, if the backend cannot run as asked."""
     if workers < 1:
         raise EngineError(f"--workers must be at least 1, got {workers}")
     if backend is Backend.DASK:
         try:
-            import dask.distributed  # noqa: F401 - fail now, not at the first case
+            import dask.distributed  # noqa: F401
         except ImportError:
             raise EngineError(
                 f"--backend dask needs Dask distributed, which is not installed: {CLUSTER_HINT} "
                 "(or pip install 'dask[distributed]')"
             ) from None
-        return _dask(cases, workers, scheduler)
-    if scheduler is not None:
+    elif scheduler is not None:
         raise EngineError("--scheduler is for --backend dask")
-    return _serial(cases) if workers == 1 else _loky(cases, workers)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import math
 import os
 import statistics
@@ -90,7 +91,7 @@ class SweepFolder:
             raise OutputError(f"--out {self.out}: the folder is not writable")
         runs = self.out / RUNS
         if not resume:
-            if runs.exists():
+            if runs.exists() and self._has_rows(runs):
                 raise OutputError(
                     f"--out {self.out}: already holds a sweep ({RUNS}): add --resume to go on "
                     "with it, or choose another folder"
@@ -112,6 +113,11 @@ class SweepFolder:
         _write_atomic(runs, self._csv_text(kept, header=True).encode())
         return done
 
+    @staticmethod
+    def _has_rows(runs: Path) -> bool:
+        with open(runs, encoding="utf-8") as f:
+            return sum(1 for _ in itertools.islice(f, 2)) > 1  # a header, then a row
+
     def _write_inputs(self) -> None:
         _write_atomic(self.out / SPEC, (self.spec.model_dump_json(indent=2) + "\n").encode())
         _write_atomic(self.out / BASE, (self.base.model_dump_json(indent=2) + "\n").encode())
@@ -127,7 +133,7 @@ class SweepFolder:
             raise OutputError(
                 f"--resume: {self.out}: cannot read the sweep it holds: {e}"
             ) from None
-        if old != self.spec:
+        if old.model_dump_json() != self.spec.model_dump_json():  # key order makes the cases
             raise OutputError(
                 f"--resume: {spec_path} is another spec than the one given: resume with the same "
                 "spec, or write this sweep to another --out"

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from app.config import Scenario
-from app.sweep.engine import Backend, EngineError, run_cases
+from app.sweep.engine import Backend, EngineError, check_backend, run_cases
 from app.sweep.output import RUNS, OutputError, SweepFolder, summary_table, write_plots
 from app.sweep.spec import (
     Case,
@@ -99,6 +99,7 @@ def run_sweep(
     seed, phase, trial, gains) at the end, also after Ctrl-C.
     """
     stderr = sys.stderr if stderr is None else stderr
+    check_backend(workers, backend, scheduler)
     params = param_columns(spec, base)
     folder = SweepFolder(out, spec, base, params)
     done = folder.open(cases, resume)
