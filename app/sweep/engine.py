@@ -6,7 +6,11 @@ so they are the same whatever the backend and the number of workers.
 
 from __future__ import annotations
 
+import logging
+import signal
+import threading
 from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from enum import StrEnum
 from typing import Any
 
@@ -52,18 +56,34 @@ def _loky(cases: Sequence[Case], workers: int) -> Iterator[tuple[int, Rows]]:
     yield from parallel(delayed(run_one)(c) for c in cases)
 
 
+@contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored while processes are started (an ignored signal stays ignored across
+    fork and exec), so that a terminal's Ctrl-C reaches this process only."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def _dask(cases: Sequence[Case], workers: int, scheduler: str | None) -> Iterator[tuple[int, Rows]]:
     from dask.distributed import Client, LocalCluster, as_completed
 
     cluster = None
     try:
         if scheduler is None:
-            cluster = LocalCluster(
-                n_workers=workers,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,  # no web server on a shared machine's port 8787
-            )
+            with _sigint_ignored():  # the workers inherit it: Ctrl-C stops them through us
+                cluster = LocalCluster(
+                    n_workers=workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,  # no web server on a shared machine's port 8787
+                    silence_logs=logging.ERROR,  # not the warnings of tasks cancelled by Ctrl-C
+                )
             client = Client(cluster)
         else:
             client = Client(scheduler, timeout="20s")
