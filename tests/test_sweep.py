@@ -122,6 +122,10 @@ def test_example_spec_validates_to_4_plus_50_cases():
         ),
         ({"grid": {"child.stiffness": [[0, 0]]}}, "case 0 (child.stiffness=[0, 0]): invalid"),
         ({"speed": 2}, "speed: Extra inputs are not permitted"),
+        (
+            {"grid": {"child.tremor_hz": list(range(20)), "child.tremor_amplitude": [0.0] * 9999}},
+            "the spec makes 199980 cases; at most 100000 are allowed",
+        ),
         ({"base": "missing.json"}, "base: missing.json: cannot be read"),
     ],
 )

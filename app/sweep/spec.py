@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -253,6 +254,11 @@ def make_cases(spec: SweepSpec, base: Scenario) -> list[Case]:
     uniform = spec.random.uniform if spec.random else {}
     paths = {("grid", k): check_key(k, "grid") for k in grid}
     paths |= {("random.uniform", k): check_key(k, "random.uniform") for k in uniform}
+    n_cases = (math.prod(map(len, grid.values())) if spec.grid is not None else 0) + (
+        spec.random.n if spec.random else 0
+    )
+    if n_cases > MAX_CASES:
+        raise SpecError(f"the spec makes {n_cases} cases; at most {MAX_CASES} are allowed")
     errors: list[str] = []
     for key, values in grid.items():  # each value on its own, against the base
         for v in values:
@@ -279,8 +285,6 @@ def make_cases(spec: SweepSpec, base: Scenario) -> list[Case]:
         for _ in range(spec.random.n):  # draws in the spec's key order, entry by entry
             draw = {k: [float(rng.uniform(lo, hi)) for lo, hi in r] for k, r in ranges.items()}
             values.append({k: v[0] if scalar[k] else v for k, v in draw.items()})
-    if len(values) > MAX_CASES:
-        raise SpecError(f"the spec makes {len(values)} cases; at most {MAX_CASES} are allowed")
     swept = {k: p for (_, k), p in paths.items()}
     cases = []
     for i, case_values in enumerate(values):
