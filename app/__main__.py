@@ -42,8 +42,8 @@ from pydantic import ValidationError
 from app.config import Scenario, format_validation_error
 from app.learn.dataset import LearningInputError
 from app.metrics_table import format_table, summary_rows
-from app.session import Session, check_name, replace
-from app.store import SessionFileError, SessionStore, read_session, write_atomic
+from app.session import check_name, replace
+from app.store import SessionFileError, SessionStore, open_session, read_session, write_atomic
 
 DEFAULT_OUT = Path("sessions") / "demo.json"
 
@@ -232,28 +232,11 @@ def cmd_scenario(_args: argparse.Namespace) -> int:
     return 0
 
 
-def _open_session(given: str, sessions: str) -> Session:
-    """The session in the file ``given``, or of that name in the folder ``sessions``."""
-    if Path(given).is_file():
-        return read_session(given)
-    store = SessionStore(sessions)
-    try:
-        path = store.path(given)
-    except ValueError:
-        path = None
-    if path is None or not path.is_file():
-        raise UserError(
-            f"{given}: no such session file, nor a session of that name in "
-            f"{store.directory}/ (give a file path, or --sessions DIR)"
-        )
-    return store.load(given)
-
-
 def cmd_metrics(args: argparse.Namespace) -> int:
     """Every metric of every recording of a session, as CSV."""
     from app.metrics_table import metrics_csv, recordings
 
-    session = _open_session(args.session, args.sessions)
+    session = open_session(args.session, args.sessions)
     text = metrics_csv(session)
     if args.csv is None:
         sys.stdout.write(text)
@@ -274,7 +257,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
     if args.bids is None and args.c3d is None:
         raise UserError("export: give --bids DIR and/or --c3d DIR (where to write)")
-    session = _open_session(args.session, args.sessions)
+    session = open_session(args.session, args.sessions)
     try:
         if args.bids is not None:
             files = export_bids(session, args.bids)
@@ -306,6 +289,8 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
         "--sessions", default="sessions", help="folder of session files (default sessions/)"
     )
     metrics.set_defaults(func=cmd_metrics)
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Run a population sweep (docs/sweeps.md)."""
     from app.sweep.run import SweepInputError, sweep_command

@@ -149,3 +149,21 @@ class SessionStore:
         return sorted(
             p.stem for p in self.directory.glob("*.json") if NAME_PATTERN.fullmatch(p.stem)
         )
+
+
+def open_session(given: str, folder: str | Path = "sessions") -> Session:
+    """The session ``given`` names: a session file's path, or a session's name in ``folder``
+    (as the command line takes them). Neither raises :class:`SessionFileError` saying which
+    sessions the folder holds; a bad file raises the reader's."""
+    path = Path(given)
+    if path.is_file() or given.endswith(".json") or not NAME_PATTERN.fullmatch(given):
+        return read_session(path)
+    store = SessionStore(folder)
+    if not store.path(given).exists():
+        names = store.names()
+        known = f"sessions there: {', '.join(names)}" if names else "it holds no session"
+        raise SessionFileError(
+            f"{given}: no such session file, and no session {given!r} in {store.directory} "
+            f"({known}); give a file path or --sessions FOLDER"
+        )
+    return store.load(given)

@@ -255,7 +255,7 @@ def test_cli_export(session, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "not empty" in err and "Traceback" not in err
     assert main(["export", "nosuch", "--sessions", str(store.directory), "--bids", "x"]) == 1
-    assert "nosuch: no such session file, nor a session of that name" in capsys.readouterr().err
+    assert "nosuch: no such session file, and no session 'nosuch'" in capsys.readouterr().err
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
     assert main(["export", str(bad), "--bids", str(tmp_path / "c")]) == 1

@@ -10,8 +10,8 @@ from pathlib import Path
 
 from app.report.html import render_report
 from app.report.progress import child_sessions, render_progress
-from app.session import NAME_PATTERN, Session
-from app.store import SessionStore, read_session, write_atomic
+from app.session import Session
+from app.store import open_session, write_atomic
 
 
 class ReportError(ValueError):
@@ -45,25 +45,6 @@ def check_out(out: Path) -> None:
         raise ReportError(f"--out {out}: the folder {folder} is not writable")
 
 
-def load_session(arg: str, sessions_dir: str | Path) -> Session:
-    """The session ``arg`` names: a session file's path, or a session's name in the folder.
-
-    A bad file raises the store's :class:`~app.store.SessionFileError`.
-    """
-    path = Path(arg)
-    if path.is_file() or arg.endswith(".json") or not NAME_PATTERN.fullmatch(arg):
-        return read_session(path)
-    store = SessionStore(sessions_dir)
-    if not store.path(arg).exists():
-        names = store.names()
-        known = f"sessions there: {', '.join(names)}" if names else "it holds no session"
-        raise ReportError(
-            f"{arg}: no such session file, and no session {arg!r} in {store.directory} "
-            f"({known}); give a file path or --sessions FOLDER"
-        )
-    return store.load(arg)
-
-
 def _id(session: Session, kind: str, number: int | None) -> int | None:
     """The stored id of trial or run ``number`` (the console shows the same number)."""
     if number is None:
@@ -87,7 +68,7 @@ def write_report(
     out = Path(out)
     check_out(out)
     start = time.perf_counter()
-    session = load_session(arg, sessions_dir)
+    session = open_session(arg, sessions_dir)
     text = render_report(session, _id(session, "trial", trial), _id(session, "run", run))
     write_atomic(out, text)
     return Written(out, len(text.encode("utf-8")), time.perf_counter() - start, 1)

@@ -16,13 +16,14 @@ from app.assist.presets import table1_presets
 from app.learn.dataset import LearningInputError
 from app.metrics import Metrics
 from app.pipeline import (
+    NothingToLearnError,
     add_run,
     add_trial,
     current_model,
+    learn_placed,
     record_assisted,
     record_baseline,
     record_scripted_trial,
-    relearn,
     set_baseline,
 )
 from app.session import Session
@@ -131,15 +132,13 @@ def run_case(case: Case) -> list[dict[str, Any]]:
                 )
             except CASE_ERRORS as e:
                 trial_errors[i] = _error(e)
-        placed = [t.id for t in session.trials if t.metrics.success]
         learn_note = None
-        if not placed:
+        try:  # the console's and the CLI's rule: the trials that placed the token in B
+            session = learn_placed(session)  # re-evaluates baseline and trials in T-N
+        except NothingToLearnError:
             learn_note = "no demonstration placed the token in B: nothing to learn"
-        else:
-            try:
-                session = relearn(session, placed)  # re-evaluates baseline and trials in T-N
-            except CASE_ERRORS as e:
-                learn_note = f"cannot learn: {_error(e)}"
+        except CASE_ERRORS as e:
+            learn_note = f"cannot learn: {_error(e)}"
         model = current_model(session)
         base = session.baseline
         rows.append(_row(case, ids, Phase.BASELINE, base and base.metrics, baseline_error))
@@ -149,7 +148,7 @@ def run_case(case: Case) -> list[dict[str, Any]]:
             failed = rec is not None and not rec.metrics.success
             note = trial_errors.get(i) or ("did not place the token in B" if failed else None)
             rows.append(_row(case, ids, Phase.DEMONSTRATION, rec and rec.metrics, note))
-            rows[-1]["trial"] = i
+            rows[-1]["trial"] = rec and rec.id  # the stored id (none for a trial that raised)
         for name in case.gains:
             gains = presets[name]
             metrics, run_note = None, learn_note
@@ -161,5 +160,5 @@ def run_case(case: Case) -> list[dict[str, Any]]:
                 except CASE_ERRORS as e:
                     run_note = _error(e)
             rows.append(_row(case, ids, Phase.ASSISTED, metrics, run_note))
-            rows[-1] |= {"gains": name, "n_learnt": len(placed)}
+            rows[-1] |= {"gains": name, "n_learnt": len(model.trial_ids) if model else 0}
     return rows
