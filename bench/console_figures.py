@@ -69,6 +69,7 @@ def console_figures(rows: list, Row, replays: int = 3, latencies: int = 15) -> N
             if not console.preview.wait_idle(20):
                 raise RuntimeError("the first preview took over 20 s")
             _replays(console, rows, Row, replays)
+            _learning_during_replays(console, rows, Row)
             _drags(console, rows, Row)
             _latency(console, rows, Row, latencies)
         finally:
@@ -93,6 +94,39 @@ def _replays(console, rows, Row, n: int) -> None:
     rows.append(Row("  largest gap between two updates", "ms", gaps))
     rows.append(Row("  real-time loop: largest lag behind the wall clock", "ms", lags,
                     target="no stall", met=stalls == 0))  # fmt: skip
+
+
+def _learning_during_replays(console, rows, Row, n: int = 3) -> None:
+    """The loop's largest lag during an x1 replay while the model is re-learnt again and again
+    on the job thread: with EM limited to one BLAS thread (as the console runs it) and, for
+    comparison, with BLAS free to use every core (as before the limit)."""
+    import contextlib
+
+    from app.learn import model as learn_model
+
+    real = learn_model.threadpool_limits
+    unlimited = lambda *a, **k: contextlib.nullcontext()  # noqa: E731
+    for label, limit in (("one BLAS thread (now)", real),
+                         ("BLAS threads unlimited (before)", unlimited)):  # fmt: skip
+        lags, fits, stalls = [], [], 0
+        learn_model.threadpool_limits = limit
+        try:
+            for _ in range(n):
+                console.replay.play_assisted()
+                count = 0
+                while console.loop.running:
+                    console.state.learn()  # waits for the fit and its application
+                    count += 1
+                if not console.loop.wait_idle(30):
+                    raise RuntimeError("a replay did not end within 30 s")
+                lags.append(1e3 * console.loop.stats.max_lag_s)
+                stalls += console.loop.stats.stalls
+                fits.append(count)
+        finally:
+            learn_model.threadpool_limits = real
+        rows.append(Row(f"  real-time loop: largest lag while learning, {label}", "ms", lags,
+                        peer=f"{statistics.median(fits):.0f} fits per replay",
+                        target="no stall", met=stalls == 0))  # fmt: skip
 
 
 def _drags(console, rows, Row, seconds: float = 3.0) -> None:
