@@ -357,6 +357,41 @@ def test_therapist_force_plot_of_a_chosen_trial(learnt):
 
 
 # --- sessions --------------------------------------------------------------------------------
+def test_reports_and_exports_are_downloads_of_the_open_session(learnt, tmp_path):
+    import zipfile
+    from html.parser import HTMLParser
+
+    learnt.replay.play_assisted()
+    assert learnt.loop.wait_idle(30)
+    session = learnt.state.session
+    name, data = learnt.exports.report()
+    assert name == "therapy-report.html" and data.startswith(b"<!DOCTYPE html>")
+    images = []
+
+    class Images(HTMLParser):
+        def handle_starttag(self, tag, attrs):
+            if tag == "img":
+                images.append(dict(attrs)["src"])
+
+    Images().feed(data.decode())
+    assert len(images) >= 5 and all(src.startswith("data:image/png;base64,") for src in images)
+    name, data = learnt.exports.metrics()
+    rows = list(csv.reader(io.StringIO(data.decode())))
+    assert session.baseline is None
+    assert len(rows) - 1 == len(session.trials) + len(session.runs) == 6  # one per recording
+    assert rows[1][:2] == ["demonstration", "1"] and rows[-1][:2] == ["assisted", "1"]
+    sparc = rows[0].index("sparc")
+    run = session.runs[-1]
+    assert float(rows[-1][sparc]) == pytest.approx(run.metrics.sparc)  # the stored value
+    name, data = learnt.exports.bids()
+    archive = zipfile.ZipFile(io.BytesIO(data))
+    names = archive.namelist()
+    assert "therapy/dataset_description.json" in names
+    motion = [n for n in names if n.endswith("_motion.tsv")]
+    assert len(motion) == len(session.trials) + len(session.runs)
+    assert "SPARC" in learnt.replay.metrics.content and "%" in learnt.replay.metrics.content
+
+
 def test_export_json_round_trips_and_csv_has_one_row_per_sample(learnt):
     name, data = learnt.sessions.export_json()
     assert name == "therapy.json"

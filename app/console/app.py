@@ -53,6 +53,7 @@ class Console:
 
     def __init__(self, server: viser.ViserServer, state: ConsoleState) -> None:
         from app.console.panels.demonstrate import DemonstratePanel
+        from app.console.panels.exports import ExportsPanel
         from app.console.panels.gains import GainsPanel
         from app.console.panels.learn import LearnPanel
         from app.console.panels.recover import RecoverPanel
@@ -84,6 +85,7 @@ class Console:
         self.learn = LearnPanel(self)
         self.gains = GainsPanel(self)
         self.replay = ReplayPanel(self)
+        self.exports = ExportsPanel(self)
         state.run_loaded = lambda: self.loop.running
         self.owner.tick = self.loop.advance
         self.owner.busy = lambda: self.loop.state in (LoopState.RUNNING, LoopState.PAUSED)
@@ -208,7 +210,7 @@ class Console:
 
     def _panels(self) -> tuple:
         return (self.safety, self.recover, self.sessions, self.demonstrate, self.learn,
-                self.gains, self.replay)  # fmt: skip
+                self.gains, self.replay, self.exports)  # fmt: skip
 
     @owned
     def start_run(self, request: RunRequest) -> int:

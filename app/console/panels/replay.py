@@ -205,8 +205,8 @@ class ReplayPanel:
     def _metrics_table(self) -> None:
         session = self.console.state.session
         current = session.model.version if session.model else None
-        rows = ["| run | in B | time to B [s] | RMS T [mm] | RMS N [mm] | peak F_ch [N] |",
-                "|---|---|---|---|---|---|"]  # fmt: skip
+        rows = ["| run | in B | time to B [s] | RMS T [mm] | RMS N [mm] | peak F_ch [N] | SPARC "
+                "| in tube |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
         for rec in self._recordings():
             m = rec.metrics
 
@@ -217,9 +217,11 @@ class ReplayPanel:
             if rec.kind is RecordingKind.ASSISTED and rec.model_version != current:
                 name += " (older model)"
             tb = "–" if m.time_to_b is None else f"{m.time_to_b:.2f}"
+            sparc = "–" if m.sparc is None else f"{m.sparc:.2f}"
+            tube = "–" if m.share_in_tube is None else f"{m.share_in_tube:.0%}"
             rows.append(
                 f"| {name} | {'yes' if m.success else 'no'} | {tb} | {mm(m.rms_dev_t)} "
-                f"| {mm(m.rms_dev_n)} | {m.peak_f_child:.2f} |"
+                f"| {mm(m.rms_dev_n)} | {m.peak_f_child:.2f} | {sparc} | {tube} |"
             )
         self.metrics.content = "\n".join(rows) if len(rows) > 2 else "_No runs yet._"
 
