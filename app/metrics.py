@@ -13,7 +13,6 @@ from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
-from scipy.signal import butter, filtfilt
 
 from app.config import FieldConfig
 from app.movement import (
@@ -301,6 +300,8 @@ def handle_velocity(t: np.ndarray, xy: np.ndarray, lowpass_hz: float | None) -> 
         nyquist = 0.5 / dt
         if not 0 < lowpass_hz < nyquist:
             raise ValueError(f"lowpass_hz: must lie in (0, {nyquist:g}) Hz, got {lowpass_hz}")
+        from scipy.signal import butter, filtfilt  # 0.7 s to import: loaded when used
+
         bb, aa = butter(2, lowpass_hz / nyquist)
         if len(xy) <= 3 * max(len(aa), len(bb)):  # filtfilt's default padding
             raise ValueError(f"xy: {len(xy)} samples are too few to low-pass filter")

@@ -15,7 +15,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.signal import find_peaks
 
 # --- input checks -------------------------------------------------------------------------------
 
@@ -218,6 +217,8 @@ def n_speed_peaks(
     peak = float(np.max(v))
     # a maximum at the first or last sample is a peak too: pad with zeros (speed is >= 0)
     padded = np.concatenate(([0.0], v, [0.0]))
+    from scipy.signal import find_peaks  # scipy.signal takes 0.7 s to import: when used
+
     found, _ = find_peaks(
         padded,
         height=height * peak,

@@ -404,3 +404,19 @@ def test_version_1_values_version_2_forbids_are_migrated_and_noted():
     assert event.kind == "migrated" and "lowered to 100 N" in event.detail
     assert f"replaced by {code}" in event.detail
     assert "Léa" not in session.model_dump_json()  # maybe a real name: not kept anywhere
+
+
+def test_the_session_schema_loads_neither_the_learner_nor_the_simulator():
+    """Reading or checking a session needs the schema only: no scikit-learn, no pymunk, no
+    simulator and no viser are imported (measured in a fresh interpreter)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, app.session, app.store\n"
+        "heavy = [m for m in ('sklearn', 'pymunk', 'viser', 'app.sim.world', 'app.learn.gmm',"
+        " 'scipy.signal') if m in sys.modules]\n"
+        "print(heavy)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
