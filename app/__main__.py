@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
-from app.config import Scenario, format_validation_error
+from app.config import Scenario, ScenarioFileError, format_validation_error, load_scenario
 from app.learn.dataset import LearningInputError
 from app.metrics_table import format_table, summary_rows
 from app.session import check_name, replace
@@ -56,15 +56,9 @@ def _load_scenario(path: str | None) -> Scenario:
     if path is None:
         return Scenario()
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as e:
-        raise UserError(f"{path}: cannot be read ({e.strerror})") from None
-    except UnicodeDecodeError:
-        raise UserError(f"{path}: not a UTF-8 text file (a scenario is JSON)") from None
-    try:
-        return Scenario.model_validate_json(text)
-    except ValidationError as e:
-        raise UserError(f"{path}: invalid scenario\n{format_validation_error(e)}") from None
+        return load_scenario(path)
+    except ScenarioFileError as e:
+        raise UserError(str(e)) from None
 
 
 def _out_name(out: Path) -> str:

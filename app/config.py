@@ -9,9 +9,17 @@ from __future__ import annotations
 
 import math
 import re
+from pathlib import Path
 from typing import Annotated, Literal, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 MAX_FORCE_LIMIT = 100.0  # the master's force limit may be set up to this [N]
 PSEUDONYM = re.compile(r"[A-Za-z0-9][A-Za-z0-9 _.-]{0,39}")
@@ -414,3 +422,22 @@ def format_validation_error(error: Exception) -> str:
             shown = f" (got {text if len(text) <= 60 else text[:57] + '...'})"
         lines.append(f"{loc}: {msg}{shown}" if loc else msg)
     return "\n".join(lines)
+
+
+class ScenarioFileError(ValueError):
+    """A scenario file that cannot be read or is not a valid scenario."""
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """The scenario in the JSON file ``path`` (as ``python -m app scenario`` prints one); raises
+    :class:`ScenarioFileError` saying what is wrong, field by field."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as e:
+        raise ScenarioFileError(f"{path}: cannot be read ({e.strerror})") from None
+    except UnicodeDecodeError:
+        raise ScenarioFileError(f"{path}: not a UTF-8 text file (a scenario is JSON)") from None
+    try:
+        return Scenario.model_validate_json(text)
+    except ValidationError as e:
+        raise ScenarioFileError(f"{path}: invalid scenario\n{format_validation_error(e)}") from None

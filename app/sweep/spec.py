@@ -16,7 +16,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from app.assist.presets import table1_presets
-from app.config import Scenario, format_validation_error
+from app.config import Scenario, ScenarioFileError, format_validation_error, load_scenario
 
 DEFAULT_BASE = "default"
 MAX_CASES = 100_000
@@ -210,18 +210,10 @@ def load_base(spec: SweepSpec, folder: Path) -> Scenario:
     """The spec's base scenario."""
     if spec.base == DEFAULT_BASE:
         return Scenario()
-    path = folder / spec.base
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise SpecError(f"base: {path}: cannot be read ({e.strerror})") from None
-    except UnicodeDecodeError:
-        raise SpecError(f"base: {path}: not a UTF-8 text file (a scenario is JSON)") from None
-    try:
-        return Scenario.model_validate_json(text)
-    except ValidationError as e:
-        lines = format_validation_error(e).replace("\n", "\n  ")
-        raise SpecError(f"base: {path}: invalid scenario\n  {lines}") from None
+        return load_scenario(folder / spec.base)
+    except ScenarioFileError as e:
+        raise SpecError("base: " + str(e).replace("\n", "\n  ")) from None
 
 
 def _uniform_ranges(key: str, ranges: list, base_value: Any) -> list[tuple[float, float]]:
