@@ -32,10 +32,12 @@ test-fast: $(STAMP)
 	$(PY) -m ruff format --check app tests bench
 	$(PY) -m pytest -m "not slow"
 
-## bench: speed and size figures against the targets and the peers (installs the gmr peer)
+## bench: speed and size figures against the targets and the peers (installs the gmr peer),
+##        then the sweep's figures (bench-sweep)
 bench: $(STAMP)
 	$(PY) -c 'import gmr' 2>/dev/null || $(PY) -m pip install --quiet -e '.[test,bench]'
 	$(PY) bench/bench.py
+	$(PY) bench/sweep_bench.py
 
 ## bench-sweep: sweep cases per second on 1 and 2 workers, and its overhead over a bare loop
 bench-sweep: $(STAMP)
