@@ -35,7 +35,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from app.export import PHASES
 from app.session import Recording, Session
 
 BIDS_VERSION = "1.10.0"
@@ -291,8 +290,7 @@ def _files(session: Session) -> dict[str, str]:
     scans = []
     for _, rec in session.recordings():
         stem = (
-            f"sub-{sub}_ses-{ses}_task-{TASK}_tracksys-{TRACKSYS}_acq-{PHASES[rec.kind]}"
-            f"_run-{rec.id}"
+            f"sub-{sub}_ses-{ses}_task-{TASK}_tracksys-{TRACKSYS}_acq-{rec.kind.phase}_run-{rec.id}"
         )
         motion = f"motion/{stem}_motion.tsv"
         files[f"{base}/{motion}"] = _motion_tsv(rec)

@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-from app.export import PHASES
 from app.session import Recording, Session
 
 # (Recording field, label) in file order; a field the recording lacks is left out
@@ -95,7 +94,7 @@ def export_c3d(session: Session, out_dir: str | Path) -> list[Path]:
     _ezc3d()
     out = Path(out_dir)
     names = [
-        (out / f"{session.name}_{PHASES[rec.kind]}-{rec.id}.c3d", rec)
+        (out / f"{session.name}_{rec.kind.phase}-{rec.id}.c3d", rec)
         for _, rec in session.recordings()
     ]
     taken = [p.name for p, _ in names if p.exists()]

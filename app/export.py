@@ -28,7 +28,6 @@ _PLANAR = (
     ("f_child", "f_child_tn", ("t", "n"), "N"),
     ("f_therapist", "f_therapist_tn", ("t", "n"), "N"),
 )
-PHASES = {"unassisted": "baseline", "demonstration": "demonstration", "assisted": "assisted"}
 COLUMNS = ("phase", "id", "t_s") + tuple(
     f"{stem}_{axis}_{unit}" for stem, _, axes, unit in _PLANAR for axis in axes
 )
@@ -54,7 +53,7 @@ def session_csv(session: Session) -> str:
     for rec in recordings:
         buf = io.StringIO()
         np.savetxt(buf, _rows(rec), fmt="%.7g", delimiter=",")
-        prefix = f"{PHASES[rec.kind]},{rec.id},"
+        prefix = f"{rec.kind.phase},{rec.id},"
         body = buf.getvalue().replace("nan", "")
         out.write("".join(prefix + line + "\n" for line in body.splitlines()))
     return out.getvalue()

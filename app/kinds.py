@@ -19,6 +19,11 @@ class RecordingKind(StrEnum):
         return _LABELS[self]
 
     @property
+    def noun(self) -> str:
+        """What one is called in a sentence: ``baseline``, ``demonstration``, ``assisted run``."""
+        return _NOUNS[self]
+
+    @property
     def phase(self) -> str:
         """The method's phase it belongs to, as exported (``baseline``, ``demonstration``,
         ``assisted``)."""
@@ -34,4 +39,9 @@ _PHASES = {
     RecordingKind.UNASSISTED: "baseline",
     RecordingKind.DEMONSTRATION: "demonstration",
     RecordingKind.ASSISTED: "assisted",
+}
+_NOUNS = {
+    RecordingKind.UNASSISTED: "baseline",
+    RecordingKind.DEMONSTRATION: "demonstration",
+    RecordingKind.ASSISTED: "assisted run",
 }

@@ -16,7 +16,7 @@ import pytest
 from app.__main__ import main
 from app.bids import BidsExportError, export_bids, label
 from app.config import Scenario
-from app.export import PHASES
+from app.kinds import RecordingKind
 from app.pipeline import run_demo
 from app.session import Recording, Session, replace
 from app.store import SessionStore
@@ -52,9 +52,7 @@ def read_tsv(path: Path) -> list[dict[str, str]]:
 
 def recording_files(root: Path, rec: Recording) -> dict[str, Path]:
     folder = root / "sub-child1" / "ses-demo1" / "motion"
-    stem = (
-        f"sub-child1_ses-demo1_task-pickplace_tracksys-robots_acq-{PHASES[rec.kind]}_run-{rec.id}"
-    )
+    stem = f"sub-child1_ses-demo1_task-pickplace_tracksys-robots_acq-{rec.kind.phase}_run-{rec.id}"
     return {
         kind: folder / f"{stem}_{kind}"
         for kind in ("motion.tsv", "motion.json", "channels.tsv", "events.tsv")
@@ -84,7 +82,7 @@ def test_every_recording_has_its_files_and_required_fields(dataset, session):
         if p.parent.name == "motion":
             m = MOTION_NAME.fullmatch(p.name)
             assert m, p.name
-            assert m["acq"] in PHASES.values() and m["task"] == "pickplace"
+            assert m["acq"] in {k.phase for k in RecordingKind} and m["task"] == "pickplace"
     for rec in recordings:
         paths = recording_files(root, rec)
         side = json.loads(paths["motion.json"].read_text())

@@ -336,11 +336,9 @@ class Console:
             halted = float(record.t[-1])
             fields = {name: tuple(map(float, record.signals[name][-1]))
                       for name in ("master_xy", "slave_xy")}  # fmt: skip
-        what = {RecordingKind.DEMONSTRATION: "demonstration", RecordingKind.ASSISTED:
-                "assisted run", RecordingKind.UNASSISTED: "baseline"}[record.mode]  # fmt: skip
         self.state.record_stop(
             during=record.mode, sim_time=halted,
-            detail=f"the {what} was halted at {halted:.2f} s and not stored", **fields,
+            detail=f"the {record.mode.noun} was halted at {halted:.2f} s and not stored", **fields,
         )  # fmt: skip
 
     def _run_idle(self, request: RunRequest) -> None:

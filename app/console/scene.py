@@ -16,6 +16,7 @@ import viser
 
 from app.config import Scenario
 from app.console.shapes import lift, link_pose, polyline, spring
+from app.kinds import RecordingKind
 from app.sim.field import TokenState
 from app.sim.slave import phantom_points
 from app.sim.world import Pose
@@ -239,11 +240,11 @@ class RobotScene:
             self._pose_master(pose)
             self._pose_slave(pose)
             self._pose_token(pose)
-            if pose.mode == "demonstration":
+            if pose.mode is RecordingKind.DEMONSTRATION:
                 hand = (*pose.hand, HAND_HEIGHT)
                 self.hand_knob.position = hand
                 self.coupling.points = polyline(np.array([hand, (*pose.slave, 0.03)]))
-            if pose.mode == "assisted":
+            if pose.mode is RecordingKind.ASSISTED:
                 self._pose_frame(pose)
             self._extend_traces(pose)
 

@@ -21,6 +21,7 @@ from matplotlib.patches import Rectangle
 from app.assist.presets import table1
 from app.assist.reference import reference_for
 from app.config import AssistGains, FieldConfig
+from app.kinds import RecordingKind
 from app.pipeline import current_model
 from app.session import Recording, Session
 
@@ -48,9 +49,9 @@ def pixel_size(fig: Figure) -> tuple[int, int]:
 
 def recording_label(rec: Recording) -> str:
     """How the report names a recording (trials and runs numbered from 1, as the console does)."""
-    if rec.kind == "unassisted":
+    if rec.kind is RecordingKind.UNASSISTED:
         return "unassisted baseline"
-    if rec.kind == "demonstration":
+    if rec.kind is RecordingKind.DEMONSTRATION:
         return f"demonstration {rec.id}"
     return f"run {rec.id}: {gains_label(rec.gains)}"
 

@@ -7,12 +7,12 @@ backend or the order in which cases run).
 from __future__ import annotations
 
 import re
-from enum import StrEnum
 from typing import Any
 
 import numpy as np
 
 from app.assist.presets import table1_presets
+from app.kinds import RecordingKind
 from app.learn.dataset import LearningInputError
 from app.metrics import Metrics
 from app.pipeline import (
@@ -35,15 +35,7 @@ from app.sweep.spec import SEED_BOUND, Case
 CASE_ERRORS = (ValueError, ArithmeticError, LearningInputError)
 
 
-class Phase(StrEnum):
-    """The ``phase`` column: which step of the method a row is."""
-
-    BASELINE = "baseline"
-    DEMONSTRATION = "demonstration"
-    ASSISTED = "assisted"
-
-
-PHASE_ORDER = {p.value: i for i, p in enumerate(Phase)}
+PHASE_ORDER = {kind.phase: i for i, kind in enumerate(RecordingKind)}  # the ``phase`` column
 
 
 def _unit_suffix(description: str | None) -> str:
@@ -87,11 +79,11 @@ def _metric_cells(metrics: Metrics | None) -> dict[str, Any]:
 
 
 def _row(
-    case: Case, ids: dict[str, Any], phase: Phase, metrics: Metrics | None, note: str | None
+    case: Case, ids: dict[str, Any], phase: RecordingKind, metrics: Metrics | None, note: str | None
 ) -> dict[str, Any]:
     return {
         "case": case.index,
-        "phase": phase.value,
+        "phase": phase.phase,
         **ids,
         "trial": None,
         "gains": None,
@@ -141,13 +133,15 @@ def run_case(case: Case) -> list[dict[str, Any]]:
             learn_note = f"cannot learn: {_error(e)}"
         model = current_model(session)
         base = session.baseline
-        rows.append(_row(case, ids, Phase.BASELINE, base and base.metrics, baseline_error))
+        rows.append(
+            _row(case, ids, RecordingKind.UNASSISTED, base and base.metrics, baseline_error)
+        )
         stored = iter(session.trials)  # in order; a trial that raised was not stored
         for i in range(scenario.n_demonstrations):
             rec = None if i in trial_errors else next(stored)
             failed = rec is not None and not rec.metrics.success
             note = trial_errors.get(i) or ("did not place the token in B" if failed else None)
-            rows.append(_row(case, ids, Phase.DEMONSTRATION, rec and rec.metrics, note))
+            rows.append(_row(case, ids, RecordingKind.DEMONSTRATION, rec and rec.metrics, note))
             rows[-1]["trial"] = rec and rec.id  # the stored id (none for a trial that raised)
         for name in case.gains:
             gains = presets[name]
@@ -159,6 +153,6 @@ def run_case(case: Case) -> list[dict[str, Any]]:
                     metrics = session.runs[-1].metrics
                 except CASE_ERRORS as e:
                     run_note = _error(e)
-            rows.append(_row(case, ids, Phase.ASSISTED, metrics, run_note))
+            rows.append(_row(case, ids, RecordingKind.ASSISTED, metrics, run_note))
             rows[-1] |= {"gains": name, "n_learnt": len(model.trial_ids) if model else 0}
     return rows

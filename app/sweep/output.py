@@ -14,8 +14,9 @@ from pathlib import Path
 from typing import Any
 
 from app.config import Scenario
+from app.kinds import RecordingKind
 from app.metrics import Metrics
-from app.sweep.case import METRIC_COLUMNS, PHASE_ORDER, Phase, columns
+from app.sweep.case import METRIC_COLUMNS, PHASE_ORDER, columns
 from app.sweep.spec import Case, SweepSpec
 
 RUNS, PARQUET, SPEC, BASE, SUMMARY = (
@@ -218,8 +219,8 @@ def _median(values: list[float | None]) -> float | None:
 def summary_table(rows: list[dict[str, Any]], gains: list[str]) -> str:
     """Per group (baseline, demonstrations, each gains setting): runs, success rate and the
     medians of time to B (runs that placed the token), RMS normal deviation and peak force."""
-    groups = [(Phase.BASELINE.value, None), (Phase.DEMONSTRATION.value, None)]
-    groups += [(Phase.ASSISTED.value, g) for g in gains]
+    groups = [(RecordingKind.UNASSISTED.phase, None), (RecordingKind.DEMONSTRATION.phase, None)]
+    groups += [(RecordingKind.ASSISTED.phase, g) for g in gains]
     t_col, n_col, f_col = (METRIC_COLUMNS[k] for k in ("time_to_b", "rms_dev_n", "peak_f_child"))
     head = (
         f"{'setting':<16} {'runs':>5} {'success':>8} {'median time to B [s]':>21} "
@@ -255,7 +256,7 @@ def write_plots(
     import matplotlib.pyplot as plt
 
     written = []
-    assisted = [r for r in rows if r["phase"] == Phase.ASSISTED.value]
+    assisted = [r for r in rows if r["phase"] == RecordingKind.ASSISTED.phase]
     n_col = METRIC_COLUMNS["rms_dev_n"]
     data = [[r[n_col] * 1e3 for r in assisted if r["gains"] == g and r[n_col] is not None]
             for g in gains]  # fmt: skip

@@ -6,17 +6,17 @@ from typing import TYPE_CHECKING
 
 import viser
 
-from app.config import SafetyConfig
+from app.config import SafetyConfig, bounds
 from app.console.owner import owned
 from app.console.state import SAFETY, SESSION
 
 if TYPE_CHECKING:
     from app.console.app import Console
 
-# the sliders span what the scenario accepts (app.config.SafetyConfig), from sensible minima
-FORCE_RANGE = (1.0, 100.0, 0.5)  # [N]
-SPEED_RANGE = (0.02, 2.0, 0.01)  # [m/s]
-MARGIN_RANGE = (0.0, 0.5, 0.005)  # [m]
+# the sliders span what the scenario accepts, from sensible minima (a zero limit stops nothing)
+FORCE_RANGE = (1.0, bounds(SafetyConfig, "master_force_limit")[1], 0.5)  # [N]
+SPEED_RANGE = (0.02, bounds(SafetyConfig, "master_speed_limit")[1], 0.01)  # [m/s]
+MARGIN_RANGE = (*bounds(SafetyConfig, "workspace_margin"), 0.005)  # [m]
 
 
 class SafetyPanel:
