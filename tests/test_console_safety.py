@@ -474,3 +474,93 @@ def test_a_double_click_on_continue_never_takes_the_next_offer(tmp_path, demo_se
         with pytest.raises(RuntimeError, match="dealt with just now; the panel now offers 'a'"):
             console.recover.continue_session()  # the second click of a double click
         assert console.state.session.name == "b" and console.recover.offer.session == "a"
+
+
+# --- the owner's review: races between clicks that arrive together ----------------------------
+def test_a_press_after_a_queued_release_keeps_the_stop_engaged(console):
+    """Release clicked, then the E-stop, while the owner is busy: the release, taken later,
+    must not undo the second press."""
+    console.emergency_stop()
+    go_on = threading.Event()
+    console.owner.submit(go_on.wait, 10)  # the owner is busy (a save, a redraw)
+    release = console.owner.submit(console.release_stop, None, console.state.presses)
+    console.halt_now()  # the second press, on the event loop, before the release is taken
+    pressed = console.owner.submit(console.stop_pressed, console.state.presses)
+    go_on.set()
+    with pytest.raises(RuntimeError, match="pressed again"):
+        release.result(5)
+    pressed.result(5)
+    assert console.state.latch.is_set() and console.loop.stopped
+    with pytest.raises(RuntimeError, match="emergency stop is engaged"):
+        console.demonstrate.start_trial()
+    console.release_stop()
+    assert not console.state.latch.is_set()
+
+
+def test_nothing_changes_the_session_settings_while_a_batch_records(console, monkeypatch):
+    """During a scripted batch the controls that would start or change something are off, and
+    the safety limits are refused by the core too."""
+    from app.config import SafetyConfig
+    from app.console import state as state_module
+
+    inside, go_on = threading.Event(), threading.Event()
+    real = state_module.record_scripted_trial
+
+    def slow(*args):
+        inside.set()
+        go_on.wait(10)
+        return real(*args)
+
+    monkeypatch.setattr(state_module, "record_scripted_trial", slow)
+    batch = console.owner.submit(console.state.add_scripted_trials, 1, 0, False)
+    assert inside.wait(10)
+    console.owner.call(lambda: None)  # the command that started the batch is told to the views
+    try:
+        for button in (console.demonstrate.start_button, console.demonstrate.scripted_button,
+                       console.replay.baseline_button, console.sessions.new_button,
+                       console.sessions.open_button, console.safety.apply_button,
+                       console.learn.learn_button):  # fmt: skip
+            assert button.disabled, button.label
+        with pytest.raises(RuntimeError, match="run is in progress"):
+            console.state.set_safety(SafetyConfig(master_force_limit=7.0))
+    finally:
+        go_on.set()
+    batch.result(10).result(10)
+    assert console.loop.wait_idle(10)
+    assert not console.demonstrate.start_button.disabled
+    assert console.state.session.scenario.safety.master_force_limit == 25.0
+
+
+def test_a_fault_in_the_simulation_ends_the_run_braked_and_says_so(console, monkeypatch):
+    console.demonstrate.start_trial()
+    assert wait_until(lambda: console.loop.sim_time() > 0.1)
+    world = console.loop.world
+
+    def broken():
+        raise ArithmeticError("a simulated fault")
+
+    monkeypatch.setattr(world, "step", broken)
+    assert console.loop.wait_idle(5), "the run ended instead of failing at every tick"
+    assert world.halted and console.state.session.trials == []
+    assert any("a simulated fault" in m.body for m in console.messages if m.kind == "error")
+    monkeypatch.undo()
+    console.demonstrate.start_trial()  # the next run starts as usual
+    console.demonstrate.cancel_trial()
+
+
+def test_closing_fails_what_is_still_pending_instead_of_leaving_it_waiting(tmp_path):
+    console = build_console(SessionStore(tmp_path / "sessions"), "closing", port=0)
+    try:
+        go_on = threading.Event()
+        job = console.owner.job  # futures of work and of its application, not waited for here
+        pending = console.owner.submit(lambda: job(lambda: go_on.wait(10), lambda d: 1)).result(5)
+        queued = console.owner.submit(lambda: job(lambda: 2, lambda d: d.result())).result(5)
+    finally:
+        console.close()
+        console.server.stop()
+    go_on.set()
+    for future in (pending, queued):
+        with pytest.raises(RuntimeError, match="closed"):
+            future.result(5)
+    with pytest.raises(RuntimeError, match="closed"):
+        console.owner.submit(lambda: 3).result(5)

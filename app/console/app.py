@@ -75,7 +75,9 @@ class Console:
         self.loop = RealTimeLoop(
             self.owner, World(state.scenario, state.latch), state.latch, self.scene.draw_pose,
             self._run_finished, self._run_idle,
+            on_fault=lambda e: self.report(e, None, "the real-time run"),
         )  # fmt: skip
+        state.on_save_error = lambda e: self.report(e, None, "saving")
         self.preview = Preview(self.owner, self._preview_ready)
         self._run_token: int | None = None  # the live run's marker (recovery)
         self.safety = SafetyPanel(self)  # first: the E-stop is the top of the panel
@@ -256,7 +258,7 @@ class Console:
         moving = self.loop.running or state.recording_scripted
         if not moving and press > state.presses_recorded:
             state.record_stop(detail="pressed with no run in progress")
-        if not moving:
+        if not moving and state.latch.is_set():  # not released since (a later command)
             self.loop.state = LoopState.HALTED
         self.refresh_controls()
         self.notify(
@@ -265,8 +267,13 @@ class Console:
         )  # fmt: skip
 
     @owned
-    def release_stop(self, client: viser.ClientHandle | None = None) -> None:
-        """Release the emergency stop (recorded): runs may start again."""
+    def release_stop(
+        self, client: viser.ClientHandle | None = None, seen: int | None = None
+    ) -> None:
+        """Release the emergency stop (recorded): runs may start again. ``seen`` is the number
+        of presses when Release was clicked: a press after the click keeps the stop engaged."""
+        if seen is not None and seen != self.state.presses:
+            raise RuntimeError("the emergency stop was pressed again: it stays engaged")
         if not self.state.latch.is_set():
             raise RuntimeError("the emergency stop is not engaged")
         if self.loop.running or self.state.recording_scripted:

@@ -16,16 +16,13 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import TYPE_CHECKING
 
 from app.config import AssistGains, Scenario
 from app.console.owner import Owner, owned
+from app.console.state import CONTROLS
 from app.kinds import RecordingKind
 from app.learn.trajectory import TrajectoryModel
 from app.sim.world import AssistController, HandSource, Latch, Pose, SimRun, World
-
-if TYPE_CHECKING:
-    pass
 
 log = logging.getLogger(__name__)
 
@@ -81,11 +78,13 @@ class RealTimeLoop:
         on_finished: Callable[[SimRun, RunRequest], None],
         on_idle: Callable[[RunRequest], None],
         frame_rate_hz: float = FRAME_RATE_HZ,
+        on_fault: Callable[[Exception], None] | None = None,
     ) -> None:
         self.owner = owner
         self.world = world
         self.latch = latch
         self.on_frame, self.on_finished, self.on_idle = on_frame, on_finished, on_idle
+        self.on_fault = on_fault or (lambda e: None)
         self.frame_period = 1.0 / frame_rate_hz
         self.stats = LoopStats()
         self.state = LoopState.IDLE
@@ -145,6 +144,7 @@ class RealTimeLoop:
         self._next_frame = self._anchor[0]
         self.state = LoopState.RUNNING
         self._run_id += 1
+        self.owner.changed.add(CONTROLS)
         return self._run_id
 
     @owned
@@ -163,6 +163,7 @@ class RealTimeLoop:
             return
         self._reanchor()
         self.state = LoopState.PAUSED if paused else LoopState.RUNNING
+        self.owner.changed.add(CONTROLS)
 
     @owned
     def finish(self) -> None:
@@ -182,7 +183,19 @@ class RealTimeLoop:
 
     # --- the owner's tick ---------------------------------------------------------------------
     def advance(self) -> None:
-        """Step the world up to the wall clock (x speed); a frame when one is due; the end."""
+        """Step the world up to the wall clock (x speed); a frame when one is due; the end.
+
+        A fault in the simulation brakes both robots and ends the run unstored (it is
+        reported), rather than being met again at every tick."""
+        try:
+            self._advance()
+        except Exception as e:
+            log.exception("the real-time run failed")
+            self.world.emergency_stop()  # the robots are held; the run is not stored
+            self._end(store=False)
+            self.on_fault(e)
+
+    def _advance(self) -> None:
         if self.state is not LoopState.RUNNING:
             if self.state is LoopState.PAUSED and self.latch.is_set():
                 self._end(store=True)  # a paused run must reach its end too
@@ -226,6 +239,7 @@ class RealTimeLoop:
         finally:
             self.state = LoopState.HALTED if self.latch.is_set() else LoopState.IDLE
             self.request = None
+            self.owner.changed.add(CONTROLS)
             try:
                 self.on_idle(request)
             except Exception:

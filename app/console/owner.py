@@ -22,12 +22,24 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
+from enum import StrEnum
 from typing import Any, TypeVar
 
 log = logging.getLogger(__name__)
 
 T = TypeVar("T")
 TICK_S = 0.002  # while a run is loaded, the owner wakes this often to step it
+
+
+class Lane(StrEnum):
+    """The worker threads: slow pure work, and writing files. Each runs its work in order, and
+    a save never waits behind a fit, nor a fit behind a save."""
+
+    JOB = "job"
+    SAVE = "save"
+
+
 _EMPTY = object()
 
 
@@ -36,8 +48,12 @@ class Owner:
 
     def __init__(self, name: str = "console-owner") -> None:
         self._queue: queue.SimpleQueue = queue.SimpleQueue()  # (fn, args, future), None: stop
-        self._jobs = ThreadPoolExecutor(max_workers=1, thread_name_prefix="console-job")
+        self._lanes = {
+            lane: ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"console-{lane}")
+            for lane in Lane
+        }
         self._pending_jobs = 0  # counted on the owner thread only
+        self._outcomes: set[Future] = set()  # futures of jobs not yet applied (failed on close)
         self.changed: set[str] = set()  # what the commands so far changed (told after each)
         self._settled: list[tuple[Future, bool, Any]] = []  # resolved once the views are told
         self.listeners: list[Callable[[set[str]], None]] = []
@@ -56,10 +72,9 @@ class Owner:
     def submit(self, fn: Callable[..., T], *args: Any) -> Future:
         """Run ``fn(*args)`` on the owner thread; the future holds its result or error."""
         future: Future = Future()
-        if self._closed:
-            future.set_exception(RuntimeError("the console is closed"))
-        else:
-            self._queue.put((fn, args, future))
+        self._queue.put((fn, args, future))
+        if self._closed:  # closed meanwhile: whatever is left in the queue is refused
+            self._drain()
         return future
 
     def call(self, fn: Callable[..., Any], *args: Any, timeout: float | None = 60.0) -> Any:
@@ -68,41 +83,73 @@ class Owner:
         future that ``fn`` returns (a job and the command that applies its result)."""
         if self.here:
             return fn(*args)
-        result = self.submit(fn, *args).result(timeout)
-        while isinstance(result, Future):
-            result = result.result(timeout)
+        try:
+            result = self.submit(fn, *args).result(timeout)
+            while isinstance(result, Future):
+                result = result.result(timeout)
+            self.settle(timeout)
+        except FutureTimeout:
+            raise RuntimeError(
+                f"still at work after {timeout:g} s: it goes on, and the screen shows its "
+                "result when it is done"
+            ) from None
         return result
 
+    def settle(self, timeout: float | None = 60.0) -> None:
+        """(Not on the owner thread.) Wait until what was saved so far is on disk and the owner
+        has taken note of it: a caller then finds its change in the file."""
+        self._lanes[Lane.SAVE].submit(lambda: None).result(timeout)  # the lane runs in order
+        self.submit(lambda: None).result(timeout)  # after the save's note, queued before
+
+    def flush_saves(self, timeout: float | None = 60.0) -> None:
+        """Wait until every save handed to the save lane is written (also on the owner thread:
+        the lane needs nothing from the owner to write)."""
+        self._lanes[Lane.SAVE].submit(lambda: None).result(timeout)
+
     def close(self) -> None:
-        """Stop the owner thread and the job thread (pending commands are dropped)."""
+        """Stop the owner thread: saves under way are finished, other jobs dropped, and every
+        future not done yet is failed (nobody waits for ever)."""
         self._closed = True
         self._queue.put(None)
         if not self.here:
             self._thread.join(timeout=5.0)
-        self._jobs.shutdown(wait=False, cancel_futures=True)
+        self._lanes[Lane.JOB].shutdown(wait=False, cancel_futures=True)
+        self._lanes[Lane.SAVE].shutdown(wait=True)  # what was stored reaches the disk
+        self._drain()
+        closed = RuntimeError("the console was closed before this was done")
+        for future in list(self._outcomes):
+            if not future.done():
+                future.set_exception(closed)
+
+    def _drain(self) -> None:
+        closed = RuntimeError("the console is closed")
+        while True:
+            try:
+                item = self._queue.get_nowait()
+            except queue.Empty:
+                return
+            if item is not None and not item[2].done():
+                item[2].set_exception(closed)
 
     # --- on the owner thread -----------------------------------------------------------------
-    def job(self, work: Callable[[], T], then: Callable[[Future], Any]) -> Future:
-        """Run ``work()`` on the job thread, then ``then(done)`` on the owner thread with its
-        finished future. Returns a future of what ``then`` returns (or raises)."""
-        outcome: Future = Future()
-        self._pending_jobs += 1
-
-        def apply(done: Future) -> None:
-            self._pending_jobs -= 1
-            _settle(self, outcome, then, done)
-
-        self._jobs.submit(work).add_done_callback(lambda done: self.submit(apply, done))
-        return outcome
+    def job(
+        self, work: Callable[[], T], then: Callable[[Future], Any], lane: Lane = Lane.JOB
+    ) -> Future:
+        """Run ``work()`` on the worker thread of ``lane``, then ``then(done)`` on the owner
+        thread with its finished future. Returns a future of what ``then`` returns (or raises)."""
+        return self.after(self._lanes[lane].submit(work), then)
 
     def after(self, future: Future, then: Callable[[Future], Any]) -> Future:
         """``then(future)`` on the owner thread once ``future`` is done; a future of its result
-        (or error). ``then`` may return another future to wait for."""
+        (or error). ``then`` may return another future to wait for. A failure nobody waits for
+        is logged."""
         outcome: Future = Future()
         self._pending_jobs += 1
+        self._outcomes.add(outcome)
 
         def apply(done: Future) -> None:
             self._pending_jobs -= 1
+            self._outcomes.discard(outcome)
             _settle(self, outcome, then, done)
 
         future.add_done_callback(lambda done: self.submit(apply, done))
@@ -127,10 +174,7 @@ class Owner:
                 except queue.Empty:
                     item = _EMPTY
             if self.tick is not None and self.busy():
-                try:
-                    self.tick()
-                except Exception:  # a fault in one run must not stop the owner
-                    log.exception("the real-time run failed")
+                self.tick()  # it ends its run on a fault (RealTimeLoop.advance)
                 self.publish()
 
     def _run(self, fn: Callable[..., Any], args: tuple, future: Future) -> None:
@@ -168,7 +212,9 @@ class Owner:
 
     def wait_idle(self, idle: Callable[[], bool], timeout: float = 30.0) -> bool:
         """Block (not on the owner thread) until ``idle()``, asked on the owner thread, holds
-        with no job pending."""
+        with no job or save pending."""
+        if self.here:
+            raise RuntimeError("wait_idle on the owner thread would wait for itself")
         deadline = time.monotonic() + timeout
         while True:
             if self.call(lambda: idle() and not self._pending_jobs, timeout=timeout):
@@ -184,6 +230,8 @@ def _settle(owner: Owner, outcome: Future, then: Callable[[Future], Any], done: 
     try:
         value = then(done)
     except BaseException as e:
+        if not isinstance(e, ValueError | RuntimeError | OSError):  # a fault, not a refusal
+            log.error("a console job failed", exc_info=e)
         owner.resolve(outcome, False, e)
         return
     if isinstance(value, Future):

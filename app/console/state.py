@@ -20,7 +20,7 @@ from enum import StrEnum
 from app.assist.presets import table1
 from app.config import AssistGains, ChildConfig, SafetyConfig, Scenario
 from app.console import recovery
-from app.console.owner import Owner, owned
+from app.console.owner import Lane, Owner, owned
 from app.kinds import RecordingKind
 from app.learn.trajectory import TrajectoryModel
 from app.pipeline import (
@@ -52,12 +52,13 @@ class Changed(StrEnum):
     EVENTS = "events"  # the session's event log
     SAFETY = "safety"  # its safety limits
     CONTROLS = "controls"  # what may be started now (a run, a batch or the E-stop changed)
+    SAVED = "saved"  # the session reached the disk, or could not
 
 
 SESSION, TRIALS, MODEL, RUNS, BASELINE = (Changed.SESSION, Changed.TRIALS, Changed.MODEL,
                                           Changed.RUNS, Changed.BASELINE)  # fmt: skip
-SETTINGS, EVENTS, SAFETY, CONTROLS = (Changed.SETTINGS, Changed.EVENTS, Changed.SAFETY,
-                                      Changed.CONTROLS)  # fmt: skip
+SETTINGS, EVENTS, SAFETY, CONTROLS, SAVED = (Changed.SETTINGS, Changed.EVENTS, Changed.SAFETY,
+                                             Changed.CONTROLS, Changed.SAVED)  # fmt: skip
 IMPORT_LIMIT_BYTES = 50 * 1024 * 1024  # an uploaded session file; a default demo is ~5 MB
 
 
@@ -100,6 +101,8 @@ class ConsoleState:
         self.interrupted: list[recovery.Interrupted] = []  # set by open()
         self.batch: _Batch | None = None  # the scripted demonstrations being recorded
         self.run_loaded: Callable[[], bool] = lambda: False  # the console's live run, if any
+        self.on_save_error: Callable[[SaveError], None] = lambda e: log.error("%s", e)
+        self._latest = session  # the newest version handed to the save lane
         self._active: dict[int, tuple[str, str]] = {}  # run marker token -> (session, mode)
         self._next_token = 0
         self.presses = 0  # E-stop presses so far (counted where pressed)
@@ -161,23 +164,58 @@ class ConsoleState:
         """A batch of scripted demonstrations is being recorded."""
         return self.batch is not None
 
+    @property
+    def busy(self) -> bool:
+        """Something moves (a live run or a scripted batch): the session's settings, its
+        profile and which session is open stay as they are until it has ended."""
+        return self.run_loaded() or self.batch is not None
+
     # --- changing (owner thread) --------------------------------------------------------------
     @owned
     def apply(self, change: Callable[[Session], Session], *what: str) -> Session:
-        """Replace the session by ``change(session)``, save it, and note what changed."""
+        """Replace the session by ``change(session)``, note what changed, and hand it to the
+        save lane (off the owner thread: a save never holds up the real-time run)."""
         new = change(self.session)
         self.session = new
         self.owner.changed |= set(what)
-        try:
-            self.store.save(new)
-            self.unsaved = False
-        except OSError as e:
-            self.unsaved = True
-            raise SaveError(
-                f"session {new.name!r} could not be saved ({e.strerror or e}); it is kept "
-                "in memory and saved again at the next change"
-            ) from None
+        self._save(new)
         return new
+
+    def _save(self, session: Session) -> None:
+        """Write ``session`` on the save lane. Saves run in order; one that a newer version of
+        the same session follows is skipped (the newer holds all it holds)."""
+        self._latest = session
+
+        def write() -> bool:
+            latest = self._latest
+            if latest is not session and latest.name == session.name:
+                return False  # coalesced
+            self.store.save(session)
+            return True
+
+        self.owner.job(write, lambda done: self._saved(session, done), Lane.SAVE)
+
+    def _saved(self, session: Session, done: Future) -> None:
+        """(Owner.) A save ended: the session's 'saved' state, or the error, for everyone."""
+        error = done.exception()
+        if error is None:
+            if done.result() and session is self._latest:
+                self.unsaved = False
+                self.owner.changed.add(SAVED)
+            return
+        self.unsaved = True
+        self.owner.changed.add(SAVED)
+        reason = error.strerror if isinstance(error, OSError) and error.strerror else error
+        self.on_save_error(
+            SaveError(
+                f"session {session.name!r} could not be saved ({reason}); it is kept in memory "
+                "and saved again at the next change"
+            )
+        )
+
+    def flush(self) -> None:
+        """Wait until every change so far is written (before reading the store's files)."""
+        self.owner.flush_saves()
 
     def _in_job(self, change: Callable[[Session], Session], *what: str) -> Future:
         """``change`` (a fit: slow, pure) computed on the job thread from the session of now,
@@ -325,21 +363,29 @@ class ConsoleState:
             f"{batch.n} stored"))  # fmt: skip
 
     def _end_batch(self, batch: _Batch, error: BaseException | None) -> None:
-        if self.batch is batch:
-            self.batch = None
-            self.clear_running(batch.token)
-            self.owner.changed.add(CONTROLS)
-        if not batch.recorded and self.latch.is_set() and self.presses > self.presses_recorded:
-            batch.recorded = True  # pressed while the last trial was learnt from
-            self.record_stop(
-                during=RecordingKind.DEMONSTRATION,
-                detail=f"pressed as the scripted demonstrations ended ({batch.stored} of "
-                f"{batch.n} stored)",
-            )  # fmt: skip
-        if error is None:
-            self.owner.resolve(batch.done, True, self.session)
-        else:
-            self.owner.resolve(batch.done, False, error)
+        try:
+            if self.batch is batch:
+                self.batch = None
+                self.clear_running(batch.token)
+                self.owner.changed.add(CONTROLS)
+            if not batch.recorded and self.latch.is_set() and self.presses > self.presses_recorded:
+                batch.recorded = True  # pressed while the last trial was learnt from
+                self.record_stop(
+                    during=RecordingKind.DEMONSTRATION,
+                    detail=f"pressed as the scripted demonstrations ended ({batch.stored} of "
+                    f"{batch.n} stored)",
+                )  # fmt: skip
+                error = error or RuntimeError(
+                    f"the emergency stop was pressed as the scripted demonstrations ended: "
+                    f"{batch.stored} of {batch.n} stored"
+                )
+        except BaseException as e:  # the batch's caller hears of it, whatever failed here
+            error = error or e
+        finally:
+            if error is None:
+                self.owner.resolve(batch.done, True, self.session)
+            else:
+                self.owner.resolve(batch.done, False, error)
 
     # --- safety -------------------------------------------------------------------------------
     @owned
@@ -358,8 +404,8 @@ class ConsoleState:
     @owned
     def set_safety(self, safety: SafetyConfig) -> bool:
         """Use these safety limits from the next run on (recorded as an event); False if they
-        are the ones in use. Refused while a run is loaded."""
-        if self.run_loaded():
+        are the ones in use. Refused while something moves."""
+        if self.busy:
             raise RuntimeError("a run is in progress: the limits change between runs")
         old = self.scenario.safety
         if safety == old:
@@ -407,6 +453,7 @@ class ConsoleState:
         with already (a second click)."""
         if item not in self.interrupted:
             return False
+        self.flush()  # its file is current before it is read and written here
         self.interrupted.remove(item)
         event = SessionEvent(time=now_iso(), kind="interrupted", during=_as_run(item.mode),
                              detail=item.describe())  # fmt: skip
@@ -423,8 +470,11 @@ class ConsoleState:
 
     # --- sessions -----------------------------------------------------------------------------
     def _idle(self) -> None:
-        if self.run_loaded() or self.batch is not None:
+        """Refuse to change sessions while something moves; then let pending saves land, so
+        the store's files are current."""
+        if self.busy:
             raise RuntimeError("a run is in progress: finish or stop it before changing sessions")
+        self.flush()
 
     @owned
     def set_child(self, child: ChildConfig) -> bool:

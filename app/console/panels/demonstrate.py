@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import functools
 import math
 from concurrent.futures import Future
 from typing import TYPE_CHECKING
@@ -117,13 +118,16 @@ class DemonstratePanel:
     def dragged(self, position, wxyz, client: viser.ClientHandle | None = None) -> None:
         """A transform-control message from a client: the hand follows (x, y); the handle is put
         back where the hand is (on the table, in its plane, unrotated) when the client sent it
-        anywhere else, so every client, the dragging one too, sees the same handle."""
+        anywhere else, so every client, the dragging one too, sees the same handle.
+
+        It runs on viser's event loop (drags in order) and only hands the position to the
+        dragged hand; corrections of the handle in the scene are commands for the owner."""
         scene = self.console.scene
         try:
             position = np.asarray(position, dtype=float).reshape(-1)
             wxyz = np.asarray(wxyz, dtype=float).reshape(-1)
             if position.shape != (3,) or wxyz.shape != (4,) or not np.isfinite(wxyz).all():
-                scene.reset_hand_control((*self._last_drag, HAND_HEIGHT))
+                self._on_owner(scene.reset_hand_control, (*self._last_drag, HAND_HEIGHT))
                 raise ValueError(
                     f"a handle pose has 3 position and 4 orientation numbers, got "
                     f"{position.tolist()} and {wxyz.tolist()}"
@@ -142,10 +146,21 @@ class DemonstratePanel:
         want = np.array([*(used or self._last_drag), HAND_HEIGHT])
         if refused or not np.allclose(position, want, atol=1e-9) or not np.allclose(wxyz, IDENTITY):
             # after viser's own echo of this drag (which skips the dragging client) is queued
+            place = functools.partial(self._on_owner, scene.place_hand_control, tuple(want))
             try:
-                asyncio.get_running_loop().call_soon(scene.place_hand_control, tuple(want))
+                asyncio.get_running_loop().call_soon(place)
             except RuntimeError:  # called outside viser's event loop (scripts, tests)
-                scene.place_hand_control(tuple(want))
+                place()
+
+    def _on_owner(self, fn, *args) -> None:
+        """``fn(*args)`` as a command: handed over from viser's event loop (which must never
+        wait), waited for from elsewhere (scripts, tests)."""
+        try:
+            asyncio.get_running_loop()
+        except RuntimeError:
+            self.owner.call(fn, *args)
+        else:
+            self.owner.submit(fn, *args)
 
     def drag_to(self, x: float, y: float, correct: bool = True) -> tuple[float, float] | None:
         """A drag of the therapist's handle to (x, y); returns the position used (clamped to the
@@ -154,15 +169,16 @@ class DemonstratePanel:
         loop, hand = self.console.loop, self.hand
         if loop.mode is not RecordingKind.DEMONSTRATION or hand is None:
             return None
-        control = self.console.scene.hand_control
+        # (scripts and tests: ``correct`` moves the handle, on the owner thread, and waits)
+        place = functools.partial(self.owner.call, self.console.scene.place_hand_control)
         if not (math.isfinite(x) and math.isfinite(y)):
             if correct:
-                control.position = (*self._last_drag, HAND_HEIGHT)
+                place((*self._last_drag, HAND_HEIGHT))
             raise ValueError(f"handle position must be finite, got ({x}, {y})")
         cx, cy = hand.set(float(x), float(y), loop.sim_time())
         self._last_drag = (cx, cy)
         if correct and (abs(cx - x) > 1e-9 or abs(cy - y) > 1e-9):  # clamped: show it
-            control.position = (cx, cy, HAND_HEIGHT)
+            place((cx, cy, HAND_HEIGHT))
         return cx, cy
 
     @owned
@@ -244,8 +260,9 @@ class DemonstratePanel:
         console = self.console
         session = console.state.session
         demonstrating = console.loop.mode is RecordingKind.DEMONSTRATION
-        self.start_button.disabled = console.loop.running or console.loop.stopped
-        self.scripted_button.disabled = console.loop.stopped or console.state.recording_scripted
+        busy, stopped = console.state.busy, console.loop.stopped
+        self.start_button.disabled = self.scripted_button.disabled = busy or stopped
+        self.discard_button.disabled = self.apply_button.disabled = busy
         self.finish_button.disabled = self.cancel_button.disabled = (
             not demonstrating or console.loop.stopped
         )

@@ -106,6 +106,8 @@ class LearnPanel:
 
     # --- view ---------------------------------------------------------------------------------
     def refresh(self, what: set[str]) -> None:
+        busy = self.console.state.busy  # the model stays as it is while something moves
+        self.learn_button.disabled = self.k.disabled = busy
         if not what & {SESSION, MODEL, TRIALS, SETTINGS}:
             return
         session = self.console.state.session

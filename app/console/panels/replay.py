@@ -183,8 +183,9 @@ class ReplayPanel:
         loop = self.console.loop
         replaying = self._replaying()
         has_model = self.console.state.session.model is not None
-        self.play_button.disabled = loop.running or loop.stopped or not has_model
-        self.baseline_button.disabled = loop.running or loop.stopped
+        busy = self.console.state.busy
+        self.play_button.disabled = busy or loop.stopped or not has_model
+        self.baseline_button.disabled = busy or loop.stopped
         self.pause_button.disabled = self.stop_button.disabled = not replaying or loop.stopped
         self.pause_button.label = "Resume" if replaying and loop.paused else "Pause"
         self.restart_button.disabled = (

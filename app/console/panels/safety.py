@@ -43,7 +43,7 @@ class SafetyPanel:
                 hint="the master stays within the table grown by this margin",
             )  # fmt: skip
             self.apply_button = gui.add_button("Apply limits")
-        self.release_button.on_click(cb(self.console.release_stop))
+        self.release_button.on_click(self._release_clicked)
         self.apply_button.on_click(cb(self.apply_limits))
 
     def add_stop_button(self) -> viser.GuiButtonHandle:
@@ -68,6 +68,15 @@ class SafetyPanel:
             lambda d: d.exception() and console.report(d.exception(), event.client, "E-stop")
         )
 
+    async def _release_clicked(self, event: viser.GuiEvent) -> None:
+        """On viser's event loop, in the order of the clicks: a press after this click (still
+        to be taken by the owner) keeps the stop engaged."""
+        console = self.console
+        done = console.owner.submit(console.release_stop, event.client, console.state.presses)
+        done.add_done_callback(
+            lambda d: d.exception() and console.report(d.exception(), event.client, "release")
+        )
+
     @owned
     def apply_limits(self, client: viser.ClientHandle | None = None) -> None:
         """Use the sliders' limits from the next run on (recorded in the session)."""
@@ -80,16 +89,14 @@ class SafetyPanel:
             {**old.model_dump(), "master_force_limit": force, "master_speed_limit": speed,
              "workspace_margin": margin}
         )  # fmt: skip
-        if c.loop.running:
-            raise RuntimeError("a run is in progress: the limits change between runs")
-        changed = c.state.set_safety(new)
+        changed = c.state.set_safety(new)  # refused while something moves
         c.notify("Safety limits", "applied" if changed else "unchanged", "success", client)
 
     def refresh(self, what: set[str]) -> None:
         c = self.console
         stopped = c.loop.stopped or c.state.stopped
         self.release_button.visible = stopped
-        self.apply_button.disabled = c.loop.running
+        self.apply_button.disabled = c.state.busy
         s = c.state.session
         stops = [e for e in s.events if e.kind == "estop"]
         line = "**STOPPED** — both robots halted. " if stopped else ""

@@ -92,21 +92,23 @@ class SessionsPanel:
         self, filename: str, content: bytes, client: viser.ClientHandle | None = None
     ) -> str:
         """Validate an uploaded session (in the caller's thread) and open it (on the owner
-        thread); a bad file leaves the current one open."""
+        thread); a bad file leaves the current one open. Refused at once while something moves:
+        parsing a large file would take the processor from the live run."""
+        self._idle()
         name = self.console.state.import_file(content, filename or "upload")
         self.console.notify("Session imported", f"{filename} opened as {name!r}", "success", client)
         return name
 
     def _idle(self) -> None:
-        if self.console.loop.running:
+        """A quick refusal in the caller's thread (the owner checks again when it opens)."""
+        if self.console.state.busy:
             raise RuntimeError("a run is in progress: finish or stop it before changing sessions")
 
     # --- view ---------------------------------------------------------------------------------
     def refresh(self, what: set[str]) -> None:
         state = self.console.state
-        running = self.console.loop.running
-        self.open_button.disabled = self.new_button.disabled = running
-        self.upload.disabled = running
+        busy = state.busy
+        self.open_button.disabled = self.new_button.disabled = self.upload.disabled = busy
         s = state.session
         saved = "**not saved** (disk error)" if state.unsaved else "saved"
         self.info.content = (
