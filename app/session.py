@@ -1,22 +1,25 @@
 """Session schema: the one format of session files (see :mod:`app.store` for reading and writing).
 
-A session is one JSON file: the scenario, the unassisted ``baseline``, the demonstration
-``trials``, the learnt ``model`` with its ``tube``, and the assisted ``runs``. Arrays are stored
-as described in :mod:`app.arrays`.
+A session is the scenario, the unassisted ``baseline``, the demonstration ``trials``, the learnt
+``model`` with its ``tube``, and the assisted ``runs``. Arrays are stored as described in
+:mod:`app.arrays`. A recording read from a session folder (:mod:`app.storage`) holds its small
+fields and loads its arrays from its file when one is first read (:class:`SignalSource`).
 """
 
 from __future__ import annotations
 
 import re
 from datetime import UTC, datetime
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, Protocol
 
 import numpy as np
 from pydantic import (
     AfterValidator,
     Field,
+    PrivateAttr,
     StrictInt,
     field_validator,
+    model_serializer,
     model_validator,
 )
 
@@ -42,6 +45,15 @@ IsoTime = Annotated[str, AfterValidator(_iso_time)]
 
 
 _Base = Stored
+
+
+class SignalSource(Protocol):
+    """Where a lazily read recording's arrays come from: ``full()`` gives the whole recording
+    (read from its file, checked, cached); ``file`` names that file."""
+
+    file: str
+
+    def full(self) -> Recording: ...
 
 
 class Recording(_Base):
@@ -82,6 +94,35 @@ class Recording(_Base):
         description="version of the model an assisted run followed",
     )
     metrics: Metrics
+    _source: SignalSource | None = PrivateAttr(default=None)
+
+    # A lazy recording has no arrays in its __dict__: reading one asks its source (the file,
+    # through a bounded cache), so a session of hundreds of runs holds only their small fields.
+    def __getattr__(self, name: str) -> Any:
+        if name in _ARRAYS:
+            private = object.__getattribute__(self, "__pydantic_private__")
+            source = private.get("_source") if private else None
+            if source is not None:
+                return getattr(source.full(), name)
+        return super().__getattr__(name)
+
+    def __iter__(self):  # dict(rec), as replace() uses, gives every field
+        source = self._source
+        yield from super().__iter__() if source is None else source.full().__iter__()
+
+    @model_serializer(mode="wrap")
+    def _serialize(self, handler: Any) -> Any:
+        source = self._source
+        return handler(self if source is None else source.full())
+
+    @property
+    def source(self) -> SignalSource | None:
+        """The file its arrays are read from, or None if they are held in memory."""
+        return self._source
+
+    def signals_loaded(self) -> bool:
+        """Whether its arrays are in memory (not read from a file when first needed)."""
+        return self._source is None
 
     @model_validator(mode="before")
     @classmethod
@@ -121,13 +162,32 @@ class Recording(_Base):
             v = getattr(self, name)
             if v is not None and not t0 <= v <= t1 + 1.0:
                 raise ValueError(f"{name}: {v} s lies outside the recording ({t0}..{t1} s)")
-        m = self.metrics
-        if m.success and (self.drop_time is None or abs(m.time_to_b - self.drop_time) > 1e-9):
-            raise ValueError("metrics.time_to_b: a success needs time_to_b equal to drop_time")
+        check_small_fields(self)
         return self
 
 
 _SIGNALS = [name for name in Recording.model_fields if name.endswith(("_xy", "_tn"))]
+_ARRAYS = frozenset(("t", *_SIGNALS))  # what a lazy recording reads from its file
+SMALL_FIELDS = tuple(name for name in Recording.model_fields if name not in _ARRAYS)
+
+
+def check_small_fields(rec: Any) -> None:
+    """The checks of a recording that need none of its arrays (shared with a session folder's
+    index, which holds only these fields)."""
+    if rec.kind is RecordingKind.ASSISTED and rec.gains is None:
+        raise ValueError(f"gains: required for a recording of kind '{rec.kind}'")
+    m = rec.metrics
+    if m.success and (rec.drop_time is None or abs(m.time_to_b - rec.drop_time) > 1e-9):
+        raise ValueError("metrics.time_to_b: a success needs time_to_b equal to drop_time")
+
+
+def check_sample_times(label: str, rec: Recording, dt: float) -> None:
+    """Samples one control period ``dt`` apart (scenario.control.rate_hz)."""
+    step = np.diff(rec.t)
+    if np.any(np.abs(step - dt) > 1e-6 * dt):
+        raise ValueError(
+            f"{label}.t: samples must be {dt * 1e3:g} ms apart (scenario.control.rate_hz)"
+        )
 
 
 class SessionEvent(_Base):
@@ -210,13 +270,9 @@ class Session(_Base):
         for i, r in enumerate(self.runs):
             if r.model_version is not None and r.model_version > self.models_learnt:
                 raise ValueError(f"runs.{i}.model_version: newer than any model of the session")
-        dt = self.scenario.control.dt
         for label, rec in self.recordings():
-            step = np.diff(rec.t)
-            if np.any(np.abs(step - dt) > 1e-6 * dt):
-                raise ValueError(
-                    f"{label}.t: samples must be {dt * 1e3:g} ms apart (scenario.control.rate_hz)"
-                )
+            if rec.signals_loaded():  # a lazy one is checked when its file is read
+                check_sample_times(label, rec, self.scenario.control.dt)
         return self
 
     def recordings(self) -> list[tuple[str, Recording]]:

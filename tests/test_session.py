@@ -37,11 +37,13 @@ def _assert_same(a, b, path="session"):
 def test_demo_session_round_trips_exactly(demo_session, tmp_path):
     store = SessionStore(tmp_path)
     path = store.save(demo_session)
-    assert path == tmp_path / "demo.json"
+    assert path == tmp_path / "demo"  # a session folder: its index and one file per recording
     loaded = store.load("demo")
     _assert_same(demo_session.model_dump(), loaded.model_dump())
-    # and the file written again is byte-identical
-    assert loaded.model_dump_json() == path.read_text()
+    # and the session written again is byte-identical, recording by recording
+    assert loaded.model_dump_json() == demo_session.model_dump_json()
+    for _, rec in loaded.recordings():
+        assert rec.model_dump_json() == (path / rec.source.file).read_text()
     assert store.names() == ["demo"]
 
 
@@ -273,7 +275,7 @@ def test_negative_tube_covariance_is_refused(demo_session):
 def test_a_renamed_file_is_not_loaded_as_another_session(tmp_path, demo_session):
     store = SessionStore(tmp_path)
     path = store.save(demo_session)
-    path.rename(tmp_path / "someone-else.json")
+    path.rename(tmp_path / "someone-else")
     with pytest.raises(SessionFileError, match="holds session 'demo'"):
         store.load("someone-else")
 
@@ -281,6 +283,7 @@ def test_a_renamed_file_is_not_loaded_as_another_session(tmp_path, demo_session)
 def test_session_files_are_private_to_their_owner(tmp_path, demo_session):
     path = SessionStore(tmp_path).save(demo_session)
     assert path.stat().st_mode & 0o077 == 0
+    assert all(p.stat().st_mode & 0o077 == 0 for p in path.iterdir())
 
 
 def as_version_1(d: dict) -> dict:
@@ -362,7 +365,7 @@ def test_a_file_the_version_1_program_wrote_loads(tmp_path):
         assert [dumped[name] for name in MOVEMENT_FIELDS] == [None] * len(MOVEMENT_FIELDS)
     store = SessionStore(tmp_path)
     store.save(session)  # written back as the current version
-    again = json.loads(store.path(session.name).read_text())
+    again = json.loads((store.path(session.name) / "session.json").read_text())
     assert again["schema_version"] == SCHEMA_VERSION
     assert store.load(session.name).model_dump_json() == session.model_dump_json()
 
@@ -384,7 +387,7 @@ def test_a_file_the_version_2_program_wrote_loads_without_movement_metrics(tmp_p
         assert [dumped[name] for name in MOVEMENT_FIELDS] == [None] * len(MOVEMENT_FIELDS)
     store = SessionStore(tmp_path)
     store.save(session)
-    again = json.loads(store.path(session.name).read_text())
+    again = json.loads((store.path(session.name) / "session.json").read_text())
     assert again["schema_version"] == SCHEMA_VERSION
     assert again["runs"][0]["metrics"]["sparc"] is None
     assert store.load(session.name).model_dump_json() == session.model_dump_json()
