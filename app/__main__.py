@@ -4,15 +4,15 @@ metrics``.
 - ``serve [--host 127.0.0.1] [--port 8080] [--no-browser] [--session NAME] [--sessions DIR]``:
   the therapist's console in the browser.
 
-- ``demo [--out FILE] [--seed N] [--json] [--scenario FILE]``: the whole method on a scenario
-  (unassisted baseline, scripted demonstrations, learning, the six Table 1 assisted runs), saved as
-  a session, with one table row per run.
+- ``demo [--out DIR/NAME | FILE.json] [--seed N] [--json] [--scenario FILE]``: the whole method
+  on a scenario (unassisted baseline, scripted demonstrations, learning, the six Table 1 assisted
+  runs), saved as a session folder in the store DIR (or one file), one table row per run.
 - ``check FILE``: validate a session file and summarise it, or say what is wrong (exit 1).
-- ``learn FILE [--k K] [--out FILE]``: re-learn the session's model from its trials that placed
-  the token in B (as the console's Learn does), save the session (atomically; to ``--out`` if
-  given, named after that file) and print the fit and what it does not show (notes). If it
-  cannot learn (no trials, none in B, K too large, a trial that did not move...), it says why,
-  exits 1 and leaves the file as it was.
+- ``learn SESSION [--k K] [--out SESSION]``: re-learn the session's model (a folder or a file)
+  from its trials that placed the token in B (as the console's Learn does), save the session
+  (atomically; to ``--out`` if given, named after that file or folder) and print the fit and
+  what it does not show (notes). If it cannot learn (no trials, none in B, K too large, a trial
+  that did not move...), it says why, exits 1 and leaves the session as it was.
 - ``scenario``: print the default scenario as JSON, a starting point for ``--scenario``.
 - ``export SESSION [--bids DIR] [--c3d DIR] [--sessions DIR]``: write a session (a file, or a
   session name in ``--sessions``) as a Motion-BIDS dataset into the new or empty folder given
@@ -22,6 +22,9 @@ metrics``.
   ``report --child PSEUDONYM [--sessions DIR] [--out progress.html]``: a child's progress.
 - ``metrics SESSION [--csv FILE] [--sessions DIR]``: every metric of every recording of a session
   (a file, or a name in DIR), one row each, as CSV on the standard output or into FILE.
+- ``split SESSION [--sessions DIR] [--max-mb MB]``: cut a session (a file of any size, a
+  folder, or a name in DIR) into sessions ``NAME-part1``, ``-part2``... in DIR that each export
+  to one file under the limit (or MB); each keeps the baseline, the model and its trials.
 - ``sweep SPEC.json --out DIR [--workers N] [--backend loky|dask] [--scheduler ADDRESS]
   [--resume]``: the method on a population of scenarios (docs/sweeps.md).
 
@@ -43,9 +46,11 @@ from app.config import Scenario, format_validation_error
 from app.learn.dataset import LearningInputError
 from app.metrics_table import format_table, summary_rows
 from app.session import check_name, replace
+from app.storage.exchange import write_session_file
+from app.storage.folder import MANIFEST, is_folder_session
 from app.store import SessionFileError, SessionStore, open_session, read_session, write_atomic
 
-DEFAULT_OUT = Path("sessions") / "demo.json"
+DEFAULT_OUT = Path("sessions") / "demo"
 
 
 class UserError(Exception):
@@ -68,15 +73,36 @@ def _load_scenario(path: str | None) -> Scenario:
 
 
 def _out_name(out: Path) -> str:
-    """The session name an output file ``NAME.json`` gives (raises UserError if not allowed)."""
-    if not out.name.endswith(".json"):
-        raise UserError(f"--out {out}: the session file must end in .json")
+    """The session name an output ``NAME.json`` (one file) or ``DIR/NAME`` (a session folder in
+    the store DIR) gives (raises UserError if not allowed)."""
+    if out.suffix not in ("", ".json"):
+        raise UserError(
+            f"--out {out}: a session file must end in .json (a session folder has no extension)"
+        )
     name = out.name.removesuffix(".json")
     try:
         SessionStore(out.parent).path(name)
     except ValueError as e:
         raise UserError(f"--out {out}: {e}") from None
     return name
+
+
+class _File:
+    """A session saved as one JSON file (``--out NAME.json``), as a store saves a folder."""
+
+    def __init__(self, path: Path) -> None:
+        self.file = path
+
+    def save(self, session) -> Path:
+        return write_session_file(self.file, session)
+
+    def path(self, _name: str) -> Path:
+        return self.file
+
+
+def _sink(out: Path) -> SessionStore | _File:
+    """Where ``--out`` saves: one file if it ends in .json, else a folder in the store."""
+    return _File(out) if out.name.endswith(".json") else SessionStore(out.parent)
 
 
 def _check_writable(out: Path, what: str) -> None:
@@ -87,8 +113,10 @@ def _check_writable(out: Path, what: str) -> None:
         raise UserError(f"{what}: cannot create folder {out.parent} ({e.strerror})") from None
     if not os.access(out.parent, os.W_OK):
         raise UserError(f"{what}: folder {out.parent} is not writable")
-    if out.is_dir():
+    if out.name.endswith(".json") and out.is_dir():
         raise UserError(f"{what}: is a folder, not a file")
+    if not out.name.endswith(".json") and out.is_file():
+        raise UserError(f"{what}: is a file, not a session folder (a session file ends in .json)")
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -97,7 +125,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     name = _out_name(out)
-    store = SessionStore(out.parent)
+    store = _sink(out)
     scenario = _load_scenario(args.scenario)
     _check_writable(out, f"--out {out}")
     progress = None if args.json else (lambda msg: print(f"  {msg} ...", file=sys.stderr))
@@ -121,7 +149,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_check(args: argparse.Namespace) -> int:
     """Validate a session file and summarise it."""
     session = read_session(args.file)
-    written = json.loads(Path(args.file).read_bytes()).get("schema_version")  # it parsed above
+    path = Path(args.file)
+    index = path / MANIFEST if is_folder_session(path) else path
+    written = json.loads(index.read_bytes()).get("schema_version")  # it parsed above
     read_as = "" if written == session.schema_version else f", read as {session.schema_version}"
     print(f"{args.file}: valid session (schema version {written}{read_as})")
     print(
@@ -159,8 +189,10 @@ def cmd_learn(args: argparse.Namespace) -> int:
 
     path = Path(args.file)
     session = read_session(path)
+    if path.name == MANIFEST and is_folder_session(path.parent):
+        path = path.parent
     out = path if args.out is None else Path(args.out)
-    if args.out is not None:
+    if args.out is not None or not out.name.endswith(".json"):
         name = _out_name(out)
         if name != session.name:  # a store finds a session by its file's name
             session = replace(session, name=name)
@@ -174,7 +206,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
         raise UserError(f"{path}: {e}{hint}") from None
     except LearningInputError as e:
         raise UserError(f"{path}: cannot learn from these demonstrations: {e}") from None
-    write_atomic(out, learnt.model_dump_json())
+    _sink(out).save(learnt)
 
     model, config = learnt.model, learnt.scenario.learn
     left, right = reference_for(model, learnt.scenario.control.heading_speed).tube_borders(1.0)
@@ -291,6 +323,21 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
     metrics.set_defaults(func=cmd_metrics)
 
 
+def cmd_split(args: argparse.Namespace) -> int:
+    """Cut a session into pieces that each fit in one file."""
+    from app.storage.exchange import split_into_store
+    from app.storage.files import MAX_FILE_BYTES
+
+    limit = MAX_FILE_BYTES if args.max_mb is None else int(args.max_mb * 2**20)
+    if not 0 < limit <= MAX_FILE_BYTES:
+        raise UserError(f"--max-mb {args.max_mb}: give 0 to {MAX_FILE_BYTES // 2**20} MB")
+    pieces = split_into_store(args.session, args.sessions, limit)
+    for name, size in pieces:
+        print(f"{name}: {size / 2**20:.1f} MB as one file")
+    print(f"session {args.session!r} split into {len(pieces)} sessions in {args.sessions}")
+    return 0
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Run a population sweep (docs/sweeps.md)."""
     from app.sweep.run import SweepInputError, sweep_command
@@ -379,8 +426,9 @@ def build_parser() -> argparse.ArgumentParser:
     serve.set_defaults(func=cmd_serve)
     demo = sub.add_parser("demo", help="run baseline, demonstrations, learning and Table 1 runs")
     demo.add_argument(
-        "--out", default=str(DEFAULT_OUT), help=f"session file (default {DEFAULT_OUT})"
-    )
+        "--out", default=str(DEFAULT_OUT),
+        help=f"session folder DIR/NAME, or one file NAME.json (default {DEFAULT_OUT})",
+    )  # fmt: skip
     demo.add_argument("--seed", type=_seed, default=0, help="seed of the scripted therapist (>= 0)")
     demo.add_argument("--json", action="store_true", help="print the table as JSON")
     demo.add_argument("--scenario", help="scenario JSON file (see `python -m app scenario`)")
@@ -391,9 +439,9 @@ def build_parser() -> argparse.ArgumentParser:
     learn = sub.add_parser(
         "learn", help="re-learn a session's model from its trials that placed the token in B"
     )
-    learn.add_argument("file", help="session file")
+    learn.add_argument("file", help="session file or folder")
     learn.add_argument("--k", type=int, help="number of Gaussians K (default: the session's)")
-    learn.add_argument("--out", help="save to this session file instead (NAME.json)")
+    learn.add_argument("--out", help="save there instead (DIR/NAME folder or NAME.json file)")
     learn.set_defaults(func=cmd_learn)
     report = sub.add_parser("report", help="a session's HTML report, or a child's progress")
     report.add_argument("session", nargs="?", help="session file, or a session name in --sessions")
@@ -406,6 +454,11 @@ def build_parser() -> argparse.ArgumentParser:
     scen = sub.add_parser("scenario", help="print the default scenario as JSON")
     scen.set_defaults(func=cmd_scenario)
     _add_export(sub)
+    split = sub.add_parser("split", help="cut a session into pieces that each fit in one file")
+    split.add_argument("session", help="session file or folder, or a session name in --sessions")
+    split.add_argument("--sessions", default="sessions", help="session folder (default sessions/)")
+    split.add_argument("--max-mb", type=float, help="largest piece as one file (default: limit)")
+    split.set_defaults(func=cmd_split)
     from app.sweep.engine import Backend
 
     sweep = sub.add_parser("sweep", help="run the method on a population of scenarios")

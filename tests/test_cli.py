@@ -166,7 +166,7 @@ ONE_TRIAL_NOTE = (
 
 
 def _saved(tmp_path, session, **changes):
-    """The session (changed, validated) saved as tmp_path/<name>.json; its path."""
+    """The session (changed, validated) saved as the folder tmp_path/<name>; its path."""
     return SessionStore(tmp_path).save(replace(session, **changes))
 
 
@@ -220,7 +220,7 @@ def test_learn_from_one_trial_says_what_the_tube_shows(tmp_path, demo_session, c
 def test_learn_skips_trials_that_missed_b_and_saves_to_out(tmp_path, demo_session, capsys):
     missed = _missed(demo_session.trials[4])
     path = _saved(tmp_path, demo_session, trials=[*demo_session.trials[:4], missed])
-    before = path.read_bytes()
+    before = (path / "session.json").read_bytes()
     out = tmp_path / "copies" / "other.json"
     assert main(["learn", str(path), "--out", str(out)]) == 0
     text = capsys.readouterr().out
@@ -228,7 +228,7 @@ def test_learn_skips_trials_that_missed_b_and_saves_to_out(tmp_path, demo_sessio
         text.splitlines()[0], "learnt", "trials 1, 2, 3, 4 ", "'other'",
         re.compile(r"not from trial\(s\) 5\b"), "did not place the token in B",
     )  # fmt: skip
-    assert path.read_bytes() == before  # the input is left alone
+    assert (path / "session.json").read_bytes() == before  # the input is left alone
     copy = SessionStore(out.parent).load("other")  # named after its file, as a store wants
     assert copy.model.trial_ids == [1, 2, 3, 4] and len(copy.trials) == 5
 
@@ -273,13 +273,13 @@ def _refusal_cases(session):
 def test_learn_refusals_leave_the_file_alone(case, tmp_path, demo_session, capsys):
     changes, extra, facts = _refusal_cases(demo_session)[case]
     path = _saved(tmp_path, demo_session, **changes)
-    before = path.read_bytes()
+    before = (path / "session.json").read_bytes()
     assert main(["learn", str(path), *extra]) == 1
     captured = capsys.readouterr()
     assert captured.out == ""
     assert captured.err.startswith(f"error: {path}: ") and captured.err.count("\n") == 1
     assert_says(captured.err, *facts)
-    assert path.read_bytes() == before
+    assert (path / "session.json").read_bytes() == before
 
 
 def test_learn_refuses_an_unreadable_file_and_a_bad_k(tmp_path, demo_session, capsys):
@@ -287,7 +287,7 @@ def test_learn_refuses_an_unreadable_file_and_a_bad_k(tmp_path, demo_session, ca
     assert main(["learn", str(missing)]) == 1
     assert_says(capsys.readouterr().err, f"error: {missing}: ", "cannot be read", "No such file")
     path = _saved(tmp_path, demo_session)
-    before = path.read_bytes()
+    before = (path / "session.json").read_bytes()
     assert main(["learn", str(path), "--k", "0"]) == 1
     assert_says(
         capsys.readouterr().err, re.compile(r"^error: --k 0: learn\.n_components: "),
@@ -295,7 +295,7 @@ def test_learn_refuses_an_unreadable_file_and_a_bad_k(tmp_path, demo_session, ca
     )  # fmt: skip
     assert main(["learn", str(path), "--out", str(tmp_path / "x.txt")]) == 1
     assert "must end in .json" in capsys.readouterr().err
-    assert path.read_bytes() == before
+    assert (path / "session.json").read_bytes() == before
 
 
 def test_learn_error_from_a_real_process_has_no_traceback(tmp_path, demo_session):
@@ -357,7 +357,7 @@ def test_metrics_command_writes_every_metric_of_every_recording(demo_session, tm
                 assert cells[name] == ("true" if value else "false")
             else:
                 assert float(cells[name]) == value  # every digit
-    assert main(["metrics", str(tmp_path / "demo.json")]) == 0  # a file, to the standard output
+    assert main(["metrics", str(tmp_path / "demo")]) == 0  # a folder, to the standard output
     assert capsys.readouterr().out == out.read_text()
 
 

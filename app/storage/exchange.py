@@ -19,7 +19,13 @@ from typing import BinaryIO
 import pydantic_core
 
 from app.session import Recording, Session, replace
-from app.storage.files import check_size, write_atomic
+from app.storage.files import (
+    SessionFileError,
+    check_size,
+    parse_session,
+    read_limited,
+    write_atomic,
+)
 from app.storage.folder import SPLIT_ADVICE, RecordingFile
 
 _RECORDING_LISTS = ("trials", "runs")
@@ -134,3 +140,27 @@ def split_session(session: Session, max_bytes: int) -> list[Session]:
             )
         )
     return pieces
+
+
+def split_into_store(given: str, sessions: str | Path, max_bytes: int) -> list[tuple[str, int]]:
+    """Split the session ``given`` (a file of any size, a folder, or a name in ``sessions``)
+    into pieces of at most ``max_bytes`` each as one file, saved as new sessions in
+    ``sessions``; the session itself is left as it is. Returns each piece's name and size."""
+    from app.store import SessionStore, open_session
+
+    path = Path(given)
+    if path.is_file():  # read whole, whatever its size: splitting it is how it is opened again
+        session = parse_session(read_limited(path, 2**62), str(path), max_bytes=2**62)
+    else:
+        session = open_session(given, sessions)
+    try:
+        pieces = split_session(session, max_bytes)
+    except ValueError as e:
+        raise SessionFileError(f"{given}: cannot be split ({e})") from None
+    store = SessionStore(sessions)
+    taken = sorted({p.name for p in pieces} & set(store.names()))
+    if taken:
+        raise SessionFileError(f"{store.directory}: sessions {', '.join(taken)} exist already")
+    for piece in pieces:
+        store.save(piece)
+    return [(p.name, export_size(p)) for p in pieces]

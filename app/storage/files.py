@@ -77,21 +77,24 @@ def sync_folder(folder: Path) -> None:
         os.close(dir_fd)
 
 
-def read_limited(path: Path) -> bytes:
-    """A file's bytes, refused over MAX_FILE_BYTES before it is read."""
+def read_limited(path: Path, max_bytes: int | None = None) -> bytes:
+    """A file's bytes, refused over MAX_FILE_BYTES (or ``max_bytes``) before it is read."""
     try:
         size = path.stat().st_size
-        if size > MAX_FILE_BYTES:
-            raise SessionFileError(f"{path}: {size} bytes, over the {limit_mb()} limit")
+        if size > (MAX_FILE_BYTES if max_bytes is None else max_bytes):
+            raise SessionFileError(
+                f"{path}: {size} bytes, over the {limit_mb()} limit; to open it, split it into "
+                "pieces: python -m app split FILE --sessions DIR"
+            )
         return path.read_bytes()
     except OSError as e:
         raise SessionFileError(f"{path}: cannot be read ({e.strerror})") from None
 
 
-def decode_json(text: str | bytes, source: str) -> tuple[object, str]:
+def decode_json(text: str | bytes, source: str, max_bytes: int | None = None) -> tuple[object, str]:
     """The JSON value of a file and its text; SessionFileError with line and column if bad."""
     size = len(text) if isinstance(text, bytes) else len(text.encode("utf-8", "replace"))
-    if size > MAX_FILE_BYTES:
+    if size > (MAX_FILE_BYTES if max_bytes is None else max_bytes):
         raise SessionFileError(f"{source}: larger than the {limit_mb()} limit")
     if isinstance(text, bytes):
         try:
@@ -143,10 +146,13 @@ def validate_json(model: type, text: str, source: str, what: str = "session"):
         raise SessionFileError(f"{source}: invalid {what} ({type(e).__name__}: {e})") from None
 
 
-def parse_session(text: str | bytes, source: str = "session") -> Session:
+def parse_session(
+    text: str | bytes, source: str = "session", max_bytes: int | None = None
+) -> Session:
     """Validate a single-file session from JSON text; raises SessionFileError with a readable
-    reason. All its arrays are read into memory."""
-    raw, text = decode_json(text, source)
+    reason. All its arrays are read into memory. ``max_bytes`` raises the size limit (only
+    ``split`` does, to cut a file over the limit into pieces)."""
+    raw, text = decode_json(text, source, max_bytes)
     raw, written = migrated(raw, source)
     current = text if written == SCHEMA_VERSION else json.dumps(raw)
     del raw  # a large file's parsed JSON is not kept while the session is validated

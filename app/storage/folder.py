@@ -233,7 +233,8 @@ def save_folder(session: Session, folder: Path, write: Write, release_saved: boo
     """Write the session into its folder: its new recordings, then the index. With
     ``release_saved`` the recordings written are made lazy (see :func:`release`). Returns how
     many recording files were written."""
-    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    folder.parent.mkdir(mode=0o700, parents=True, exist_ok=True)  # the store is private too
+    folder.mkdir(mode=0o700, exist_ok=True)
     with locked(folder):
         pending, entries = [], {}
         for label, rec in session.recordings():
@@ -247,8 +248,8 @@ def save_folder(session: Session, folder: Path, write: Write, release_saved: boo
             sha = hashlib.sha256(data).hexdigest()
             file = f"{STEMS[rec.kind]}-{rec.id}-{sha[:16]}.json"
             entries[label] = entry = _entry(rec, file, len(data), sha)
-            pending.append((rec, data, RecordingFile(folder, file, len(data), sha,
-                                                     session.scenario.control.dt, entry)))  # fmt: skip
+            src = RecordingFile(folder, file, len(data), sha, session.scenario.control.dt, entry)
+            pending.append((rec, data, src))
         fields = {n: getattr(session, n) for n in Session.model_fields}
         fields["baseline"] = entries.get("baseline")
         fields["trials"] = [entries[f"trials.{i}"] for i in range(len(session.trials))]
