@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test test-fast lint format demo bench bench-sweep clean
+.PHONY: run test test-fast lint format demo bench bench-sweep bench-storage clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -40,6 +40,10 @@ bench: $(STAMP)
 ## bench-sweep: sweep cases per second on 1 and 2 workers, and its overhead over a bare loop
 bench-sweep: $(STAMP)
 	$(PY) bench/sweep_bench.py
+
+## bench-storage: a session grown to 300 recordings: one more run stored, opened, its memory, CSV export
+bench-storage: $(STAMP)
+	OPENBLAS_NUM_THREADS=1 $(PY) bench/storage_bench.py
 
 lint: $(STAMP)
 	$(PY) -m ruff check app tests bench

@@ -8,6 +8,7 @@ is an empty cell. Signals are stored as float32, so 7 significant digits hold al
 from __future__ import annotations
 
 import io
+from typing import TextIO
 
 import numpy as np
 
@@ -46,15 +47,26 @@ def _rows(rec: Recording) -> np.ndarray:
     return data
 
 
-def session_csv(session: Session) -> str:
-    """Every recording of the session (baseline, trials, runs) as one CSV text."""
-    out = io.StringIO()
+def write_session_csv(session: Session, out: TextIO) -> int:
+    """Every recording of the session (baseline, trials, runs) as CSV into ``out``, one
+    recording at a time: a stored session's recordings are read from their files one by one
+    (through the bounded cache of :mod:`app.storage.folder`), so memory does not grow with the
+    session. Returns the number of rows after the header."""
     out.write(",".join(COLUMNS) + "\n")
-    recordings = ([session.baseline] if session.baseline else []) + session.trials + session.runs
-    for rec in recordings:
+    rows = 0
+    for _, rec in session.recordings():
         buf = io.StringIO()
         np.savetxt(buf, _rows(rec), fmt="%.7g", delimiter=",")
         prefix = f"{PHASES[rec.kind]},{rec.id},"
         body = buf.getvalue().replace("nan", "")
-        out.write("".join(prefix + line + "\n" for line in body.splitlines()))
+        lines = body.splitlines()
+        out.write("".join(prefix + line + "\n" for line in lines))
+        rows += len(lines)
+    return rows
+
+
+def session_csv(session: Session) -> str:
+    """Every recording of the session as one CSV text (see :func:`write_session_csv`)."""
+    out = io.StringIO()
+    write_session_csv(session, out)
     return out.getvalue()

@@ -106,14 +106,23 @@ class Recording(_Base):
                 return getattr(source.full(), name)
         return super().__getattr__(name)
 
-    def __iter__(self):  # dict(rec), as replace() uses, gives every field
+    def _whole(self) -> Recording:
+        """Itself, or for a lazy one its file's recording with the fields set on this copy
+        (``model_copy(update=...)``) laid over it."""
         source = self._source
-        yield from super().__iter__() if source is None else source.full().__iter__()
+        if source is None:
+            return self
+        full = source.full()
+        if all(full.__dict__.get(k) is v for k, v in self.__dict__.items()):
+            return full
+        return Recording.model_construct(**{**full.__dict__, **self.__dict__})
+
+    def __iter__(self):  # dict(rec), as replace() uses, gives every field
+        yield from super().__iter__() if self._source is None else self._whole().__iter__()
 
     @model_serializer(mode="wrap")
     def _serialize(self, handler: Any) -> Any:
-        source = self._source
-        return handler(self if source is None else source.full())
+        return handler(self._whole())
 
     @property
     def source(self) -> SignalSource | None:
@@ -140,6 +149,10 @@ class Recording(_Base):
 
     @model_validator(mode="after")
     def _consistent(self) -> Recording:
+        # pydantic runs this on every Recording a validated Session holds, each time: a lazy
+        # one's file is checked when it is read (app.storage.folder), not read to check it here
+        if self._source is not None:
+            return self
         n = len(self.t)
         if n < 2:
             raise ValueError(f"t: a recording needs at least 2 samples, has {n}")

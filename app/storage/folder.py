@@ -217,6 +217,18 @@ def _entry(rec: Recording, file: str, size: int, sha: str) -> Any:
     )
 
 
+def _stored_in(rec: Recording, folder: Path) -> bool:
+    """Whether ``rec`` is exactly its file in ``folder``: not a copy with changed fields."""
+    src = rec.source
+    return (
+        isinstance(src, RecordingFile)
+        and src.folder == folder
+        and not any(n in rec.__dict__ for n in _ARRAYS)
+        and all(rec.__dict__.get(n) is getattr(src.entry, n) for n in SMALL_FIELDS)
+        and src.path.is_file()
+    )
+
+
 def referenced(folder: Path) -> set[str] | None:
     """The recording files the folder's index names (None if it cannot be read)."""
     try:
@@ -239,7 +251,7 @@ def save_folder(session: Session, folder: Path, write: Write, release_saved: boo
         pending, entries = [], {}
         for label, rec in session.recordings():
             src = rec.source
-            if isinstance(src, RecordingFile) and src.folder == folder and src.path.is_file():
+            if _stored_in(rec, folder):
                 entries[label] = _entry(rec, src.file, src.bytes, src.sha256)
                 continue
             data = rec.model_dump_json().encode("utf-8")
