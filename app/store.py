@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from app.session import NAME_PATTERN, Session, check_name
+from app.storage import files as _files
 from app.storage import folder as _folder
 from app.storage.files import (
     MAX_FILE_BYTES,
@@ -148,12 +149,12 @@ class SessionStore:
         if path.is_file():  # not converted yet
             size = path.stat().st_size
             return SessionUsage(name, len(read_session(path).recordings()), size, size,
-                                MAX_FILE_BYTES)  # fmt: skip
+                                _files.MAX_FILE_BYTES)  # fmt: skip
         try:
             count, recordings = _folder.entries_of(path)
             index = (path / MANIFEST).stat().st_size
             return SessionUsage(name, count, _folder.folder_bytes(path), index + recordings,
-                                MAX_FILE_BYTES)  # fmt: skip
+                                _files.MAX_FILE_BYTES)  # fmt: skip
         except (OSError, ValueError, AttributeError, TypeError) as e:
             raise SessionFileError(f"{path}: cannot be read ({e})") from None
 

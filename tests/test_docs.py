@@ -16,12 +16,14 @@ from conftest import SLOW_MODULES
 from app.arrays import encode
 from app.export import COLUMNS
 from app.session import Session
+from app.storage.folder import Manifest
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 SESSION_FORMAT = DOCS / "session-format.md"
 # the models a session file is made of; the doc must have a field table for each
-REQUIRED_TABLES = ("Session", "Recording", "TrajectoryModel", "Tube", "SessionEvent", "Metrics")
+REQUIRED_TABLES = ("Session", "Recording", "TrajectoryModel", "Tube", "SessionEvent", "Metrics",
+                   "RecordingEntry")  # fmt: skip
 # paths outside the repository that no committed file may name (written in two parts, so this
 # file does not name them itself)
 OUTSIDE = [
@@ -123,6 +125,10 @@ def _schema_fields() -> dict[str, list[str]]:
         name: list(d["properties"]) for name, d in schema["$defs"].items() if "properties" in d
     }
     fields["Session"] = list(schema["properties"])
+    # a session folder's index: the same models, and the entry that stands for a recording
+    fields["RecordingEntry"] = list(
+        Manifest.model_json_schema()["$defs"]["RecordingEntry"]["properties"]
+    )
     return fields
 
 

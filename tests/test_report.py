@@ -377,7 +377,7 @@ def test_cli_report_and_exit_codes(demo_session, child_store, tmp_path, capsys):
     assert "report written to" in capsys.readouterr().out
     page = Page(out.read_text(encoding="utf-8"))
     assert "fig11" in page.figures and len(page.body_rows("metrics-table")) == 7
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.html", "small.json"]  # no temp
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.html", "small"]  # no temp
 
     by_name = tmp_path / "by-name.html"
     assert main(["report", "small", "--sessions", str(tmp_path), "--out", str(by_name)]) == 0

@@ -35,7 +35,7 @@ class SessionFileError(ValueError):
 
 
 def limit_mb() -> str:
-    return f"{MAX_FILE_BYTES // 2**20} MB"
+    return f"{MAX_FILE_BYTES / 2**20:.3g} MB"
 
 
 def check_size(size: int, what: str, advice: str) -> None:

@@ -19,6 +19,7 @@ import json
 import os
 import re
 import threading
+import weakref
 from collections import OrderedDict
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -229,6 +230,35 @@ def _stored_in(rec: Recording, folder: Path) -> bool:
     )
 
 
+# recordings held in memory that were written, by identity: a save skips them (pipeline steps make
+# new Recording objects; an object whose fields were re-assigned since is written again)
+_WRITTEN: dict[int, tuple[weakref.ref, tuple[int, ...], RecordingFile]] = {}
+
+
+def _fields_now(rec: Recording) -> tuple[int, ...]:
+    return tuple(map(id, rec.__dict__.values()))
+
+
+def _remember(rec: Recording, source: RecordingFile) -> None:
+    key = id(rec)
+
+    def gone(ref: weakref.ref, key: int = key) -> None:
+        if _WRITTEN.get(key, (None,))[0] is ref:
+            _WRITTEN.pop(key, None)
+
+    _WRITTEN[key] = (weakref.ref(rec, gone), _fields_now(rec), source)
+
+
+def _known_file(rec: Recording, folder: Path) -> RecordingFile | None:
+    """The file in ``folder`` that holds exactly ``rec``, if there is one."""
+    if _stored_in(rec, folder):
+        return rec.source
+    hit = _WRITTEN.get(id(rec))
+    if hit is None or hit[0]() is not rec or hit[2].folder != folder:
+        return None
+    return hit[2] if hit[1] == _fields_now(rec) and hit[2].path.is_file() else None
+
+
 def referenced(folder: Path) -> set[str] | None:
     """The recording files the folder's index names (None if it cannot be read)."""
     try:
@@ -250,8 +280,8 @@ def save_folder(session: Session, folder: Path, write: Write, release_saved: boo
     with locked(folder):
         pending, entries = [], {}
         for label, rec in session.recordings():
-            src = rec.source
-            if _stored_in(rec, folder):
+            src = _known_file(rec, folder)
+            if src is not None:
                 entries[label] = _entry(rec, src.file, src.bytes, src.sha256)
                 continue
             data = rec.model_dump_json().encode("utf-8")
@@ -273,8 +303,8 @@ def save_folder(session: Session, folder: Path, write: Write, release_saved: boo
             if not (src.path.is_file() and src.path.stat().st_size == len(data)):
                 write(src.path, data)  # same name, same size: the same content, written before
         write(folder / MANIFEST, text)  # the commit
-        for rec, _, src in pending if release_saved else ():
-            release(rec, src)
+        for rec, _, src in pending:
+            release(rec, src) if release_saved else _remember(rec, src)
         if before is not None:  # an index that cannot be read: nothing is removed
             keep = before | {e.file for e in entries.values()}
             for path in folder.iterdir():
