@@ -379,7 +379,8 @@ def test_uploads_over_the_limit_are_refused_before_they_are_buffered(console, co
     client = connect()
     name = console.state.session.name
     upload(client, console, "huge.json", b"{}", declared=IMPORT_LIMIT_BYTES + 1)
-    assert wait_until(lambda: any("over the import limit of 50 MB" in n for n in notes(client)))
+    limit = f"over the import limit of {IMPORT_LIMIT_BYTES // 2**20} MB"  # what export allows
+    assert wait_until(lambda: any(limit in n for n in notes(client)))
     # a client that declares 10 bytes and sends a megabyte is cut off at its first part
     upload(client, console, "liar.json", b"x" * 2**20, declared=10, parts=2)
     assert wait_until(lambda: any("more data than it declared" in n for n in notes(client)))

@@ -99,7 +99,8 @@ def mode_of(marker: Path) -> str | None:
 
 
 def session_file(sessions: Path) -> Path:
-    (path,) = sessions.glob("*.json")
+    """The one session's index (a session is a folder: its index and a file per recording)."""
+    (path,) = sessions.glob("*/session.json")
     return path
 
 
@@ -109,7 +110,7 @@ def test_sigkill_mid_demonstration_keeps_every_completed_trial(tmp_path):
     try:
         assert wait_until(lambda: first.has("GuiButtonMessage", "Scripted demonstrations (5)"))
         first.click("Scripted demonstrations (5)")
-        name = session_file(sessions).stem
+        name = session_file(sessions).parent.name
         marker = recovery.marker_path(SessionStore(sessions), name)
         assert wait_until(  # the batch has stored and learnt, and its marker is gone
             lambda: read_session(session_file(sessions)).model is not None and not marker.exists(),
@@ -127,7 +128,7 @@ def test_sigkill_mid_demonstration_keeps_every_completed_trial(tmp_path):
     assert first.proc.returncode == -signal.SIGKILL
     session = read_session(session_file(sessions))  # valid, whole
     assert len(session.trials) == 5 and session.model is not None
-    assert marker.exists() and not list(sessions.glob(".*.tmp"))
+    assert marker.exists() and not list(sessions.rglob(".*.tmp"))
 
     second = Served(sessions)
     try:

@@ -35,7 +35,7 @@ from app.pipeline import (
 )
 from app.session import Session, SessionEvent, now_iso, replace
 from app.sim.world import SimRun, World
-from app.store import SessionFileError, SessionStore, parse_session
+from app.store import MAX_FILE_BYTES, SessionFileError, SessionStore, parse_session
 
 log = logging.getLogger(__name__)
 
@@ -59,7 +59,7 @@ SESSION, TRIALS, MODEL, RUNS, BASELINE = (Changed.SESSION, Changed.TRIALS, Chang
                                           Changed.RUNS, Changed.BASELINE)  # fmt: skip
 SETTINGS, EVENTS, SAFETY, CONTROLS, SAVED = (Changed.SETTINGS, Changed.EVENTS, Changed.SAFETY,
                                              Changed.CONTROLS, Changed.SAVED)  # fmt: skip
-IMPORT_LIMIT_BYTES = 50 * 1024 * 1024  # an uploaded session file; a default demo is ~5 MB
+IMPORT_LIMIT_BYTES = MAX_FILE_BYTES  # an uploaded file: anything this program exports
 
 
 class SaveError(RuntimeError):
@@ -117,6 +117,7 @@ class ConsoleState:
         """
         interrupted = recovery.find_interrupted(store)
         recovery.remove_stale_temporaries(store)
+        store.remove_temporaries()  # in session folders no live save holds
         state = cls(store, cls._read(store, name))
         state.interrupted = interrupted
         return state
@@ -459,6 +460,7 @@ class ConsoleState:
                              detail=item.describe())  # fmt: skip
         if item.session == self.session.name:
             self._append_event(event)
+            self.flush()  # the note is on disk before the marker goes
         elif item.session in self.store.names():
             try:
                 other = self.store.load(item.session)

@@ -9,6 +9,7 @@ import viser
 from app.console.owner import owned
 from app.console.state import IMPORT_LIMIT_BYTES, SESSION
 from app.export import session_csv
+from app.storage.exchange import session_json
 
 if TYPE_CHECKING:
     from app.console.app import Console
@@ -68,7 +69,7 @@ class SessionsPanel:
     def export_json(self, client: viser.ClientHandle | None = None) -> tuple[str, bytes]:
         """The open session as its JSON file, sent to the client as a download."""
         session = self.console.state.session
-        name, data = f"{session.name}.json", session.model_dump_json().encode()
+        name, data = f"{session.name}.json", session_json(session)  # checked against the limit
         if client is not None:
             client.send_file_download(name, data, save_immediately=True)
         return name, data
