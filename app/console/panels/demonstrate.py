@@ -120,8 +120,8 @@ class DemonstratePanel:
         back where the hand is (on the table, in its plane, unrotated) when the client sent it
         anywhere else, so every client, the dragging one too, sees the same handle.
 
-        It runs on viser's event loop (drags in order) and only hands the position to the
-        dragged hand; corrections of the handle in the scene are commands for the owner."""
+        It runs on viser's event loop (drags in order) and hands the position to the dragged
+        hand; a broken handle is rebuilt by the owner, a pose correction is made here."""
         scene = self.console.scene
         try:
             position = np.asarray(position, dtype=float).reshape(-1)
@@ -145,12 +145,14 @@ class DemonstratePanel:
             return  # no trial: the (hidden) handle is put in place when the next one starts
         want = np.array([*(used or self._last_drag), HAND_HEIGHT])
         if refused or not np.allclose(position, want, atol=1e-9) or not np.allclose(wxyz, IDENTITY):
-            # after viser's own echo of this drag (which skips the dragging client) is queued
-            place = functools.partial(self._on_owner, scene.place_hand_control, tuple(want))
+            # Right after viser's own echo of this drag (which skips the dragging client) is
+            # queued, on the event loop: the same message window then carries the correction,
+            # and no tab is shown the refused position. (From the owner thread it could come a
+            # window later.) It only sets the handle's pose, as the echo does.
             try:
-                asyncio.get_running_loop().call_soon(place)
+                asyncio.get_running_loop().call_soon(scene.place_hand_control, tuple(want))
             except RuntimeError:  # called outside viser's event loop (scripts, tests)
-                place()
+                self._on_owner(scene.place_hand_control, tuple(want))
 
     def _on_owner(self, fn, *args) -> None:
         """``fn(*args)`` as a command: handed over from viser's event loop (which must never
