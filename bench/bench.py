@@ -37,6 +37,7 @@ from app.learn.dataset import common_time_base  # noqa: E402
 from app.learn.gmr import gmr as project_gmr  # noqa: E402
 from app.learn.model import learn_trajectory  # noqa: E402
 from app.pipeline import record_scripted_trial, run_demo  # noqa: E402
+from app.session import replace  # noqa: E402
 from app.sim.world import World  # noqa: E402
 from app.store import SessionStore, read_session  # noqa: E402
 
@@ -216,19 +217,34 @@ def gmr_figures(rows: list[Row], repeat: int, quick: bool) -> None:
 
 
 def session_figures(rows: list[Row], repeat: int) -> None:
+    """A session is a folder (an index and a file per recording): the whole default demo saved
+    into a new folder and read back (every recording's signals read, as the old single file
+    was), the folder's size, and storing one more run into it (only that run and the index)."""
     session = run_demo(Scenario(), seed=0, name="bench")
+    saves, loads, more = [], [], []
     with tempfile.TemporaryDirectory() as tmp:
-        store = SessionStore(tmp)
-        saves = timed(lambda: store.save(session), repeat)
-        path = store.path("bench")
-        loads = timed(lambda: read_session(path), repeat)
-        size = os.path.getsize(path) / 1e6
+        for i in range(repeat):
+            store = SessionStore(Path(tmp) / f"s{i}")
+            saves += timed(lambda store=store: store.save(session), 1)
+            path = store.path("bench")
+            size = sum(f.stat().st_size for f in path.rglob("*") if f.is_file()) / 1e6
+
+            def load_all(path=path) -> None:
+                for _, rec in read_session(path).recordings():
+                    rec.master_xy  # noqa: B018 - the signals read from their file
+
+            loads += timed(load_all, 1)
+            grown = replace(session, runs=[*session.runs, replace(session.runs[-1], id=99)])
+            more += timed(lambda store=store, grown=grown: store.save(grown), 1)
     both = [1e3 * (a + b) for a, b in zip(saves, loads, strict=True)]
-    rows.append(Row("session save + load (default demo)", "ms", both, target="<= 500",
+    rows.append(Row("session save + load (default demo, a folder)", "ms", both, target="<= 500",
                     met=statistics.median(both) <= 500))  # fmt: skip
-    rows.append(Row("  save", "ms", [1e3 * v for v in saves]))
-    rows.append(Row("  load + validate", "ms", [1e3 * v for v in loads]))
-    rows.append(Row("session file size", "MB", [size], target="<= 10", met=size <= 10))
+    rows.append(Row("  save (every file new)", "ms", [1e3 * v for v in saves]))
+    rows.append(Row("  load + validate (every signal read)", "ms", [1e3 * v for v in loads]))
+    rows.append(Row("  store one more run (that run and the index)", "ms",
+                    [1e3 * v for v in more], target="<= 50",
+                    met=statistics.median(more) <= 0.05))  # fmt: skip
+    rows.append(Row("session folder size", "MB", [size], target="<= 10", met=size <= 10))
 
 
 PEAK_RSS = (

@@ -39,10 +39,10 @@ def _recording_piece(rec: Recording | None) -> bytes:
     return rec.model_dump_json().encode("utf-8")
 
 
-def _recording_size(rec: Recording | None) -> int:
+def _recording_size(rec: Recording | None, piece=_recording_piece) -> int:
     if rec is not None and isinstance(rec.source, RecordingFile):
         return rec.source.bytes
-    return len(_recording_piece(rec))
+    return len(piece(rec))
 
 
 def _pieces(session: Session, recording) -> Iterator[bytes]:
@@ -68,21 +68,31 @@ def _pieces(session: Session, recording) -> Iterator[bytes]:
     yield b"}"
 
 
-def export_size(session: Session) -> int:
+def export_size(session: Session, piece=_recording_piece) -> int:
     """The size in bytes of the session as one JSON file (its stored recordings not read)."""
     skeleton = sum(len(p) for p in _pieces(session, lambda rec: b"null" if rec is None else b""))
-    return skeleton + sum(_recording_size(r) for _, r in session.recordings())
+    return skeleton + sum(_recording_size(r, piece) for _, r in session.recordings())
 
 
 def write_session_json(session: Session, out: BinaryIO, what: str = "session") -> int:
     """Write the session as one JSON file to ``out``, after checking that its size is within
-    the limit; returns the number of bytes written."""
-    size = export_size(session)
+    the limit; returns the number of bytes written. A recording held in memory is encoded once
+    (for its size, then written); one stored in a file is copied from it."""
+    encoded: dict[int, bytes] = {}
+
+    def piece(rec: Recording | None) -> bytes:
+        if rec is None or isinstance(rec.source, RecordingFile):
+            return _recording_piece(rec)
+        if id(rec) not in encoded:
+            encoded[id(rec)] = _recording_piece(rec)
+        return encoded[id(rec)]
+
+    size = export_size(session, piece)
     check_size(size, f"{what} {session.name!r} as one file", SPLIT_ADVICE)
     written = 0
-    for piece in _pieces(session, _recording_piece):
-        out.write(piece)
-        written += len(piece)
+    for part in _pieces(session, piece):
+        out.write(part)
+        written += len(part)
     return written
 
 
