@@ -43,7 +43,8 @@ METRIC_COLUMNS = tuple(column(name) for name in Metrics.model_fields)
 COLUMNS = RECORDING_COLUMNS + METRIC_COLUMNS
 
 
-def _cell(value: object) -> str:
+def cell(value: object) -> str:
+    """A CSV cell: '' for None, true/false, the shortest repr that reads back to the float."""
     if value is None:
         return ""
     if isinstance(value, bool):
@@ -62,7 +63,7 @@ def metrics_rows(session: Session) -> list[list[str]]:
     for rec in recordings(session):
         preset = rec.gains.preset if rec.gains is not None else None
         head = [rec.kind.phase, rec.id, preset, rec.model_version]
-        rows.append([_cell(v) for v in head + list(rec.metrics.model_dump().values())])
+        rows.append([cell(v) for v in head + list(rec.metrics.model_dump().values())])
     return rows
 
 

@@ -16,6 +16,7 @@ from typing import Any
 from app.config import Scenario
 from app.kinds import RecordingKind
 from app.metrics import Metrics
+from app.metrics_table import cell
 from app.sweep.case import METRIC_COLUMNS, PHASE_ORDER, columns
 from app.sweep.spec import Case, SweepSpec
 
@@ -30,15 +31,6 @@ BOOL_METRICS = {METRIC_COLUMNS[n] for n, f in Metrics.model_fields.items() if f.
 
 class OutputError(ValueError):
     """The folder cannot take this sweep (another sweep's results, not writable...)."""
-
-
-def cell(value: Any) -> str:
-    """A CSV cell: '' for None, true/false, the shortest repr that reads back to the float."""
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    return repr(value) if isinstance(value, float) else str(value)
 
 
 def parse_cell(column: str, text: str) -> Any:
