@@ -155,10 +155,6 @@ class Owner:
         future.add_done_callback(lambda done: self.submit(apply, done))
         return outcome
 
-    @property
-    def jobs_pending(self) -> int:
-        return self._pending_jobs
-
     def _work(self) -> None:
         while True:
             try:
