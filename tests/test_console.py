@@ -640,3 +640,16 @@ def test_an_unreadable_newest_file_is_skipped_when_no_name_is_given(tmp_path):
     time.sleep(0.01)
     (tmp_path / "notes.json").write_text("{}")
     assert ConsoleState.open(store).session.name == "good"
+
+
+def test_the_session_folder_shows_the_size_and_warns_near_the_limit(learnt, monkeypatch):
+    from app.storage import files
+
+    assert learnt.loop.wait_idle(10)
+    learnt.owner.call(learnt.refresh, {"saved"})
+    info = learnt.sessions.info.content
+    assert "5 recordings" in info and "MB of the 256 MB limit" in info and "near" not in info
+    monkeypatch.setattr(files, "MAX_FILE_BYTES", 2 * 2**20)  # a session near the limit (~1.9 MB)
+    learnt.owner.call(learnt.refresh, {"saved"})
+    info = learnt.sessions.info.content
+    assert "near the limit" in info and "split" in info

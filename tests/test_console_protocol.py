@@ -402,3 +402,21 @@ def test_uploads_of_empty_or_countless_parts_are_refused(console, connect):
     assert wait_until(lambda: any("more data than it declared" in n for n in notes(client)))
     barrier(client, console)
     assert console.server.gui._current_file_upload_states == {}
+
+
+def test_a_huge_text_is_neither_kept_nor_sent_to_other_tabs(console, connect):
+    """40 MB typed into the pseudonym field: the server keeps its own value, no other tab
+    receives the text, and the sender is given the server's value back."""
+    from app.console.guard import MAX_TEXT_CHARS
+
+    sender, watcher = connect(), connect()
+    field = console.demonstrate.pseudonym
+    before = field.value
+    since_w, since_s = len(watcher.received), len(sender.received)
+    gui(sender, field, value="x" * (40 * 2**20))
+    barrier(sender, console)
+    assert field.value == before
+    assert wait_until(lambda: values_seen(sender, field, since_s)[-1:] == [before])
+    assert all(len(v) <= MAX_TEXT_CHARS for v in values_seen(watcher, field, since_w))
+    gui(sender, field, value="lion")  # a short text is taken as usual
+    assert wait_until(lambda: field.value == "lion")

@@ -5,7 +5,8 @@ viser 1.1.1 (pinned) applies a client's GuiUpdateMessage to any field of a handl
 state (``update_cb``, ``removed``, ...) and sets a value even for a client it does not count yet
 (no camera message), whose events never reach our callbacks, so their clamping never runs. This
 module puts a filter in front of viser's own handler: updates other than ``value`` are dropped,
-and so are messages from clients that are not connected. It uses viser's private websocket
+and so are messages from clients that are not connected and texts over ``MAX_TEXT_CHARS``
+(viser would keep them and send them to every new tab). It uses viser's private websocket
 interface, checked against the pinned version.
 """
 
@@ -22,6 +23,7 @@ from viser import _messages
 log = logging.getLogger(__name__)
 
 CLIENT_FIELDS = frozenset({"value"})
+MAX_TEXT_CHARS = 1000  # any text a GUI field takes (a pseudonym has 40 at most): longer, refused
 _UNSET = object()
 RESYNC_S = 0.1  # after a conflicting update, when every client is sent the server's value
 
@@ -58,6 +60,15 @@ def guard_gui_updates(server: viser.ViserServer) -> None:
                 "GUI update of %s dropped from client %s", sorted(message.updates), client_id
             )
         if not updates:
+            return
+        value = updates.get("value")
+        if isinstance(value, str) and len(value) > MAX_TEXT_CHARS:
+            # kept neither by the server nor sent on to the other tabs; the sender's page is
+            # given the server's value back
+            log.warning("a text of %d characters from client %s dropped", len(value), client_id)
+            if message.uuid not in pending:
+                pending.add(message.uuid)
+                asyncio.get_running_loop().call_later(RESYNC_S, resync, message.uuid)
             return
         handle = gui._gui_input_handle_from_uuid.get(message.uuid)
         before = handle._impl.value if handle is not None else None

@@ -7,9 +7,10 @@ from typing import TYPE_CHECKING
 import viser
 
 from app.console.owner import owned
-from app.console.state import IMPORT_LIMIT_BYTES, SESSION
+from app.console.state import IMPORT_LIMIT_BYTES, SAVED, SESSION
 from app.export import session_csv
 from app.storage.exchange import session_json
+from app.store import SessionFileError
 
 if TYPE_CHECKING:
     from app.console.app import Console
@@ -28,6 +29,7 @@ class SessionsPanel:
     def __init__(self, console: Console) -> None:
         self.console = console
         self.owner = console.owner
+        self._usage = ""  # the stored session's size line
         gui, cb = console.server.gui, console.callback
         with gui.add_folder("Session"):
             self.info = gui.add_markdown("")
@@ -105,6 +107,16 @@ class SessionsPanel:
         if self.console.state.busy:
             raise RuntimeError("a run is in progress: finish or stop it before changing sessions")
 
+    def _read_usage(self) -> str:
+        """The stored session's size and count against the file limit; a warning near it."""
+        state = self.console.state
+        try:
+            usage = state.store.usage(state.session.name)
+        except (SessionFileError, OSError, ValueError):  # not on disk yet
+            return ""
+        line = md_escape(usage.describe())
+        return f"\n\n**{line}**" if usage.near_limit else f"\n\n_{line}_"
+
     # --- view ---------------------------------------------------------------------------------
     def refresh(self, what: set[str]) -> None:
         state = self.console.state
@@ -112,10 +124,12 @@ class SessionsPanel:
         self.open_button.disabled = self.new_button.disabled = self.upload.disabled = busy
         s = state.session
         saved = "**not saved** (disk error)" if state.unsaved else "saved"
+        if what & {SESSION, SAVED}:  # what the store holds: read when it changed
+            self._usage = self._read_usage()
         self.info.content = (
             f"**{md_escape(s.name)}** — child *{md_escape(s.scenario.child.pseudonym)}* · "
             f"{len(s.trials)} trial(s), "
-            f"{'a model' if s.model else 'no model'}, {len(s.runs)} run(s) · {saved}"
+            f"{'a model' if s.model else 'no model'}, {len(s.runs)} run(s) · {saved}" + self._usage
         )
         names = tuple(state.store.names()) or (NO_FILES,)
         if names != tuple(self.picker.options):
