@@ -653,3 +653,23 @@ def test_the_session_folder_shows_the_size_and_warns_near_the_limit(learnt, monk
     learnt.owner.call(learnt.refresh, {"saved"})
     info = learnt.sessions.info.content
     assert "near the limit" in info and "split" in info
+
+
+def test_the_run_table_pages_newest_first_under_the_plots(learnt):
+    from app.pipeline import record_assisted
+
+    state = learnt.state
+    record = record_assisted(state.scenario, state.model, state.gains)
+    for _ in range(25):
+        state.add_run(record, state.gains)
+    replay = learnt.replay
+    assert replay.page.options == ("newest 1-10 of 25", "11-20 of 25", "21-25 of 25")
+    assert replay.page.value == "newest 1-10 of 25"
+    content = replay.metrics.content
+    assert "Run 25:" in content and "Run 16:" in content and "Run 15:" not in content
+    assert content.index("Run 25:") < content.index("Run 16:")  # newest first
+    replay.page.value = "21-25 of 25"  # as a click in the list does
+    content = replay.metrics.content
+    assert "Run 5:" in content and "Run 1:" in content and "Run 6:" not in content
+    order = [h.order for h in (replay.pick, replay.plot_dev, replay.plot_force, replay.metrics)]
+    assert order == sorted(order)  # the plots above the table

@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     from app.console.preview import PreviewResult
 
 SPEED_LABELS = {f"×{s:g}": s for s in SPEEDS}
+RUNS_PER_PAGE = 10  # rows of the run table at a time: the newest first
 BASELINE_LABEL = "Unassisted baseline"
 NONE = "(none)"
 PLOT_RATE_HZ = 100.0  # samples drawn per second of a recording
@@ -32,6 +33,14 @@ def run_label(rec: Recording) -> str:
     if rec.kind is RecordingKind.UNASSISTED:
         return BASELINE_LABEL
     return f"Run {rec.id}: {rec.gains.preset or 'custom gains'}"
+
+
+def _page_label(first: int, n: int) -> str:
+    """The *Runs shown* entry of the page that starts at the ``first``-newest of ``n`` runs."""
+    if n == 0:
+        return "no runs yet"
+    last = min(first + RUNS_PER_PAGE, n)
+    return f"newest {first + 1}-{last} of {n}" if first == 0 else f"{first + 1}-{last} of {n}"
 
 
 def _series(label: str, color: str) -> dict:
@@ -65,7 +74,6 @@ class ReplayPanel:
             self.stop_button = gui.add_button("Stop", disabled=True)
             console.safety.add_stop_button()  # within reach while the replay runs
             self.preview_md = gui.add_markdown("")
-            self.metrics = gui.add_markdown("")
             self.pick = gui.add_dropdown("Plot run", (NONE,))
             self.plot_dev = gui.add_uplot(
                 empty, ({"label": "t [s]"}, _series("dev T [mm]", "red"),
@@ -77,6 +85,9 @@ class ReplayPanel:
                         _series("F_ch N [N]", "green")),
                 title="Child's force in T and N (Fig. 11)", aspect=2.0,
             )  # fmt: skip
+            # the table under the plots, newest runs first, a page at a time
+            self.page = gui.add_dropdown("Runs shown", (_page_label(0, 0),))
+            self.metrics = gui.add_markdown("")
             self.trial_pick = gui.add_dropdown("Therapist force of", (NONE,))
             self.plot_therapist = gui.add_uplot(
                 empty, ({"label": "t [s]"}, _series("F_th T [N]", "red"),
@@ -90,6 +101,7 @@ class ReplayPanel:
         self.stop_button.on_click(cb(self.stop))
         self.speed.on_update(cb(self.speed_changed))
         self.pick.on_update(cb(lambda client: self.plot_run()))
+        self.page.on_update(cb(lambda client: self._metrics_table()))
         self.trial_pick.on_update(cb(lambda client: self.plot_trial()))
 
     # --- callbacks (on the owner thread) ------------------------------------------------------
@@ -204,11 +216,22 @@ class ReplayPanel:
         return ([s.baseline] if s.baseline is not None else []) + list(s.runs)
 
     def _metrics_table(self) -> None:
+        """The baseline, then the runs newest first, ``RUNS_PER_PAGE`` at a time (the page in
+        the *Runs shown* list)."""
         session = self.console.state.session
         current = session.model.version if session.model else None
+        runs = sorted(session.runs, key=lambda r: r.id, reverse=True)
+        pages = tuple(_page_label(i, len(runs)) for i in range(0, max(len(runs), 1), RUNS_PER_PAGE))
+        if tuple(self.page.options) != pages:
+            self.page.options = pages
+        if self.page.value not in pages:
+            self.page.value = pages[0]
+        first = pages.index(self.page.value) * RUNS_PER_PAGE
+        shown = [session.baseline] if session.baseline is not None else []
+        shown += runs[first : first + RUNS_PER_PAGE]
         rows = ["| run | in B | time to B [s] | RMS T [mm] | RMS N [mm] | peak F_ch [N] | SPARC "
                 "| in tube |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
-        for rec in self._recordings():
+        for rec in shown:
             m = rec.metrics
 
             def mm(v: float | None) -> str:
