@@ -501,17 +501,17 @@ def test_nothing_changes_the_session_settings_while_a_batch_records(console, mon
     """During a scripted batch the controls that would start or change something are off, and
     the safety limits are refused by the core too."""
     from app.config import SafetyConfig
-    from app.console import state as state_module
+    from app.console import batch as batch_module
 
     inside, go_on = threading.Event(), threading.Event()
-    real = state_module.record_scripted_trial
+    real = batch_module.record_scripted_trial
 
     def slow(*args):
         inside.set()
         go_on.wait(10)
         return real(*args)
 
-    monkeypatch.setattr(state_module, "record_scripted_trial", slow)
+    monkeypatch.setattr(batch_module, "record_scripted_trial", slow)
     batch = console.owner.submit(console.state.add_scripted_trials, 1, 0, False)
     assert inside.wait(10)
     console.owner.call(lambda: None)  # the command that started the batch is told to the views
