@@ -13,6 +13,7 @@ import json
 import math
 import threading
 import time
+import zipfile
 
 import numpy as np
 import pytest
@@ -358,7 +359,6 @@ def test_therapist_force_plot_of_a_chosen_trial(learnt):
 
 # --- sessions --------------------------------------------------------------------------------
 def test_reports_and_exports_are_downloads_of_the_open_session(learnt, tmp_path):
-    import zipfile
     from html.parser import HTMLParser
 
     learnt.replay.play_assisted()
@@ -392,12 +392,16 @@ def test_reports_and_exports_are_downloads_of_the_open_session(learnt, tmp_path)
     assert "SPARC" in learnt.replay.metrics.content and "%" in learnt.replay.metrics.content
 
 
-def test_export_json_round_trips_and_csv_has_one_row_per_sample(learnt):
+def test_export_json_round_trips_and_csv_has_one_row_per_sample(learnt, tmp_path):
     name, data = learnt.sessions.export_json()
     assert name == "therapy.json"
     assert parse_session(data).model_dump_json() == learnt.state.session.model_dump_json()
-    name, data = learnt.sessions.export_csv()
-    rows = list(csv.reader(io.StringIO(data.decode())))
+    path = learnt.sessions.export_csv(directory=tmp_path)
+    assert path.name == "therapy-samples.zip"
+    with zipfile.ZipFile(path) as archive:
+        assert archive.namelist() == ["therapy.csv"]
+        text = archive.read("therapy.csv").decode()
+    rows = list(csv.reader(io.StringIO(text)))
     assert tuple(rows[0]) == COLUMNS
     trials = learnt.state.session.trials
     assert len(rows) - 1 == sum(len(t.t) for t in trials)

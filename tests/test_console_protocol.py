@@ -420,3 +420,38 @@ def test_a_huge_text_is_neither_kept_nor_sent_to_other_tabs(console, connect):
     assert all(len(v) <= MAX_TEXT_CHARS for v in values_seen(watcher, field, since_w))
     gui(sender, field, value="lion")  # a short text is taken as usual
     assert wait_until(lambda: field.value == "lion")
+
+
+# --- downloads ---------------------------------------------------------------------------------
+def test_a_download_streams_from_disk_with_few_parts_in_memory(console, connect, tmp_path):
+    """`send_file` (the samples CSV's download) gives the tab viser's own download messages
+    with every byte of the file, while at most `window` parts wait in the server's buffer."""
+    from app.console.download import send_file
+
+    raw = connect()
+    client = next(iter(console.server.get_clients().values()))
+    data = np.random.default_rng(0).bytes(5 * 2**20 + 123)
+    path = tmp_path / "big.zip"
+    path.write_bytes(data)
+    buffer = client._websock_connection.get_message_buffer()
+    waiting, push = [], buffer.push
+
+    def counting_push(message):  # parts queued but not yet taken by the client's socket
+        push(message)
+        if type(message).__name__ == "FileTransferPart":
+            waiting.append(buffer.message_counter - 1 - buffer.generator_cursors[client.client_id])
+
+    buffer.push = counting_push
+    assert send_file(client, "big.zip", path, chunk_bytes=2**20, window=2) == 6
+    parts = lambda: [m for m in raw.received if m["type"] == "FileTransferPart"]  # noqa: E731
+    assert wait_until(lambda: len(parts()) == 6)
+    (start,) = [m for m in raw.received if m["type"] == "FileTransferStartDownload"]
+    assert (start["filename"], start["size_bytes"], start["part_count"]) == (
+        "big.zip",
+        len(data),
+        6,
+    )
+    assert start["mime_type"] == "application/zip" and start["save_immediately"]
+    got = b"".join(m["content"] for m in sorted(parts(), key=lambda m: m["part_index"]))
+    assert got == data
+    assert max(waiting) <= 2 + 1  # the window, plus any message queued meanwhile by the scene

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import tempfile
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import viser
 
+from app.console.download import send_file
 from app.console.owner import owned
 from app.console.state import IMPORT_LIMIT_BYTES, SAVED, SESSION
-from app.export import session_csv
+from app.export import write_session_csv_zip
 from app.storage.exchange import session_json
 from app.store import SessionFileError
 
@@ -37,7 +40,11 @@ class SessionsPanel:
             self.open_button = gui.add_button("Open")
             self.new_button = gui.add_button("New session")
             self.export_json_button = gui.add_button("Export session (JSON)")
-            self.export_csv_button = gui.add_button("Export samples (CSV)")
+            self.export_csv_button = gui.add_button(
+                "Export samples (CSV, zip)",
+                hint="every sample of every recording, one row each with its phase and id; "
+                "zipped (a long session's CSV is hundreds of MB)",
+            )
             self.upload = gui.add_upload_button(
                 "Import session (JSON)", mime_type="application/json",
                 hint=f"a session file exported by this console, up to "
@@ -76,13 +83,25 @@ class SessionsPanel:
             client.send_file_download(name, data, save_immediately=True)
         return name, data
 
-    def export_csv(self, client: viser.ClientHandle | None = None) -> tuple[str, bytes]:
-        """Every sample of the session, one row each with its phase and id, as a download."""
+    def export_csv(
+        self, client: viser.ClientHandle | None = None, directory: Path | None = None
+    ) -> Path:
+        """Every sample of the session, one row each with its phase and id, as a zipped CSV:
+        written to a file (streamed, memory of one recording) and sent to the client part by
+        part. Without a client the file is kept in ``directory`` and its path returned."""
         session = self.console.state.session
-        name, data = f"{session.name}.csv", session_csv(session).encode()
-        if client is not None:
-            client.send_file_download(name, data, save_immediately=True)
-        return name, data
+        name = f"{session.name}-samples.zip"
+        if client is None:
+            if directory is None:
+                raise ValueError("export_csv: give a client to send to or a directory to keep it")
+            path = Path(directory) / name
+            write_session_csv_zip(session, path)
+            return path
+        with tempfile.TemporaryDirectory(prefix="cp-play-export-") as tmp:
+            path = Path(tmp) / name
+            write_session_csv_zip(session, path)
+            send_file(client, name, path)
+        return path
 
     def uploaded(self, file: viser.UploadedFile, client: viser.ClientHandle | None = None) -> None:
         """An uploaded file: imported, or a notification saying why not."""
