@@ -391,7 +391,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     except OSError as e:
         raise UserError(str(e)) from None
     serve(
-        SessionStore(args.sessions),
+        SessionStore(args.sessions, release=True),  # recordings leave memory once saved
         session=args.session,
         host=args.host,
         port=args.port,

@@ -47,7 +47,7 @@ def demo_session(scenario: Scenario) -> Session:
 def console(tmp_path):
     """The console on a real ViserServer (127.0.0.1, any free port) with the session "therapy"
     in a store of its own; its workers and server are stopped afterwards."""
-    c = build_console(SessionStore(tmp_path / "sessions"), "therapy", port=0)
+    c = build_console(SessionStore(tmp_path / "sessions", release=True), "therapy", port=0)
     yield c
     c.close()
     c.server.stop()
