@@ -43,9 +43,11 @@ bench: $(STAMP)
 bench-sweep: $(STAMP)
 	$(PY) bench/sweep_bench.py
 
-## bench-storage: a session grown to 300 recordings: one more run stored, opened, its memory, CSV export
+## bench-storage: a session grown to 300 recordings: one more run stored, opened, its memory, CSV export;
+##                then the console on it (open, Play usable after a run, CSV download during runs)
 bench-storage: $(STAMP)
 	OPENBLAS_NUM_THREADS=1 $(PY) bench/storage_bench.py
+	OPENBLAS_NUM_THREADS=1 $(PY) bench/console_storage_bench.py
 
 lint: $(STAMP)
 	$(PY) -m ruff check app tests bench

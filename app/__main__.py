@@ -14,9 +14,10 @@ metrics``.
   what it does not show (notes). If it cannot learn (no trials, none in B, K too large, a trial
   that did not move...), it says why, exits 1 and leaves the session as it was.
 - ``scenario``: print the default scenario as JSON, a starting point for ``--scenario``.
-- ``export SESSION [--bids DIR] [--c3d DIR] [--sessions DIR]``: write a session (a file, or a
-  session name in ``--sessions``) as a Motion-BIDS dataset into the new or empty folder given
-  to ``--bids``, and/or as one C3D file per recording into ``--c3d`` (needs the [c3d] extra).
+- ``export SESSION [--bids DIR] [--c3d DIR] [--samples FILE] [--sessions DIR]``: write a session
+  (a file, or a session name in ``--sessions``) as a Motion-BIDS dataset into the new or empty
+  folder given to ``--bids``, as one C3D file per recording into ``--c3d`` (needs the [c3d]
+  extra), and/or every sample as CSV into ``--samples`` (``.csv``, or zipped ``.zip``).
 - ``report SESSION [--sessions DIR] [--out report.html] [--trial N] [--run N]``: the session
   (a file, or a name in DIR) as one self-contained HTML report (Figs. 7-11, metrics, fit);
   ``report --child PSEUDONYM [--sessions DIR] [--out progress.html]``: a child's progress.
@@ -281,10 +282,17 @@ def cmd_export(args: argparse.Namespace) -> int:
     from app.bids import BidsExportError, export_bids
     from app.c3d import C3DExportError, export_c3d
 
-    if args.bids is None and args.c3d is None:
-        raise UserError("export: give --bids DIR and/or --c3d DIR (where to write)")
+    if args.bids is None and args.c3d is None and args.samples is None:
+        raise UserError(
+            "export: give --bids DIR, --c3d DIR and/or --samples FILE.csv|FILE.zip (where to write)"
+        )
+    if args.samples is not None and Path(args.samples).suffix not in (".csv", ".zip"):
+        raise UserError(f"export --samples {args.samples}: the file must end in .csv or .zip")
     session = open_session(args.session, args.sessions)
     try:
+        if args.samples is not None:
+            rows = _write_samples(session, Path(args.samples))
+            print(f"session {session.name!r}: {rows} samples written to {args.samples}")
         if args.bids is not None:
             files = export_bids(session, args.bids)
             print(
@@ -299,11 +307,35 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _write_samples(session, path: Path) -> int:
+    """Every sample of the session as CSV (a zip holding it, for .zip), written atomically."""
+    from app.export import write_session_csv, write_session_csv_zip
+
+    part = path.with_name(f".{path.name}.part")
+    try:
+        if path.suffix == ".zip":
+            rows = write_session_csv_zip(session, part)
+        else:
+            with part.open("w", encoding="utf-8", newline="") as out:
+                rows = write_session_csv(session, out)
+        part.replace(path)
+    except OSError as e:
+        part.unlink(missing_ok=True)
+        raise UserError(f"export --samples {path}: cannot write it ({e.strerror})") from None
+    return rows
+
+
 def _add_export(sub: argparse._SubParsersAction) -> None:
-    export = sub.add_parser("export", help="write a session as Motion-BIDS and/or C3D")
+    export = sub.add_parser(
+        "export", help="write a session as Motion-BIDS, C3D and/or its samples as CSV"
+    )
     export.add_argument("session", help="session file, or a session name in --sessions")
     export.add_argument("--bids", help="new or empty folder for the Motion-BIDS dataset")
     export.add_argument("--c3d", help="folder for the C3D files, one per recording")
+    export.add_argument(
+        "--samples",
+        help="file for every sample of every recording as CSV (.csv), or zipped (.zip)",
+    )
     export.add_argument(
         "--sessions", default="sessions", help="folder of session files (default sessions/)"
     )

@@ -55,7 +55,8 @@ def write_session_csv(session: Session, out: TextIO) -> int:
     session. Returns the number of rows after the header."""
     out.write(",".join(COLUMNS) + "\n")
     rows = 0
-    for _, rec in session.recordings():
+    for _, lazy in session.recordings():
+        rec = lazy.read_once()  # one recording in memory at a time, the cache left as it is
         buf = io.StringIO()
         np.savetxt(buf, _rows(rec), fmt="%.7g", delimiter=",")
         prefix = f"{rec.kind.phase},{rec.id},"

@@ -55,6 +55,10 @@ class SignalSource(Protocol):
 
     def full(self) -> Recording: ...
 
+    def once(self) -> Recording:
+        """The whole recording for one use: read without being kept (unless already kept)."""
+        ...
+
 
 class Recording(_Base):
     """One baseline, demonstration trial or assisted run, sampled at the control rate."""
@@ -106,13 +110,13 @@ class Recording(_Base):
                 return getattr(source.full(), name)
         return super().__getattr__(name)
 
-    def _whole(self) -> Recording:
+    def _whole(self, once: bool = False) -> Recording:
         """Itself, or for a lazy one its file's recording with the fields set on this copy
         (``model_copy(update=...)``) laid over it."""
         source = self._source
         if source is None:
             return self
-        full = source.full()
+        full = source.once() if once else source.full()
         if all(full.__dict__.get(k) is v for k, v in self.__dict__.items()):
             return full
         return Recording.model_construct(**{**full.__dict__, **self.__dict__})
@@ -123,6 +127,12 @@ class Recording(_Base):
     @model_serializer(mode="wrap")
     def _serialize(self, handler: Any) -> Any:
         return handler(self._whole())
+
+    def read_once(self) -> Recording:
+        """Itself with its arrays in memory, for one pass over many recordings (an export): a
+        lazy one is read from its file without entering the cache, so the pass holds one
+        recording at a time, not the cache's worth."""
+        return self._whole(once=True)
 
     @property
     def source(self) -> SignalSource | None:

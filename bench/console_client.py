@@ -1,8 +1,10 @@
 """The measuring websocket client of bench/console_figures.py, in a process of its own (as a
 browser would be), so that it does not compete with the console for the interpreter.
 
-    python bench/console_client.py PORT watch NODE SECONDS
+    python bench/console_client.py PORT watch NODE SECONDS [--until-download]
         prints the arrival times (perf_counter) of the messages that update scene node NODE
+        (with --until-download: from now until a whole file download has arrived, at most
+        SECONDS)
     python bench/console_client.py PORT latency SLIDER_UUID NODE N
         N times: sends a new value for the slider, prints the ms until NODE is updated
     python bench/console_client.py PORT drag HANDLE X0 Y0 X1 Y1 Z SECONDS NODE
@@ -28,6 +30,13 @@ def updates_of(client: RawClient, since: int, node: str) -> list[float]:
     return [t for t, msgs in client.frames[since:] if any(m.get("name") == node for m in msgs)]
 
 
+def downloaded(client: RawClient) -> bool:
+    """A file download has started and all its parts have arrived."""
+    starts = [m for m in client.received if m.get("type") == "FileTransferStartDownload"]
+    parts = sum(m.get("type") == "FileTransferPart" for m in client.received)
+    return bool(starts) and parts >= starts[0]["part_count"]
+
+
 def main() -> None:
     port, mode = int(sys.argv[1]), sys.argv[2]
     client = RawClient(port)
@@ -37,7 +46,11 @@ def main() -> None:
         if mode == "watch":
             node, seconds = sys.argv[3], float(sys.argv[4])
             since = len(client.frames)
-            time.sleep(seconds)
+            if sys.argv[5:] == ["--until-download"]:
+                if not wait_until(lambda: downloaded(client), seconds, 0.05):
+                    raise SystemExit(f"no whole download arrived within {seconds:g} s")
+            else:
+                time.sleep(seconds)
             print(json.dumps(updates_of(client, since, node)), flush=True)
         elif mode == "latency":
             uuid, node, n = sys.argv[3], sys.argv[4], int(sys.argv[5])

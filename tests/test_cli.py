@@ -375,3 +375,29 @@ def test_learn_gives_an_older_file_its_movement_metrics(tmp_path, capsys):
     for rec in (session.baseline, *session.trials):  # re-evaluated against the new model
         assert rec.metrics.sparc is not None and rec.metrics.share_in_tube is not None
     assert session.runs[0].metrics.sparc is None  # a run keeps what it was recorded with
+
+
+def test_export_samples_as_csv_or_zip_has_one_row_per_sample(tmp_path, demo_session, capsys):
+    import zipfile
+
+    from app.export import COLUMNS
+
+    store = SessionStore(tmp_path / "sessions")
+    store.save(demo_session)
+    base = ["export", "demo", "--sessions", str(store.directory), "--samples"]
+    assert main([*base, str(tmp_path / "s.csv")]) == 0
+    samples = sum(len(r.t) for _, r in demo_session.recordings())
+    assert f"{samples} samples written" in capsys.readouterr().out
+    rows = list(csv.reader((tmp_path / "s.csv").open()))
+    assert tuple(rows[0]) == COLUMNS and len(rows) == samples + 1
+    last = demo_session.runs[-1]
+    assert rows[-1][:2] == ["assisted", str(last.id)]
+    assert float(rows[-1][COLUMNS.index("t_s")]) == pytest.approx(last.t[-1])
+    assert main([*base, str(tmp_path / "s.zip")]) == 0
+    with zipfile.ZipFile(tmp_path / "s.zip") as archive:
+        assert archive.read("demo.csv") == (tmp_path / "s.csv").read_bytes()
+    assert main([*base, str(tmp_path / "s.txt")]) == 1
+    assert_says(capsys.readouterr().err, "must end in .csv or .zip")
+    assert main([*base, str(tmp_path / "no" / "s.csv")]) == 1
+    assert_says(capsys.readouterr().err, "cannot write it")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.csv", "s.zip", "sessions"]

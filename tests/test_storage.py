@@ -83,6 +83,24 @@ def test_a_session_opens_lazily_and_reads_a_recording_when_needed(
     assert export_size(session) == len(demo_session.model_dump_json())
 
 
+def test_an_export_reads_each_recording_once_and_leaves_the_cache_as_it_was(tmp_path, demo_session):
+    import io
+
+    from app.export import write_session_csv
+
+    store = SessionStore(tmp_path)
+    store.save(demo_session)
+    folder_mod.CACHE.clear()
+    session = store.load("demo")
+    _ = session.runs[0].t  # one recording kept, as after showing a run
+    kept = dict(folder_mod.CACHE._items)
+    lazy, eager = io.StringIO(), io.StringIO()
+    assert write_session_csv(session, lazy) == write_session_csv(demo_session, eager)
+    assert lazy.getvalue() == eager.getvalue()
+    assert dict(folder_mod.CACHE._items) == kept  # nothing else entered the cache
+    assert not any(r.signals_loaded() for _, r in session.recordings())
+
+
 def test_a_changed_or_missing_recording_file_is_refused_with_its_name(tmp_path, demo_session):
     store = SessionStore(tmp_path)
     folder = store.save(demo_session)

@@ -116,6 +116,9 @@ class RecordingFile:
     def full(self) -> Recording:
         return CACHE.get(self)
 
+    def once(self) -> Recording:
+        return CACHE.peek(self) or self.load()
+
     def load(self) -> Recording:
         """The whole recording from the file, validated as on reading a session."""
         rec = validate_json(Recording, self.read_bytes().decode("utf-8"), str(self.path),
@@ -151,6 +154,12 @@ class _Cache:
             rec = source.load()
             self._put(key, rec)
             return rec
+
+    def peek(self, source: RecordingFile) -> Recording | None:
+        """The kept recording of ``source``, or None (nothing is read)."""
+        with self._lock:
+            hit = self._items.get((str(source.folder), source.file))
+            return None if hit is None else hit[0]
 
     def put(self, source: RecordingFile, rec: Recording) -> None:
         with self._lock:

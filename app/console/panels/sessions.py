@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -11,7 +13,6 @@ import viser
 from app.console.download import send_file
 from app.console.owner import owned
 from app.console.state import IMPORT_LIMIT_BYTES, SAVED, SESSION
-from app.export import write_session_csv_zip
 from app.storage.exchange import session_json
 from app.store import SessionFileError
 
@@ -19,6 +20,9 @@ if TYPE_CHECKING:
     from app.console.app import Console
 
 NO_FILES = "(no saved sessions)"
+EXPORT_TIMEOUT_S = 600.0  # the samples of a session at the store's limit take ~40 s
+# ``python -m app`` at a lower priority: on a busy machine the real-time loop gets the processor
+NICE_CLI = "import os, sys; os.nice(10); import app.__main__ as m; sys.exit(m.main(sys.argv[1:]))"
 
 
 def md_escape(text: str) -> str:
@@ -86,21 +90,36 @@ class SessionsPanel:
     def export_csv(
         self, client: viser.ClientHandle | None = None, directory: Path | None = None
     ) -> Path:
-        """Every sample of the session, one row each with its phase and id, as a zipped CSV:
-        written to a file (streamed, memory of one recording) and sent to the client part by
-        part. Without a client the file is kept in ``directory`` and its path returned."""
-        session = self.console.state.session
-        name = f"{session.name}-samples.zip"
+        """Every sample of the session, one row each with its phase and id, as a zipped CSV,
+        sent to the client part by part (without a client, kept in ``directory``).
+
+        It is written by ``python -m app export --samples`` in a process of its own, from the
+        session's folder once every change is saved: formatting millions of numbers would
+        otherwise take the interpreter from the real-time loop for half a minute."""
+        state = self.console.state
+        name = state.session.name
+        state.flush()  # every change so far is in the folder the export reads
         if client is None:
             if directory is None:
                 raise ValueError("export_csv: give a client to send to or a directory to keep it")
-            path = Path(directory) / name
-            write_session_csv_zip(session, path)
-            return path
+            return self._write_samples(name, Path(directory) / f"{name}-samples.zip")
         with tempfile.TemporaryDirectory(prefix="cp-play-export-") as tmp:
-            path = Path(tmp) / name
-            write_session_csv_zip(session, path)
-            send_file(client, name, path)
+            path = self._write_samples(name, Path(tmp) / f"{name}-samples.zip")
+            send_file(client, path.name, path)
+        return path
+
+    def _write_samples(self, name: str, path: Path) -> Path:
+        directory = str(self.console.state.store.directory)
+        args = ["export", name, "--samples", str(path), "--sessions", directory]
+        done = subprocess.run(
+            [sys.executable, "-c", NICE_CLI, *args],
+            capture_output=True,
+            text=True,
+            timeout=EXPORT_TIMEOUT_S,
+        )
+        if done.returncode != 0:
+            lines = done.stderr.strip().splitlines() or [f"exit code {done.returncode}"]
+            raise RuntimeError(f"the samples could not be exported: {lines[-1]}")
         return path
 
     def uploaded(self, file: viser.UploadedFile, client: viser.ClientHandle | None = None) -> None:
