@@ -260,4 +260,6 @@ def test_cli_export(session, tmp_path, capsys):
     assert "bad.json" in capsys.readouterr().err
     assert not (tmp_path / "c").exists()
     assert main(["export", str(path)]) == 1
-    assert "give --bids DIR and/or --c3d DIR" in capsys.readouterr().err
+    assert (
+        "give --bids DIR, --c3d DIR and/or --samples FILE.csv|FILE.zip" in capsys.readouterr().err
+    )

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 from messages import assert_says
 
-from app.__main__ import format_table, main, summary_rows
+from app.cli import main
+from app.metrics_table import format_table, summary_rows
 from app.session import replace
 from app.store import SessionStore, read_session
 

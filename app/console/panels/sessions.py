@@ -22,7 +22,7 @@ if TYPE_CHECKING:
 NO_FILES = "(no saved sessions)"
 EXPORT_TIMEOUT_S = 600.0  # the samples of a session at the store's limit take ~40 s
 # ``python -m app`` at a lower priority: on a busy machine the real-time loop gets the processor
-NICE_CLI = "import os, sys; os.nice(10); import app.__main__ as m; sys.exit(m.main(sys.argv[1:]))"
+NICE_CLI = "import os, sys; os.nice(10); import app.cli as m; sys.exit(m.main(sys.argv[1:]))"
 
 
 def md_escape(text: str) -> str:
