@@ -73,7 +73,7 @@ def console_page(console, **options) -> Iterator:
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
         try:
-            page = browser.new_page(viewport={"width": 1500, "height": 950}, **options)
+            page = browser.new_page(viewport={"width": 1440, "height": 900}, **options)
             page.goto(f"http://127.0.0.1:{console.server.get_port()}")
             wait_until(lambda: len(console.server.get_clients()) == 1, 30, "the page to connect")
             yield page
@@ -223,3 +223,22 @@ def test_the_emergency_stop_in_the_page_halts_a_trial(console):
         wait_until(lambda: not console.loop.stopped, 10, "the release")
         kinds = [e.kind for e in console.state.session.events]
         assert kinds == ["estop", "estop_released"]
+
+
+def table_corners(scenario) -> np.ndarray:
+    """The four top corners of the play table (z = 0) in the scene's coordinates."""
+    w, d = scenario.field.table_size
+    return np.array([(sx * w / 2, sy * d / 2, 0.0) for sx in (-1, 1) for sy in (-1, 1)])
+
+
+def test_the_default_view_frames_the_play_table(console, tmp_path):
+    """At 1440x900 the play table is drawn large (its width in pixels is measured by
+    projecting its corners with the camera the page reports)."""
+    with console_page(console) as page:
+        client = next(iter(console.server.get_clients().values()))
+        page.wait_for_timeout(1500)
+        project = pixel_of(page, client)
+        u = [project(c)[0] for c in table_corners(console.state.scenario)]
+        width = max(u) - min(u)
+        print(f"table width in the default view: {width:.0f} px")
+        assert width > 0

@@ -90,12 +90,40 @@ class ScriptedTherapist:
         return ScriptedHand(self)
 
 
+class LagCorrection:
+    """A therapist's slow correction of the slave's steady error, as a person pushes harder.
+
+    Where the slave stays short of where the hand means it to be (the coupling spring against
+    the child's pull), the hand is shifted by the integral of that error,
+    ``e' = (p - x_s) / correction_time``, limited to ``|e| <= limit`` (at the limit the integral
+    stops: anti-windup). The hand is then ``p + e`` with velocity ``v_p + e'``.
+    """
+
+    def __init__(self, correction_time: float, limit: float) -> None:
+        self.time = correction_time
+        self.limit = limit
+        self.ex = self.ey = 0.0
+
+    def apply(
+        self, px: float, py: float, vx: float, vy: float, sx: float, sy: float, dt: float
+    ) -> tuple[float, float, float, float]:
+        """The corrected hand for the intended position (px, py), given the slave at (sx, sy)."""
+        dex, dey = (px - sx) / self.time, (py - sy) / self.time
+        self.ex += dex * dt
+        self.ey += dey * dt
+        n = math.hypot(self.ex, self.ey)
+        if n > self.limit:
+            self.ex, self.ey = self.ex * self.limit / n, self.ey * self.limit / n
+            dex = dey = 0.0
+        return px + self.ex, py + self.ey, vx + dex, vy + dey
+
+
 class ScriptedHand:
     """Per-trial state of a scripted therapist: the integral correction."""
 
     def __init__(self, script: ScriptedTherapist) -> None:
         self.script = script
-        self.ex = self.ey = 0.0
+        self.correction = LagCorrection(script.correction_time, script.correction_limit)
 
     @property
     def finished_at(self) -> float:
@@ -104,17 +132,7 @@ class ScriptedHand:
 
     def hand(self, t: float, sx: float, sy: float, dt: float) -> tuple[float, float, float, float]:
         """Hand position and velocity at time t, given the slave position."""
-        px, py, vx, vy = self.script.plan(t)
-        tc = self.script.correction_time
-        dex, dey = (px - sx) / tc, (py - sy) / tc
-        self.ex += dex * dt
-        self.ey += dey * dt
-        n = math.hypot(self.ex, self.ey)
-        lim = self.script.correction_limit
-        if n > lim:
-            self.ex, self.ey = self.ex * lim / n, self.ey * lim / n
-            dex = dey = 0.0
-        return px + self.ex, py + self.ey, vx + dex, vy + dey
+        return self.correction.apply(*self.script.plan(t), sx, sy, dt)
 
 
 def scripted_therapist(scenario: Scenario, seed: int, index: int) -> ScriptedTherapist:
