@@ -187,6 +187,13 @@ class TherapistConfig(_Model):
     force_limit: float = Field(
         default=20.0, gt=0.0, le=200.0, description="largest force a hand applies [N]"
     )
+    drag_correction_time: float = Field(
+        default=0.5,
+        gt=0.01,
+        le=10.0,
+        description="time constant with which a hand dragged in the console pushes harder "
+        "until the slave is where the handle is (the child's pull held back) [s]",
+    )
 
 
 class ScriptConfig(_Model):
@@ -357,6 +364,13 @@ class TrialConfig(_Model):
 
     time_limit: float = Field(
         default=12.0, gt=0.5, le=600.0, description="a trial or run ends at this time [s]"
+    )
+    drag_time_limit: float = Field(
+        default=30.0,
+        gt=0.5,
+        le=600.0,
+        description="a demonstration dragged in the console ends this long after the handle "
+        "first moves [s]",
     )
     hold_time: float = Field(
         default=0.5,

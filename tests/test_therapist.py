@@ -74,3 +74,72 @@ def test_coupling_force_is_limited():
     c = TherapistCoupling(Scenario().therapist)
     fx, fy = c.force(1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # 1 m stretch
     assert math.hypot(fx, fy) == pytest.approx(Scenario().therapist.force_limit)
+
+
+def test_the_dragged_hand_starts_on_its_first_move_and_ramps_to_it():
+    hand = DraggedHand((0.0, 0.0), bounds=(-1, 1, -1, 1), delay=0.1)
+    assert hand.set(0.0005, 0.0, 0.0) == (0.0005, 0.0) and not hand.moved  # a click, no move
+    assert hand.drag_position(1.0)[:2] == (0.0, 0.0)
+    hand.set(0.01, 0.0, 0.0)  # the first move, while the trial's clock still stands at 0
+    assert hand.moved
+    t1 = DraggedHand.FIRST_SAMPLE_AT
+    # the hand leaves the start at t = delay and reaches the sample a drag period later
+    assert hand.drag_position(0.1)[:2] == (0.0, 0.0)
+    x, _, vx, _ = hand.drag_position(0.1 + t1 / 2)
+    assert x == pytest.approx(0.005) and vx == pytest.approx(0.01 / t1)
+    assert hand.drag_position(0.1 + t1)[:2] == (0.01, 0.0)
+
+
+def _held_on_b(scenario: Scenario, corrected: bool, seconds: float = 2.0):
+    """A hand dragged from A to B's centre in 20 Hz steps over ``seconds``, then held there."""
+    world = World(scenario)
+    a, b = np.array(scenario.field.box_a.center), np.array(scenario.field.box_b.center)
+    therapist = scenario.therapist if corrected else None
+    hand = DraggedHand.over_table(scenario.field, tuple(a), therapist=therapist)
+    world.reset("demonstration", hand=hand, time_limit=scenario.trial.drag_time_limit)
+    while not world.done:
+        if world.k % 50 == 0:
+            hand.set(*(a + min(1.0, world.t / seconds) * (b - a)), world.t)
+        world.step()
+    return world.record(), b
+
+
+def test_a_hand_held_on_b_holds_the_slave_there_and_places_the_token():
+    # a stiff child (3x the default springs) pulls the slave back through the coupling spring
+    s = Scenario.model_validate({
+        "child": {"stiffness": (60.0, 66.0)},
+        "trial": {"hold_time": 4.0, "drag_time_limit": 8.0},
+    })  # fmt: skip
+    tolerance = s.field.box_b.half_size - s.field.token_radius  # the coil drops within this
+    k_c = s.therapist.coupling_stiffness
+
+    # without the correction the slave stays short of B by |F_child| / k_c, out of the zone
+    rec, b = _held_on_b(s, corrected=False)
+    err = rec.signals["slave_xy"][-1] - b
+    f_child = np.hypot(*rec.signals["f_child_xy"][-1])
+    assert np.hypot(*err) == pytest.approx(f_child / k_c, rel=0.1)
+    assert np.abs(err).max() > tolerance and not rec.token_in_b and rec.stopped == "time_limit"
+
+    # the dragged hand pushes harder until the slave is where the handle is: the token drops
+    rec, b = _held_on_b(s, corrected=True)
+    assert rec.token_in_b and rec.stopped == "placed" and rec.drop_time < 3.0
+    slave = rec.signals["slave_xy"]
+    drop = int(round(rec.drop_time / rec.dt))
+    assert np.abs(slave[drop] - b).max() <= tolerance  # (sample k is the state at k dt)
+    assert np.hypot(*(slave[-1] - b)) < 0.1 * tolerance  # held on B's centre, 4 s after the drop
+    # F_th is recorded and still reflected to the child: it balances the child's pull there
+    f_th, f_ch = rec.signals["f_therapist_xy"][-1], rec.signals["f_child_xy"][-1]
+    assert np.hypot(*f_th) > 5.0
+    assert f_th == pytest.approx(-f_ch, abs=0.05 * np.hypot(*f_ch))
+    assert rec.signals["f_master_xy"][-1] == pytest.approx(f_th, abs=1e-9)  # reflected as is
+
+
+def test_a_dragged_trial_has_its_own_time_limit():
+    s = Scenario()
+    world = World(s)
+    hand = DraggedHand.over_table(s.field, s.field.box_a.center)
+    world.reset("demonstration", hand=hand, time_limit=2.0)
+    rec = world.run()
+    assert rec.stopped == "time_limit" and rec.duration == pytest.approx(2.0 - s.control.dt)
+    with pytest.raises(ValueError, match="time_limit"):
+        world.reset("demonstration", hand=hand, time_limit=0.0)

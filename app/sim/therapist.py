@@ -175,41 +175,70 @@ class DraggedHand:
     the default delay of two drag periods absorbs late messages. Samples are kept back to twice
     the delay before the newest, whatever their rate; one older than the newest is stale and is
     dropped. Positions are clamped to the workspace; NaN or infinite ones are refused.
+
+    The trial starts when the hand first moves (``moved``: a drag more than ``MOVE_THRESHOLD``
+    from the start); that first sample counts from one drag period after t = 0, so the hand
+    ramps to it. With a ``correction`` (:class:`LagCorrection`) the hand holds the slave where
+    the handle is, as a therapist pushing harder would: the slave's steady error (the child's
+    pull against the coupling spring) is integrated away.
     """
 
     finished_at = 0.0  # a human hand has no plan: the trial ends when the token is placed
+    MOVE_THRESHOLD = 0.001  # a drag further than this from the start starts the trial [m]
+    FIRST_SAMPLE_AT = 0.05  # the first moved sample's time: one ~20 Hz drag period [s]
 
     def __init__(
         self,
         start: tuple[float, float],
         bounds: tuple[float, float, float, float],
         delay: float = 0.1,
+        correction: LagCorrection | None = None,
     ) -> None:
         self.bounds = bounds
         self.delay = delay
+        self.correction = correction
         self._lock = threading.Lock()
         x, y = self._clamp(*start)
+        self.start = (x, y)
+        self.moved = False  # set once, by the drag that starts the trial
         self._samples: deque[tuple[float, float, float]] = deque([(0.0, x, y)], maxlen=100_000)
 
     @classmethod
     def over_table(
-        cls, field: FieldConfig, start: tuple[float, float], delay: float = 0.1
+        cls,
+        field: FieldConfig,
+        start: tuple[float, float],
+        delay: float = 0.1,
+        therapist: TherapistConfig | None = None,
     ) -> DraggedHand:
-        """A hand limited to the play table."""
+        """A hand limited to the play table; with ``therapist``, it corrects the slave's steady
+        error with that configuration's ``drag_correction_time``, up to the force limit."""
         w, d = field.table_size
-        return cls(start, (-w / 2, w / 2, -d / 2, d / 2), delay)
+        correction = None
+        if therapist is not None:
+            # |F_th| = k_c |x_hand - x_s| reaches the hand's force limit at this correction
+            limit = therapist.force_limit / therapist.coupling_stiffness
+            correction = LagCorrection(therapist.drag_correction_time, limit)
+        return cls(start, (-w / 2, w / 2, -d / 2, d / 2), delay, correction)
 
     def _clamp(self, x: float, y: float) -> tuple[float, float]:
         x0, x1, y0, y1 = self.bounds
         return min(max(x, x0), x1), min(max(y, y0), y1)
 
     def set(self, x: float, y: float, t: float) -> tuple[float, float]:
-        """A new drag position at simulation time t; returns it as clamped to the workspace."""
+        """A new drag position at simulation time t; returns it as clamped to the workspace.
+        Before the hand has moved (``moved``), positions within ``MOVE_THRESHOLD`` of the start
+        are not kept."""
         if not all(math.isfinite(v) for v in (x, y, t)):
             raise ValueError(f"hand position must be finite numbers, got ({x}, {y}) at {t}")
         x, y = self._clamp(float(x), float(y))
         with self._lock:
             samples = self._samples
+            if not self.moved:
+                if math.hypot(x - self.start[0], y - self.start[1]) <= self.MOVE_THRESHOLD:
+                    return x, y
+                t = max(float(t), self.FIRST_SAMPLE_AT)
+                self.moved = True
             if t < samples[-1][0]:
                 return x, y  # stale: a newer position is already known
             samples.append((float(t), x, y))
@@ -218,7 +247,15 @@ class DraggedHand:
         return x, y
 
     def hand(self, t: float, sx: float, sy: float, dt: float) -> tuple[float, float, float, float]:
-        """Hand position and velocity at time t (the slave position is not used)."""
+        """Hand position and velocity at time t: the drag, corrected for the slave's steady
+        error if the hand has a correction."""
+        hand = self.drag_position(t)
+        if self.correction is None:
+            return hand
+        return self.correction.apply(*hand, sx, sy, dt)
+
+    def drag_position(self, t: float) -> tuple[float, float, float, float]:
+        """Where the drag samples put the hand at time t, and its velocity."""
         tq = t - self.delay
         with self._lock:
             samples = list(self._samples)

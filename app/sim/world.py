@@ -164,8 +164,10 @@ class World:
         mode: Mode = U,
         hand: HandSource | None = None,
         controller: AssistController | None = None,
+        time_limit: float | None = None,
     ) -> None:
-        """Child pulled to box A and released at t = 0, token in A, loops cleared."""
+        """Child pulled to box A and released at t = 0, token in A, loops cleared. The run ends
+        at ``time_limit`` (default: the scenario's ``trial.time_limit``)."""
         mode = RecordingKind(mode)
         if mode is D and hand is None:
             raise ValueError("a demonstration needs the therapist's hand")
@@ -188,7 +190,11 @@ class World:
         self.f_child = self.f_master = self.f_therapist = (0.0, 0.0)
         self.target = self.x_des = (ax, ay)
         self.placed_at: float | None = None
-        self._n_max = int(round(self.scenario.trial.time_limit / self.dt))
+        limit = self.scenario.trial.time_limit if time_limit is None else time_limit
+        if not limit > 0.0:
+            raise ValueError(f"time_limit must be a positive number of seconds, got {limit!r}")
+        self.time_limit = limit
+        self._n_max = int(round(limit / self.dt))
         self._rows: list[float] = []
         self._columns = COMMON + EXTRA[mode]
         self.field.update_coil(ax, ay, 0.0)
