@@ -11,6 +11,7 @@ import csv
 import io
 import json
 import math
+import re
 import threading
 import time
 
@@ -80,13 +81,43 @@ def test_dragged_demonstration_is_stored_when_the_token_reaches_b(console):
     assert len(session.trials) == 1
     trial = session.trials[0]
     assert trial.metrics.success and trial.drop_time is not None
-    # the hand followed the drags: it ends where the last drag was, and the slave came along
-    assert np.allclose(trial.handle_xy[-1], field.box_b.center, atol=1e-6)
+    # the hand followed the drags to B, and held the slave there (pushing harder against the
+    # child's pull: the hand is beyond the handle by F_th / k_c)
+    hand = console.demonstrate.hand
+    assert np.allclose(hand.drag_position(1e9)[:2], field.box_b.center, atol=1e-6)
     assert np.hypot(*(trial.slave_xy[-1] - np.array(field.box_b.center))) < 0.01
+    k_c = console.state.scenario.therapist.coupling_stiffness
+    beyond = trial.handle_xy[-1] - trial.slave_xy[-1]
+    assert np.allclose(beyond, trial.f_therapist_xy[-1] / k_c, atol=2e-3)
     # one trial cannot be learnt from with K = 6 only if the data is too short; it is learnt
     assert session.model is not None and session.model.trial_ids == [1]
     assert not console.scene.hand_control.visible
-    assert "| 1 | yes |" in console.demonstrate.trials_table.content
+    assert "| 1 | in B |" in console.demonstrate.trials_table.content
+
+
+def test_a_dragged_trial_starts_its_clock_when_the_handle_first_moves(console):
+    limit = console.state.scenario.trial.drag_time_limit
+    d = console.demonstrate
+    d.start_trial()
+    time.sleep(0.3)  # finding the handle: the clock stands still
+    assert console.loop.waiting and console.loop.sim_time() == 0.0
+    assert console.loop.world.time_limit == limit > console.state.scenario.trial.time_limit
+    assert "starts when the handle moves" in d.status.content and d.clock.value == 0.0
+    d.drag_to(-0.099, -0.07)
+    assert wait_until(lambda: console.loop.sim_time() > 0.6)
+    assert not console.loop.waiting and d.clock.visible
+    # the time bar and the time left, redrawn a few times a second
+    assert wait_until(lambda: 100 * 0.5 / limit < d.clock.value < 100 * 2.0 / limit)
+    assert re.search(rf"\*\*Trial running\*\* — (29|30) s of {limit:.0f} s left", d.status.content)
+    d.cancel_trial()
+    assert not d.clock.visible
+
+
+def test_finish_before_the_handle_moved_stores_nothing(console):
+    console.demonstrate.start_trial()
+    console.demonstrate.finish_trial()
+    assert console.loop.wait_idle(5) and console.state.session.trials == []
+    assert "not moved" in errors(console)[-1].body
 
 
 def test_the_handle_can_be_dragged_over_the_whole_table_in_the_browser(console):
@@ -105,12 +136,20 @@ def test_the_handle_can_be_dragged_over_the_whole_table_in_the_browser(console):
 
 def test_learning_uses_only_the_trials_that_reached_b(learnt):
     learnt.demonstrate.start_trial()
+    learnt.demonstrate.drag_to(-0.098, -0.07)  # the clock starts when the handle moves
     time.sleep(0.4)
     learnt.demonstrate.finish_trial()  # a failed trial (token still in A)
     assert learnt.loop.wait_idle(10)
     session = saved(learnt)
     assert len(session.trials) == 6 and not session.trials[-1].metrics.success
     assert session.model.trial_ids == [1, 2, 3, 4, 5]
+    table = learnt.demonstrate.trials_table.content
+    assert "| 6 | **failed** (not in B) |" in table and "| never |" in table
+    assert learnt.demonstrate.pick.options[-1] == "Trial 6 (failed: not in B)"
+    # said once, plainly, and not as an error of the learning
+    (said,) = [m for m in learnt.messages if m.title == "Trial failed"]
+    assert "trial 6" in said.body and "nothing is learnt from it" in said.body
+    assert errors(learnt) == []
 
 
 def test_drag_is_clamped_to_the_table_and_nan_is_refused(console):
@@ -128,6 +167,7 @@ def test_drag_is_clamped_to_the_table_and_nan_is_refused(console):
 
 def test_finish_stores_the_trial_early_and_cancel_drops_it(console):
     console.demonstrate.start_trial()
+    console.demonstrate.drag_to(-0.098, -0.07)  # the clock starts when the handle moves
     time.sleep(0.5)
     console.demonstrate.finish_trial()
     assert console.loop.wait_idle(5)
@@ -140,14 +180,16 @@ def test_finish_stores_the_trial_early_and_cancel_drops_it(console):
     assert len(saved(console).trials) == 1
 
 
-def test_a_trial_is_kept_when_learning_from_it_fails(console):
+def test_a_failed_trial_is_kept_and_not_learnt_from(console):
     console.learn.k.value = 30  # no trials yet: nothing is learnt
     console.demonstrate.start_trial()
+    console.demonstrate.drag_to(-0.098, -0.07)
     time.sleep(0.3)
     console.demonstrate.finish_trial()
     assert console.loop.wait_idle(5)
     assert len(saved(console).trials) == 1 and saved(console).model is None
-    assert "placed the token in B" in errors(console)[-1].body  # a failed trial is not learnt
+    assert errors(console) == []  # no learning is tried, so no red notice
+    assert "only trials that place the token in B" in console.messages[-1].body
 
 
 def test_buttons_refuse_what_cannot_be_done_with_a_notification(console):
@@ -180,6 +222,21 @@ def test_discard_trial_relearns_without_it(learnt):
     assert [t.id for t in session.trials] == [1, 3, 4, 5]  # "Trial 2" is the trial of id 2
     assert session.model.trial_ids == [1, 3, 4, 5]
     assert learnt.demonstrate.pick.options == ("Trial 1", "Trial 3", "Trial 4", "Trial 5")
+
+
+def test_the_discard_button_asks_for_a_second_click(learnt):
+    d = learnt.demonstrate
+    d.pick.value = "Trial 3"
+    d.discard_button.value = True  # a click: nothing is removed yet, the button asks again
+    assert len(learnt.state.session.trials) == 5
+    assert d.discard_button.label == "Click again to discard Trial 3"
+    assert "nothing is removed yet" in learnt.messages[-1].body
+    d.pick.value = "Trial 4"  # another trial picked: its first click only asks again
+    d.discard_button.value = True
+    assert len(learnt.state.session.trials) == 5
+    d.discard_button.value = True  # the second click on the same trial discards it
+    assert [t.id for t in saved(learnt).trials] == [1, 2, 3, 5]
+    assert d.discard_button.label == "Discard trial"
 
 
 def test_child_profile_applies_to_an_empty_session_and_starts_a_new_one_otherwise(console):
@@ -465,7 +522,7 @@ def test_two_start_clicks_at_once_give_one_trial_whose_drags_count(console):
     assert sorted(outcomes) == ["refused", "started"]
     assert console.demonstrate.drag_to(-0.05, -0.06) == (-0.05, -0.06)
     hand = console.loop.world.hand_source
-    assert hand.hand(10.0, 0, 0, 0.001)[:2] == (-0.05, -0.06)  # the world's hand got the drag
+    assert hand.drag_position(10.0)[:2] == (-0.05, -0.06)  # the world's hand got the drag
     console.demonstrate.cancel_trial()
 
 

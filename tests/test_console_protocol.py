@@ -90,7 +90,7 @@ def positions_seen(client: RawClient, console) -> list:
 
 def newest_hand_sample(console) -> tuple[float, float]:
     """Where the simulated hand ends up: the newest drag sample the DraggedHand holds."""
-    return console.demonstrate.hand.hand(1e9, 0.0, 0.0, 1e-3)[:2]
+    return console.demonstrate.hand.drag_position(1e9)[:2]
 
 
 def assert_gains_valid(gains) -> None:

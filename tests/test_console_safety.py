@@ -226,6 +226,7 @@ def test_the_stop_button_halts_even_when_every_worker_is_busy(console):
     from viser_client import RawClient
 
     console.demonstrate.start_trial()
+    console.demonstrate.drag_to(-0.098, -0.07)  # the clock starts on a move
     assert wait_until(lambda: console.loop.sim_time() > 0.2)
     busy, holding = threading.Event(), threading.Event()
     pool = console.server.gui._thread_executor
@@ -376,6 +377,7 @@ def test_every_stop_button_halts_a_run(console):
         assert wait_until(lambda: len(console.server.get_clients()) == 1)
         for button in console.safety.stop_buttons:
             console.demonstrate.start_trial()
+            console.demonstrate.drag_to(-0.098, -0.07)  # the clock starts on a move
             assert wait_until(lambda: console.loop.sim_time() > 0.1)
             uuid = button._impl.uuid
             client.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": True}})
@@ -410,6 +412,7 @@ def test_an_estop_and_a_cancel_at_once_are_recorded_in_the_order_they_come(conso
     after it finds nothing running (recorded as such). Never lost, never twice."""
     for press_first in (True, False):
         console.demonstrate.start_trial()
+        console.demonstrate.drag_to(-0.098, -0.07)  # the clock starts on a move
         assert wait_until(lambda: console.loop.sim_time() > 0.2)
         go_on = threading.Event()
         console.owner.submit(go_on.wait, 10)  # both arrive while the owner is busy
@@ -533,6 +536,7 @@ def test_nothing_changes_the_session_settings_while_a_batch_records(console, mon
 
 def test_a_fault_in_the_simulation_ends_the_run_braked_and_says_so(console, monkeypatch):
     console.demonstrate.start_trial()
+    console.demonstrate.drag_to(-0.098, -0.07)  # the clock starts on a move
     assert wait_until(lambda: console.loop.sim_time() > 0.1)
     world = console.loop.world
 

@@ -82,12 +82,14 @@ def test_the_dragged_hand_starts_on_its_first_move_and_ramps_to_it():
     assert hand.drag_position(1.0)[:2] == (0.0, 0.0)
     hand.set(0.01, 0.0, 0.0)  # the first move, while the trial's clock still stands at 0
     assert hand.moved
-    t1 = DraggedHand.FIRST_SAMPLE_AT
-    # the hand leaves the start at t = delay and reaches the sample a drag period later
-    assert hand.drag_position(0.1)[:2] == (0.0, 0.0)
-    x, _, vx, _ = hand.drag_position(0.1 + t1 / 2)
-    assert x == pytest.approx(0.005) and vx == pytest.approx(0.01 / t1)
-    assert hand.drag_position(0.1 + t1)[:2] == (0.01, 0.0)
+    ramp = DraggedHand.FIRST_SAMPLE_BEFORE
+    # the hand (a delay behind) ramps to the sample over one drag period, reaching it at t = delay
+    assert hand.drag_position(0.1 - ramp)[:2] == (0.0, 0.0)
+    x, _, vx, _ = hand.drag_position(0.1 - ramp / 2)
+    assert x == pytest.approx(0.005) and vx == pytest.approx(0.01 / ramp)
+    assert hand.drag_position(0.1)[:2] == (0.01, 0.0)
+    hand.set(0.02, 0.0, 0.001)  # the next drag, a millisecond later, is followed
+    assert hand.drag_position(0.101)[:2] == (0.02, 0.0)
 
 
 def _held_on_b(scenario: Scenario, corrected: bool, seconds: float = 2.0):

@@ -31,7 +31,7 @@ from app.console.scene import RobotScene
 from app.console.state import CONTROLS, MODEL, SESSION, TRIALS, ConsoleState
 from app.kinds import RecordingKind
 from app.pipeline import TooShortError
-from app.sim.world import SimRun, World
+from app.sim.world import Pose, SimRun, World
 
 log = logging.getLogger(__name__)
 
@@ -73,7 +73,7 @@ class Console:
         self.scene = RobotScene(server, state.scenario)
         self.layers = ModelLayers(server)
         self.loop = RealTimeLoop(
-            self.owner, World(state.scenario, state.latch), state.latch, self.scene.draw_pose,
+            self.owner, World(state.scenario, state.latch), state.latch, self._draw_frame,
             self._run_finished, self._run_idle,
             on_fault=lambda e: self.report(e, None, "the real-time run"),
         )  # fmt: skip
@@ -314,6 +314,11 @@ class Console:
         self.layers.draw_preview(result.record.signals["master_xy"])
         self.replay.show_preview_metrics(result)
 
+    def _draw_frame(self, pose: Pose) -> None:
+        """(Owner.) One frame of the live run: the scene, and a dragged trial's time bar."""
+        self.scene.draw_pose(pose)
+        self.demonstrate.show_clock(pose)
+
     def _run_finished(self, record: SimRun, request: RunRequest) -> None:
         """A run of the real-time loop ended: store it (or its E-stop)."""
         try:
@@ -356,17 +361,29 @@ class Console:
         self.refresh_controls()
 
     def _store_trial(self, record: SimRun) -> None:
-        auto = self.learn.auto_learn
+        """A dragged demonstration ended: stored, and learnt from if it placed the token (a
+        failed trial is kept, and said once not to be learnt from)."""
+        auto = self.learn.auto_learn and record.token_in_b
         try:
             learning = self.state.add_trial(record, learn=auto)
         except TooShortError as e:
             self.notify("Trial not stored", str(e), "error")
             return
         trial = self.state.session.trials[-1]
-        placed = "token placed in B" if record.token_in_b else "token not in B"
+        if not record.token_in_b:
+            why = "time was up" if record.stopped == "time_limit" else "it was finished"
+            self.notify(
+                "Trial failed",
+                f"trial {trial.id}: the token was not in B when {why} ({record.duration:.1f} s). "
+                "It is kept in the list, marked failed, and nothing is learnt from it: only "
+                "trials that place the token in B are.",
+                "info",
+            )
+            return
         self.notify(
-            "Trial stored", f"trial {trial.id}: {placed}, {record.duration:.1f} s", "success"
-        )
+            "Trial stored",
+            f"trial {trial.id}: token placed in B, {record.duration:.1f} s", "success",
+        )  # fmt: skip
         if auto:
             self.busy_until(learning, "Learning", "fitting the model on the trials…")
             learning.add_done_callback(

@@ -53,6 +53,8 @@ class RunRequest:
     controller: AssistController | None = None  # assisted runs: the T-N impedance
     gains: AssistGains | None = None  # assisted runs: the gains it uses
     model: TrajectoryModel | None = None  # assisted runs: the model it follows
+    time_limit: float | None = None  # the run's own limit [s] (default: the scenario's)
+    start_on_move: bool = False  # the clock waits until the hand has ``moved`` (a drag)
 
 
 @dataclass
@@ -124,6 +126,17 @@ class RealTimeLoop:
         """Simulated time of the current run [s]."""
         return self.world.t
 
+    @property
+    def waiting(self) -> bool:
+        """The run is loaded but its clock waits for the therapist's hand to move."""
+        request = self.request
+        return (
+            self.state is LoopState.RUNNING
+            and request is not None
+            and request.start_on_move
+            and not request.hand.moved
+        )
+
     # --- control (on the owner thread; callers elsewhere wait) -------------------------------
     @owned
     def start(self, request: RunRequest) -> int:
@@ -137,7 +150,12 @@ class RealTimeLoop:
             raise RuntimeError("a run is in progress: finish or cancel it first")
         if request.scenario is not self.world.scenario:
             self.world = World(request.scenario, self.latch)
-        self.world.reset(request.kind, hand=request.hand, controller=request.controller)
+        if request.start_on_move and not hasattr(request.hand, "moved"):
+            raise ValueError("a run that starts on the hand's first move needs a dragged hand")
+        self.world.reset(
+            request.kind, hand=request.hand, controller=request.controller,
+            time_limit=request.time_limit,
+        )  # fmt: skip
         self.request, self._speed = request, request.speed
         self.stats = LoopStats()
         self._anchor = (time.perf_counter(), 0.0)
@@ -202,6 +220,11 @@ class RealTimeLoop:
             return
         world, dt = self.world, self.world.dt
         now = time.perf_counter()
+        if self.waiting and not self.latch.is_set():  # the clock starts with the first drag
+            self._anchor = (now, world.t)
+            if self.stats.frames == 0:
+                self._frame(world, now)  # the pose at t = 0, once
+            return
         wall0, sim0 = self._anchor
         target = sim0 + (now - wall0) * self._speed
         lag = target - world.t
@@ -214,14 +237,17 @@ class RealTimeLoop:
             world.step()
             self.stats.steps += 1
         if now >= self._next_frame or world.done:
-            try:
-                self.on_frame(world.pose())
-            except Exception:  # drawing is best effort; the simulation goes on
-                log.exception("drawing a frame failed")
-            self.stats.frames += 1
-            self._next_frame = max(self._next_frame + self.frame_period, now)
+            self._frame(world, now)
         if world.done:
             self._end(store=True)
+
+    def _frame(self, world: World, now: float) -> None:
+        try:
+            self.on_frame(world.pose())
+        except Exception:  # drawing is best effort; the simulation goes on
+            log.exception("drawing a frame failed")
+        self.stats.frames += 1
+        self._next_frame = max(self._next_frame + self.frame_period, now)
 
     def _reanchor(self) -> None:
         self._anchor = (time.perf_counter(), self.world.t)

@@ -177,15 +177,15 @@ class DraggedHand:
     dropped. Positions are clamped to the workspace; NaN or infinite ones are refused.
 
     The trial starts when the hand first moves (``moved``: a drag more than ``MOVE_THRESHOLD``
-    from the start); that first sample counts from one drag period after t = 0, so the hand
-    ramps to it. With a ``correction`` (:class:`LagCorrection`) the hand holds the slave where
-    the handle is, as a therapist pushing harder would: the slave's steady error (the child's
-    pull against the coupling spring) is integrated away.
+    from the start); the hand ramps from the start to that first sample over one drag period.
+    With a ``correction`` (:class:`LagCorrection`) the hand holds the slave where the handle
+    is, as a therapist pushing harder would: the slave's steady error (the child's pull against
+    the coupling spring) is integrated away.
     """
 
     finished_at = 0.0  # a human hand has no plan: the trial ends when the token is placed
     MOVE_THRESHOLD = 0.001  # a drag further than this from the start starts the trial [m]
-    FIRST_SAMPLE_AT = 0.05  # the first moved sample's time: one ~20 Hz drag period [s]
+    FIRST_SAMPLE_BEFORE = 0.05  # the ramp to the first moved sample: one ~20 Hz drag period [s]
 
     def __init__(
         self,
@@ -237,7 +237,9 @@ class DraggedHand:
             if not self.moved:
                 if math.hypot(x - self.start[0], y - self.start[1]) <= self.MOVE_THRESHOLD:
                     return x, y
-                t = max(float(t), self.FIRST_SAMPLE_AT)
+                # the start is held until a drag period before this first move: the hand ramps
+                # to it instead of jumping, and later samples (t on) are never stale
+                samples[0] = (float(t) - self.FIRST_SAMPLE_BEFORE, *self.start)
                 self.moved = True
             if t < samples[-1][0]:
                 return x, y  # stale: a newer position is already known

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import functools
 import math
+import time
 from concurrent.futures import Future
 from typing import TYPE_CHECKING
 
@@ -18,7 +19,9 @@ from app.console.scene import HAND_HEIGHT
 from app.console.state import SESSION, TRIALS
 from app.kinds import RecordingKind
 from app.pipeline import next_id
+from app.session import Recording
 from app.sim.therapist import DraggedHand
+from app.sim.world import Pose
 
 if TYPE_CHECKING:
     from app.console.app import Console
@@ -29,11 +32,18 @@ IDENTITY = (1.0, 0.0, 0.0, 0.0)
 K_RANGE = bounds(ChildConfig, "stiffness")
 TREMOR_RANGE = bounds(ChildConfig, "tremor_amplitude")
 TREMOR_HZ_RANGE = bounds(ChildConfig, "tremor_hz")
+CLOCK_PERIOD = 0.25  # the trial's time bar is redrawn four times a second (wall clock) [s]
+CONFIRM_WITHIN = 10.0  # a second click on Discard within this confirms it [s]
 
 
 def trial_label(trial_id: int) -> str:
     """How the console names a trial: by its id, as the files and the CSV do."""
     return f"Trial {trial_id}"
+
+
+def pick_label(trial: Recording) -> str:
+    """A trial as the discard list names it: a failed one says so."""
+    return trial_label(trial.id) + ("" if trial.metrics.success else " (failed: not in B)")
 
 
 class DemonstratePanel:
@@ -47,6 +57,7 @@ class DemonstratePanel:
         child = console.state.scenario.child
         with gui.add_folder("Demonstrate"):
             self.status = gui.add_markdown("")
+            self.clock = gui.add_progress_bar(0.0, visible=False, color="green")
             with gui.add_folder("Child profile", expand_by_default=False):
                 self.k1 = gui.add_slider("Spring K1 [N/m]", *K_RANGE, 0.5, child.stiffness[0])
                 self.k2 = gui.add_slider("Spring K2 [N/m]", *K_RANGE, 0.5, child.stiffness[1])
@@ -74,7 +85,9 @@ class DemonstratePanel:
         self.finish_button.on_click(cb(self.finish_trial))
         self.cancel_button.on_click(cb(self.cancel_trial))
         self.scripted_button.on_click(cb(self.scripted_demonstrations))
-        self.discard_button.on_click(cb(self.discard_trial))
+        self.discard_button.on_click(cb(self.discard_clicked))
+        self._armed: tuple[str, float] | None = None  # (trial picked, when) after a first click
+        self._clock_due = 0.0
 
         async def _dragged(event: viser.TransformControlsEvent) -> None:
             # async: drag messages are handled in order on viser's loop (the work is tiny)
@@ -96,10 +109,12 @@ class DemonstratePanel:
         state = console.state
         scenario = state.scenario
         field = scenario.field
-        hand = DraggedHand.over_table(field, field.box_a.center)
+        hand = DraggedHand.over_table(field, field.box_a.center, therapist=scenario.therapist)
         # the loop refuses a second start (two clicks, two tabs): only then is the scene touched
-        console.start_run(RunRequest(RecordingKind.DEMONSTRATION, state.session.name, scenario,
-                                     hand=hand))  # fmt: skip
+        console.start_run(RunRequest(
+            RecordingKind.DEMONSTRATION, state.session.name, scenario, hand=hand,
+            time_limit=scenario.trial.drag_time_limit, start_on_move=True,
+        ))  # fmt: skip
         self._last_drag = field.box_a.center
         try:
             console.scene.clear_traces()
@@ -111,8 +126,12 @@ class DemonstratePanel:
             raise
         console.refresh_controls()
         n = next_id(console.state.session.trials)
+        limit = scenario.trial.drag_time_limit
         console.notify(
-            "Trial started", f"demonstration {n}: drag the pink handle from A to B", client=client
+            "Trial started",
+            f"demonstration {n}: drag the pink handle from A to B and hold it over B until the "
+            f"token drops. The {limit:.0f} s clock starts when the handle moves.",
+            client=client,
         )
 
     def dragged(self, position, wxyz, client: viser.ClientHandle | None = None) -> None:
@@ -185,10 +204,19 @@ class DemonstratePanel:
 
     @owned
     def finish_trial(self, client: viser.ClientHandle | None = None) -> None:
-        """End the running demonstration now and store it."""
-        if self.console.loop.mode is not RecordingKind.DEMONSTRATION:
+        """End the running demonstration now and store it (nothing is stored if the handle
+        has not moved yet)."""
+        loop = self.console.loop
+        if loop.mode is not RecordingKind.DEMONSTRATION:
             raise RuntimeError("no demonstration is running")
-        self.console.loop.finish()
+        if loop.waiting:
+            loop.cancel()
+            self.console.notify(
+                "Trial not stored", "the handle was not moved: nothing was recorded", "error",
+                client,
+            )  # fmt: skip
+            return
+        loop.finish()
 
     @owned
     def cancel_trial(self, client: viser.ClientHandle | None = None) -> None:
@@ -213,10 +241,34 @@ class DemonstratePanel:
         return self.owner.after(batch, done)
 
     @owned
-    def discard_trial(self, client: viser.ClientHandle | None = None) -> Future:
-        """Remove the trial picked in the list (the model is re-learnt without it if needed)."""
+    def discard_clicked(self, client: viser.ClientHandle | None = None) -> Future | None:
+        """*Discard trial*: the first click asks for a second one, which discards."""
         label = self.pick.value
-        ids = {trial_label(t.id): t.id for t in self.console.state.session.trials}
+        if label not in self._pick_ids():
+            raise ValueError("pick a trial to discard first")
+        armed, self._armed = self._armed, None
+        if armed is not None and armed[0] == label and time.monotonic() - armed[1] < CONFIRM_WITHIN:
+            self.discard_button.label = "Discard trial"
+            return self.discard_trial(client)
+        self._armed = (label, time.monotonic())
+        self.discard_button.label = f"Click again to discard {trial_label(self._pick_ids()[label])}"
+        self.console.notify(
+            "Discard trial?",
+            f"click the red button again within {CONFIRM_WITHIN:.0f} s to remove {label} for "
+            "good; nothing is removed yet",
+            client=client,
+        )
+        return None
+
+    def _pick_ids(self) -> dict[str, int]:
+        return {pick_label(t): t.id for t in self.console.state.session.trials}
+
+    @owned
+    def discard_trial(self, client: viser.ClientHandle | None = None) -> Future:
+        """Remove the trial picked in the list at once (the model is re-learnt without it if
+        needed); the button asks for a confirmation first (:meth:`discard_clicked`)."""
+        label = self.pick.value
+        ids = self._pick_ids()
         if label not in ids:
             raise ValueError("pick a trial to discard first")
 
@@ -268,8 +320,9 @@ class DemonstratePanel:
         self.finish_button.disabled = self.cancel_button.disabled = (
             not demonstrating or console.loop.stopped
         )
+        self.clock.visible = demonstrating
         if demonstrating:
-            self.status.content = "**Trial running** — drag the pink handle over the slave to B."
+            self._draw_clock()
         else:
             self.status.content = f"{len(session.trials)} trial(s) in this session."
         if SESSION in what:
@@ -284,21 +337,56 @@ class DemonstratePanel:
         if what & {SESSION, TRIALS}:
             self._list_trials()
 
+    def show_clock(self, pose: Pose) -> None:
+        """(Owner, every frame of a run.) The trial's time bar, redrawn a few times a second."""
+        if pose.mode is not RecordingKind.DEMONSTRATION:
+            return
+        now = time.monotonic()
+        if now >= self._clock_due:
+            self._clock_due = now + CLOCK_PERIOD
+            self._draw_clock()
+
+    def _draw_clock(self) -> None:
+        loop = self.console.loop
+        limit = loop.world.time_limit
+        if loop.waiting:
+            self.clock.value = 0.0
+            self.status.content = (
+                "**Trial ready** — drag the pink handle from A to B and hold it over B until the "
+                f"token drops. The clock ({limit:.0f} s) starts when the handle moves."
+            )
+            return
+        t = loop.sim_time()
+        self.clock.value = min(100.0, 100.0 * t / limit)
+        self.clock.color = "green" if limit - t > 5.0 else "red"
+        self.status.content = (
+            f"**Trial running** — {max(0.0, limit - t):.0f} s of {limit:.0f} s left: hold the "
+            "handle over B until the token drops."
+        )
+
     def _list_trials(self) -> None:
         session = self.console.state.session
         learnt = set(session.model.trial_ids) if session.model else set()
-        rows = ["| trial | in B | time to B [s] | length [s] | RMS N [mm] | learnt |",
+        rows = ["| trial | token | time to B [s] | length [s] | RMS N [mm] | learnt |",
                 "|---|---|---|---|---|---|"]  # fmt: skip
         for t in session.trials:
             m = t.metrics
             tb = f"{m.time_to_b:.2f}" if m.time_to_b is not None else "–"
             rn = f"{m.rms_dev_n * 1e3:.1f}" if m.rms_dev_n is not None else "–"
-            rows.append(
-                f"| {t.id} | {'yes' if m.success else 'no'} | {tb} | {float(t.t[-1]):.1f} "
-                f"| {rn} | {'✓' if t.id in learnt else ''} |"
-            )
-        self.trials_table.content = "\n".join(rows) if session.trials else "_No trials yet._"
-        labels = tuple(trial_label(t.id) for t in session.trials) or (NO_TRIAL,)
+            token = "in B" if m.success else "**failed** (not in B)"
+            used = "✓" if t.id in learnt else ("" if m.success else "never")
+            rows.append(f"| {t.id} | {token} | {tb} | {float(t.t[-1]):.1f} | {rn} | {used} |")
+        failed = sum(not t.metrics.success for t in session.trials)
+        note = (
+            f"\n\n{failed} failed trial(s): kept, never learnt from (only trials that place the "
+            "token in B are). Discard them if you like."
+            if failed
+            else ""
+        )
+        self.trials_table.content = "\n".join(rows) + note if session.trials else "_No trials yet._"
+        self._armed = None
+        self.discard_button.label = "Discard trial"
+        labels = tuple(pick_label(t) for t in session.trials) or (NO_TRIAL,)
         self.pick.options = labels
         if self.pick.value not in labels:
             self.pick.value = labels[-1]
