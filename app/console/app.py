@@ -60,6 +60,7 @@ class Console:
         from app.console.panels.replay import ReplayPanel
         from app.console.panels.safety import SafetyPanel
         from app.console.panels.sessions import SessionsPanel
+        from app.console.panels.view import ViewPanel
 
         self.server = server
         self.state = state
@@ -83,6 +84,7 @@ class Console:
         self.safety = SafetyPanel(self)  # first: the E-stop is the top of the panel
         self.recover = RecoverPanel(self)
         self.sessions = SessionsPanel(self)
+        self.view = ViewPanel(self)
         self.demonstrate = DemonstratePanel(self)
         self.learn = LearnPanel(self)
         self.gains = GainsPanel(self)
@@ -211,8 +213,8 @@ class Console:
         self.owner.changed.add(CONTROLS)
 
     def _panels(self) -> tuple:
-        return (self.safety, self.recover, self.sessions, self.demonstrate, self.learn,
-                self.gains, self.replay, self.exports)  # fmt: skip
+        return (self.safety, self.recover, self.sessions, self.view, self.demonstrate,
+                self.learn, self.gains, self.replay, self.exports)  # fmt: skip
 
     @owned
     def start_run(self, request: RunRequest) -> int:
@@ -291,6 +293,9 @@ class Console:
         if SESSION in what:
             self.scene.set_scenario(session.scenario)
             self.scene.clear_traces()
+            if not self.loop.running:  # another session: the robots at rest, no old target
+                self.scene.draw_rest()
+                self.scene.show_assist(False)
             self.layers.draw_preview(None)
         if what & {SESSION, TRIALS}:
             self.layers.draw_trials(session.trials)

@@ -40,14 +40,15 @@ LAYER_LABELS = {
 }
 Z = {"trials": 0.001, "ellipses_1": 0.0015, "ellipses_2": 0.0014, "mean": 0.002, "tube": 0.0008}
 Z_PREVIEW = 0.0025
-COLORS = {
-    "trials": (110, 110, 110),
+COLORS = {  # each reads on the pale wood of the table (and differs from the others)
+    "trials": (90, 90, 90),
     "ellipses_1": (30, 90, 200),
     "ellipses_2": (120, 160, 230),
     "mean": (20, 20, 160),
-    "tube": (120, 170, 255),
+    "tube": (0, 170, 190),
     "preview": (140, 60, 220),
 }
+TUBE_OPACITY = 0.45
 EMPTY = np.zeros((1, 2, 3))
 EMPTY_MESH = (np.zeros((3, 3), np.float32), np.array([[0, 1, 2]], np.uint32))
 
@@ -84,7 +85,7 @@ class ModelLayers:
             "/model/tube_border", EMPTY, COLORS["tube"], thickness=0.0015, visible=False
         )
         self.nodes["tube"] = scene.add_mesh_simple(
-            "/model/tube", *EMPTY_MESH, color=COLORS["tube"], opacity=0.35, side="double",
+            "/model/tube", *EMPTY_MESH, color=COLORS["tube"], opacity=TUBE_OPACITY, side="double",
             visible=False,
         )  # fmt: skip
         self.n_sigma = 2.0

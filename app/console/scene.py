@@ -19,14 +19,17 @@ from app.console.shapes import lift, link_pose, polyline, spring
 from app.kinds import RecordingKind
 from app.sim.field import TokenState
 from app.sim.slave import phantom_points
-from app.sim.world import Pose
+from app.sim.world import Pose, World
 
-MASTER_OFFSET = np.array([-0.56, 0.0])  # the master's own area, left of the play table [m]
-HAND_HEIGHT = 0.08  # the therapist's handle floats above the slave's coil [m]
+MASTER_OFFSET = np.array([-0.42, 0.25])  # the master's own area, left of the play table [m]
+MASTER_AREA = (0.5, 0.5)  # the master's plate (width, depth) [m], from 0.12 m behind its base
+HAND_HEIGHT = 0.03  # the therapist's handle, just above the slave's coil [m]
+HANDLE_PX = 140  # the handle's arrows on screen, whatever the zoom [px]
 LINK_RADIUS = 0.012
+COIL_HEIGHT = 0.012  # the coil as drawn [m]
 TRACE_SPACING = 0.002  # a live trace keeps a point every 2 mm of path
 
-WOOD, BOX_A, BOX_B = (205, 170, 125), (70, 130, 220), (60, 170, 90)
+WOOD, BOX_A, BOX_B = (235, 218, 190), (70, 130, 220), (60, 170, 90)
 TOKEN, METAL, MASTER, SLAVE = (200, 60, 50), (150, 150, 160), (240, 150, 40), (90, 90, 110)
 HAND, CHILD, TRACE_M, TRACE_S = (220, 50, 160), (120, 120, 255), (240, 150, 40), (40, 40, 40)
 TANGENTIAL, NORMAL, TARGET = (220, 40, 40), (40, 170, 60), (255, 200, 0)
@@ -35,6 +38,13 @@ TANGENTIAL, NORMAL, TARGET = (220, 40, 40), (40, 170, 60), (255, 200, 0)
 def to_master_area(xy) -> np.ndarray:
     """Where a task-frame point of the master is drawn."""
     return np.asarray(xy, float) + MASTER_OFFSET
+
+
+def master_area(scenario: Scenario) -> tuple[float, float, float, float]:
+    """The master's plate as drawn: (x0, x1, y0, y1) [m] in the scene."""
+    bx, by = to_master_area(scenario.master.base)
+    w, d = MASTER_AREA
+    return bx - w / 2, bx + w / 2, by + 0.3 - d / 2, by + 0.3 + d / 2
 
 
 class RobotScene:
@@ -52,8 +62,6 @@ class RobotScene:
         scene.add_light_ambient("/light/ambient", intensity=1.2)
         scene.add_light_directional("/light/sun", intensity=1.5, position=(0.3, -0.5, 1.0))
         scene.add_grid("/ground", width=2.0, height=2.0, plane="xy", position=(0, 0, -0.03))
-        server.initial_camera.position = (-0.13, -0.66, 0.80)
-        server.initial_camera.look_at = (-0.13, -0.02, 0.0)
         self._drag_handler = None
         self._build()
 
@@ -66,6 +74,7 @@ class RobotScene:
         self._build_master()
         self._build_slave()
         self._build_hand()
+        self.traces_wanted = getattr(self, "traces_wanted", True)
         self._trace_master: list[np.ndarray] = []
         self._trace_slave: list[np.ndarray] = []
         self.traces = scene.add_line_segments(
@@ -82,6 +91,8 @@ class RobotScene:
             thickness=0.004,
         )
         self.show_assist(False)
+        self.show_traces(self.traces_wanted)
+        self.draw_rest()
 
     # --- building -----------------------------------------------------------------------------
     def _build_field(self) -> None:
@@ -112,9 +123,10 @@ class RobotScene:
     def _build_master(self) -> None:
         scene, m = self.server.scene, self.scenario.master
         bx, by = to_master_area(m.base)
+        x0, x1, y0, y1 = master_area(self.scenario)
         scene.add_box(
-            "/master/plate", color=(225, 225, 230), dimensions=(0.5, 0.5, 0.01),
-            position=(bx, by + 0.3, -0.005),
+            "/master/plate", color=(225, 225, 230), dimensions=(x1 - x0, y1 - y0, 0.01),
+            position=((x0 + x1) / 2, (y0 + y1) / 2, -0.005),
         )  # fmt: skip
         scene.add_cylinder(
             "/master/base", radius=0.04, height=0.04, color=METAL, position=(bx, by, 0.02)
@@ -158,7 +170,7 @@ class RobotScene:
             scene.add_cylinder(f"/slave/link_{i}", radius=0.009, height=length, color=SLAVE)
             for i, length in enumerate((l1, l2))
         ]
-        self.coil = scene.add_cylinder("/slave/coil", radius=0.012, height=0.012, color=METAL)
+        self.coil = scene.add_cylinder("/slave/coil", radius=0.012, height=COIL_HEIGHT, color=METAL)
         scene.add_label("/slave/label", "slave (field)", position=(bx + 0.12, by + 0.05, 0.02))
 
     def _build_hand(self) -> None:
@@ -179,10 +191,13 @@ class RobotScene:
         return ((-w / 2 - x, w / 2 - x), (-d / 2 - y, d / 2 - y), (0.0, 0.0))
 
     def _add_hand_control(self, position: tuple[float, float, float], visible: bool) -> None:
+        # a planar handle (two arrows and the square between them in the table plane) of a fixed
+        # size on screen, drawn over the arms (no depth test) so that it is never hidden
         self.hand_control = self.server.scene.add_transform_controls(
-            "/therapist/hand", scale=0.08, active_axes=(True, True, False),
-            disable_rotations=True, disable_sliders=False,
-            translation_limits=self._limits_from(position), position=position, visible=visible,
+            "/therapist/hand", scale=HANDLE_PX, fixed=True, line_width=5.0,
+            active_axes=(True, True, False), disable_rotations=True, disable_sliders=False,
+            depth_test=False, translation_limits=self._limits_from(position), position=position,
+            visible=visible,
         )  # fmt: skip
         if self._drag_handler is not None:
             self.hand_control.on_update(self._drag_handler)
@@ -229,6 +244,20 @@ class RobotScene:
         self.target.visible = visible
         self.frame.visible = visible
 
+    def show_traces(self, visible: bool) -> None:
+        """Show or hide the live traces of both robots (the last trial's or run's path)."""
+        self.traces_wanted = bool(visible)
+        self.traces.visible = self.traces_slave.visible = self.traces_wanted
+
+    def draw_rest(self) -> None:
+        """Both robots and the token where a trial starts (child and slave at A, token in A):
+        drawn when the scene is built, so the first frame is right."""
+        with self.server.atomic():
+            pose = World(self.scenario).pose()
+            self._pose_master(pose)
+            self._pose_slave(pose)
+            self._pose_token(pose)
+
     def clear_traces(self) -> None:
         self._trace_master, self._trace_slave = [], []
         self.traces.points = polyline(np.zeros((2, 3)))
@@ -270,8 +299,8 @@ class RobotScene:
 
     def _pose_token(self, pose: Pose) -> None:
         z = 0.0025
-        if pose.token_state is TokenState.CARRIED:
-            z = self.scenario.slave.coil_height - 0.0085  # just under the coil
+        if pose.token_state is TokenState.CARRIED:  # drawn on top of the coil, to be seen
+            z = self.scenario.slave.coil_height + COIL_HEIGHT / 2 + 0.003
         self.token.position = (*pose.token, z)
 
     def _pose_frame(self, pose: Pose) -> None:

@@ -1,0 +1,106 @@
+"""The 3-D view without a browser: the robots drawn at rest from the first frame, the camera's
+views, the colour key, the trace switch and the carried token."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from app.console import camera
+from app.console.camera import View
+from app.console.layers import COLORS, LAYER_LABELS
+from app.console.panels.view import KEY, colour_key
+from app.console.scene import COIL_HEIGHT, HAND_HEIGHT, master_area, to_master_area
+from app.sim.field import TokenState
+from app.sim.world import World
+
+
+def node(console, name):
+    return console.server.scene._handle_from_node_name[name]
+
+
+def test_the_robots_are_drawn_at_rest_from_the_first_frame(console):
+    scenario = console.state.scenario
+    ax, ay = scenario.field.box_a.center
+    x0, x1, y0, y1 = master_area(scenario)
+    knob = node(console, "/master/knob").position
+    assert x0 < knob[0] < x1 and y0 < knob[1] < y1  # the master's handle over its own area
+    assert tuple(knob[:2]) == pytest.approx(tuple(to_master_area((ax, ay))))  # the child at A
+    rest = World(scenario).pose()
+    for i in range(2):  # the links lie along the arm, not standing upright
+        assert not np.allclose(node(console, f"/master/link_{i}").wxyz, (1, 0, 0, 0))
+    elbow = node(console, "/master/elbow").position
+    assert tuple(elbow[:2]) == pytest.approx(tuple(to_master_area(rest.master_elbow)))
+    coil = node(console, "/slave/coil").position
+    assert tuple(coil[:2]) == pytest.approx((ax, ay), abs=1e-9)  # the slave over box A
+    assert tuple(node(console, "/field/token").position[:2]) == pytest.approx((ax, ay))
+
+
+def test_a_carried_token_is_drawn_on_top_of_the_coil(console):
+    scenario = console.state.scenario
+    pose = World(scenario).pose()
+    carried = type(pose)(**{**pose.__dict__, "token_state": TokenState.CARRIED})
+    console.owner.call(console.scene.draw_pose, carried)
+    token = node(console, "/field/token").position
+    coil = node(console, "/slave/coil").position
+    assert token[2] > coil[2] + COIL_HEIGHT / 2  # above the coil's top, so it is seen
+
+
+def test_the_views_frame_the_table_and_zoom_around_it(console):
+    scenario = console.state.scenario
+    w, d = scenario.field.table_size
+    task, top = camera.view_of(scenario, View.TASK), camera.view_of(scenario, View.TOP)
+    # every view orbits a point on the table: zooming moves towards it
+    for pose in (task, top):
+        x, y, z = pose.look_at
+        assert abs(x) <= w / 2 and abs(y) <= d / 2 and z == 0.0
+    # the top view looks straight down at the table's centre, the table filling 80 % of it
+    direction = np.subtract(top.look_at, top.position) / top.distance
+    assert direction == pytest.approx((0, 0, -1), abs=1e-2)
+    assert max(w, d) / (2 * top.distance * math.tan(top.fov / 2)) == pytest.approx(0.8)
+    # the task view is from the child's side, above the table, and new tabs start with it
+    assert task.position[1] < -d / 2 and task.position[2] > 0
+    assert tuple(console.server.initial_camera.look_at) == pytest.approx(task.look_at)
+    assert console.server.initial_camera.fov == pytest.approx(task.fov)
+
+
+def test_the_colour_key_names_every_layer_in_its_colour(console):
+    text = console.view.key.content
+    assert text == colour_key()
+    for name, (r, g, b) in COLORS.items():
+        line = next(line for line in text.split("\n") if LAYER_LABELS[name] in line)
+        assert f"background:rgb({r},{g},{b})" in line
+    assert len(text.split("\n")) == len(KEY)
+
+
+def test_the_last_trace_can_be_hidden_and_stays_hidden(console):
+    v = console.view
+    assert console.scene.traces.visible
+    v.show_trace.value = False  # as a click in the page does
+    assert not console.scene.traces.visible and not console.scene.traces_slave.visible
+    console.demonstrate.start_trial()
+    console.demonstrate.cancel_trial()
+    assert not console.scene.traces.visible
+    v.show_trace.value = True
+    assert console.scene.traces.visible
+
+
+def test_a_new_session_shows_the_robots_at_rest_and_no_target(console):
+    scene = console.scene
+    pose = World(console.state.scenario).pose()
+    moved = type(pose)(**{**pose.__dict__, "token": (0.1, -0.07), "slave": (0.1, -0.07)})
+    console.owner.call(scene.draw_pose, moved)
+    console.owner.call(scene.show_assist, True)
+    console.sessions.new_session()
+    assert tuple(node(console, "/field/token").position[:2]) == pytest.approx(pose.token)
+    assert not scene.target.visible
+
+
+def test_the_handle_is_planar_fixed_on_screen_and_over_the_arms(console):
+    hand = console.scene.hand_control
+    assert hand.fixed and hand.scale >= 100  # pixels, whatever the zoom
+    assert hand.active_axes == (True, True, False) and not hand.disable_sliders
+    assert hand.depth_test is False
+    assert hand.position[2] == pytest.approx(HAND_HEIGHT)
