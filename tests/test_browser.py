@@ -12,6 +12,7 @@ Set ``UPDATE_SCREENSHOT=1`` to refresh the README's screenshot (static/console.p
 from __future__ import annotations
 
 import contextlib
+import io
 import os
 import re
 import shutil
@@ -23,6 +24,7 @@ import numpy as np
 import pytest
 from viser_client import wait_until as poll
 
+from app.console.scene import HANDLE_PX, master_area
 from app.store import read_session
 
 CHROMIUM = os.environ.get("CHROMIUM_PATH") or "/usr/bin/chromium"
@@ -65,26 +67,36 @@ def number_input(page, label: str):
     return control(page, label).locator("xpath=..").locator("input.mantine-NumberInput-input")
 
 
-@contextlib.contextmanager
-def console_page(console, **options) -> Iterator:
-    """A Chromium page on the console, connected; closed afterwards (a demonstration left
-    running is cancelled)."""
+@pytest.fixture(scope="module")
+def chromium():
+    """One Chromium for the module's tests (each test opens its own page on its own console)."""
     sync_playwright = _browser_or_skip()
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
         try:
-            page = browser.new_page(viewport={"width": 1440, "height": 900}, **options)
-            page.goto(f"http://127.0.0.1:{console.server.get_port()}")
-            wait_until(lambda: len(console.server.get_clients()) == 1, 30, "the page to connect")
-            yield page
+            yield browser
         finally:
             browser.close()
-            if console.loop.mode == "demonstration":
-                console.demonstrate.cancel_trial()
 
 
-def test_console_in_chromium(console, tmp_path):
-    with console_page(console, accept_downloads=True) as page:
+@contextlib.contextmanager
+def console_page(chromium, console, **options) -> Iterator:
+    """A Chromium page (1440x900) on the console, connected; closed afterwards (a
+    demonstration left running is cancelled)."""
+    context = chromium.new_context(viewport={"width": 1440, "height": 900}, **options)
+    try:
+        page = context.new_page()
+        page.goto(f"http://127.0.0.1:{console.server.get_port()}")
+        wait_until(lambda: len(console.server.get_clients()) == 1, 30, "the page to connect")
+        yield page
+    finally:
+        context.close()
+        if console.loop.mode == "demonstration":
+            console.demonstrate.cancel_trial()
+
+
+def test_console_in_chromium(chromium, console, tmp_path):
+    with console_page(chromium, console, accept_downloads=True) as page:
         for folder in ("Session", "Demonstrate", "Learn", "Gains", "Assisted replay"):
             page.get_by_text(folder, exact=True).first.wait_for(timeout=20_000)
         for slider in (
@@ -143,8 +155,6 @@ def test_console_in_chromium(console, tmp_path):
         exported = read_session(path)
         assert len(exported.trials) == 5 and len(exported.runs) == 1
         assert shot.stat().st_size > 20_000
-        if os.environ.get("UPDATE_SCREENSHOT") == "1":
-            shutil.copy(shot, README_SHOT)
 
 
 def _rotation(wxyz) -> np.ndarray:
@@ -172,39 +182,12 @@ def pixel_of(page, client):
     return project
 
 
-def test_a_demonstration_dragged_with_the_mouse(console):
-    """The therapist's handle follows a mouse drag of its X arrow all the way to box B."""
-    with console_page(console) as page:
-        client = next(iter(console.server.get_clients().values()))
-        page.get_by_role("button", name="Start trial").click()
-        wait_until(lambda: console.loop.mode == "demonstration", 10, "the trial to start")
-        page.wait_for_timeout(1500)  # software WebGL draws the handle
-        project = pixel_of(page, client)
-        hand = np.array(console.scene.hand_control.position, float)
-        bx = console.state.scenario.field.box_b.center[0]
-        arrow = np.array([0.05, 0.0, 0.0])  # on the X arrow (the gizmo's scale is 8 cm)
-        x0, y0 = project(hand + arrow)
-        x1, y1 = project(np.array([bx, hand[1], hand[2]]) + arrow)
-        page.mouse.move(x0, y0)
-        page.wait_for_timeout(600)  # the arrow highlights under the pointer
-        page.mouse.down()
-        start, s = time.monotonic(), 0.0
-        while s < 1.0:  # paced by the clock: each move may take a few hundred ms here
-            s = min(1.0, (time.monotonic() - start) / 3.0)
-            page.mouse.move(x0 + s * (x1 - x0), y0 + s * (y1 - y0))
-        page.wait_for_timeout(300)
-        page.mouse.up()
-        wait_until(lambda: console.scene.hand_control.position[0] > bx - 0.01, 10, "B")
-        hand = console.demonstrate.hand
-        assert hand.hand(1e9, 0, 0, 1e-3)[0] > bx - 0.01  # the simulated hand got there
-        wait_until(lambda: console.loop.world.slave.x > 0.0, 10, "the slave to follow")
-
-
-def test_the_emergency_stop_in_the_page_halts_a_trial(console):
+def test_the_emergency_stop_in_the_page_halts_a_trial(chromium, console):
     """The red button beside Start trial halts both robots mid-trial, latched until released."""
-    with console_page(console) as page:
+    with console_page(chromium, console) as page:
         page.get_by_role("button", name="Start trial").click()
         wait_until(lambda: console.loop.mode == "demonstration", 10, "the trial to start")
+        console.demonstrate.drag_to(-0.098, -0.07)  # the trial's clock starts when it moves
         wait_until(lambda: console.loop.sim_time() > 1.0, 10, "1 s of the trial")
         stops = page.get_by_role("button", name="EMERGENCY STOP", exact=True)
         assert stops.count() == 3  # top of the panel, Demonstrate, Assisted replay
@@ -225,20 +208,141 @@ def test_the_emergency_stop_in_the_page_halts_a_trial(console):
         assert kinds == ["estop", "estop_released"]
 
 
-def table_corners(scenario) -> np.ndarray:
-    """The four top corners of the play table (z = 0) in the scene's coordinates."""
+# --- the view and the demonstration by mouse -------------------------------------------------
+NO_NOTICES = ".mantine-Notifications-root { display: none; }"  # a notice may cover the scene
+# drei's PivotControls (viser's transform controls) draw the square that drags in the plane
+# between the two arrows, its centre 1.7/7 of the gizmo's size along both axes (checked on a
+# screenshot of the default view: ~50 px right of the handle's origin, 0.04 m on the table)
+SQUARE_AT = 1.7 / 7
+
+
+def world_per_pixel(client, point) -> float:
+    """Metres per screen pixel at ``point`` (the scale a fixed-size gizmo is drawn with)."""
+    cam = client.camera
+    depth = np.linalg.norm(np.asarray(point, float) - np.asarray(cam.position, float))
+    return 2.0 * depth * np.tan(cam.fov / 2) / cam.image_height
+
+
+def inside(quad, point) -> bool:
+    """``point`` (x, y) inside the convex quadrilateral of corners ``quad`` (any order)."""
+    q = np.asarray(quad, float)
+    centre = q.mean(axis=0)
+    q = q[np.argsort(np.arctan2(q[:, 1] - centre[1], q[:, 0] - centre[0]))]
+    edges, to_point = np.roll(q, -1, axis=0) - q, np.asarray(point, float) - q
+    cross = edges[:, 0] * to_point[:, 1] - edges[:, 1] * to_point[:, 0]
+    return bool((cross > 0).all() or (cross < 0).all())
+
+
+def corners(x0, x1, y0, y1, z=0.0) -> np.ndarray:
+    return np.array([(x, y, z) for x in (x0, x1) for y in (y0, y1)])
+
+
+def table_width_px(project, scenario) -> float:
+    """The play table's width on the page: its corners projected, the spread of their x."""
     w, d = scenario.field.table_size
-    return np.array([(sx * w / 2, sy * d / 2, 0.0) for sx in (-1, 1) for sy in (-1, 1)])
+    u = [project(c)[0] for c in corners(-w / 2, w / 2, -d / 2, d / 2)]
+    return max(u) - min(u)
 
 
-def test_the_default_view_frames_the_play_table(console, tmp_path):
-    """At 1440x900 the play table is drawn large (its width in pixels is measured by
-    projecting its corners with the camera the page reports)."""
-    with console_page(console) as page:
+def test_first_load_draws_the_master_in_its_area_and_the_slave_over_the_table(chromium, console):
+    from PIL import Image
+
+    scenario = console.state.scenario
+    with console_page(chromium, console) as page:
+        page.add_style_tag(content=NO_NOTICES)
+        page.wait_for_timeout(2000)  # software WebGL draws the first frames
         client = next(iter(console.server.get_clients().values()))
-        page.wait_for_timeout(1500)
         project = pixel_of(page, client)
-        u = [project(c)[0] for c in table_corners(console.state.scenario)]
-        width = max(u) - min(u)
-        print(f"table width in the default view: {width:.0f} px")
-        assert width > 0
+        nodes = console.server.scene._handle_from_node_name
+        knob = project(nodes["/master/knob"].position)
+        area = [project(c) for c in corners(*master_area(scenario))]
+        assert inside(area, knob), (knob, area)
+        w, d = scenario.field.table_size
+        table = [project(c) for c in corners(-w / 2, w / 2, -d / 2, d / 2)]
+        assert inside(table, project(nodes["/slave/coil"].position))
+        # what the page shows there is the master's orange knob (not an empty plate)
+        shot = page.screenshot()
+        image = Image.open(io.BytesIO(shot)).convert("RGB")
+        scale = image.width / page.viewport_size["width"]
+        r, g, b = image.getpixel((round(knob[0] * scale), round(knob[1] * scale)))
+        assert r > 180 and r - b > 100, (r, g, b)
+
+
+def test_the_default_view_frames_the_play_table(chromium, console, tmp_path):
+    """At 1440x900 the play table is drawn large beside both robots; the picture is the
+    README's (UPDATE_SCREENSHOT=1 writes static/console.png)."""
+    console.demonstrate.scripted_demonstrations()  # demonstrated paths, the mean and its tube
+    assert console.preview.wait_idle(20)
+    with console_page(chromium, console) as page:
+        page.add_style_tag(content=NO_NOTICES)
+        page.wait_for_timeout(2500)
+        client = next(iter(console.server.get_clients().values()))
+        project = pixel_of(page, client)
+        width = table_width_px(project, console.state.scenario)
+        canvas = page.locator("canvas").first.bounding_box()
+        print(f"table width in the default view: {width:.0f} px of a {canvas['width']:.0f} px view")
+        assert width > 300
+        for point in corners(*master_area(console.state.scenario)):  # the master's area in view
+            x, y = project(point)
+            assert 0 <= x <= canvas["width"] and 0 <= y <= canvas["height"]
+        shot = tmp_path / "console.png"
+        page.screenshot(path=str(shot))
+        assert shot.stat().st_size > 20_000
+        if os.environ.get("UPDATE_SCREENSHOT") == "1":
+            shutil.copy(shot, README_SHOT)
+
+
+def drag_handle_to_b(page, console, client, seconds: float = 2.5, hold: float = 8.0):
+    """As a person: press on the handle's square, move to B's centre in small steps, hold
+    there until the token drops (at most ``hold`` s), release. Returns the wall time from the
+    press to the drop (None if it did not drop)."""
+    field = console.state.scenario.field
+    hand = np.array(console.scene.hand_control.position, float)
+    s = SQUARE_AT * HANDLE_PX * world_per_pixel(client, hand)
+    grab = hand + (s, s, 0.0)
+    goal = grab + (np.array([*field.box_b.center, hand[2]]) - hand)
+    project = pixel_of(page, client)
+    (x0, y0), (x1, y1) = project(grab), project(goal)
+    page.mouse.move(x0, y0)
+    page.wait_for_timeout(300)  # the square highlights under the pointer
+    page.mouse.down()
+    start, u = time.monotonic(), 0.0
+    while u < 1.0:  # paced by the clock: each move may take a few hundred ms here
+        u = min(1.0, (time.monotonic() - start) / seconds)
+        page.mouse.move(x0 + u * (x1 - x0), y0 + u * (y1 - y0))
+    world = console.loop.world
+    end = time.monotonic() + hold
+    while world.placed_at is None and time.monotonic() < end:
+        page.wait_for_timeout(100)
+    dropped = time.monotonic() - start if world.placed_at is not None else None
+    page.mouse.up()
+    return dropped
+
+
+def test_ten_mouse_drags_place_the_token(chromium, console):
+    """Ten demonstrations dragged with the mouse from A to B's centre and held there: the
+    token is placed in at least 9 of them."""
+    placed, times = 0, []
+    with console_page(chromium, console) as page:
+        page.add_style_tag(content=NO_NOTICES)
+        page.wait_for_timeout(1500)
+        client = next(iter(console.server.get_clients().values()))
+        start = page.get_by_role("button", name="Start trial")
+        for i in range(10):
+            start.click(timeout=20_000)
+            clicked = time.monotonic()
+            wait_until(lambda: console.loop.mode == "demonstration", 10, "the trial to start")
+            page.wait_for_timeout(700)  # the handle is drawn
+            pressed = time.monotonic()
+            dropped = drag_handle_to_b(page, console, client)
+            if console.loop.mode == "demonstration" and dropped is None:
+                console.demonstrate.finish_trial()  # a failed trial: stored as such
+            wait_until(lambda: not console.loop.running, 15, "the trial to be stored")
+            trial = console.state.session.trials[-1]
+            assert trial.id == i + 1
+            if trial.metrics.success:
+                placed += 1
+                times.append(pressed - clicked + dropped)
+        print(f"mouse drags placed: {placed}/10; Start trial -> token in B: median "
+              f"{np.median(times):.1f} s, max {np.max(times):.1f} s")  # fmt: skip
+    assert placed >= 9
