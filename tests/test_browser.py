@@ -24,6 +24,8 @@ import numpy as np
 import pytest
 from viser_client import wait_until as poll
 
+from app.console import camera
+from app.console.camera import View
 from app.console.scene import HANDLE_PX, master_area
 from app.store import read_session
 
@@ -290,6 +292,16 @@ def test_the_default_view_frames_the_play_table(chromium, console, tmp_path):
         assert shot.stat().st_size > 20_000
         if os.environ.get("UPDATE_SCREENSHOT") == "1":
             shutil.copy(shot, README_SHOT)
+        # the view buttons move this tab's camera: the table from above, and back
+        scenario = console.state.scenario
+        for label, view in (("Top view", View.TOP), ("Reset view", View.TASK)):
+            page.get_by_role("button", name=label).click()
+            want = camera.view_of(scenario, view)
+            wait_until(
+                lambda w=want: np.allclose(client.camera.position, w.position, atol=1e-3)
+                and np.allclose(client.camera.look_at, w.look_at, atol=1e-3),
+                10, f"the {label}",
+            )  # fmt: skip
 
 
 def drag_handle_to_b(page, console, client, seconds: float = 2.5, hold: float = 8.0):

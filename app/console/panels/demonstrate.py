@@ -358,7 +358,9 @@ class DemonstratePanel:
             return
         t = loop.sim_time()
         self.clock.value = min(100.0, 100.0 * t / limit)
-        self.clock.color = "green" if limit - t > 5.0 else "red"
+        color = "green" if limit - t > 5.0 else "red"
+        if self.clock.color != color:
+            self.clock.color = color
         self.status.content = (
             f"**Trial running** — {max(0.0, limit - t):.0f} s of {limit:.0f} s left: hold the "
             "handle over B until the token drops."
