@@ -3,7 +3,7 @@ skipped or failed without Chromium as in test_browser.py)."""
 
 from __future__ import annotations
 
-from test_browser import console_page, control, wait_until
+from test_browser import chromium, console_page, control, wait_until  # noqa: F401 (a fixture)
 
 from app.console.server import build_console
 from app.session import replace
@@ -19,14 +19,16 @@ def grown(session, n_runs: int):
     return replace(session, runs=runs, name="long")
 
 
-def test_a_300_recording_session_pages_its_run_table_under_the_plots(tmp_path, demo_session):
+def test_a_300_recording_session_pages_its_run_table_under_the_plots(
+    chromium, tmp_path, demo_session
+):
     session = grown(demo_session, 300 - 1 - len(demo_session.trials))
     assert len(session.recordings()) == 300
     store = SessionStore(tmp_path / "sessions", release=True)
     store.save(session)
     console = build_console(store, "long", port=0)
     try:
-        with console_page(console) as page:
+        with console_page(chromium, console) as page:
             table = page.locator("table").filter(has_text="peak F_ch")
             table.wait_for(timeout=30_000)
             rows = table.locator("tbody tr")
