@@ -3,7 +3,7 @@ skipped or failed without Chromium as in test_browser.py)."""
 
 from __future__ import annotations
 
-from test_browser import chromium, console_page, control, wait_until  # noqa: F401 (a fixture)
+from test_browser import chromium, console_page, control, wait_until  # noqa: F401, F811
 
 from app.console.server import build_console
 from app.session import replace
@@ -20,7 +20,9 @@ def grown(session, n_runs: int):
 
 
 def test_a_300_recording_session_pages_its_run_table_under_the_plots(
-    chromium, tmp_path, demo_session
+    chromium,
+    tmp_path,
+    demo_session,  # noqa: F811 (the fixture of test_browser)
 ):
     session = grown(demo_session, 300 - 1 - len(demo_session.trials))
     assert len(session.recordings()) == 300
