@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test test-fast lint format demo bench bench-sweep bench-storage clean
+.PHONY: run test test-fast lint format demo bench bench-sweep bench-storage bench-suggest clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -46,6 +46,10 @@ bench-sweep: $(STAMP)
 ## bench-storage: a session grown to 300 recordings: one more run stored, opened, its memory, CSV export
 bench-storage: $(STAMP)
 	OPENBLAS_NUM_THREADS=1 $(PY) bench/storage_bench.py
+
+## bench-suggest: Suggest gains latency (7 settings previewed, the pick), median and max of 10
+bench-suggest: $(STAMP)
+	OPENBLAS_NUM_THREADS=1 $(PY) bench/suggest_bench.py
 
 lint: $(STAMP)
 	$(PY) -m ruff check app tests bench

@@ -42,6 +42,22 @@ def table1_presets() -> dict[str, AssistGains]:
     return out
 
 
+# a preset in a therapist's words: T<N is soft along the path and stiff across it (the child sets
+# the pace, the path is held); N<T the other way round (the pace is led, the child may stray)
+_FAMILY_WORDS = {"T<N": "Guide along the path", "N<T": "Lead along the path"}
+_SCALE_WORDS = {1: "gentle", 2: "medium", 3: "firm"}
+
+
+def preset_words(name: str) -> str:
+    """A Table 1 preset's name in plain words with the paper's name in brackets:
+    'T<N ST=1' -> 'Guide along the path, gentle (T<N ST=1)'."""
+    for family in _FAMILY_WORDS:
+        for scale in SCALES:
+            if table1(family, scale).preset == name:
+                return f"{_FAMILY_WORDS[family]}, {_SCALE_WORDS[scale]} ({name})"
+    raise ValueError(f"{name!r} is not a Table 1 preset; they are {', '.join(table1_presets())}")
+
+
 def design(damping_ratio: float, natural_frequency: float, mass: float) -> ImpedanceGains:
     """(c, k) for a virtual mass m giving xi and omega_n.
 
