@@ -19,8 +19,9 @@ import pytest
 from viser import UploadedFile
 from viser_client import wait_until
 
-from app.assist.presets import table1, table1_presets
+from app.assist.presets import preset_words, table1, table1_presets
 from app.config import ImpedanceGains
+from app.console.panels.gains import CUSTOM
 from app.console.scene import HAND_HEIGHT
 from app.console.server import check_host, is_loopback, url_of
 from app.console.state import ConsoleState
@@ -254,22 +255,27 @@ def test_presets_set_all_six_sliders_and_the_readouts(learnt):
             assert [g.sliders[direction, n].value for n in "mck"] == [values.m, values.c, values.k]
             xi = values.c / (2 * math.sqrt(values.m * values.k))  # (31)
             wn = math.sqrt(values.k / values.m)  # (32)
-            assert f"ξ = {xi:.2f}, ωn = {wn:.2f} rad/s" == g.readouts[direction].content
+            shown = g.readouts[direction].content.replace("\u00a0", " ")
+            assert f"ξ = {xi:.2f}, ωn = {wn:.2f} rad/s" in shown
+            assert f"reacts in about {1 / wn:.1f} s" in shown
+            assert ("without overshoot" in shown) == (xi >= 1.0)
+        assert g.preset.value == preset_words(name)  # shown in words, stored by name
+        assert learnt.state.gains.preset == name
 
 
 def test_slider_change_updates_the_preview(learnt):
     learnt.gains.preset.value = "T<N ST=1"
     assert learnt.preview.wait_idle(10)
     soft = learnt.layers.preview_xy.copy()
-    assert "does **not** reach B" in learnt.replay.preview_md.content  # Fig. 10: ST = 1 fails
+    assert "does **not** reach B" in learnt.gains.preview_md.content  # Fig. 10: ST = 1 fails
     learnt.gains.sliders["tangential", "k"].value = 1200.0
-    assert learnt.state.gains.preset is None and learnt.gains.preset.value == "custom"
+    assert learnt.state.gains.preset is None and learnt.gains.preset.value == CUSTOM
     assert learnt.state.gains.tangential.k == 1200.0
     assert learnt.preview.wait_idle(10)
     stiff = learnt.layers.preview_xy
     assert learnt.preview.last.gains.tangential.k == 1200.0
     assert np.hypot(*(stiff[-1] - soft[-1])) > 0.01  # the new path ends elsewhere (in B)
-    assert "reaches B" in learnt.replay.preview_md.content
+    assert "**reaches B**" in learnt.gains.preview_md.content
 
 
 def test_keep_xi_and_omega_scales_m_c_k_together(learnt):
@@ -298,6 +304,31 @@ def test_hostile_gain_values_are_clamped_or_refused(learnt):
     assert not math.isnan(g.sliders["normal", "c"].value)
     assert "not a number" in errors(learnt)[-1].body
     assert isinstance(learnt.state.gains.normal, ImpedanceGains)
+
+
+def test_suggest_gains_shows_seven_settings_and_applies_the_gentlest_reaching_b(learnt):
+    learnt.gains.preset.value = "T<N ST=1"  # this child does not reach B with it
+    suggestion = learnt.gains.suggest.suggest()
+    box = learnt.gains.suggest
+    assert box.last is suggestion and len(suggestion.candidates) == 7
+    table = box.table.content
+    assert table.count("\n| ") == 7 and "✔ pick" in table and "Guide along the path" in table
+    pick = suggestion.pick
+    assert pick is not None and pick.reaches_b
+    assert min(c.peak_force for c in suggestion.candidates if c.reaches_b) == pytest.approx(
+        pick.peak_force, abs=0.005
+    )
+    assert learnt.state.gains == pick.gains  # applied: the sliders and preview follow
+    assert learnt.gains.preset.value == preset_words(pick.gains.preset)
+    assert learnt.preview.wait_idle(10)
+    assert "**reaches B**" in learnt.gains.preview_md.content
+    learnt.sessions.new_session()  # another session: the table no longer applies
+    assert box.table.content == "" and box.button.disabled
+
+
+def test_suggest_gains_without_a_model_says_what_to_do(console):
+    console.gains.suggest.button.value = True  # as a click
+    assert "learn first" in errors(console)[-1].body
 
 
 # --- replay ----------------------------------------------------------------------------------

@@ -19,7 +19,7 @@ import pytest
 import zstandard
 from viser_client import RawClient, wait_until
 
-from app.console.panels.gains import DIRECTIONS, RANGES
+from app.console.panels.gains import CUSTOM, DIRECTIONS, RANGES
 from app.console.panels.learn import K_MAX
 from app.console.scene import HAND_HEIGHT
 
@@ -107,10 +107,10 @@ def test_two_clients_are_counted_and_share_a_gain_change(console, connect):
     assert wait_until(lambda: values_seen(two, k) == [400.0])  # as created: T<N ST=2's k_T
     gui(one, k, value=1200.0)
     assert wait_until(lambda: console.state.gains.tangential.k == 1200.0)
-    assert wait_until(lambda: console.gains.preset.value == "custom")
+    assert wait_until(lambda: console.gains.preset.value == CUSTOM)
     assert console.state.gains.preset is None
     assert wait_until(lambda: values_seen(two, k)[-1:] == [1200.0])
-    assert wait_until(lambda: values_seen(two, console.gains.preset)[-1:] == ["custom"])
+    assert wait_until(lambda: values_seen(two, console.gains.preset)[-1:] == [CUSTOM])
     one.ws.close()
     assert wait_until(lambda: len(console.server.get_clients()) == 1)
     gui(two, console.gains.sliders["normal", "m"], value=150.0)
@@ -151,7 +151,7 @@ def test_hostile_gui_values_are_clamped_or_refused_and_the_server_carries_on(con
     assert "outside" in errors(console)[-1].body
     assert console.state.scenario.learn.n_components <= K_MAX
     gui(hostile, console.gains.preset, value="T<N ST=99")
-    assert wait_until(lambda: "unknown preset" in errors(console)[-1].body)
+    assert wait_until(lambda: "unknown setting" in errors(console)[-1].body)
     assert_gains_valid(console.state.gains)
     # the server still runs: both clients are connected and a valid update works
     assert not hostile.closed.is_set() and len(console.server.get_clients()) == 2

@@ -312,7 +312,7 @@ class Console:
         if result.model is not self.state.model or result.gains != self.state.gains:
             return  # superseded: a newer request is on its way
         self.layers.draw_preview(result.record.signals["master_xy"])
-        self.replay.show_preview_metrics(result)
+        self.gains.show_preview(result)
 
     def _run_finished(self, record: SimRun, request: RunRequest) -> None:
         """A run of the real-time loop ended: store it (or its E-stop)."""

@@ -1,4 +1,7 @@
-"""Gains: the T-N impedance (23)-(24) with sliders, Table 1 presets and a keep-xi-and-omega mode.
+"""Gains: the T-N impedance (23)-(24) with sliders, Table 1 presets, a keep-xi-and-omega mode,
+the preview's plain sentence (would the child reach B?) and *Suggest gains*.
+
+Labels say what a control does; the paper's symbol, unit and equation are in its hint.
 
 Slider ranges cover Table 1 with room on both sides and keep m, c, k > 0, so a value that makes
 no sense (a zero or negative mass, a NaN) cannot be entered; one sent by a hostile client is
@@ -11,19 +14,41 @@ from typing import TYPE_CHECKING
 
 import viser
 
-from app.assist.presets import table1_presets
+from app.assist.presets import preset_words, table1_presets
 from app.config import AssistGains, ImpedanceGains
 from app.console.owner import owned
-from app.console.state import SESSION
+from app.console.panels.suggest import SuggestBox
+from app.console.state import MODEL, SESSION
 
 if TYPE_CHECKING:
     from app.console.app import Console
+    from app.console.preview import PreviewResult
 
-CUSTOM = "custom"
+CUSTOM = "own values"  # the preset list's entry for gains that are no Table 1 row
 RANGES = {"m": (5.0, 600.0, 5.0), "c": (5.0, 2500.0, 5.0), "k": (5.0, 3600.0, 5.0)}
-UNITS = {"m": "kg", "c": "N s/m", "k": "N/m"}
+NBSP = "\u00a0"  # between a number and its unit: they never break apart
+UNITS = {"m": "kg", "c": f"N{NBSP}s/m", "k": "N/m"}
 SCALE_RANGE = (0.25, 4.0, 0.05)
 DIRECTIONS = ("tangential", "normal")
+WHERE = {"tangential": "along the path", "normal": "across the path"}
+# what each slider does, in words; its symbol and unit go to the hint
+WORDS = {
+    "m": "Heaviness {where}",
+    "c": "Damping {where}",
+    "k": "Stiffness {where}",
+}
+DOES = {
+    "m": "how heavy the robot feels {where}",
+    "c": "how much the robot brakes a quick movement {where}",
+    "k": "how hard the robot pulls the hand back to the moving target {where}",
+}
+STRAY = " (how far the child may stray: higher, less)"  # k_N's hint adds this
+PRESET_HINT = (
+    "The paper's Table 1. Guide (T<N): soft along the path, stiff across it — the child sets "
+    "the pace, the path is held. Lead (N<T): the other way round. Gentle, medium, firm: the "
+    "scale ST or SN = 1, 2, 3."
+)
+OPTIONS = {preset_words(name): name for name in table1_presets()}  # shown -> stored name
 
 
 class GainsPanel:
@@ -42,25 +67,35 @@ class GainsPanel:
         self.scales: dict[str, viser.GuiSliderHandle] = {}
         self.readouts: dict[str, viser.GuiMarkdownHandle] = {}
         with gui.add_folder("Gains"):
+            self.preview_md = gui.add_markdown("")  # would the child reach B? (the preview)
             self.preset = gui.add_dropdown(
-                "Table 1 preset", (CUSTOM, *table1_presets()), initial_value=gains.preset or CUSTOM
+                "Setting", (CUSTOM, *OPTIONS), initial_value=_option(gains), hint=PRESET_HINT
             )
+            self.suggest = SuggestBox(console, self)
             self.keep = gui.add_checkbox(
-                "Keep ξ and ωn", False, hint="one slider per direction scales m, c and k together"
-            )
+                "Scale together, keep how it settles", False,
+                hint="one slider per direction scales m, c and k by one factor: the damping "
+                "ratio ξ (31) and natural frequency ωn (32) stay",
+            )  # fmt: skip
             for direction in DIRECTIONS:
-                letter = direction[0].upper()
-                with gui.add_folder(f"{direction.capitalize()} ({letter})"):
+                letter, where = direction[0].upper(), WHERE[direction]
+                with gui.add_folder(f"{where.capitalize()} ({letter})"):
                     values = getattr(gains, direction)
                     for name in "mck":
                         lo, hi, step = RANGES[name]
                         v = min(max(getattr(values, name), lo), hi)
+                        hint = (
+                            f"{name}{letter} in {UNITS[name]} of the impedance (23)-(24): "
+                            + DOES[name].format(where=where)
+                            + (STRAY if (name, letter) == ("k", "N") else "")
+                        )
                         self.sliders[direction, name] = gui.add_slider(
-                            f"{name}{letter} [{UNITS[name]}]", lo, hi, step, v
+                            WORDS[name].format(where=where), lo, hi, step, v, hint=hint
                         )
                     self.scales[direction] = gui.add_slider(
-                        f"scale {letter} [×]", *SCALE_RANGE, 1.0, visible=False
-                    )
+                        f"Strength {where}", *SCALE_RANGE, 1.0, visible=False,
+                        hint=f"a factor × on m{letter}, c{letter} and k{letter} together",
+                    )  # fmt: skip
                     self.readouts[direction] = gui.add_markdown("")
         self.preset.on_update(cb(self.preset_picked))
         self.keep.on_update(cb(self.keep_toggled))
@@ -83,13 +118,18 @@ class GainsPanel:
 
     @owned
     def preset_picked(self, client: viser.ClientHandle | None = None) -> None:
+        """A setting picked (by its words, or by its Table 1 name from a script)."""
         if self._syncing or self.preset.value == CUSTOM:
             return
         presets = table1_presets()
-        if self.preset.value not in presets:
+        name = OPTIONS.get(self.preset.value, self.preset.value)
+        if name not in presets:
             self._show(self.console.state.gains)
-            raise ValueError(f"unknown preset {self.preset.value!r}")
-        self._base = presets[self.preset.value]
+            raise ValueError(
+                f"unknown setting {self.preset.value!r}: pick one of the list "
+                f"(Table 1: {', '.join(presets)})"
+            )
+        self._base = presets[name]
         self._reset_scales()
         self._use(self._base)
 
@@ -162,18 +202,52 @@ class GainsPanel:
                 for name in "mck" if sliders else "":
                     lo, hi, _ = RANGES[name]
                     self.sliders[direction, name].value = min(max(getattr(values, name), lo), hi)
-                self.readouts[
-                    direction
-                ].content = (
-                    f"ξ = {values.damping_ratio:.2f}, ωn = {values.natural_frequency:.2f} rad/s"
-                )
-            self.preset.value = gains.preset or CUSTOM
+                self.readouts[direction].content = _settles(values)
+            self.preset.value = _option(gains)
         finally:
             self._syncing = False
+
+    def show_preview(self, result: PreviewResult) -> None:
+        """The preview's one plain sentence: would the child reach B with these gains?"""
+        rec = result.record
+        name = _option(result.gains)
+        if rec.token_in_b:
+            self.preview_md.content = (
+                f"With *{name}* the child **reaches B** in {rec.drop_time:.1f}{NBSP}s "
+                "(the purple line)."
+            )
+        else:
+            self.preview_md.content = (
+                f"With *{name}* the child does **not** reach B (the purple line): press "
+                "*Suggest gains*, or pick a firmer setting."
+            )
 
     def refresh(self, what: set[str]) -> None:
         if SESSION in what:
             self._show(self.console.state.gains)
+        if self.console.state.session.model is None:
+            self.preview_md.content = (
+                "_Whether the child would reach B shows once a model is learnt._"
+            )
+        self.suggest.refresh(what & {SESSION, MODEL})
+
+
+def _option(gains: AssistGains) -> str:
+    """The preset list's entry for ``gains``."""
+    return preset_words(gains.preset) if gains.preset else CUSTOM
+
+
+def _settles(g: ImpedanceGains) -> str:
+    """How a direction settles, in words, from the damping ratio (31) and natural frequency
+    (32); the symbols after."""
+    xi, wn = g.damping_ratio, g.natural_frequency
+    how = "without overshoot" if xi >= 1.0 else "with a small overshoot" if xi >= 0.5 else (
+        "with swings"
+    )  # fmt: skip
+    return (
+        f"_Settles {how}, reacts in about {1.0 / wn:.1f}{NBSP}s "
+        f"(ξ{NBSP}={NBSP}{xi:.2f}, ωn{NBSP}={NBSP}{wn:.2f}{NBSP}rad/s)._"
+    )
 
 
 def _scale_limits(base: ImpedanceGains) -> tuple[float, float]:

@@ -20,7 +20,6 @@ from app.sim.world import SimRun
 
 if TYPE_CHECKING:
     from app.console.app import Console
-    from app.console.preview import PreviewResult
 
 SPEED_LABELS = {f"×{s:g}": s for s in SPEEDS}
 RUNS_PER_PAGE = 10  # rows of the run table at a time: the newest first
@@ -73,7 +72,6 @@ class ReplayPanel:
             self.restart_button = gui.add_button("Restart", disabled=True)
             self.stop_button = gui.add_button("Stop", disabled=True)
             console.safety.add_stop_button()  # within reach while the replay runs
-            self.preview_md = gui.add_markdown("")
             self.pick = gui.add_dropdown("Plot run", (NONE,))
             self.plot_dev = gui.add_uplot(
                 empty, ({"label": "t [s]"}, _series("dev T [mm]", "red"),
@@ -185,12 +183,6 @@ class ReplayPanel:
         )
         return f"{placed}, {record.duration:.1f} s"
 
-    def show_preview_metrics(self, result: PreviewResult) -> None:
-        rec = result.record
-        where = f"reaches B at {rec.drop_time:.2f} s" if rec.token_in_b else "does **not** reach B"
-        label = result.gains.preset or "custom gains"
-        self.preview_md.content = f"Preview ({label}): the child {where}."
-
     def refresh(self, what: set[str]) -> None:
         loop = self.console.loop
         replaying = self._replaying()
@@ -203,8 +195,6 @@ class ReplayPanel:
         self.restart_button.disabled = (
             self._last_start is None or loop.mode is RecordingKind.DEMONSTRATION or loop.stopped
         )
-        if not has_model:
-            self.preview_md.content = "_The preview appears once a model is learnt._"
         if what & {SESSION, RUNS, BASELINE, MODEL}:
             self._metrics_table()
             self._runs_list()

@@ -1,0 +1,87 @@
+"""*Suggest gains* in the Gains folder: the current setting and Table 1 previewed for this child
+and model (:func:`app.suggest.suggest_gains`, a job), a small table, and the pick applied."""
+
+from __future__ import annotations
+
+from concurrent.futures import Future
+from typing import TYPE_CHECKING
+
+import viser
+
+from app.assist.presets import preset_words
+from app.console.owner import owned
+from app.suggest import Suggestion, suggest_gains
+
+if TYPE_CHECKING:
+    from app.console.app import Console
+    from app.console.panels.gains import GainsPanel
+
+HINT = (
+    "tries the current setting and the six of the paper's Table 1 with this child and model "
+    "(a second or so), and picks the gentlest that brings the child to B: the lowest peak force "
+    "on the child's hand, then the lowest stiffness"
+)
+
+
+class SuggestBox:
+    """The button, its table and the last suggestion (created inside the Gains folder)."""
+
+    def __init__(self, console: Console, gains: GainsPanel) -> None:
+        self.console = console
+        self.owner = console.owner
+        self.gains = gains
+        self.last: Suggestion | None = None
+        gui = console.server.gui
+        self.button = gui.add_button("Suggest gains", color="teal", hint=HINT)
+        self.table = gui.add_markdown("")
+        self.button.on_click(console.callback(self.suggest))
+
+    @owned
+    def suggest(self, client: viser.ClientHandle | None = None) -> Future:
+        """Preview the seven settings on the job thread; then show them and use the pick."""
+        state = self.console.state
+        model, scenario, current = state.model, state.scenario, state.gains
+        if model is None:
+            raise RuntimeError("no model yet: record demonstrations and learn first")
+        session = state.session.name
+        self.button.disabled = True
+        self.table.content = "_Trying the seven settings…_"
+
+        def then(done: Future) -> Suggestion:
+            self.button.disabled = False
+            if done.exception() is not None:
+                self.table.content = ""
+                raise done.exception()
+            suggestion: Suggestion = done.result()
+            if state.session.name != session or state.model is not model:
+                self.table.content = ""
+                raise RuntimeError(
+                    "the session or its model changed while the settings were tried: press "
+                    "Suggest gains again"
+                )
+            self.last = suggestion
+            self.table.content = suggestion.table() + "\n\n" + _verdict(suggestion)
+            if suggestion.pick is not None:
+                self.gains.set_gains(suggestion.pick.gains)  # the preview follows
+            self.console.notify("Gains suggested", _verdict(suggestion), "success", client)
+            return suggestion
+
+        return self.owner.job(lambda: suggest_gains(scenario, model, current), then)
+
+    def refresh(self, what: set[str]) -> None:
+        """A new session or model: the old table no longer applies."""
+        if what:
+            self.last = None
+            self.table.content = ""
+        self.button.disabled = self.console.state.model is None
+
+
+def _verdict(suggestion: Suggestion) -> str:
+    pick = suggestion.pick
+    if pick is None:
+        return (
+            "None of the seven settings brings this child to B: try firmer values by hand, "
+            "or record the demonstrations again."
+        )
+    name = preset_words(pick.gains.preset) if pick.gains.preset else "the current own values"
+    return f"In use now: **{name}**, the gentlest setting that brings the child to B."
