@@ -112,6 +112,9 @@ def test_learning_uses_only_the_trials_that_reached_b(learnt):
     session = saved(learnt)
     assert len(session.trials) == 6 and not session.trials[-1].metrics.success
     assert session.model.trial_ids == [1, 2, 3, 4, 5]
+    shown = learnt.learn.diagnostics.content
+    assert "Trial 6 did not place the token in B" in shown and "never learnt" in shown
+    assert "not learnt from yet" not in shown  # a failed trial is not waiting to be learnt
 
 
 def test_drag_is_clamped_to_the_table_and_nan_is_refused(console):

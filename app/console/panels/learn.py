@@ -18,6 +18,16 @@ if TYPE_CHECKING:
 
 K_MIN, K_MAX = (int(v) for v in bounds(LearnConfig, "n_components"))  # what the scenario takes
 SIGMA_RANGE = (0.5, 3.0)
+NBSP = "\u00a0"  # a number and its unit never break apart
+# the layers in plain words; the paper's names go to the hints
+PLAIN = {
+    "trials": ("Your demonstrated paths", "each trial's path of the slave"),
+    "ellipses_1": ("Learnt pieces of the movement (narrow)", "the GMM's ellipses at 1 σ"),
+    "ellipses_2": ("Learnt pieces of the movement (wide)", "the GMM's ellipses at 2 σ"),
+    "mean": ("Learnt average path", "the GMR mean μ_t (12)"),
+    "tube": ("Band of your variability", "the GMR tube: mean ± the width below in σ (16)"),
+    "preview": ("Path the child would follow", "the preview of an assisted run with the gains"),
+}
 
 
 class LearnPanel:
@@ -30,15 +40,24 @@ class LearnPanel:
         k = console.state.scenario.learn.n_components
         self._syncing = False
         with gui.add_folder("Learn"):
-            self.k = gui.add_slider("Components K", K_MIN, K_MAX, 1, k)
+            self.k = gui.add_slider(
+                "Detail of the learnt path", K_MIN, K_MAX, 1, k,
+                hint="K, the number of Gaussians of the mixture (GMM, fitted by EM): more follow "
+                "a winding path more closely",
+            )  # fmt: skip
             self.auto = gui.add_checkbox("Learn after each new trial", True)
             self.learn_button = gui.add_button("Learn", color="blue")
             self.diagnostics = gui.add_markdown("")
             with gui.add_folder("Layers"):
                 self.layer_boxes = {
-                    name: gui.add_checkbox(LAYER_LABELS[name], True) for name in LAYERS
-                }
-                self.sigma = gui.add_slider("Tube width [σ]", *SIGMA_RANGE, 0.5, 2.0)
+                    name: gui.add_checkbox(*PLAIN.get(name, (LAYER_LABELS[name],))[:1], True,
+                                           hint=PLAIN.get(name, ("", None))[1])
+                    for name in LAYERS
+                }  # fmt: skip
+                self.sigma = gui.add_slider(
+                    "Width of the band", *SIGMA_RANGE, 0.5, 2.0,
+                    hint="the tube's half-width in standard deviations σ of GMR (16)",
+                )  # fmt: skip
         self.learn_button.on_click(cb(self.learn_now))
         self.k.on_update(cb(self.k_changed))
         self.sigma.on_update(cb(self.sigma_changed))
@@ -125,20 +144,34 @@ class LearnPanel:
                 if n else "_No model yet: record demonstrations first._"
             )  # fmt: skip
             return
-        stale = sorted({t.id for t in session.trials} - set(model.trial_ids))
+        learnt = set(model.trial_ids)
+        waiting = [t.id for t in session.trials if t.id not in learnt and t.metrics.success]
+        failed = [t.id for t in session.trials if not t.metrics.success]
         lines = [
-            "| fit | |",
+            "| what was learnt | |",
             "|---|---|",
-            f"| components K | {model.n_components} |",
-            f"| trials | {', '.join(map(str, model.trial_ids))} |",
-            f"| log-likelihood | {model.log_likelihood:.1f} |",
-            f"| EM | {'converged' if model.converged else 'not converged'}, "
-            f"{model.n_iter} iterations |",
-            f"| covariance rule | {model.covariance_rule} |",
-            f"| duration | {model.duration:.2f} s |",
+            f"| detail (Gaussians K) | {model.n_components} |",
+            f"| from trials | {', '.join(map(str, model.trial_ids))} |",
+            f"| fit score (higher: closer to the trials) | {model.log_likelihood:.1f} |",
+            f"| learning | {'finished' if model.converged else 'stopped before it settled'} "
+            f"after {model.n_iter} steps |",
+            f"| variability rule | {model.covariance_rule} |",
+            f"| learnt movement lasts | {model.duration:.2f}{NBSP}s |",
             f"| model version | {model.version} |",
         ]
-        if stale:
-            lines.append(f"\n_Trials {', '.join(map(str, stale))} are not learnt yet._")
+        if waiting:
+            lines.append(
+                f"\n_{_trials(waiting)} {'is' if len(waiting) == 1 else 'are'} not learnt from "
+                "yet: press Learn._"
+            )
+        if failed:
+            lines.append(
+                f"\n_{_trials(failed)} did not place the token in B: kept, but never learnt from._"
+            )
         lines += [f"\n_Note: {md_escape(note)}._" for note in model.notes]
         self.diagnostics.content = "\n".join(lines)
+
+
+def _trials(ids: list[int]) -> str:
+    """'Trial 3' or 'Trials 1, 4'."""
+    return f"Trial {ids[0]}" if len(ids) == 1 else f"Trials {', '.join(map(str, ids))}"

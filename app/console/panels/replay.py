@@ -1,5 +1,6 @@
 """Assisted replay: play the assistance phase (or the unassisted baseline) in real time, the
-preview's figures, the runs' metrics, and the uPlot panels of Fig. 9 and Fig. 11."""
+runs' metrics, and the plots over time of Fig. 11 (deviation and child's force in T-N) and
+Fig. 9 (the therapist's force in T-N)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from app.assist.reference import reference_for
 from app.console.loop import SPEEDS, RunRequest
 from app.console.owner import owned
 from app.console.panels.demonstrate import trial_label
+from app.console.plots import add_time_plot, empty, series
 from app.console.state import BASELINE, MODEL, RUNS, SESSION, TRIALS
 from app.kinds import RecordingKind
 from app.session import Recording
@@ -26,6 +28,7 @@ RUNS_PER_PAGE = 10  # rows of the run table at a time: the newest first
 BASELINE_LABEL = "Unassisted baseline"
 NONE = "(none)"
 PLOT_RATE_HZ = 100.0  # samples drawn per second of a recording
+NBSP = "\u00a0"  # a number and its unit never break apart
 
 
 def run_label(rec: Recording) -> str:
@@ -42,8 +45,8 @@ def _page_label(first: int, n: int) -> str:
     return f"newest {first + 1}-{last} of {n}" if first == 0 else f"{first + 1}-{last} of {n}"
 
 
-def _series(label: str, color: str) -> dict:
-    return {"label": label, "stroke": color, "width": 1.5}
+# T and N of the moving frame (Figs. 9 and 11): along the learnt path, and across it
+TN_LINES = (series("along the path (T)", "red"), series("across the path (N)", "green"))
 
 
 def _thin(rec: Recording, *signals: np.ndarray | None) -> tuple[np.ndarray, ...]:
@@ -63,7 +66,6 @@ class ReplayPanel:
         self.owner = console.owner
         self._last_start: RecordingKind | None = None
         gui, cb = console.server.gui, console.callback
-        empty = (np.zeros(2), np.zeros(2), np.zeros(2))
         with gui.add_folder("Assisted replay"):
             self.speed = gui.add_dropdown("Speed", tuple(SPEED_LABELS), initial_value="×1")
             self.play_button = gui.add_button("Play assisted", color="green")
@@ -73,25 +75,17 @@ class ReplayPanel:
             self.stop_button = gui.add_button("Stop", disabled=True)
             console.safety.add_stop_button()  # within reach while the replay runs
             self.pick = gui.add_dropdown("Plot run", (NONE,))
-            self.plot_dev = gui.add_uplot(
-                empty, ({"label": "t [s]"}, _series("dev T [mm]", "red"),
-                        _series("dev N [mm]", "green")),
-                title="Deviation from the target in T and N (Fig. 11)", aspect=2.0,
-            )  # fmt: skip
-            self.plot_force = gui.add_uplot(
-                empty, ({"label": "t [s]"}, _series("F_ch T [N]", "red"),
-                        _series("F_ch N [N]", "green")),
-                title="Child's force in T and N (Fig. 11)", aspect=2.0,
-            )  # fmt: skip
+            self.plot_dev = add_time_plot(
+                gui, "How far the hand is from the moving target", "distance [mm]", TN_LINES
+            )
+            self.plot_force = add_time_plot(gui, "The child's force", "force [N]", TN_LINES)
             # the table under the plots, newest runs first, a page at a time
             self.page = gui.add_dropdown("Runs shown", (_page_label(0, 0),))
             self.metrics = gui.add_markdown("")
             self.trial_pick = gui.add_dropdown("Therapist force of", (NONE,))
-            self.plot_therapist = gui.add_uplot(
-                empty, ({"label": "t [s]"}, _series("F_th T [N]", "red"),
-                        _series("F_th N [N]", "green")),
-                title="Therapist's force in T and N (Fig. 9)", aspect=2.0,
-            )  # fmt: skip
+            self.plot_therapist = add_time_plot(
+                gui, "The therapist's force in the trial", "force [N]", TN_LINES
+            )
         self.play_button.on_click(cb(self.play_assisted))
         self.baseline_button.on_click(cb(self.play_baseline))
         self.pause_button.on_click(cb(self.toggle_pause))
@@ -219,23 +213,24 @@ class ReplayPanel:
         first = pages.index(self.page.value) * RUNS_PER_PAGE
         shown = [session.baseline] if session.baseline is not None else []
         shown += runs[first : first + RUNS_PER_PAGE]
-        rows = ["| run | in B | time to B [s] | RMS T [mm] | RMS N [mm] | peak F_ch [N] | SPARC "
-                "| in tube |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        rows = ["| run | in B | time to B | off the path along (RMS) | across (RMS) "
+                "| child's peak force | smoothness (SPARC) | in tube |",
+                "|---|---|---|---|---|---|---|---|"]  # fmt: skip
         for rec in shown:
             m = rec.metrics
 
             def mm(v: float | None) -> str:
-                return "–" if v is None else f"{v * 1e3:.1f}"
+                return "–" if v is None else f"{v * 1e3:.1f}{NBSP}mm"
 
             name = run_label(rec)
             if rec.kind is RecordingKind.ASSISTED and rec.model_version != current:
                 name += " (older model)"
-            tb = "–" if m.time_to_b is None else f"{m.time_to_b:.2f}"
+            tb = "–" if m.time_to_b is None else f"{m.time_to_b:.2f}{NBSP}s"
             sparc = "–" if m.sparc is None else f"{m.sparc:.2f}"
             tube = "–" if m.share_in_tube is None else f"{m.share_in_tube:.0%}"
             rows.append(
                 f"| {name} | {'yes' if m.success else 'no'} | {tb} | {mm(m.rms_dev_t)} "
-                f"| {mm(m.rms_dev_n)} | {m.peak_f_child:.2f} | {sparc} | {tube} |"
+                f"| {mm(m.rms_dev_n)} | {m.peak_f_child:.2f}{NBSP}N | {sparc} | {tube} |"
             )
         self.metrics.content = "\n".join(rows) if len(rows) > 2 else "_No runs yet._"
 
@@ -257,8 +252,7 @@ class ReplayPanel:
         by_label = {run_label(r): r for r in self._recordings()}
         rec = by_label.get(self.pick.value)
         if rec is None or rec.dev_tn is None:
-            empty = (np.zeros(2),) * 3
-            self.plot_dev.data = self.plot_force.data = empty
+            self.plot_dev.data = self.plot_force.data = empty(2)
             return
         t, dev, force = _thin(rec, rec.dev_tn, rec.f_child_tn)
         self.plot_dev.data = (t, dev[:, 0] * 1e3, dev[:, 1] * 1e3)
@@ -269,7 +263,7 @@ class ReplayPanel:
         by_label = {trial_label(t.id): t for t in self.console.state.session.trials}
         rec = by_label.get(self.trial_pick.value)
         if rec is None or rec.f_therapist_tn is None:
-            self.plot_therapist.data = (np.zeros(2),) * 3
+            self.plot_therapist.data = empty(2)
             return
         t, force = _thin(rec, rec.f_therapist_tn)
         self.plot_therapist.data = (t, force[:, 0], force[:, 1])
