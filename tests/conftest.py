@@ -17,6 +17,7 @@ from app.store import SessionStore
 SLOW_MODULES = {
     "test_crash.py": "kills and restarts real console processes",
     "test_browser.py": "drives Chromium",
+    "test_browser_words.py": "drives Chromium",
     "test_fuzz_sessions.py": "fuzzes the session reader with hypothesis",
     "test_properties.py": "hypothesis property tests",
     "test_console.py": "replays and drags in real time on a live console",

@@ -87,15 +87,9 @@ def test_console_in_chromium(console, tmp_path):
     with console_page(console, accept_downloads=True) as page:
         for folder in ("Session", "Demonstrate", "Learn", "Gains", "Assisted replay"):
             page.get_by_text(folder, exact=True).first.wait_for(timeout=20_000)
-        for slider in (
-            "mT [kg]",
-            "cT [N s/m]",
-            "kT [N/m]",
-            "mN [kg]",
-            "cN [N s/m]",
-            "kN [N/m]",
-        ):
-            assert number_input(page, slider).count() == 1, slider
+        for where in ("along the path", "across the path"):
+            for slider in ("Heaviness", "Damping", "Stiffness"):
+                assert number_input(page, f"{slider} {where}").count() == 1, slider
 
         # scripted demonstrations -> learnt automatically
         page.get_by_role("button", name="Scripted demonstrations (5)").click()
@@ -104,7 +98,7 @@ def test_console_in_chromium(console, tmp_path):
         wait_until(lambda: console.preview.last is not None, 20, "the first preview")
 
         # a gain slider moved in the page changes the gains and the preview on the server
-        box = number_input(page, "kT [N/m]")
+        box = number_input(page, "Stiffness along the path")
         box.fill("1200")
         box.press("Enter")
         wait_until(lambda: console.state.gains.tangential.k == 1200.0, 20, "kT = 1200")
@@ -216,7 +210,9 @@ def test_the_emergency_stop_in_the_page_halts_a_trial(console):
         assert console.state.session.trials == []
         (stop,) = [e for e in console.state.session.events if e.kind == "estop"]
         assert stop.during == "demonstration" and stop.sim_time >= 1.0
-        release = page.get_by_role("button", name="Release emergency stop")
+        releases = page.get_by_role("button", name="Release emergency stop")
+        assert releases.count() == 3  # under each stop button
+        release = releases.nth(1)  # the one under the stop that was pressed
         release.wait_for(timeout=10_000)
         assert page.get_by_role("button", name="Start trial").is_disabled()
         release.click()

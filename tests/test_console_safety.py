@@ -89,9 +89,12 @@ def test_estop_halts_a_dragged_demonstration_within_one_step_and_is_recorded(con
         console.demonstrate.start_trial()
     assert console.demonstrate.start_button.disabled
     assert console.safety.release_button.visible and "STOPPED" in console.safety.status.content
+    releases = console.safety.release_buttons  # one under each stop button
+    assert len(releases) == len(console.safety.stop_buttons) == 3
+    assert all(r.visible for r in releases)
     console.release_stop()
     assert [e.kind for e in console.state.session.events] == ["estop", "estop_released"]
-    assert not console.safety.release_button.visible
+    assert not any(r.visible for r in releases)
     console.demonstrate.start_trial()
     console.demonstrate.cancel_trial()
 

@@ -17,6 +17,7 @@ if TYPE_CHECKING:
 FORCE_RANGE = (1.0, bounds(SafetyConfig, "master_force_limit")[1], 0.5)  # [N]
 SPEED_RANGE = (0.02, bounds(SafetyConfig, "master_speed_limit")[1], 0.01)  # [m/s]
 MARGIN_RANGE = (*bounds(SafetyConfig, "workspace_margin"), 0.005)  # [m]
+NBSP = "\u00a0"  # a number and its unit never break apart
 
 
 class SafetyPanel:
@@ -28,22 +29,24 @@ class SafetyPanel:
         gui, cb = console.server.gui, console.callback
         limits = console.state.scenario.safety
         self.stop_buttons: list[viser.GuiButtonHandle] = []
+        self.release_buttons: list[viser.GuiButtonHandle] = []  # one under each stop button
         self.stop_button = self.add_stop_button()
-        self.release_button = gui.add_button("Release emergency stop", visible=False)
+        self.release_button = self.release_buttons[0]
         self.status = gui.add_markdown("")
         with gui.add_folder("Safety limits", expand_by_default=False):
             self.force = gui.add_slider(
-                "Master force limit [N]", *FORCE_RANGE, limits.master_force_limit
-            )
+                "Hardest push of the robot on the hand", *FORCE_RANGE, limits.master_force_limit,
+                hint="the master's force limit, in N: it is never commanded harder",
+            )  # fmt: skip
             self.speed = gui.add_slider(
-                "Master speed limit [m/s]", *SPEED_RANGE, limits.master_speed_limit
-            )
+                "Fastest the robot moves the hand", *SPEED_RANGE, limits.master_speed_limit,
+                hint="the master's speed limit, in m/s: above it the safety layer brakes",
+            )  # fmt: skip
             self.margin = gui.add_slider(
-                "Workspace margin [m]", *MARGIN_RANGE, limits.workspace_margin,
-                hint="the master stays within the table grown by this margin",
+                "How far past the table's edge", *MARGIN_RANGE, limits.workspace_margin,
+                hint="the workspace margin, in m: the master stays within the table grown by it",
             )  # fmt: skip
             self.apply_button = gui.add_button("Apply limits")
-        self.release_button.on_click(self._release_clicked)
         self.apply_button.on_click(cb(self.apply_limits))
 
     def add_stop_button(self) -> viser.GuiButtonHandle:
@@ -58,6 +61,13 @@ class SafetyPanel:
         # at every step; recording and redrawing go to the owner as a command.
         button.on_click(self._stop_clicked)
         self.stop_buttons.append(button)
+        # its release right under it, shown while the stop holds: no scrolling to the top
+        release = self.console.server.gui.add_button(
+            "Release emergency stop", visible=False, icon=viser.Icon.PLAYER_PLAY,
+            hint="the robots may move again (recorded in the session)",
+        )  # fmt: skip
+        release.on_click(self._release_clicked)
+        self.release_buttons.append(release)
         return button
 
     async def _stop_clicked(self, event: viser.GuiEvent) -> None:
@@ -95,15 +105,17 @@ class SafetyPanel:
     def refresh(self, what: set[str]) -> None:
         c = self.console
         stopped = c.loop.stopped or c.state.stopped
-        self.release_button.visible = stopped
+        for release in self.release_buttons:
+            release.visible = stopped
         self.apply_button.disabled = c.state.busy
         s = c.state.session
         stops = [e for e in s.events if e.kind == "estop"]
         line = "**STOPPED** — both robots halted. " if stopped else ""
         limits = s.scenario.safety
         self.status.content = (
-            f"{line}Master limits: {limits.master_force_limit:g} N, "
-            f"{limits.master_speed_limit:g} m/s, table + {limits.workspace_margin * 100:g} cm · "
+            f"{line}The robot pushes the hand at most {limits.master_force_limit:g}{NBSP}N, "
+            f"moves it at most {limits.master_speed_limit:g}{NBSP}m/s, and at most "
+            f"{limits.workspace_margin * 100:g}{NBSP}cm past the table · "
             f"{len(stops)} emergency stop(s) in this session"
         )
         if what & {SESSION, SAFETY}:
