@@ -8,6 +8,7 @@ A session exported as one JSON file (:mod:`app.storage.exchange`) is read by
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -142,6 +143,16 @@ class SessionStore:
         found = {p.name for p in self.directory.iterdir() if is_folder_session(p)}
         found |= {p.stem for p in self.directory.glob("*.json") if p.is_file()}
         return sorted(n for n in found if NAME_PATTERN.fullmatch(n))
+
+    def pseudonym(self, name: str) -> str | None:
+        """The child's pseudonym of session ``name``, read from its index alone (None for a
+        single file not converted yet, or an index that cannot be read): for lists."""
+        index = self.folder(name) / MANIFEST
+        try:
+            child = json.loads(index.read_bytes())["scenario"]["child"]["pseudonym"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
+        return child if isinstance(child, str) else None
 
     def usage(self, name: str) -> SessionUsage:
         """Session ``name``'s size and number of recordings, and the limit they count against."""

@@ -472,10 +472,29 @@ def test_import_good_and_bad_files(learnt, tmp_path):
 def test_session_picker_opens_a_saved_session(learnt):
     learnt.sessions.new_session()
     assert learnt.state.session.trials == []
-    learnt.sessions.picker.value = "therapy"
+    child = learnt.state.scenario.child.pseudonym
+    options = learnt.sessions.picker.options
+    assert f"therapy · child {child}" in options  # listed with the child's pseudonym
+    assert all(f"· child {child}" in o for o in options)
+    learnt.sessions.picker.value = f"therapy · child {child}"
     learnt.sessions.open_picked()
     assert len(learnt.state.session.trials) == 5
     assert learnt.layers.visible("mean")
+    learnt.sessions.picker.value = "therapy"  # a script may give the name alone
+    learnt.sessions.open_picked()
+
+
+def test_a_new_child_profile_says_it_continues_in_a_new_session(learnt):
+    learnt.demonstrate.k1.value = 30.0
+    learnt.demonstrate.pseudonym.value = "lion"
+    learnt.demonstrate.apply_child()
+    new = learnt.state.session
+    assert new.name != "therapy" and new.scenario.child.pseudonym == "lion"
+    info = learnt.sessions.info.content
+    assert "new session for the new child profile" in info and "therapy" in info
+    assert learnt.sessions.picker.value == f"{new.name} · child lion"
+    learnt.sessions.new_session()  # not a change of child: the line goes
+    assert "new child profile" not in learnt.sessions.info.content
 
 
 # --- races and edge cases found in review -----------------------------------------------------

@@ -10,6 +10,7 @@ from app.console.owner import owned
 from app.console.state import IMPORT_LIMIT_BYTES, SAVED, SESSION
 from app.export import session_csv
 from app.storage.exchange import session_json
+from app.storage.folder import MANIFEST
 from app.store import SessionFileError
 
 if TYPE_CHECKING:
@@ -30,6 +31,11 @@ class SessionsPanel:
         self.console = console
         self.owner = console.owner
         self._usage = ""  # the stored session's size line
+        self._labels: dict[str, str] = {}  # picker entry -> session name
+        self._children: dict[str, tuple[int, str | None]] = {}  # name -> (index mtime, child)
+        self._shown = console.state.session  # the session the last refresh showed
+        self._moved = ""  # says so after a new child profile opened a new session
+        self._select: str | None = None  # a session to pick in the list once it is listed
         gui, cb = console.server.gui, console.callback
         with gui.add_folder("Session"):
             self.info = gui.add_markdown("")
@@ -55,7 +61,7 @@ class SessionsPanel:
     @owned
     def open_picked(self, client: viser.ClientHandle | None = None) -> None:
         """Open the session picked in the list (a bad file is reported, nothing changes)."""
-        name = self.picker.value
+        name = self._labels.get(self.picker.value, self.picker.value)
         if name == NO_FILES or name not in self.console.state.store.names():
             raise ValueError("pick a saved session first")
         self._idle()
@@ -117,10 +123,42 @@ class SessionsPanel:
         line = md_escape(usage.describe())
         return f"\n\n**{line}**" if usage.near_limit else f"\n\n_{line}_"
 
+    def _label(self, name: str) -> str:
+        """A saved session's entry: its name and the child's pseudonym (from its index, read
+        again only when the index changed)."""
+        store = self.console.state.store
+        try:
+            stamp = (store.folder(name) / MANIFEST).stat().st_mtime_ns
+        except OSError:
+            stamp = -1
+        known = self._children.get(name)
+        if known is None or known[0] != stamp:
+            known = self._children[name] = (stamp, store.pseudonym(name))
+        child = known[1]
+        return f"{name} · child {child}" if child else name
+
+    def _note_child_change(self) -> None:
+        """After a new child profile opened a new session: say so where the session is shown."""
+        old, new = self._shown, self.console.state.session
+        self._shown = new
+        if old.name == new.name:
+            return
+        changed = old.scenario.child != new.scenario.child
+        had = old.baseline is not None or old.trials or old.runs
+        empty = new.baseline is None and not new.trials and not new.runs
+        self._moved = (
+            f"\n\n**A new session for the new child profile.** The recordings so far stay in "
+            f"session {md_escape(old.name)} (child *{md_escape(old.scenario.child.pseudonym)}*), "
+            "under *Saved sessions*."
+            if changed and had and empty
+            else ""
+        )
+
     # --- view ---------------------------------------------------------------------------------
     def refresh(self, what: set[str]) -> None:
         state = self.console.state
         busy = state.busy
+        self._note_child_change()  # (every time: the last session shown, with its recordings)
         self.open_button.disabled = self.new_button.disabled = self.upload.disabled = busy
         s = state.session
         saved = "**not saved** (disk error)" if state.unsaved else "saved"
@@ -129,10 +167,19 @@ class SessionsPanel:
         self.info.content = (
             f"**{md_escape(s.name)}** — child *{md_escape(s.scenario.child.pseudonym)}* · "
             f"{len(s.trials)} trial(s), "
-            f"{'a model' if s.model else 'no model'}, {len(s.runs)} run(s) · {saved}" + self._usage
+            f"{'a model' if s.model else 'no model'}, {len(s.runs)} run(s) · {saved}"
+            + self._moved
+            + self._usage
         )
-        names = tuple(state.store.names()) or (NO_FILES,)
-        if names != tuple(self.picker.options):
-            self.picker.options = names
-        if SESSION in what or self.picker.value not in names:  # keep another tab's pick
-            self.picker.value = s.name if s.name in names else names[0]
+        names = state.store.names()
+        self._labels = {self._label(n): n for n in names}
+        by_name = {n: label for label, n in self._labels.items()}
+        labels = tuple(self._labels) or (NO_FILES,)
+        if labels != tuple(self.picker.options):
+            self.picker.options = labels
+        if SESSION in what:
+            self._select = s.name  # picked once it is saved (a new session may not be yet)
+        if self._select in by_name:
+            self.picker.value, self._select = by_name[self._select], None
+        elif self.picker.value not in labels:  # else keep another tab's pick
+            self.picker.value = labels[0]
