@@ -373,6 +373,38 @@ def test_an_upload_through_the_protocol_is_imported(console, connect, demo_sessi
     assert len(console.state.session.trials) == 5
 
 
+def test_an_upload_is_acknowledged_to_its_tab_only_and_its_notice_taken_away(
+    console, connect, demo_session
+):
+    """Other tabs (and tabs opened later) see no "Uploading undefined" notice; the uploading
+    tab's "File uploaded successfully" goes, so the import's own message is the one it shows."""
+    uploader, other = connect(), connect()
+    upload(uploader, console, "demo.json", demo_session.model_dump_json().encode(), parts=3)
+    assert wait_until(lambda: console.state.session.name == "demo", timeout=10)
+    barrier(uploader, console)
+    acks = [m for m in uploader.received if m["type"] == "FileTransferPartAck"]
+    assert [a["transferred_bytes"] == a["total_bytes"] for a in acks] == [False, False, True]
+    removed = [m["uuid"] for m in uploader.received if m["type"] == "RemoveNotificationMessage"]
+    assert f"upload-{acks[0]['transfer_uuid']}" in removed
+    late = connect()
+    barrier(late, console)
+    for tab in (other, late):
+        assert not any(m["type"] == "FileTransferPartAck" for m in tab.received)
+
+
+def test_a_damaged_import_says_one_clear_thing(console, connect):
+    client = connect()
+    name = console.state.session.name
+    upload(client, console, "broken.json", b'{"schema_version": 3, "name": ')
+    assert wait_until(lambda: any("broken.json" in n for n in notes(client)), timeout=10)
+    barrier(client, console)
+    said = [n for n in notes(client) if "broken.json" in n]
+    assert len(said) == 1 and "stays open" in said[0]
+    assert console.messages[-1].title == "Import refused"
+    assert any(m["type"] == "RemoveNotificationMessage" for m in client.received)
+    assert console.state.session.name == name
+
+
 def test_uploads_over_the_limit_are_refused_before_they_are_buffered(console, connect):
     from app.console.state import IMPORT_LIMIT_BYTES
 

@@ -13,6 +13,7 @@ interface, checked against the pinned version.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import time
 from collections.abc import Callable
@@ -26,6 +27,7 @@ CLIENT_FIELDS = frozenset({"value"})
 MAX_TEXT_CHARS = 1000  # any text a GUI field takes (a pseudonym has 40 at most): longer, refused
 _UNSET = object()
 RESYNC_S = 0.1  # after a conflicting update, when every client is sent the server's value
+NOTICE_AGAIN_S = 0.5  # after an upload, when the tab's own notice is taken away a second time
 
 
 def _same(a: object, b: object) -> bool:
@@ -106,57 +108,100 @@ def limit_uploads(
     limit_bytes: int,
     on_refused: Callable[[int, str], None] | None = None,
 ) -> None:
-    """Refuse uploads over ``limit_bytes`` before viser buffers them.
+    """Refuse uploads over ``limit_bytes`` before viser buffers them; acknowledge parts to the
+    uploading tab only.
 
     viser 1.1.1 keeps every part of an upload in memory until the last one arrives and has no
-    size limit. A declared size over the limit is refused at the start; a client that declares
-    less and sends more is cut off once its parts pass the declared size (or the limit).
-    ``on_refused(client_id, reason)`` is told either way.
+    size limit. A declared size over the limit (or an empty file) is refused at the start; a
+    client that declares less and sends more is cut off once its parts pass the declared size
+    (or the limit). ``on_refused(client_id, reason)`` is told either way, and the tab's own
+    upload notice is taken away, so that the refusal is the one message it shows.
+
+    viser broadcasts each part's acknowledgement to every tab and keeps it for tabs that open
+    later, which then show an "Uploading undefined (5.1M)" notice of an upload that is not
+    theirs: here the parts are buffered in viser's upload state as viser does, but the
+    acknowledgement goes to the uploading tab alone, and its notice ("File uploaded
+    successfully") is taken away once the file is in, so that what the import says (opened, or
+    why not) is the one message.
     """
     gui = server.gui
     interface = gui._websock_interface
     states = gui._current_file_upload_states
-    start, part = gui._handle_file_transfer_start, gui._handle_file_transfer_part
+    start = gui._handle_file_transfer_start
     interface.unregister_handler(_messages.FileTransferStartUpload, start)
-    interface.unregister_handler(_messages.FileTransferPart, part)
+    interface.unregister_handler(_messages.FileTransferPart, gui._handle_file_transfer_part)
 
-    def refuse(client_id: int, reason: str) -> None:
+    def to_tab(client_id: int, message: _messages.Message) -> None:
+        client = server.get_clients().get(client_id)
+        if client is not None:
+            client._websock_connection.queue_message(message)
+
+    def hide_notice(client_id: int, transfer_uuid: str) -> None:
+        """The client's own upload notice (its id is the transfer's, in viser's client): now,
+        and again a moment later, because the client shows the notice of a one-part file only
+        after it has drawn the part's acknowledgement."""
+        remove = _messages.RemoveNotificationMessage(f"upload-{transfer_uuid}")
+        to_tab(client_id, remove)
+        with contextlib.suppress(RuntimeError):  # not on the event loop (a test): once
+            asyncio.get_running_loop().call_later(NOTICE_AGAIN_S, to_tab, client_id, remove)
+
+    def refuse(client_id: int, message: _messages.Message, reason: str) -> None:
         log.warning("upload from client %s refused: %s", client_id, reason)
+        hide_notice(client_id, message.transfer_uuid)
         if on_refused is not None:
             on_refused(client_id, reason)
 
     def checked_start(client_id: int, message: _messages.FileTransferStartUpload) -> None:
-        if not 0 <= message.part_count <= max(1, message.size_bytes):  # each part holds a byte
-            refuse(client_id, f"{message.filename}: {message.part_count} parts for "
+        if message.size_bytes == 0 or message.part_count == 0:
+            refuse(client_id, message, f"{message.filename}: the file is empty")
+            return
+        if not 0 < message.part_count <= message.size_bytes:  # each part holds a byte
+            refuse(client_id, message, f"{message.filename}: {message.part_count} parts for "
                    f"{message.size_bytes} bytes")  # fmt: skip
             return
         if not 0 <= message.size_bytes <= limit_bytes:
-            refuse(client_id, f"{message.filename}: {message.size_bytes / 2**20:.1f} MB is over "
-                   f"the import limit of {limit_bytes // 2**20} MB")  # fmt: skip
+            refuse(client_id, message, f"{message.filename}: {message.size_bytes / 2**20:.1f} "
+                   f"MB is over the import limit of {limit_bytes // 2**20} MB")  # fmt: skip
             return
         pending = sum(int(st["total_bytes"]) for st in list(states.values())
                       if st.get("client_id") == client_id)  # fmt: skip
         if pending + message.size_bytes > limit_bytes:  # uploads side by side count together
             refuse(
-                client_id,
+                client_id, message,
                 f"{message.filename}: another upload of this tab is still under way; together "
                 f"they pass the import limit of {limit_bytes // 2**20} MB",
-            )
+            )  # fmt: skip
             return
-        start(client_id, message)
+        start(client_id, message)  # viser's upload state (no message is sent for a file > 0 B)
 
     def checked_part(client_id: int, message: _messages.FileTransferPart) -> None:
         state = states.get(message.transfer_uuid)
-        if state is not None:
-            if state.get("client_id") != client_id:
-                return  # another client's transfer: not this one's to add to
-            allowed = min(int(state["total_bytes"]), limit_bytes)
+        if state is None or state.get("client_id") != client_id:
+            return  # unknown, or another client's transfer: not this one's to add to
+        allowed = min(int(state["total_bytes"]), limit_bytes)
+        with state["lock"]:
+            parts = state["parts"]
+            if message.part_index in parts or not 0 <= message.part_index < state["part_count"]:
+                return  # a repeated or impossible part: dropped, the transfer stays whole
             if not message.content or state["transferred_bytes"] + len(message.content) > allowed:
                 states.pop(message.transfer_uuid, None)
-                refuse(client_id, f"{state['filename']}: more data than it declared, or an "
-                       "empty part: dropped")  # fmt: skip
+                refuse(client_id, message, f"{state['filename']}: more data than it declared, "
+                       "or an empty part: dropped")  # fmt: skip
                 return
-        part(client_id, message)
+            parts[message.part_index] = message.content
+            state["transferred_bytes"] += len(message.content)
+            done = len(parts) == state["part_count"]
+            ack = _messages.FileTransferPartAck(
+                source_component_uuid=message.source_component_uuid,
+                transfer_uuid=message.transfer_uuid,
+                transferred_bytes=state["transferred_bytes"],
+                total_bytes=state["total_bytes"],
+            )
+        to_tab(client_id, ack)  # the upload button's progress, in this tab only
+        if done:
+            hide_notice(client_id, message.transfer_uuid)  # the import's result says the rest
+            gui._finish_file_upload(client_id, message.transfer_uuid,
+                                    message.source_component_uuid)  # fmt: skip
 
     interface.register_handler(_messages.FileTransferStartUpload, checked_start)
     interface.register_handler(_messages.FileTransferPart, checked_part)

@@ -94,6 +94,9 @@ class SessionsPanel:
         """An uploaded file: imported, or a notification saying why not."""
         try:
             self.import_file(file.name, file.content, client)
+        except SessionFileError as e:  # the file: one message, what is wrong and what stays
+            body = f"{e}. Nothing was imported: the open session stays open, unchanged."
+            self.console.notify("Import refused", body, "error", client)
         except Exception as e:
             self.console.report(e, client, "import")
 
