@@ -357,8 +357,22 @@ def test_play_assisted_animates_and_stores_the_run_with_metrics(learnt):
     t, dev_t, dev_n = r.plot_dev.data
     assert len(t) == pytest.approx(len(run.t) / 10, abs=1)
     assert np.allclose(dev_n, run.dev_tn[::10, 1] * 1e3)
+    # the x axis is time in seconds, not a date (uPlot's default); axes labelled, a legend
+    for plot in (r.plot_dev, r.plot_force, r.plot_therapist):
+        assert plot.scales["x"]["time"] is False and plot.legend["show"]
+        assert plot.axes[0]["label"] == "time [s]" and plot.axes[1]["label"]
+        assert plot.padding[0] > 0  # room for the top y label
     # the live trace followed the master handle
     assert len(learnt.scene._trace_master) > 20
+    # a new, empty session: the token is back at A, the target hidden, no trace
+    token_end = tuple(learnt.scene.token.position[:2])
+    learnt.sessions.new_session()
+    ax, ay = learnt.state.scenario.field.box_a.center
+    assert tuple(learnt.scene.token.position[:2]) == pytest.approx((ax, ay), abs=0.02)
+    assert np.hypot(token_end[0] - ax, token_end[1] - ay) > 0.1
+    assert not learnt.scene.target.visible and learnt.scene._trace_master == []
+    t, dev_t, _ = r.plot_dev.data
+    assert list(t) == [0.0, 1.0] and not dev_t.any()  # empty: 0 to 1 s, no date
 
 
 def test_restart_and_stop_drop_the_replay(learnt):

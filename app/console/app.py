@@ -290,6 +290,9 @@ class Console:
         session = self.state.session
         if SESSION in what:
             self.scene.set_scenario(session.scenario)
+            if not self.loop.running:  # another session starts at rest: no last token, target
+                self.scene.show_assist(False)
+                self.scene.draw_pose(World(session.scenario).pose())
             self.scene.clear_traces()
             self.layers.draw_preview(None)
         if what & {SESSION, TRIALS}:
