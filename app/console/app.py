@@ -29,6 +29,7 @@ from app.console.owner import owned
 from app.console.preview import Preview, PreviewResult
 from app.console.scene import RobotScene
 from app.console.state import CONTROLS, MODEL, SESSION, TRIALS, ConsoleState
+from app.console.style import add_page_extras
 from app.kinds import RecordingKind
 from app.pipeline import TooShortError
 from app.sim.world import SimRun, World
@@ -88,6 +89,7 @@ class Console:
         self.gains = GainsPanel(self)
         self.replay = ReplayPanel(self)
         self.exports = ExportsPanel(self)
+        add_page_extras(server)  # bigger slider handles; number boxes keep their last number
         state.run_loaded = lambda: self.loop.running
         self.owner.tick = self.loop.advance
         self.owner.busy = lambda: self.loop.state in (LoopState.RUNNING, LoopState.PAUSED)
