@@ -108,7 +108,7 @@ def test_gentlest_rule_ties_and_none():
 
 
 def test_preset_words_name_every_preset_and_refuse_others():
-    assert preset_words("T<N ST=1") == "Guide along the path, gentle (T<N ST=1)"
-    assert all(name in preset_words(name) for name in table1_presets())
+    assert preset_words("T<N ST=1") == "Guide along the path, gentle (T<N\u00a0ST=1)"
+    assert all(name.replace(" ", "\u00a0") in preset_words(name) for name in table1_presets())
     with pytest.raises(ValueError, match="T<N ST=9.*T<N ST=1"):
         preset_words("T<N ST=9")

@@ -49,12 +49,13 @@ _SCALE_WORDS = {1: "gentle", 2: "medium", 3: "firm"}
 
 
 def preset_words(name: str) -> str:
-    """A Table 1 preset's name in plain words with the paper's name in brackets:
-    'T<N ST=1' -> 'Guide along the path, gentle (T<N ST=1)'."""
+    """A Table 1 preset's name in plain words with the paper's name in brackets (its space a
+    non-breaking one): 'T<N ST=1' -> 'Guide along the path, gentle (T<N ST=1)'."""
     for family in _FAMILY_WORDS:
         for scale in SCALES:
             if table1(family, scale).preset == name:
-                return f"{_FAMILY_WORDS[family]}, {_SCALE_WORDS[scale]} ({name})"
+                paper = name.replace(" ", "\u00a0")  # never broken across lines
+                return f"{_FAMILY_WORDS[family]}, {_SCALE_WORDS[scale]} ({paper})"
     raise ValueError(f"{name!r} is not a Table 1 preset; they are {', '.join(table1_presets())}")
 
 

@@ -21,12 +21,18 @@ SIGMA_RANGE = (0.5, 3.0)
 NBSP = "\u00a0"  # a number and its unit never break apart
 # the layers in plain words; the paper's names go to the hints
 PLAIN = {
-    "trials": ("Your demonstrated paths", "each trial's path of the slave"),
-    "ellipses_1": ("Learnt pieces of the movement (narrow)", "the GMM's ellipses at 1 σ"),
-    "ellipses_2": ("Learnt pieces of the movement (wide)", "the GMM's ellipses at 2 σ"),
-    "mean": ("Learnt average path", "the GMR mean μ_t (12)"),
-    "tube": ("Band of your variability", "the GMR tube: mean ± the width below in σ (16)"),
-    "preview": ("Path the child would follow", "the preview of an assisted run with the gains"),
+    "trials": ("Your paths", "each demonstration's path of the slave"),
+    "ellipses_1": ("Pieces, narrow", "the learnt pieces of the movement: GMM ellipses at 1 σ"),
+    "ellipses_2": ("Pieces, wide", "the learnt pieces of the movement: GMM ellipses at 2 σ"),
+    "mean": ("Learnt path", "the learnt average path: the GMR mean μ_t (12)"),
+    "tube": (
+        "Your variability",
+        "a band around the learnt path: the GMR tube, ± the width below in σ (16)",
+    ),
+    "preview": (
+        "Child's path",
+        "the path the child would follow with the gains (the preview of an assisted run)",
+    ),
 }
 
 

@@ -29,6 +29,12 @@ BASELINE_LABEL = "Unassisted baseline"
 NONE = "(none)"
 PLOT_RATE_HZ = 100.0  # samples drawn per second of a recording
 NBSP = "\u00a0"  # a number and its unit never break apart
+TABLE_KEY = (
+    "_To B: when the token was dropped in B. Along, across: how far the hand stayed from the "
+    "moving target along and across the path (RMS). Peak force: the child's largest force. "
+    "Smooth: SPARC, closer to 0 is smoother. In tube: share of the run inside the learnt "
+    "band._"
+)
 
 
 def run_label(rec: Recording) -> str:
@@ -213,9 +219,8 @@ class ReplayPanel:
         first = pages.index(self.page.value) * RUNS_PER_PAGE
         shown = [session.baseline] if session.baseline is not None else []
         shown += runs[first : first + RUNS_PER_PAGE]
-        rows = ["| run | in B | time to B | off the path along (RMS) | across (RMS) "
-                "| child's peak force | smoothness (SPARC) | in tube |",
-                "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        rows = [TABLE_KEY, "", "| run | in B | to B | along | across | peak force | smooth "
+                "| in tube |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
         for rec in shown:
             m = rec.metrics
 
@@ -232,7 +237,7 @@ class ReplayPanel:
                 f"| {name} | {'yes' if m.success else 'no'} | {tb} | {mm(m.rms_dev_t)} "
                 f"| {mm(m.rms_dev_n)} | {m.peak_f_child:.2f}{NBSP}N | {sparc} | {tube} |"
             )
-        self.metrics.content = "\n".join(rows) if len(rows) > 2 else "_No runs yet._"
+        self.metrics.content = "\n".join(rows) if len(rows) > 4 else "_No runs yet._"
 
     def _runs_list(self) -> None:
         labels = tuple(run_label(r) for r in self._recordings()) or (NONE,)

@@ -84,4 +84,4 @@ def _verdict(suggestion: Suggestion) -> str:
             "or record the demonstrations again."
         )
     name = preset_words(pick.gains.preset) if pick.gains.preset else "the current own values"
-    return f"In use now: **{name}**, the gentlest setting that brings the child to B."
+    return f"In use now: {name}, the gentlest setting that brings the child to B."
