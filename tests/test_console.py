@@ -174,7 +174,9 @@ def test_scripted_demonstrations_fill_five_trials_and_learn(learnt):
     assert [t.id for t in session.trials] == [1, 2, 3, 4, 5]
     assert all(t.metrics.success for t in session.trials)
     assert session.model.trial_ids == [1, 2, 3, 4, 5]
-    assert "converged" in learnt.learn.diagnostics.content
+    shown = learnt.learn.diagnostics.content
+    assert session.model.converged and f"finished after {session.model.n_iter} steps" in shown
+    assert "from trials | 1, 2, 3, 4, 5" in shown and "never learnt" not in shown
 
 
 def test_discard_trial_relearns_without_it(learnt):
