@@ -18,6 +18,7 @@ SLOW_MODULES = {
     "test_crash.py": "kills and restarts real console processes",
     "test_browser.py": "drives Chromium",
     "test_browser_long.py": "drives Chromium on a 300-recording session",
+    "test_browser_words.py": "drives Chromium",
     "test_fuzz_sessions.py": "fuzzes the session reader with hypothesis",
     "test_properties.py": "hypothesis property tests",
     "test_console.py": "replays and drags in real time on a live console",
@@ -52,3 +53,17 @@ def console(tmp_path):
     yield c
     c.close()
     c.server.stop()
+
+
+@pytest.fixture(scope="module")
+def chromium():
+    """One Chromium for the module's tests (each test opens its own page on its own console)."""
+    from browser import ARGS, CHROMIUM, browser_or_skip
+
+    sync_playwright = browser_or_skip()
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        try:
+            yield browser
+        finally:
+            browser.close()

@@ -11,105 +11,30 @@ Set ``UPDATE_SCREENSHOT=1`` to refresh the README's screenshot (static/console.p
 
 from __future__ import annotations
 
-import contextlib
 import io
 import os
-import re
 import shutil
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
-import pytest
-from viser_client import wait_until as poll
+from browser import console_page, control, number_input, wait_until
 
 from app.console import camera
 from app.console.camera import View
 from app.console.scene import HANDLE_PX, master_area
 from app.store import read_session
 
-CHROMIUM = os.environ.get("CHROMIUM_PATH") or "/usr/bin/chromium"
-ARGS = [
-    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync",
-]  # fmt: skip
 README_SHOT = Path(__file__).resolve().parents[1] / "static" / "console.png"
-
-
-def _browser_or_skip():
-    if not Path(CHROMIUM).exists():
-        reason = f"no Chromium at {CHROMIUM} (set CHROMIUM_PATH, or apt-get install chromium)"
-        if os.environ.get("REQUIRE_BROWSER") == "1":
-            pytest.fail(f"REQUIRE_BROWSER=1 but {reason}")
-        pytest.skip(reason)
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError as e:  # pragma: no cover - playwright is in the test extra
-        if os.environ.get("REQUIRE_BROWSER") == "1":
-            pytest.fail(f"REQUIRE_BROWSER=1 but playwright is missing: {e}")
-        pytest.skip(f"playwright is missing: {e}")
-    return sync_playwright
-
-
-def wait_until(predicate, timeout=30.0, what="condition"):
-    if not poll(predicate, timeout):
-        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-
-
-def control(page, label: str):
-    """The element a GUI label points at (<label for=...>): a slider's root, a select's input."""
-    exact = re.compile(f"^{re.escape(label)}$")  # "Speed", not "Master speed limit [m/s]"
-    target = page.locator("label", has_text=exact).first.get_attribute("for")
-    return page.locator(f"[id='{target}']")
-
-
-def number_input(page, label: str):
-    """The number box beside a viser slider."""
-    return control(page, label).locator("xpath=..").locator("input.mantine-NumberInput-input")
-
-
-@pytest.fixture(scope="module")
-def chromium():
-    """One Chromium for the module's tests (each test opens its own page on its own console)."""
-    sync_playwright = _browser_or_skip()
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-        try:
-            yield browser
-        finally:
-            browser.close()
-
-
-@contextlib.contextmanager
-def console_page(chromium, console, **options) -> Iterator:
-    """A Chromium page (1440x900) on the console, connected; closed afterwards (a
-    demonstration left running is cancelled)."""
-    context = chromium.new_context(viewport={"width": 1440, "height": 900}, **options)
-    try:
-        page = context.new_page()
-        page.goto(f"http://127.0.0.1:{console.server.get_port()}")
-        wait_until(lambda: len(console.server.get_clients()) == 1, 30, "the page to connect")
-        yield page
-    finally:
-        context.close()
-        if console.loop.mode == "demonstration":
-            console.demonstrate.cancel_trial()
 
 
 def test_console_in_chromium(chromium, console, tmp_path):
     with console_page(chromium, console, accept_downloads=True) as page:
         for folder in ("Session", "Demonstrate", "Learn", "Gains", "Assisted replay"):
             page.get_by_text(folder, exact=True).first.wait_for(timeout=20_000)
-        for slider in (
-            "mT [kg]",
-            "cT [N s/m]",
-            "kT [N/m]",
-            "mN [kg]",
-            "cN [N s/m]",
-            "kN [N/m]",
-        ):
-            assert number_input(page, slider).count() == 1, slider
+        for where in ("along the path", "across the path"):
+            for slider in ("Heaviness", "Damping", "Stiffness"):
+                assert number_input(page, f"{slider} {where}").count() == 1, slider
 
         # scripted demonstrations -> learnt automatically
         page.get_by_role("button", name="Scripted demonstrations (5)").click()
@@ -118,7 +43,7 @@ def test_console_in_chromium(chromium, console, tmp_path):
         wait_until(lambda: console.preview.last is not None, 20, "the first preview")
 
         # a gain slider moved in the page changes the gains and the preview on the server
-        box = number_input(page, "kT [N/m]")
+        box = number_input(page, "Stiffness along the path")
         box.fill("1200")
         box.press("Enter")
         wait_until(lambda: console.state.gains.tangential.k == 1200.0, 20, "kT = 1200")
@@ -201,7 +126,9 @@ def test_the_emergency_stop_in_the_page_halts_a_trial(chromium, console):
         assert console.state.session.trials == []
         (stop,) = [e for e in console.state.session.events if e.kind == "estop"]
         assert stop.during == "demonstration" and stop.sim_time >= 1.0
-        release = page.get_by_role("button", name="Release emergency stop")
+        releases = page.get_by_role("button", name="Release emergency stop")
+        assert releases.count() == 3  # under each stop button
+        release = releases.nth(1)  # the one under the stop that was pressed
         release.wait_for(timeout=10_000)
         assert page.get_by_role("button", name="Start trial").is_disabled()
         release.click()

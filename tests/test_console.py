@@ -21,8 +21,9 @@ import pytest
 from viser import UploadedFile
 from viser_client import wait_until
 
-from app.assist.presets import table1, table1_presets
+from app.assist.presets import preset_words, table1, table1_presets
 from app.config import ImpedanceGains
+from app.console.panels.gains import CUSTOM
 from app.console.scene import HAND_HEIGHT
 from app.console.server import check_host, is_loopback, url_of
 from app.console.state import ConsoleState
@@ -151,6 +152,9 @@ def test_learning_uses_only_the_trials_that_reached_b(learnt):
     (said,) = [m for m in learnt.messages if m.title == "Trial failed"]
     assert "trial 6" in said.body and "nothing is learnt from it" in said.body
     assert errors(learnt) == []
+    shown = learnt.learn.diagnostics.content
+    assert "Trial 6 did not place the token in B" in shown and "never learnt" in shown
+    assert "not learnt from yet" not in shown  # a failed trial is not waiting to be learnt
 
 
 def test_drag_is_clamped_to_the_table_and_nan_is_refused(console):
@@ -213,7 +217,9 @@ def test_scripted_demonstrations_fill_five_trials_and_learn(learnt):
     assert [t.id for t in session.trials] == [1, 2, 3, 4, 5]
     assert all(t.metrics.success for t in session.trials)
     assert session.model.trial_ids == [1, 2, 3, 4, 5]
-    assert "converged" in learnt.learn.diagnostics.content
+    shown = learnt.learn.diagnostics.content
+    assert session.model.converged and f"finished after {session.model.n_iter} steps" in shown
+    assert "from trials | 1, 2, 3, 4, 5" in shown and "never learnt" not in shown
 
 
 def test_discard_trial_relearns_without_it(learnt):
@@ -312,22 +318,27 @@ def test_presets_set_all_six_sliders_and_the_readouts(learnt):
             assert [g.sliders[direction, n].value for n in "mck"] == [values.m, values.c, values.k]
             xi = values.c / (2 * math.sqrt(values.m * values.k))  # (31)
             wn = math.sqrt(values.k / values.m)  # (32)
-            assert f"ξ = {xi:.2f}, ωn = {wn:.2f} rad/s" == g.readouts[direction].content
+            shown = g.readouts[direction].content.replace("\u00a0", " ")
+            assert f"ξ = {xi:.2f}, ωn = {wn:.2f} rad/s" in shown
+            assert f"reacts in about {1 / wn:.1f} s" in shown
+            assert ("without overshoot" in shown) == (xi >= 1.0)
+        assert g.preset.value == preset_words(name)  # shown in words, stored by name
+        assert learnt.state.gains.preset == name
 
 
 def test_slider_change_updates_the_preview(learnt):
     learnt.gains.preset.value = "T<N ST=1"
     assert learnt.preview.wait_idle(10)
     soft = learnt.layers.preview_xy.copy()
-    assert "does **not** reach B" in learnt.replay.preview_md.content  # Fig. 10: ST = 1 fails
+    assert "does **not** reach B" in learnt.gains.preview_md.content  # Fig. 10: ST = 1 fails
     learnt.gains.sliders["tangential", "k"].value = 1200.0
-    assert learnt.state.gains.preset is None and learnt.gains.preset.value == "custom"
+    assert learnt.state.gains.preset is None and learnt.gains.preset.value == CUSTOM
     assert learnt.state.gains.tangential.k == 1200.0
     assert learnt.preview.wait_idle(10)
     stiff = learnt.layers.preview_xy
     assert learnt.preview.last.gains.tangential.k == 1200.0
     assert np.hypot(*(stiff[-1] - soft[-1])) > 0.01  # the new path ends elsewhere (in B)
-    assert "reaches B" in learnt.replay.preview_md.content
+    assert "**reaches B**" in learnt.gains.preview_md.content
 
 
 def test_keep_xi_and_omega_scales_m_c_k_together(learnt):
@@ -358,6 +369,31 @@ def test_hostile_gain_values_are_clamped_or_refused(learnt):
     assert isinstance(learnt.state.gains.normal, ImpedanceGains)
 
 
+def test_suggest_gains_shows_seven_settings_and_applies_the_gentlest_reaching_b(learnt):
+    learnt.gains.preset.value = "T<N ST=1"  # this child does not reach B with it
+    suggestion = learnt.gains.suggest.suggest()
+    box = learnt.gains.suggest
+    assert box.last is suggestion and len(suggestion.candidates) == 7
+    table = box.table.content
+    assert table.count("\n| ") == 7 and "✔ pick" in table and "Guide along the path" in table
+    pick = suggestion.pick
+    assert pick is not None and pick.reaches_b
+    assert min(c.peak_force for c in suggestion.candidates if c.reaches_b) == pytest.approx(
+        pick.peak_force, abs=0.005
+    )
+    assert learnt.state.gains == pick.gains  # applied: the sliders and preview follow
+    assert learnt.gains.preset.value == preset_words(pick.gains.preset)
+    assert learnt.preview.wait_idle(10)
+    assert "**reaches B**" in learnt.gains.preview_md.content
+    learnt.sessions.new_session()  # another session: the table no longer applies
+    assert box.table.content == "" and box.button.disabled
+
+
+def test_suggest_gains_without_a_model_says_what_to_do(console):
+    console.gains.suggest.button.value = True  # as a click
+    assert "learn first" in errors(console)[-1].body
+
+
 # --- replay ----------------------------------------------------------------------------------
 def test_play_assisted_animates_and_stores_the_run_with_metrics(learnt):
     r = learnt.replay
@@ -381,8 +417,22 @@ def test_play_assisted_animates_and_stores_the_run_with_metrics(learnt):
     t, dev_t, dev_n = r.plot_dev.data
     assert len(t) == pytest.approx(len(run.t) / 10, abs=1)
     assert np.allclose(dev_n, run.dev_tn[::10, 1] * 1e3)
+    # the x axis is time in seconds, not a date (uPlot's default); axes labelled, a legend
+    for plot in (r.plot_dev, r.plot_force, r.plot_therapist):
+        assert plot.scales["x"]["time"] is False and plot.legend["show"]
+        assert plot.axes[0]["label"] == "time [s]" and plot.axes[1]["label"]
+        assert plot.padding[0] > 0  # room for the top y label
     # the live trace followed the master handle
     assert len(learnt.scene._trace_master) > 20
+    # a new, empty session: the token is back at A, the target hidden, no trace
+    token_end = tuple(learnt.scene.token.position[:2])
+    learnt.sessions.new_session()
+    ax, ay = learnt.state.scenario.field.box_a.center
+    assert tuple(learnt.scene.token.position[:2]) == pytest.approx((ax, ay), abs=0.02)
+    assert np.hypot(token_end[0] - ax, token_end[1] - ay) > 0.1
+    assert not learnt.scene.target.visible and learnt.scene._trace_master == []
+    t, dev_t, _ = r.plot_dev.data
+    assert list(t) == [0.0, 1.0] and not dev_t.any()  # empty: 0 to 1 s, no date
 
 
 def test_restart_and_stop_drop_the_replay(learnt):
@@ -499,10 +549,29 @@ def test_import_good_and_bad_files(learnt, tmp_path):
 def test_session_picker_opens_a_saved_session(learnt):
     learnt.sessions.new_session()
     assert learnt.state.session.trials == []
-    learnt.sessions.picker.value = "therapy"
+    child = learnt.state.scenario.child.pseudonym
+    options = learnt.sessions.picker.options
+    assert f"therapy · child {child}" in options  # listed with the child's pseudonym
+    assert all(f"· child {child}" in o for o in options)
+    learnt.sessions.picker.value = f"therapy · child {child}"
     learnt.sessions.open_picked()
     assert len(learnt.state.session.trials) == 5
     assert learnt.layers.visible("mean")
+    learnt.sessions.picker.value = "therapy"  # a script may give the name alone
+    learnt.sessions.open_picked()
+
+
+def test_a_new_child_profile_says_it_continues_in_a_new_session(learnt):
+    learnt.demonstrate.k1.value = 30.0
+    learnt.demonstrate.pseudonym.value = "lion"
+    learnt.demonstrate.apply_child()
+    new = learnt.state.session
+    assert new.name != "therapy" and new.scenario.child.pseudonym == "lion"
+    info = learnt.sessions.info.content
+    assert "new session for the new child profile" in info and "therapy" in info
+    assert learnt.sessions.picker.value == f"{new.name} · child lion"
+    learnt.sessions.new_session()  # not a change of child: the line goes
+    assert "new child profile" not in learnt.sessions.info.content
 
 
 # --- races and edge cases found in review -----------------------------------------------------

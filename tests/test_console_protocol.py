@@ -19,7 +19,7 @@ import pytest
 import zstandard
 from viser_client import RawClient, wait_until
 
-from app.console.panels.gains import DIRECTIONS, RANGES
+from app.console.panels.gains import CUSTOM, DIRECTIONS, RANGES
 from app.console.panels.learn import K_MAX
 from app.console.scene import HAND_HEIGHT
 
@@ -107,10 +107,10 @@ def test_two_clients_are_counted_and_share_a_gain_change(console, connect):
     assert wait_until(lambda: values_seen(two, k) == [400.0])  # as created: T<N ST=2's k_T
     gui(one, k, value=1200.0)
     assert wait_until(lambda: console.state.gains.tangential.k == 1200.0)
-    assert wait_until(lambda: console.gains.preset.value == "custom")
+    assert wait_until(lambda: console.gains.preset.value == CUSTOM)
     assert console.state.gains.preset is None
     assert wait_until(lambda: values_seen(two, k)[-1:] == [1200.0])
-    assert wait_until(lambda: values_seen(two, console.gains.preset)[-1:] == ["custom"])
+    assert wait_until(lambda: values_seen(two, console.gains.preset)[-1:] == [CUSTOM])
     one.ws.close()
     assert wait_until(lambda: len(console.server.get_clients()) == 1)
     gui(two, console.gains.sliders["normal", "m"], value=150.0)
@@ -151,7 +151,7 @@ def test_hostile_gui_values_are_clamped_or_refused_and_the_server_carries_on(con
     assert "outside" in errors(console)[-1].body
     assert console.state.scenario.learn.n_components <= K_MAX
     gui(hostile, console.gains.preset, value="T<N ST=99")
-    assert wait_until(lambda: "unknown preset" in errors(console)[-1].body)
+    assert wait_until(lambda: "unknown setting" in errors(console)[-1].body)
     assert_gains_valid(console.state.gains)
     # the server still runs: both clients are connected and a valid update works
     assert not hostile.closed.is_set() and len(console.server.get_clients()) == 2
@@ -371,6 +371,38 @@ def test_an_upload_through_the_protocol_is_imported(console, connect, demo_sessi
     upload(client, console, "demo.json", demo_session.model_dump_json().encode(), parts=3)
     assert wait_until(lambda: console.state.session.name == "demo", timeout=10)
     assert len(console.state.session.trials) == 5
+
+
+def test_an_upload_is_acknowledged_to_its_tab_only_and_its_notice_taken_away(
+    console, connect, demo_session
+):
+    """Other tabs (and tabs opened later) see no "Uploading undefined" notice; the uploading
+    tab's "File uploaded successfully" goes, so the import's own message is the one it shows."""
+    uploader, other = connect(), connect()
+    upload(uploader, console, "demo.json", demo_session.model_dump_json().encode(), parts=3)
+    assert wait_until(lambda: console.state.session.name == "demo", timeout=10)
+    barrier(uploader, console)
+    acks = [m for m in uploader.received if m["type"] == "FileTransferPartAck"]
+    assert [a["transferred_bytes"] == a["total_bytes"] for a in acks] == [False, False, True]
+    removed = [m["uuid"] for m in uploader.received if m["type"] == "RemoveNotificationMessage"]
+    assert f"upload-{acks[0]['transfer_uuid']}" in removed
+    late = connect()
+    barrier(late, console)
+    for tab in (other, late):
+        assert not any(m["type"] == "FileTransferPartAck" for m in tab.received)
+
+
+def test_a_damaged_import_says_one_clear_thing(console, connect):
+    client = connect()
+    name = console.state.session.name
+    upload(client, console, "broken.json", b'{"schema_version": 3, "name": ')
+    assert wait_until(lambda: any("broken.json" in n for n in notes(client)), timeout=10)
+    barrier(client, console)
+    said = [n for n in notes(client) if "broken.json" in n]
+    assert len(said) == 1 and "stays open" in said[0]
+    assert console.messages[-1].title == "Import refused"
+    assert any(m["type"] == "RemoveNotificationMessage" for m in client.received)
+    assert console.state.session.name == name
 
 
 def test_uploads_over_the_limit_are_refused_before_they_are_buffered(console, connect):

@@ -29,6 +29,7 @@ from app.console.owner import owned
 from app.console.preview import Preview, PreviewResult
 from app.console.scene import RobotScene
 from app.console.state import CONTROLS, MODEL, SESSION, TRIALS, ConsoleState
+from app.console.style import add_page_extras
 from app.kinds import RecordingKind
 from app.pipeline import TooShortError
 from app.sim.world import Pose, SimRun, World
@@ -90,6 +91,7 @@ class Console:
         self.gains = GainsPanel(self)
         self.replay = ReplayPanel(self)
         self.exports = ExportsPanel(self)
+        add_page_extras(server)  # bigger slider handles; number boxes keep their last number
         state.run_loaded = lambda: self.loop.running
         self.owner.tick = self.loop.advance
         self.owner.busy = lambda: self.loop.state in (LoopState.RUNNING, LoopState.PAUSED)
@@ -292,6 +294,9 @@ class Console:
         session = self.state.session
         if SESSION in what:
             self.scene.set_scenario(session.scenario)
+            if not self.loop.running:  # another session starts at rest: no last token, target
+                self.scene.show_assist(False)
+                self.scene.draw_pose(World(session.scenario).pose())
             self.scene.clear_traces()
             if not self.loop.running:  # another session: the robots at rest, no old target
                 self.scene.draw_rest()
@@ -317,7 +322,7 @@ class Console:
         if result.model is not self.state.model or result.gains != self.state.gains:
             return  # superseded: a newer request is on its way
         self.layers.draw_preview(result.record.signals["master_xy"])
-        self.replay.show_preview_metrics(result)
+        self.gains.show_preview(result)
 
     def _draw_frame(self, pose: Pose) -> None:
         """(Owner.) One frame of the live run: the scene, and a dragged trial's time bar."""

@@ -1,0 +1,71 @@
+"""Helpers of the real-browser tests (Chromium driven by Playwright); the ``chromium`` fixture
+that uses them is in conftest.py.
+
+Chromium is looked for at ``$CHROMIUM_PATH`` or /usr/bin/chromium. Without it a browser test is
+skipped with the reason shown, unless ``REQUIRE_BROWSER=1`` (set by .ci/run), which makes it fail.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from viser_client import wait_until as poll
+
+CHROMIUM = os.environ.get("CHROMIUM_PATH") or "/usr/bin/chromium"
+ARGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+]  # fmt: skip
+
+
+def browser_or_skip():
+    if not Path(CHROMIUM).exists():
+        reason = f"no Chromium at {CHROMIUM} (set CHROMIUM_PATH, or apt-get install chromium)"
+        if os.environ.get("REQUIRE_BROWSER") == "1":
+            pytest.fail(f"REQUIRE_BROWSER=1 but {reason}")
+        pytest.skip(reason)
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError as e:  # pragma: no cover - playwright is in the test extra
+        if os.environ.get("REQUIRE_BROWSER") == "1":
+            pytest.fail(f"REQUIRE_BROWSER=1 but playwright is missing: {e}")
+        pytest.skip(f"playwright is missing: {e}")
+    return sync_playwright
+
+
+def wait_until(predicate, timeout=30.0, what="condition"):
+    if not poll(predicate, timeout):
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def control(page, label: str):
+    """The element a GUI label points at (<label for=...>): a slider's root, a select's input."""
+    exact = re.compile(f"^{re.escape(label)}$")  # "Speed", not "Master speed limit [m/s]"
+    target = page.locator("label", has_text=exact).first.get_attribute("for")
+    return page.locator(f"[id='{target}']")
+
+
+def number_input(page, label: str):
+    """The number box beside a viser slider."""
+    return control(page, label).locator("xpath=..").locator("input.mantine-NumberInput-input")
+
+
+@contextlib.contextmanager
+def console_page(chromium, console, **options) -> Iterator:
+    """A Chromium page (1440x900) on the console, connected; closed afterwards (a
+    demonstration left running is cancelled)."""
+    context = chromium.new_context(viewport={"width": 1440, "height": 900}, **options)
+    try:
+        page = context.new_page()
+        page.goto(f"http://127.0.0.1:{console.server.get_port()}")
+        wait_until(lambda: len(console.server.get_clients()) == 1, 30, "the page to connect")
+        yield page
+    finally:
+        context.close()
+        if console.loop.mode == "demonstration":
+            console.demonstrate.cancel_trial()
