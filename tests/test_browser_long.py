@@ -31,7 +31,7 @@ def test_a_300_recording_session_pages_its_run_table_under_the_plots(
     console = build_console(store, "long", port=0)
     try:
         with console_page(chromium, console) as page:
-            table = page.locator("table").filter(has_text="peak F_ch")
+            table = page.locator("table").filter(has_text="peak force")
             table.wait_for(timeout=30_000)
             rows = table.locator("tbody tr")
             assert rows.count() == 11  # the baseline and ten runs
@@ -39,7 +39,7 @@ def test_a_300_recording_session_pages_its_run_table_under_the_plots(
             assert first_run.startswith(f"Run {session.runs[-1].id}")  # the newest first
             box = table.bounding_box()
             assert box["height"] < 600  # one screen, not 11,000 px
-            plot = page.get_by_text("Deviation from the target", exact=False).first
+            plot = page.get_by_text("How far the hand is from the moving target").first
             assert plot.bounding_box()["y"] < box["y"]  # the plots above the table
             # the oldest page, picked in the page with the mouse
             control(page, "Runs shown").click()

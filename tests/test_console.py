@@ -626,6 +626,8 @@ def test_buttons_follow_the_loop_in_every_panel(learnt):
     assert learnt.replay.stop_button.disabled is False
     learnt.replay.stop()
     assert not learnt.demonstrate.start_button.disabled
+    assert learnt.messages[-1].title == "Run stopped" and "not stored" in learnt.messages[-1].body
+    assert saved(learnt).runs == []
     learnt.demonstrate.start_trial()
     assert learnt.replay.play_button.disabled and learnt.sessions.new_button.disabled
     learnt.demonstrate.cancel_trial()

@@ -78,7 +78,9 @@ class ReplayPanel:
             self.baseline_button = gui.add_button("Play unassisted baseline")
             self.pause_button = gui.add_button("Pause", disabled=True)
             self.restart_button = gui.add_button("Restart", disabled=True)
-            self.stop_button = gui.add_button("Stop", disabled=True)
+            self.stop_button = gui.add_button(
+                "Stop", disabled=True, hint="end the run now; a stopped run is not stored"
+            )
             console.safety.add_stop_button()  # within reach while the replay runs
             self.pick = gui.add_dropdown("Plot run", (NONE,))
             self.plot_dev = add_time_plot(
@@ -163,6 +165,7 @@ class ReplayPanel:
             raise RuntimeError("no replay is running")
         self.console.loop.cancel()
         self.console.scene.show_assist(False)
+        self.console.notify("Run stopped", "the run was not stored", client=client)
 
     @owned
     def speed_changed(self, client: viser.ClientHandle | None = None) -> None:

@@ -59,10 +59,10 @@ class SuggestBox:
                     "the session or its model changed while the settings were tried: press "
                     "Suggest gains again"
                 )
-            self.last = suggestion
             self.table.content = suggestion.table() + "\n\n" + _verdict(suggestion)
             if suggestion.pick is not None:
                 self.gains.set_gains(suggestion.pick.gains)  # the preview follows
+            self.last = suggestion  # last: whoever sees it sees the pick in use
             self.console.notify("Gains suggested", _verdict(suggestion), "success", client)
             return suggestion
 
