@@ -295,10 +295,10 @@ def test_k_slider_relearns_and_an_absurd_k_is_clamped(learnt):
     learnt.learn.k.value = 3
     assert saved(learnt).model.n_components == 3
     learnt.learn.k.value = 1000  # a hostile client: the slider's range is 1..30
-    assert learnt.learn.k.value == 30
-    assert "outside" in errors(learnt)[-1].body
-    assert saved(learnt).model.n_components == 30
-    assert learnt.state.session.scenario.learn.n_components == 30
+    assert saved(learnt).model.n_components == 3  # not used
+    assert wait_until(lambda: learnt.learn.k.value == 3)  # and put back after a pause
+    assert "1000 is outside 1..30: kept 3" in errors(learnt)[-1].body
+    assert learnt.state.session.scenario.learn.n_components == 3
 
 
 def test_learning_without_trials_says_so(console):
@@ -360,8 +360,15 @@ def test_keep_xi_and_omega_scales_m_c_k_together(learnt):
 
 def test_hostile_gain_values_are_clamped_or_refused(learnt):
     g = learnt.gains
-    g.sliders["normal", "m"].value = -5.0
-    assert learnt.state.gains.normal.m == 5.0 and g.sliders["normal", "m"].value == 5.0
+    m = learnt.state.gains.normal.m
+    g.sliders["normal", "m"].value = -5.0  # not used; left in the box for a moment (typing)
+    assert learnt.state.gains.normal.m == m and g.sliders["normal", "m"].value == -5.0
+    assert wait_until(lambda: g.sliders["normal", "m"].value == m)  # then put back
+    assert "is outside" in errors(learnt)[-1].body
+    g.sliders["normal", "m"].value = 2.0  # "2" typed on the way to "20": not used...
+    g.sliders["normal", "m"].value = 20.0  # ...and "20" is, the box left as typed
+    time.sleep(2.0)
+    assert learnt.state.gains.normal.m == 20.0 == g.sliders["normal", "m"].value
     g.sliders["normal", "c"].value = float("nan")
     assert math.isfinite(learnt.state.gains.normal.c)
     assert not math.isnan(g.sliders["normal", "c"].value)

@@ -121,15 +121,17 @@ def test_two_clients_are_counted_and_share_a_gain_change(console, connect):
 def test_hostile_gui_values_are_clamped_or_refused_and_the_server_carries_on(console, connect):
     hostile, watcher = connect(), connect()
     k = console.gains.sliders["tangential", "k"]
-    # (the NaN is refused and the last good value restored)
-    cases = ((1e12, 3600.0, "outside"), (NAN, 3600.0, "not a number"),
-             (-math.inf, 5.0, "outside"), (1e9, 3600.0, "outside"))  # fmt: skip
+    before = console.state.gains.tangential.k
+    # a NaN is refused at once, an out-of-range number after a pause (typing may go on): the
+    # value in use stays and goes back into the box
+    cases = ((1e12, before, "outside"), (NAN, before, "not a number"),
+             (-math.inf, before, "outside"), (1e9, before, "outside"))  # fmt: skip
     for value, used, says in cases:
         n, since = len(errors(console)), len(hostile.received)
         gui(hostile, k, value=value)
         assert wait_until(lambda n=n: len(errors(console)) > n), value
         assert says in errors(console)[-1].body
-        # (the notification comes first, the clamped value follows)
+        # (the notification comes first, the value in use follows)
         assert wait_until(lambda u=used: console.state.gains.tangential.k == u == k.value), value
         # every client, the hostile one too, is sent the value in use; the sender is told why
         assert wait_until(lambda u=used, s=since: values_seen(hostile, k, s)[-1:] == [u]), value
@@ -142,13 +144,14 @@ def test_hostile_gui_values_are_clamped_or_refused_and_the_server_carries_on(con
     gui(hostile, "no-such-uuid", value=3.0)
     gui(hostile, k, bogus=1)
     barrier(hostile, console)
-    assert len(errors(console)) == n and console.state.gains.tangential.k == 3600.0
+    assert len(errors(console)) == n and console.state.gains.tangential.k == before
     gui(hostile, k, value="77")  # a numeric string is cast by viser
     assert wait_until(lambda: console.state.gains.tangential.k == 77.0)
     # an absurd K and an unknown preset
+    k_before = console.learn.k.value
     gui(hostile, console.learn.k, value=10**9)
-    assert wait_until(lambda: console.learn.k.value == K_MAX)
-    assert "outside" in errors(console)[-1].body
+    assert wait_until(lambda: "outside" in errors(console)[-1].body)
+    assert console.learn.k.value == k_before
     assert console.state.scenario.learn.n_components <= K_MAX
     gui(hostile, console.gains.preset, value="T<N ST=99")
     assert wait_until(lambda: "unknown setting" in errors(console)[-1].body)
@@ -175,7 +178,7 @@ def test_gui_messages_the_console_never_sees_change_nothing(console, connect):
     gui(hostile, k, update_cb=[])  # unhook the console's callback...
     gui(hostile, k, value=1e12)  # ...and set what it would have clamped
     barrier(hostile, console)
-    wait_until(lambda: k.value <= 3600.0, timeout=0.5)  # the console's clamp, if it runs
+    wait_until(lambda: k.value <= 3600.0, timeout=3.0)  # the console's check, if it runs
     checks["still clamped"] = k.value <= 3600.0
     gui(hostile, m, removed=True)
     barrier(hostile, console)

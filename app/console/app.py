@@ -25,6 +25,7 @@ from app.assist.reference import ReferenceTrajectory, reference_for
 from app.config import format_validation_error
 from app.console.layers import ModelLayers
 from app.console.loop import LoopState, RealTimeLoop, RunRequest
+from app.console.numbers import checked_number
 from app.console.owner import owned
 from app.console.preview import Preview, PreviewResult
 from app.console.scene import RobotScene
@@ -188,27 +189,9 @@ class Console:
         fallback: float,
         client: viser.ClientHandle | None = None,
     ) -> float:
-        """A GUI number kept within [lo, hi]: out-of-range values are clamped, NaN is refused
-        (``fallback`` is restored); the handle is corrected so every client sees the value used,
-        and the client that sent it is told."""
-        value = handle.value
-        try:
-            v = float(value)
-        except (TypeError, ValueError):
-            v = float("nan")
-        if v != v:  # NaN
-            v = fallback
-            self.notify(
-                "Value refused", f"{handle.label}: {value!r} is not a number", "error", client
-            )
-        elif not lo <= v <= hi:
-            v = min(max(v, lo), hi)
-            self.notify(
-                "Value clamped", f"{handle.label}: {value!r} is outside {lo}..{hi}", "error", client
-            )
-        if v != value:
-            handle.value = type(handle.value)(v) if isinstance(handle.value, int) else v
-        return v
+        """A GUI number within [lo, hi], or ``fallback`` (the value in use): see
+        :func:`app.console.numbers.checked_number`."""
+        return checked_number(self, handle, lo, hi, fallback, client)
 
     def refresh_controls(self) -> None:
         """Enable and disable every panel's buttons (after the current command)."""
