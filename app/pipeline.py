@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 from app.assist.controller import TNAssistController
-from app.assist.presets import table1_presets
+from app.assist.presets import table1, table1_presets
 from app.assist.reference import reference_for
 from app.config import AssistGains, Scenario
 from app.evaluate import learn, to_recording, with_model
@@ -102,6 +102,12 @@ def learn_placed(session: Session, n_components: int | None = None) -> Session:
             "demonstration is no path to learn; record one that reaches B"
         )
     return relearn(session, placed)
+
+
+def starting_gains(session: Session) -> AssistGains:
+    """The gains to go on with in ``session``: those of its last assisted run, or the paper's
+    Fig. 11 setting (T<N ST=2) before any run: a new child does not inherit another child's."""
+    return session.runs[-1].gains if session.runs else table1("T<N", 2)
 
 
 def set_baseline(session: Session, record: SimRun) -> Session:

@@ -568,6 +568,23 @@ def test_session_picker_opens_a_saved_session(learnt):
     learnt.sessions.open_picked()
 
 
+def test_a_session_goes_on_with_its_last_runs_gains_and_a_new_child_with_the_default(learnt):
+    firm = table1("N<T", 3)
+    learnt.gains.set_gains(firm)
+    learnt.replay.speed.value = "×4"
+    learnt.replay.play_assisted()
+    assert learnt.loop.wait_idle(30)
+    learnt.gains.set_gains(table1("T<N", 1))  # changed after the run, never played
+    learnt.demonstrate.k1.value = 30.0
+    learnt.demonstrate.apply_child()  # a new child: a new session, the paper's default
+    assert learnt.state.gains == table1("T<N", 2)
+    assert learnt.gains.sliders["tangential", "k"].value == table1("T<N", 2).tangential.k
+    learnt.sessions.picker.value = "therapy"
+    learnt.sessions.open_picked()  # back to the first child: its last run's gains
+    assert learnt.state.gains == firm
+    assert learnt.gains.sliders["normal", "k"].value == firm.normal.k
+
+
 def test_a_new_child_profile_says_it_continues_in_a_new_session(learnt):
     learnt.demonstrate.k1.value = 30.0
     learnt.demonstrate.pseudonym.value = "lion"

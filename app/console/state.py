@@ -15,7 +15,6 @@ import threading
 from collections.abc import Callable
 from concurrent.futures import Future
 
-from app.assist.presets import table1
 from app.config import AssistGains, ChildConfig, SafetyConfig, Scenario
 from app.console import recovery
 from app.console.batch import Batch, ScriptedBatches
@@ -29,6 +28,7 @@ from app.pipeline import (
     discard_trial,
     learn_placed,
     set_baseline,
+    starting_gains,
     with_k,
 )
 from app.session import Session, SessionEvent, now_iso, replace
@@ -63,7 +63,7 @@ class ConsoleState(ScriptedBatches):
         self.session = session
         self.owner = Owner()
         self.latch = threading.Event()  # the emergency stop: set from any thread, read per step
-        self.gains: AssistGains = table1("T<N", 2)
+        self.gains: AssistGains = starting_gains(session)
         self.unsaved = False
         self.interrupted: list[recovery.Interrupted] = []  # set by open()
         self.batch: Batch | None = None  # the scripted demonstrations being recorded
@@ -351,6 +351,7 @@ class ConsoleState(ScriptedBatches):
         scenario = Scenario.model_validate({**s.scenario.model_dump(), "child": child})
         if s.baseline is None and not s.trials and not s.runs:
             self.apply(lambda s: replace(s, scenario=scenario), SESSION)
+            self.gains = starting_gains(self.session)
             return True
         self.new_session(scenario=scenario)
         return False
@@ -360,15 +361,13 @@ class ConsoleState(ScriptedBatches):
         """Open a new, empty session (same scenario unless given) and save it."""
         self._idle()
         name = self._free_name(name or default_session_name())
-        session = Session.new(name, scenario or self.scenario)
-        self.apply(lambda _s: session, SESSION)
+        self._open(Session.new(name, scenario or self.scenario))
 
     @owned
     def load(self, name: str) -> None:
         """Open a session from the store; on a bad file raises SessionFileError, nothing changes."""
         self._idle()
-        session = self.store.load(name)
-        self.apply(lambda _s: session, SESSION)
+        self._open(self.store.load(name))
 
     def import_file(self, content: bytes, filename: str = "upload") -> str:
         """Validate an uploaded session file (in the caller's thread) and open it; returns the
@@ -390,8 +389,13 @@ class ConsoleState(ScriptedBatches):
         name = self._free_name(session.name)
         if name != session.name:
             session = replace(session, name=name)
-        self.apply(lambda _s: session, SESSION)
+        self._open(session)
         return name
+
+    def _open(self, session: Session) -> None:
+        """Make ``session`` the open one, with the gains it goes on with (its last run's)."""
+        self.apply(lambda _s: session, SESSION)
+        self.gains = starting_gains(session)
 
     def _free_name(self, name: str) -> str:
         """``name``, or ``name-2``, ``name-3``... if the store has a file of that name (an import
