@@ -135,12 +135,31 @@ def with_model(scenario: Scenario, rec: Recording, model: TrajectoryModel | None
 def learn(scenario: Scenario, trials: Sequence[Recording], version: int = 1) -> TrajectoryModel:
     """GMM/GMR from the trials' master positions, as model ``version``; messages and notes name
     the trials by their ids, as the console and the files do."""
-    return learn_trajectory(
+    model = learn_trajectory(
         [(r.t, r.master_xy) for r in trials],
         scenario.learn,
         labels=[trial_label(r.id) for r in trials],
         trial_ids=sorted(r.id for r in trials),
         version=version,
+    )
+    note = end_note(scenario, model)
+    return model if note is None else model.model_copy(update={"notes": [*model.notes, note]})
+
+
+def end_note(scenario: Scenario, model: TrajectoryModel) -> str | None:
+    """A note when the learnt path ends off B's middle by more than half the coil's drop zone
+    (B's half size less the token's radius): the moving target then stops there, and a child
+    held a little short of it by the impedance (F_ch / k) misses the zone."""
+    end = model.regress(np.array([model.duration]), covariance=False).mean[0]
+    box = scenario.field.box_b
+    zone = box.half_size - scenario.field.token_radius
+    off = float(np.hypot(end[0] - box.center[0], end[1] - box.center[1]))
+    if off <= zone / 2:
+        return None
+    return (
+        f"the learnt path ends {off * 1e3:.0f} mm from the middle of box B (the token drops "
+        f"within {zone * 1e3:.0f} mm of it): in an assisted run the child may stop short of B. "
+        "Demonstrations that end with the handle held still over the middle of B work better"
     )
 
 

@@ -783,11 +783,13 @@ def test_a_broken_handle_orientation_is_refused_and_reset(console):
     console.demonstrate.cancel_trial()
 
 
-def test_an_out_of_range_k_learns_once(learnt):
-    before = learnt.state.session.models_learnt
+def test_an_out_of_range_k_learns_nothing_and_goes_back_once(learnt):
+    before, k = learnt.state.session.models_learnt, learnt.learn.k.value
     learnt.learn.k.value = 99
-    assert learnt.state.session.models_learnt == before + 1
-    assert learnt.state.session.model.n_components == 30
+    assert wait_until(lambda: learnt.learn.k.value == k)  # put back after the pause
+    time.sleep(0.3)
+    assert learnt.state.session.models_learnt == before  # no fit for 99, none for the put-back
+    assert learnt.state.session.model.n_components == k
 
 
 def test_an_unreadable_newest_file_is_skipped_when_no_name_is_given(tmp_path):

@@ -19,6 +19,7 @@ import pytest
 import zstandard
 from viser_client import RawClient, wait_until
 
+from app.console.numbers import TYPING_PAUSE_S
 from app.console.panels.gains import CUSTOM, DIRECTIONS, RANGES
 from app.console.panels.learn import K_MAX
 from app.console.scene import HAND_HEIGHT
@@ -148,10 +149,10 @@ def test_hostile_gui_values_are_clamped_or_refused_and_the_server_carries_on(con
     gui(hostile, k, value="77")  # a numeric string is cast by viser
     assert wait_until(lambda: console.state.gains.tangential.k == 77.0)
     # an absurd K and an unknown preset
-    k_before = console.learn.k.value
+    k_before, n = console.learn.k.value, len(errors(console))
     gui(hostile, console.learn.k, value=10**9)
-    assert wait_until(lambda: "outside" in errors(console)[-1].body)
-    assert console.learn.k.value == k_before
+    assert wait_until(lambda: len(errors(console)) > n and console.learn.k.value == k_before)
+    assert "outside" in errors(console)[-1].body
     assert console.state.scenario.learn.n_components <= K_MAX
     gui(hostile, console.gains.preset, value="T<N ST=99")
     assert wait_until(lambda: "unknown setting" in errors(console)[-1].body)
@@ -334,6 +335,7 @@ def test_three_clients_changing_sliders_at_once_see_one_state(console, connect):
         time.sleep(0.02)
     for client in clients:
         barrier(client, console)
+    time.sleep(TYPING_PAUSE_S + 0.5)  # out-of-range numbers go back to the values in use
 
     def consistent() -> bool:
         return all(shown(i, h) == h.value for i in range(3) for h in handles)

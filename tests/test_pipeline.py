@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from app.assist.presets import table1
@@ -78,3 +79,21 @@ def test_discarding_relearns_from_the_models_own_trials_only(three_trials):
     assert session.model.trial_ids == [2] and [t.id for t in session.trials] == [2, 3]
     with pytest.raises(ValueError, match="no trials with ids \\[9\\]"):
         relearn(session, trial_ids=[9])
+
+
+def test_a_learnt_path_that_ends_off_the_middle_of_b_is_noted(demo_session):
+    from app.evaluate import end_note, learn
+
+    model = demo_session.model
+    assert end_note(demo_session.scenario, model) is None  # the scripted demos end over B
+    end = model.regress(np.array([model.duration]), covariance=False).mean[0]
+    scenario = demo_session.scenario.model_validate(
+        {**demo_session.scenario.model_dump(),
+         "field": {**demo_session.scenario.field.model_dump(),
+                   "box_b": {"center": (float(end[0]) + 0.02, float(end[1])), "half_size": 0.02}}}
+    )  # fmt: skip
+    note = end_note(scenario, model)
+    assert note is not None and "ends 20 mm from the middle of box B" in note
+    assert "within 12 mm" in note  # B's half size 20 mm less the token's radius 8 mm
+    relearnt = learn(scenario, demo_session.trials, version=2)
+    assert relearnt.notes[-1] == note

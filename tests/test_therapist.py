@@ -145,3 +145,35 @@ def test_a_dragged_trial_has_its_own_time_limit():
     assert rec.stopped == "time_limit" and rec.duration == pytest.approx(2.0 - s.control.dt)
     with pytest.raises(ValueError, match="time_limit"):
         world.reset("demonstration", hand=hand, time_limit=0.0)
+
+
+def test_a_dragged_trial_records_the_hand_on_to_where_it_rests_after_the_drop():
+    """A mouse drag reaches B's drop zone (the coil drops the token there) and then goes on,
+    slowly, to B's middle: the trial ends once the hand has rested for the hold time, so the
+    recording (what is learnt) ends at the middle, not where the token dropped."""
+    s = Scenario()
+    world = World(s)
+    hand = DraggedHand.over_table(s.field, s.field.box_a.center, therapist=s.therapist)
+    world.reset("demonstration", hand=hand, time_limit=s.trial.drag_time_limit)
+    (ax, ay), (bx, by) = s.field.box_a.center, s.field.box_b.center
+    zone = s.field.box_b.half_size - s.field.token_radius  # the coil drops within this of B
+    edge = (bx - 0.9 * zone, by)  # inside the zone, at its edge
+    while not world.done:
+        t = world.t
+        if world.k % 50 == 0:
+            if t < 3.0:  # to the zone's edge in 3 s, then on to the middle in 1 s more
+                u = t / 3.0
+                x, y = ax + u * (edge[0] - ax), ay + u * (edge[1] - ay)
+            else:
+                u = min(1.0, (t - 3.0) / 1.0)
+                x, y = edge[0] + u * (bx - edge[0]), edge[1] + u * (by - edge[1])
+            hand.set(x, y, t)
+        world.step()
+    rec = world.record()
+    assert rec.token_in_b and rec.stopped == "placed"
+    assert rec.drop_time < 3.6  # dropped on the way to the middle
+    # at rest from the last sample that moved it more than REST_THRESHOLD (up to a 20 Hz period)
+    assert 4.0 + hand.delay - 0.06 <= hand.finished_at <= 4.0 + hand.delay
+    assert rec.duration == pytest.approx(hand.finished_at + s.trial.hold_time, abs=2e-3)
+    slave = rec.signals["slave_xy"]
+    assert np.hypot(*(slave[-1] - (bx, by))) < 0.2 * zone  # the recording ends at B's middle

@@ -12,6 +12,7 @@ class Changed(StrEnum):
     TRIALS = "trials"
     MODEL = "model"
     RUNS = "runs"
+    GAINS = "gains"  # the gains in use
     BASELINE = "baseline"
     SETTINGS = "settings"  # the scenario's learning settings (K)
     EVENTS = "events"  # the session's event log

@@ -251,6 +251,7 @@ class ConsoleState(ScriptedBatches):
     def set_gains(self, gains: AssistGains) -> None:
         """The gains of the next assisted run and of the preview."""
         self.gains = gains
+        self.owner.changed.add(Changed.GAINS)
 
     # --- safety -------------------------------------------------------------------------------
     @owned

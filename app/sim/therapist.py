@@ -183,8 +183,8 @@ class DraggedHand:
     the coupling spring) is integrated away.
     """
 
-    finished_at = 0.0  # a human hand has no plan: the trial ends when the token is placed
     MOVE_THRESHOLD = 0.001  # a drag further than this from the start starts the trial [m]
+    REST_THRESHOLD = 0.002  # a drag within this of where the hand stopped keeps it at rest [m]
     FIRST_SAMPLE_BEFORE = 0.05  # the ramp to the first moved sample: one ~20 Hz drag period [s]
 
     def __init__(
@@ -201,6 +201,7 @@ class DraggedHand:
         x, y = self._clamp(*start)
         self.start = (x, y)
         self.moved = False  # set once, by the drag that starts the trial
+        self._rest = (x, y, 0.0)  # where the hand last stopped, and when it got there
         self._samples: deque[tuple[float, float, float]] = deque([(0.0, x, y)], maxlen=100_000)
 
     @classmethod
@@ -244,9 +245,21 @@ class DraggedHand:
             if t < samples[-1][0]:
                 return x, y  # stale: a newer position is already known
             samples.append((float(t), x, y))
+            rx, ry, _ = self._rest
+            if math.hypot(x - rx, y - ry) > self.REST_THRESHOLD:
+                self._rest = (x, y, float(t) + self.delay)  # the hand gets there a delay later
             while len(samples) > 2 and samples[1][0] <= t - 2.0 * self.delay:
                 samples.popleft()  # keep what a query up to a delay late may still need
         return x, y
+
+    @property
+    def finished_at(self) -> float:
+        """When the hand last came to rest [s]: a dragged trial whose token is placed ends once
+        the hand has rested for the trial's hold time, so a demonstration records the therapist
+        moving on from B's edge to where they hold the token (its middle), not only up to the
+        drop."""
+        with self._lock:
+            return self._rest[2]
 
     def hand(self, t: float, sx: float, sy: float, dt: float) -> tuple[float, float, float, float]:
         """Hand position and velocity at time t: the drag, corrected for the slave's steady

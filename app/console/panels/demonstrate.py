@@ -316,7 +316,8 @@ class DemonstratePanel:
         demonstrating = console.loop.mode is RecordingKind.DEMONSTRATION
         busy, stopped = console.state.busy, console.loop.stopped
         self.start_button.disabled = self.scripted_button.disabled = busy or stopped
-        self.discard_button.disabled = self.apply_button.disabled = busy
+        self.apply_button.disabled = busy
+        self.discard_button.disabled = busy or not session.trials  # nothing to discard
         self.finish_button.disabled = self.cancel_button.disabled = (
             not demonstrating or console.loop.stopped
         )
@@ -352,8 +353,8 @@ class DemonstratePanel:
         if loop.waiting:
             self.clock.value = 0.0
             self.status.content = (
-                "**Trial ready** — drag the pink handle from A to B and hold it over B until the "
-                f"token drops. The clock ({limit:.0f} s) starts when the handle moves."
+                "**Trial ready** — drag the pink handle from A to B and hold it still over the "
+                f"middle of B. The clock ({limit:.0f} s) starts when the handle moves."
             )
             return
         t = loop.sim_time()
@@ -361,10 +362,16 @@ class DemonstratePanel:
         color = "green" if limit - t > 5.0 else "red"
         if self.clock.color != color:
             self.clock.color = color
-        self.status.content = (
-            f"**Trial running** — {max(0.0, limit - t):.0f} s of {limit:.0f} s left: hold the "
-            "handle over B until the token drops."
-        )
+        left = f"**Trial running** — {max(0.0, limit - t):.0f} s of {limit:.0f} s left"
+        if loop.world.placed_at is None:
+            self.status.content = (
+                f"{left}: hold the handle over the middle of B until the token drops."
+            )
+        else:
+            self.status.content = (
+                f"{left}: the token is in B. Hold the handle still over the middle of B: the "
+                "trial ends when it rests."
+            )
 
     def _list_trials(self) -> None:
         session = self.console.state.session

@@ -16,6 +16,7 @@ import viser
 
 from app.assist.presets import preset_words, table1_presets
 from app.config import AssistGains, ImpedanceGains
+from app.console.changes import Changed
 from app.console.owner import owned
 from app.console.panels.suggest import SuggestBox
 from app.console.state import MODEL, SESSION
@@ -229,7 +230,7 @@ class GainsPanel:
             self.preview_md.content = (
                 "_Whether the child would reach B shows once a model is learnt._"
             )
-        self.suggest.refresh(what & {SESSION, MODEL})
+        self.suggest.refresh(what & {SESSION, MODEL, Changed.GAINS})
 
 
 def _option(gains: AssistGains) -> str:

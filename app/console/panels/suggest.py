@@ -9,7 +9,11 @@ from typing import TYPE_CHECKING
 import viser
 
 from app.assist.presets import preset_words
+from app.config import Scenario
+from app.console.changes import Changed
 from app.console.owner import owned
+from app.evaluate import end_note
+from app.learn.trajectory import TrajectoryModel
 from app.suggest import Suggestion, suggest_gains
 
 if TYPE_CHECKING:
@@ -59,29 +63,44 @@ class SuggestBox:
                     "the session or its model changed while the settings were tried: press "
                     "Suggest gains again"
                 )
-            self.table.content = suggestion.table() + "\n\n" + _verdict(suggestion)
+            verdict = _verdict(suggestion, scenario, model)
+            self.table.content = suggestion.table() + "\n\n" + verdict
             if suggestion.pick is not None:
                 self.gains.set_gains(suggestion.pick.gains)  # the preview follows
             self.last = suggestion  # last: whoever sees it sees the pick in use
-            self.console.notify("Gains suggested", _verdict(suggestion), "success", client)
+            if suggestion.pick is None:
+                self.console.notify("No setting found", verdict, "error", client)
+            else:
+                self.console.notify("Gains suggested", verdict, "success", client)
             return suggestion
 
         return self.owner.job(lambda: suggest_gains(scenario, model, current), then)
 
     def refresh(self, what: set[str]) -> None:
-        """A new session or model: the old table no longer applies."""
-        if what:
+        """A new session or model: the old table no longer applies. Gains changed by hand
+        after it: the table stays, saying it was made for other gains."""
+        if what & {Changed.SESSION, Changed.MODEL}:
             self.last = None
             self.table.content = ""
+        elif Changed.GAINS in what and self.last is not None:
+            pick = self.last.pick
+            if pick is None or self.console.state.gains != pick.gains:
+                self.table.content = (
+                    "_Tried before the gains were changed by hand: press Suggest gains again to "
+                    "try the setting now in use._\n\n" + self.last.table()
+                )
         self.button.disabled = self.console.state.model is None
 
 
-def _verdict(suggestion: Suggestion) -> str:
+def _verdict(suggestion: Suggestion, scenario: Scenario, model: TrajectoryModel) -> str:
     pick = suggestion.pick
     if pick is None:
-        return (
-            "None of the seven settings brings this child to B: try firmer values by hand, "
-            "or record the demonstrations again."
+        why = end_note(scenario, model)
+        return "None of the seven settings brings this child to B. " + (
+            f"Why: {why}."
+            if why
+            else "Try firmer values by hand, or record the demonstrations "
+            "again, each ending with the handle held still over the middle of B."
         )
     name = preset_words(pick.gains.preset) if pick.gains.preset else "the current own values"
     return f"In use now: {name}, the gentlest setting that brings the child to B."
