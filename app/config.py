@@ -21,6 +21,15 @@ from pydantic import (
     model_validator,
 )
 
+from app.config_assist import (  # noqa: F401 - re-exported: import them from app.config
+    AdaptConfig,
+    AssistanceConfig,
+    EffortConfig,
+    NormalStiffness,
+    SpasticityConfig,
+    TargetLaw,
+)
+
 MAX_FORCE_LIMIT = 100.0  # the master's force limit may be set up to this [N]
 PSEUDONYM = re.compile(r"[A-Za-z0-9][A-Za-z0-9 _.-]{0,39}")
 Vec2 = tuple[float, float]  # finite: every model sets allow_inf_nan=False
@@ -137,7 +146,8 @@ class SlaveConfig(_Model):
 
 
 class ChildConfig(_Model):
-    """The simulated child: a two-spring array on the master handle (Fig. 6c), plus tremor."""
+    """The simulated child: a two-spring array on the master handle (Fig. 6c), plus tremor; and,
+    beyond the paper, a voluntary effort and spasticity (both off by default)."""
 
     pseudonym: str = Field(
         default="child-1",
@@ -160,6 +170,13 @@ class ChildConfig(_Model):
     tremor_direction: float = Field(
         default=0.0, ge=-math.pi, le=math.pi, description="tremor force direction [rad]"
     )
+    effort: EffortConfig = Field(default_factory=EffortConfig)
+    spasticity: SpasticityConfig = Field(default_factory=SpasticityConfig)
+
+    @property
+    def active(self) -> bool:
+        """The child moves on its own or resists motion (not the paper's passive child)."""
+        return self.effort.strength > 0 or self.spasticity.damping > 0
 
     @field_validator("pseudonym")
     @classmethod
@@ -174,7 +191,7 @@ class ChildConfig(_Model):
 
     @model_validator(mode="after")
     def _springs(self) -> ChildConfig:
-        if sum(self.stiffness) <= 0:
+        if sum(self.stiffness) <= 0 and self.effort.strength <= 0:
             raise ValueError("stiffness: at least one spring must have K > 0")
         return self
 
@@ -385,6 +402,7 @@ class Scenario(_Model):
     safety: SafetyConfig = Field(default_factory=SafetyConfig)
     learn: LearnConfig = Field(default_factory=LearnConfig)
     trial: TrialConfig = Field(default_factory=TrialConfig)
+    assistance: AssistanceConfig = Field(default_factory=AssistanceConfig)
     n_demonstrations: int = Field(default=5, ge=1, le=50, description="M, the number of trials")
 
     @model_validator(mode="after")

@@ -44,6 +44,15 @@ class SpringChild:
             fy += self._tremor_y * s
         return fx, fy
 
+    def interact(self, x: float, y: float, vx: float, vy: float, t: float) -> tuple[float, float]:
+        """F_ch at time t as the world asks for it, once per control step: the spring child
+        depends on the position and time only (:class:`~app.sim.active_child.ActiveChild`
+        also on the velocity and its own history)."""
+        return self.force(x, y, t)
+
+    def reset(self) -> None:
+        """A new run: the spring child keeps no state."""
+
     def potential(self, x: float, y: float) -> float:
         """Elastic energy of the array at (x, y) [J]."""
         e = 0.0

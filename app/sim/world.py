@@ -22,7 +22,7 @@ import numpy as np
 
 from app.config import Scenario
 from app.kinds import RecordingKind
-from app.sim.child import SpringChild
+from app.sim.active_child import make_child
 from app.sim.field import PlayField, TokenState
 from app.sim.master import PlanarArm
 from app.sim.safety import MasterSafety
@@ -37,7 +37,7 @@ COMMON = ("t", "mx", "my", "sx", "sy", "kx", "ky", "fcx", "fcy", "fmx", "fmy")
 EXTRA: dict[RecordingKind, tuple[str, ...]] = {
     U: (),
     D: ("hx", "hy", "ftx", "fty"),
-    A: ("tx", "ty", "dx", "dy"),
+    A: ("tx", "ty", "dx", "dy", "ph"),
 }
 
 
@@ -60,15 +60,19 @@ class HandSource(Protocol):
 class AssistController(Protocol):
     """Turns the child's force into the master's desired position (the T-N impedance)."""
 
-    duration: float
+    duration: float  # when the target reaches the end of the path [s]
     heading: float  # the T-N frame angle used in the last step [rad]
+    phase: float  # the model time at which the target was taken in the last step [s]
 
     def reset(self, x: float, y: float) -> None:
         """Start of a run with the handle at (x, y): no jump of x_des (bumpless start)."""
         ...
 
-    def step(self, k: int, fx: float, fy: float) -> tuple[float, float, float, float, float, float]:
-        """Step k: returns x_des (x, y), its velocity (x, y) and the target mu_t (x, y)."""
+    def step(
+        self, k: int, fx: float, fy: float, x: float, y: float
+    ) -> tuple[float, float, float, float, float, float]:
+        """Step k with child force (fx, fy) and the handle at (x, y): returns x_des (x, y), its
+        velocity (x, y) and the target mu_t (x, y)."""
         ...
 
 
@@ -146,7 +150,7 @@ class World:
         self.master = PlanarArm(scenario.master)
         self.slave = SlaveRobot(scenario.slave)
         self.field = PlayField(scenario.field, self.slave)
-        self.child = SpringChild(scenario.child)
+        self.child = make_child(scenario.child, scenario.field)
         self.coupling = TherapistCoupling(scenario.therapist)
         ctl = scenario.control
         self.safety = MasterSafety(scenario.safety, scenario.field)
@@ -176,6 +180,7 @@ class World:
         self.master.reset_at(ax, ay)
         self.slave.reset_at(ax, ay)
         self.field.reset()
+        self.child.reset()
         self.master_pid.reset()
         self.slave_pid.reset()
         if controller is not None:
@@ -206,7 +211,7 @@ class World:
         mx, my, mvx, mvy = m.x, m.y, m.vx, m.vy
         sx, sy, svx, svy = s.x, s.y, s.vx, s.vy
         kx, ky = self.field.token_position
-        fcx, fcy = self.child.force(mx, my, t)  # F_ch on the master, (3)
+        fcx, fcy = self.child.interact(mx, my, mvx, mvy, t)  # F_ch on the master, (3)
         # Slave tracks the master in every mode: x_des,s = x_m (30)
         fsx, fsy = self.slave_pid.command(mx - sx, my - sy, mvx - svx, mvy - svy, dt)
         mode = self.mode
@@ -219,11 +224,14 @@ class World:
             self._rows.extend((t, mx, my, sx, sy, kx, ky, fcx, fcy, fmx, fmy, hx, hy, ftx, fty))
             self.hand, self.f_therapist = (hx, hy, hvx, hvy), (ftx, fty)
         elif mode is A:
-            dx, dy, dvx, dvy, tx, ty = self.controller.step(self.k, fcx, fcy)
+            ctl = self.controller
+            dx, dy, dvx, dvy, tx, ty = ctl.step(self.k, fcx, fcy, mx, my)
             dx, dy, dvx, dvy = self.safety.limit_target(dx, dy, dvx, dvy, dt)
             fmx, fmy = self.master_pid.command(dx - mx, dy - my, dvx - mvx, dvy - mvy, dt)
             fmx, fmy = self.safety.limit_force(fmx, fmy, mx, my, mvx, mvy)
-            self._rows.extend((t, mx, my, sx, sy, kx, ky, fcx, fcy, fmx, fmy, tx, ty, dx, dy))
+            self._rows.extend(
+                (t, mx, my, sx, sy, kx, ky, fcx, fcy, fmx, fmy, tx, ty, dx, dy, ctl.phase)
+            )
             self.target, self.x_des = (tx, ty), (dx, dy)
         else:
             fmx = fmy = 0.0
@@ -260,13 +268,13 @@ class World:
         m, s = self.master, self.slave
         mx, my, sx, sy = m.x, m.y, s.x, s.y
         kx, ky = self.field.token_position
-        fcx, fcy = self.child.force(mx, my, self.t)  # still felt by the braked handle
+        fcx, fcy = self.child.interact(mx, my, 0.0, 0.0, self.t)  # felt by the braked handle
         row = [self.t, mx, my, sx, sy, kx, ky, fcx, fcy, 0.0, 0.0]
         if self.mode is D:
             row += [*self.hand[:2], 0.0, 0.0]
             self.f_therapist = (0.0, 0.0)
         elif self.mode is A:
-            row += [*self.target, mx, my]
+            row += [*self.target, mx, my, self.controller.phase]
             self.x_des = (mx, my)
         self._rows.extend(row)
         self.f_child, self.f_master = (fcx, fcy), (0.0, 0.0)
@@ -346,6 +354,8 @@ class World:
         for name, (a, b) in _PAIRS.items():
             if a in col:
                 signals[name] = np.column_stack([col[a], col[b]])
+        if "ph" in col:  # assisted runs: the model time of the target (the phase)
+            signals["phase"] = col["ph"]
         return signals
 
     def record(self) -> SimRun:

@@ -1,0 +1,207 @@
+"""Configuration beyond the paper: an active child, and assistance laws beside the paper's.
+
+Everything here is an option whose default is the paper's method: a passive spring child
+(``child.effort.strength = 0``, ``child.spasticity.damping = 0``), a target that runs with time,
+a fixed normal stiffness and no adaptation. ``app.config`` places these models in
+``Scenario.child`` and ``Scenario.assistance``; import them from there. Sources of the models and
+ranges: docs/assistance.md.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class EffortConfig(_Model):
+    """The child's own voluntary effort towards box B.
+
+    The child intends a minimum-jerk reach from A's centre to B's centre (Flash and Hogan 1985)
+    lasting ``pace`` and starting after the reaction ``delay``, and pushes the handle towards
+    the intended point with a saturated spring-damper. See :mod:`app.sim.active_child`.
+    """
+
+    strength: float = Field(
+        default=0.0,
+        ge=0.0,
+        le=50.0,
+        description="largest voluntary force of the child, before weakness; 0: a passive child "
+        "(the paper's) [N]",
+    )
+    weakness: float = Field(
+        default=0.0,
+        ge=0.0,
+        le=1.0,
+        description="share of the voluntary strength lost to weakness: the force is "
+        "saturated at (1 - weakness) x strength [-]",
+    )
+    pace: float = Field(
+        default=6.0, gt=0.5, le=60.0, description="the child's preferred time from A to B [s]"
+    )
+    delay: float = Field(
+        default=0.2,
+        ge=0.0,
+        le=1.0,
+        description="reaction delay: the child starts its reach this long after the run starts [s]",
+    )
+    stiffness: float = Field(
+        default=100.0,
+        gt=0.0,
+        le=2000.0,
+        description="how strongly the child pulls the handle towards the intended point [N/m]",
+    )
+    damping: float = Field(
+        default=15.0,
+        ge=0.0,
+        le=500.0,
+        description="how strongly the child matches the intended speed [N s/m]",
+    )
+
+
+class SpasticityConfig(_Model):
+    """Velocity-dependent resistance (spasticity, Lance 1980): a damping of the handle's motion
+    above a threshold speed, ``-damping (|v| - threshold) v/|v|`` for ``|v| > threshold``."""
+
+    damping: float = Field(
+        default=0.0,
+        ge=0.0,
+        le=500.0,
+        description="resistance per m/s of speed over the threshold; 0: none [N s/m]",
+    )
+    threshold: float = Field(
+        default=0.02,
+        ge=0.0,
+        le=1.0,
+        description="below this handle speed there is no velocity-dependent resistance [m/s]",
+    )
+
+
+class TargetLaw(StrEnum):
+    """How the moving target advances along the learnt trajectory."""
+
+    TIME = "time"  # the paper: mu_t at the run's time t
+    PROGRESS = "progress"  # a phase that waits for the child
+
+
+class NormalStiffness(StrEnum):
+    """Where the normal stiffness k_N comes from."""
+
+    FIXED = "fixed"  # the paper: the gains' k_N along the whole path
+    VARIANCE = "variance"  # from the tube's normal variance (minimal intervention)
+
+
+class AdaptConfig(_Model):
+    """Help that fades: after each assisted run the tangential and normal levels are updated
+    from that run's errors, ``k_next = f k + g e`` (error-based, with forgetting; Emken et al.
+    2007, Wolbrecht et al. 2008); m and c are scaled with k, so (31) and (32) keep their values.
+    """
+
+    enabled: bool = Field(default=False, description="update the gains after every run")
+    forgetting: float = Field(
+        default=0.85,
+        gt=0.0,
+        le=1.0,
+        description="forgetting factor f: the share of the stiffness kept after a run whose "
+        "error lies within the dead-band [-]",
+    )
+    gain_t: float = Field(
+        default=80.0,
+        ge=0.0,
+        le=1e4,
+        description="tangential stiffness added per unit of normalised error [N/m]",
+    )
+    gain_n: float = Field(
+        default=80.0,
+        ge=0.0,
+        le=1e4,
+        description="normal stiffness added per unit of normalised error [N/m]",
+    )
+    dead_band: float = Field(
+        default=1.0,
+        ge=0.0,
+        le=10.0,
+        description="errors within this many of the demonstrations' own standard deviations "
+        "count as none [-]",
+    )
+    max_error: float = Field(
+        default=10.0,
+        gt=0.0,
+        le=1000.0,
+        description="the normalised error of one run counts at most this much [-]",
+    )
+    k_min: float = Field(
+        default=50.0, gt=0.0, le=1e5, description="the stiffness is kept at least this [N/m]"
+    )
+    k_max: float = Field(
+        default=3000.0, gt=0.0, le=1e5, description="the stiffness is kept at most this [N/m]"
+    )
+
+    @model_validator(mode="after")
+    def _range(self) -> AdaptConfig:
+        if self.k_min > self.k_max:
+            raise ValueError(f"k_min {self.k_min} N/m is above k_max {self.k_max} N/m: swap them")
+        return self
+
+
+class AssistanceConfig(_Model):
+    """Which assistance law runs; the defaults are the paper's (see docs/method.md, "Beyond the
+    paper")."""
+
+    target: TargetLaw = Field(
+        default=TargetLaw.TIME,
+        description="'time': the target runs with time (the paper); 'progress': it waits for "
+        "the child",
+    )
+    lag_free: float = Field(
+        default=0.01,
+        ge=0.0,
+        le=0.2,
+        description="progress target: it keeps the demonstrated pace while the child is at most "
+        "this far behind it along the path [m]",
+    )
+    max_lead: float = Field(
+        default=0.04,
+        gt=0.0,
+        le=0.3,
+        description="progress target: it stops when it is this far ahead of the child along "
+        "the path [m]",
+    )
+    normal_stiffness: NormalStiffness = Field(
+        default=NormalStiffness.FIXED,
+        description="'fixed': the gains' k_N (the paper); 'variance': k_N from the tube's "
+        "normal variance",
+    )
+    k_normal_min: float = Field(
+        default=50.0,
+        gt=0.0,
+        le=1e5,
+        description="variance stiffness: k_N is kept at least this [N/m]",
+    )
+    k_normal_max: float = Field(
+        default=4000.0,
+        gt=0.0,
+        le=1e5,
+        description="variance stiffness: k_N is kept at most this [N/m]",
+    )
+    adapt: AdaptConfig = Field(default_factory=AdaptConfig)
+
+    @model_validator(mode="after")
+    def _ranges(self) -> AssistanceConfig:
+        if self.lag_free >= self.max_lead:
+            raise ValueError(f"lag_free {self.lag_free} m must be below max_lead {self.max_lead} m")
+        if self.k_normal_min > self.k_normal_max:
+            raise ValueError(
+                f"k_normal_min {self.k_normal_min} N/m is above k_normal_max "
+                f"{self.k_normal_max} N/m: swap them"
+            )
+        return self
+
+    @property
+    def is_paper(self) -> bool:
+        """The paper's law: a time target and a fixed normal stiffness (adaptation aside)."""
+        return self.target is TargetLaw.TIME and self.normal_stiffness is NormalStiffness.FIXED

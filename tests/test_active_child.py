@@ -1,0 +1,133 @@
+"""The active child: voluntary effort, weakness, delay and spasticity against their formulas;
+the default child is the paper's spring child, and its session is bit-identical to main's."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from app.config import ChildConfig, Scenario
+from app.pipeline import record_baseline
+from app.sim.active_child import ActiveChild, make_child, minimum_jerk
+from app.sim.child import SpringChild
+
+DATA = Path(__file__).parent / "data"
+
+
+def _child(**effort) -> tuple[ActiveChild, Scenario]:
+    spasticity = effort.pop("spasticity", {})
+    s = Scenario.model_validate({"child": {"effort": effort, "spasticity": spasticity}})
+    return ActiveChild(s.child, s.field), s
+
+
+def test_default_child_is_the_spring_child_and_interact_is_its_force():
+    s = Scenario()
+    c = make_child(s.child, s.field)
+    assert type(c) is SpringChild and not s.child.active
+    assert c.interact(0.01, -0.02, 0.3, 0.1, 0.7) == c.force(0.01, -0.02, 0.7)
+
+
+def test_minimum_jerk_closed_form():
+    for u in (0.1, 0.37, 0.5, 0.9):
+        s, ds = minimum_jerk(u)
+        assert s == pytest.approx(10 * u**3 - 15 * u**4 + 6 * u**5, rel=1e-12)
+        assert ds == pytest.approx(30 * u**2 - 60 * u**3 + 30 * u**4, rel=1e-12)
+    assert minimum_jerk(-1) == (0.0, 0.0) and minimum_jerk(2) == (1.0, 0.0)
+    assert minimum_jerk(0.5)[0] == pytest.approx(0.5)
+
+
+def test_voluntary_force_equals_its_formula_without_delay():
+    c, s = _child(strength=40.0, delay=0.0, pace=4.0, stiffness=120.0, damping=10.0)
+    (ax, ay), (bx, by) = s.field.box_a.center, s.field.box_b.center
+    t, x, y, vx, vy = 1.3, -0.05, -0.06, 0.02, -0.01
+    u = t / 4.0
+    sm = 10 * u**3 - 15 * u**4 + 6 * u**5
+    dsm = (30 * u**2 - 60 * u**3 + 30 * u**4) / 4.0
+    px, py = ax + (bx - ax) * sm, ay + (by - ay) * sm
+    fx = 120.0 * (px - x) + 10.0 * ((bx - ax) * dsm - vx)
+    fy = 120.0 * (py - y) + 10.0 * ((by - ay) * dsm - vy)
+    assert math.hypot(fx, fy) < 40.0  # not saturated
+    springs = c.force(x, y, t)
+    got = c.interact(x, y, vx, vy, t)
+    assert got == pytest.approx((springs[0] + fx, springs[1] + fy), abs=1e-12)
+
+
+def test_strength_and_weakness_saturate_the_voluntary_force():
+    for weakness in (0.0, 0.5, 0.9):
+        c, _ = _child(strength=10.0, weakness=weakness, delay=0.0)
+        fx, fy = c.voluntary(6.0, -0.3, 0.3, 0.0, 0.0)  # far from the intended point
+        assert math.hypot(fx, fy) == pytest.approx((1 - weakness) * 10.0, rel=1e-12)
+    c, _ = _child(strength=10.0, weakness=1.0)
+    assert c.voluntary(6.0, -0.3, 0.3, 0.0, 0.0) == (0.0, 0.0)
+
+
+def test_the_reach_starts_after_the_reaction_delay():
+    c, s = _child(strength=40.0, delay=0.3, pace=4.0, stiffness=100.0, damping=10.0)
+    ax, ay = s.field.box_a.center
+    for t in (0.0, 0.15, 0.3):  # before and at the delay the child intends to stay at A
+        assert c.intended(t) == (ax, ay, 0.0, 0.0)
+        assert c.voluntary(t, ax + 0.01, ay, 0.0, 0.0) == pytest.approx((-1.0, 0.0))
+    late = c.intended(0.3 + 2.0)  # half the reach after the delay: half-way, at peak speed
+    bx, by = s.field.box_b.center
+    assert late[:2] == pytest.approx(((ax + bx) / 2, (ay + by) / 2))
+    assert late[2] == pytest.approx((bx - ax) * 1.875 / 4.0)
+
+
+def test_spasticity_is_a_damping_above_the_threshold():
+    c, _ = _child(spasticity={"damping": 50.0, "threshold": 0.02})
+    assert c.spastic(0.1, 0.0) == pytest.approx((-50.0 * 0.08, 0.0))
+    fx, fy = c.spastic(0.03, 0.04)  # |v| = 0.05
+    assert (fx, fy) == pytest.approx((-50 * 0.03 * 0.03 / 0.05, -50 * 0.03 * 0.04 / 0.05))
+    assert c.spastic(0.01, 0.01) == (0.0, 0.0)  # below the threshold
+    assert c.voluntary(1.0, 0.0, 0.0, 0.0, 0.0) == (0.0, 0.0)  # no effort
+
+
+def test_config_bounds_and_rules():
+    with pytest.raises(ValidationError, match="at least one spring"):
+        ChildConfig(stiffness=(0.0, 0.0))
+    ChildConfig(stiffness=(0.0, 0.0), effort={"strength": 5.0})  # an active child needs none
+    for bad in ({"strength": -1}, {"weakness": 1.5}, {"delay": 2.0}, {"pace": 0.1}):
+        with pytest.raises(ValidationError, match="effort"):
+            Scenario.model_validate({"child": {"effort": bad}})
+
+
+def test_an_active_child_reaches_b_alone_and_a_weak_one_does_not():
+    def baseline(weakness: float):
+        child = {"stiffness": (5.0, 5.0), "effort": {"strength": 8.0, "weakness": weakness,
+                                                     "pace": 4.0}}  # fmt: skip
+        s = Scenario.model_validate({"child": child, "trial": {"time_limit": 8.0}})
+        return record_baseline(s)
+
+    strong = baseline(0.0)
+    assert strong.token_in_b
+    assert 2.5 < strong.drop_time < 4.2  # within its pace after its delay
+    assert not baseline(0.9).token_in_b
+
+
+def _fingerprint(rec) -> dict:
+    h = hashlib.sha256()
+    for name in ("t", "master_xy", "slave_xy", "f_child_xy", "f_master_xy", "target_xy",
+                 "x_des_xy", "dev_tn"):  # fmt: skip
+        a = getattr(rec, name)
+        if a is not None:
+            h.update(np.ascontiguousarray(a).tobytes())
+    return {"hash": h.hexdigest(), "metrics": rec.metrics.model_dump()}
+
+
+def test_default_session_is_bit_identical_to_the_paper_only_program(demo_session):
+    """Baseline, 5 trials and 6 Table 1 runs of the default scenario, seed 0: every signal and
+    metric as the program computed them before the options beyond the paper were added."""
+    want = json.loads((DATA / "default_demo_main.json").read_text())
+    assert demo_session.runs[0].phase is None
+    got = {
+        "baseline": _fingerprint(demo_session.baseline),
+        "trials": [_fingerprint(t) for t in demo_session.trials],
+        "runs": [_fingerprint(r) for r in demo_session.runs],
+    }
+    assert got == want
