@@ -27,8 +27,13 @@ def _as_stored(a: np.ndarray | None) -> np.ndarray | None:
     return None if a is None else np.asarray(a, np.float32).astype(float)
 
 
-def model_time(kind: str, t: np.ndarray, model: TrajectoryModel) -> np.ndarray:
-    """Sample times on the model's time base: normalised for trials (5), real time otherwise."""
+def model_time(
+    kind: str, t: np.ndarray, model: TrajectoryModel, phase: np.ndarray | None = None
+) -> np.ndarray:
+    """Sample times on the model's time base: normalised for trials (5), the target's phase for
+    a run whose target waited for the child, real time otherwise."""
+    if phase is not None:
+        return np.asarray(phase, float)
     if kind == RecordingKind.DEMONSTRATION:
         return (t - t[0]) * (model.duration / (t[-1] - t[0]))
     return np.asarray(t, float)
@@ -45,7 +50,7 @@ def _movement(
     t = fields["t"]
     tube = None
     if model is not None:
-        gmr = model.regress(model_time(kind, t, model))
+        gmr = model.regress(model_time(kind, t, model, fields.get("phase")))
         tube = (gmr.mean, gmr.covariance)
     a, b = (np.array(box.center) for box in (scenario.field.box_a, scenario.field.box_b))
     try:
@@ -67,7 +72,7 @@ def _evaluate(
         if fields.get("f_therapist_xy") is not None:
             forces["f_therapist_tn"] = fields["f_therapist_xy"]
         reference = reference_for(model, scenario.control.heading_speed)
-        tm = model_time(kind, fields["t"], model)
+        tm = model_time(kind, fields["t"], model, fields.get("phase"))
         out["dev_tn"], tn = reference.to_tn(tm, fields["master_xy"], forces)
         out |= tn
     out["metrics"] = compute_metrics(
@@ -106,8 +111,12 @@ def to_recording(
             "a run halted by the emergency stop is not stored as a trial or run (its stop is "
             "recorded in the session's events)"
         )
+    phase = record.signals.get("phase")
+    if phase is not None and np.array_equal(phase, record.signals["t"]):
+        phase = None  # the target ran with time: nothing to store
     fields = {name: _as_stored(record.signals.get(name)) for name in _SIGNALS} | {
         "t": record.signals["t"],
+        "phase": phase,
         "success": record.token_in_b,
         "drop_time": record.drop_time if record.token_in_b else None,
     }

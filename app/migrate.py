@@ -12,6 +12,9 @@ not know (newer, or never written) is refused with a message that says what to d
 - 2 -> 3: ids count from 1, as the console shows them (every recording's id and the model's
   ``trial_ids`` are raised by one); the model may carry its learning ``notes`` (none in older
   files).
+- 3 -> 4: an assisted run may store the ``phase`` of a target that waits for the child and the
+  scenario may hold ``assistance`` and the child's ``effort`` and ``spasticity``; older files
+  have none of them, which means the paper's law and child: nothing to change.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from typing import Any
 
 from app.config import MAX_FORCE_LIMIT, PSEUDONYM
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 OLDEST_READABLE = 1
 
 
@@ -106,13 +109,21 @@ def _v2_to_v3(raw: dict[str, Any]) -> dict[str, Any]:
     return raw
 
 
+def _v3_to_v4(raw: dict[str, Any]) -> dict[str, Any]:
+    return {**raw, "schema_version": 4}  # new fields only, whose absence is the paper's law
+
+
 def _shown(value: Any) -> str:
     """repr(value), its middle cut out if long (a file may hold a number of 4000 digits)."""
     text = repr(value)
     return text if len(text) <= 40 else f"{text[:20]}...{text[-10:]}"
 
 
-MIGRATIONS: dict[int, Callable[[dict[str, Any]], dict[str, Any]]] = {1: _v1_to_v2, 2: _v2_to_v3}
+MIGRATIONS: dict[int, Callable[[dict[str, Any]], dict[str, Any]]] = {
+    1: _v1_to_v2,
+    2: _v2_to_v3,
+    3: _v3_to_v4,
+}
 
 
 def migrate(raw: dict[str, Any]) -> tuple[dict[str, Any], int]:

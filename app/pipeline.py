@@ -8,9 +8,9 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
-from app.assist.controller import TNAssistController
 from app.assist.presets import table1_presets
 from app.assist.reference import reference_for
+from app.assist.waiting import make_controller
 from app.config import AssistGains, Scenario
 from app.evaluate import learn, to_recording, with_model
 from app.kinds import RecordingKind
@@ -48,10 +48,12 @@ def record_scripted_trial(
 def record_assisted(
     scenario: Scenario, model: TrajectoryModel, gains: AssistGains, world: World | None = None
 ) -> SimRun:
-    """One assisted run (Fig. 5) with the T-N impedance ``gains``."""
+    """One assisted run (Fig. 5) with the T-N impedance ``gains``, under the law of
+    ``scenario.assistance`` (the paper's by default)."""
     world = world or World(scenario)
-    table = reference_for(model, scenario.control.heading_speed).table(world.dt)
-    world.reset(RecordingKind.ASSISTED, controller=TNAssistController(table, gains))
+    reference = reference_for(model, scenario.control.heading_speed)
+    controller = make_controller(reference, gains, scenario.assistance, world.dt)
+    world.reset(RecordingKind.ASSISTED, controller=controller)
     return world.run()
 
 

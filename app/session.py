@@ -81,6 +81,11 @@ class Recording(_Base):
     )
     target_xy: SignalPlanar | None = Field(default=None, description="moving target mu_t [m]")
     x_des_xy: SignalPlanar | None = Field(default=None, description="desired master position [m]")
+    phase: Series | None = Field(
+        default=None,
+        description="model time at which an assisted run's target was taken, where it is not "
+        "the sample time (the progress target) [s]",
+    )
     dev_tn: SignalPlanar | None = Field(default=None, description="master minus mu_t in T-N [m]")
     f_child_tn: SignalPlanar | None = Field(default=None, description="F_ch in T-N [N]")
     f_therapist_tn: SignalPlanar | None = Field(default=None, description="F_th in T-N [N]")
@@ -139,7 +144,8 @@ class Recording(_Base):
         """Encoded signals of another length than t are refused before any is inflated: a small
         file must not make the reader inflate huge arrays only to refuse them."""
         if isinstance(data, dict):
-            lengths = {name: stored_length(data.get(name)) for name in ("t", *_SIGNALS)}
+            names = ("t", "phase", *_SIGNALS)
+            lengths = {name: stored_length(data.get(name)) for name in names}
             known = [(name, n) for name, n in lengths.items() if n is not None]
             for name, m in known[1:]:
                 first, n = known[0]
@@ -180,7 +186,7 @@ class Recording(_Base):
 
 
 _SIGNALS = [name for name in Recording.model_fields if name.endswith(("_xy", "_tn"))]
-_ARRAYS = frozenset(("t", *_SIGNALS))  # what a lazy recording reads from its file
+_ARRAYS = frozenset(("t", "phase", *_SIGNALS))  # what a lazy recording reads from its file
 SMALL_FIELDS = tuple(name for name in Recording.model_fields if name not in _ARRAYS)
 
 

@@ -35,12 +35,16 @@ class TNAssistController:
         mx, my, _, _, c, s = self.table.rows[0]
         self.impedance.reset(x - mx, y - my)
         self._frame = (c, s)
+        self.phase = 0.0
 
-    def step(self, k: int, fx: float, fy: float) -> tuple[float, float, float, float, float, float]:
+    def step(
+        self, k: int, fx: float, fy: float, x: float = 0.0, y: float = 0.0
+    ) -> tuple[float, float, float, float, float, float]:
         """x_des at time k dt, its velocity and the target; then advance under force (fx, fy).
 
         x_des(t_k) uses the deviation reached with the forces up to step k-1 (causal), and the
-        child's force measured now drives the deviation over the coming period.
+        child's force measured now drives the deviation over the coming period. The handle's
+        position (x, y) is not used by the paper's law (the target runs with time).
         """
         rows = self._rows
         mx, my, mvx, mvy, c, s = rows[k] if k < self._n else self._hold
@@ -48,4 +52,5 @@ class TNAssistController:
         ex, ey, evx, evy = imp.ex, imp.ey, imp.vx, imp.vy
         imp.step(c, s, fx, fy)  # (23)-(24) in the frame R_t of (19)
         self._frame = (c, s)
+        self.phase = k * self.table.dt  # the target's model time: the run's time
         return mx + ex, my + ey, mvx + evx, mvy + evy, mx, my  # (29): x_des = mu_t + x~

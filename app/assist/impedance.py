@@ -55,10 +55,12 @@ class TNImpedance:
         self.vx = self.vy = 0.0
 
     def step(
-        self, cos_t: float, sin_t: float, fx: float, fy: float
+        self, cos_t: float, sin_t: float, fx: float, fy: float, normal_scale: float = 1.0
     ) -> tuple[float, float, float, float]:
         """Advance one period under child force (fx, fy) in the frame at heading (cos, sin).
 
+        ``normal_scale`` multiplies the normal force: 1 / r when the normal m, c and k are all
+        scaled by r (:mod:`app.assist.stiffness`); 1 (exact, no change) for the paper's law.
         Returns the new deviation and its rate in X1-X2.
         """
         # (21)/(25): X1-X2 -> T-N with R_t = [[c, s], [-s, c]] (19)
@@ -67,7 +69,7 @@ class TNImpedance:
         vt = cos_t * self.vx + sin_t * self.vy
         vn = -sin_t * self.vx + cos_t * self.vy
         ft = cos_t * fx + sin_t * fy
-        fn = -sin_t * fx + cos_t * fy
+        fn = (-sin_t * fx + cos_t * fy) * normal_scale
         # (23) tangential, (24) normal: m x~'' + c x~' + k x~ = F_ch
         a11, a12, a21, a22, g1, g2 = self._t
         et, vt = a11 * et + a12 * vt + g1 * ft, a21 * et + a22 * vt + g2 * ft
