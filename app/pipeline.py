@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
+from app.assist.adapt import next_gains
 from app.assist.presets import table1_presets
 from app.assist.reference import reference_for
 from app.assist.waiting import make_controller
@@ -208,6 +209,29 @@ def add_run(
         model_version=model_version,
     )
     return replace(session, runs=[*session.runs, rec])
+
+
+def record_series(
+    session: Session, gains: AssistGains, n_runs: int, world: World | None = None
+) -> Session:
+    """``n_runs`` assisted runs one after the other under the session's assistance law, from
+    ``gains``; with ``scenario.assistance.adapt.enabled`` the gains of each run are those
+    :func:`~app.assist.adapt.next_gains` gives after the one before (help that fades). Each
+    run is stored with the gains it ran with, so the runs' gains are the level's trend."""
+    if n_runs < 1:
+        raise ValueError(f"n_runs: a series needs at least 1 run, got {n_runs}")
+    scenario = session.scenario
+    model = current_model(session)
+    if model is None:
+        raise ValueError("an assisted run needs a learnt model: learn from the trials first")
+    adapt = scenario.assistance.adapt
+    world = world or World(scenario)
+    for i in range(n_runs):
+        if i and adapt.enabled:
+            gains = next_gains(gains, session.runs[-1].metrics, model, adapt,
+                               heading_speed=scenario.control.heading_speed)  # fmt: skip
+        session = add_run(session, record_assisted(scenario, model, gains, world), gains)
+    return session
 
 
 def run_demo(

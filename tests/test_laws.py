@@ -1,0 +1,144 @@
+"""Assistance laws beyond the paper: the progress target and the variance normal stiffness
+against their formulas and against the paper's controller."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from app.assist.controller import TNAssistController
+from app.assist.impedance import TNImpedance
+from app.assist.presets import table1
+from app.assist.reference import reference_for
+from app.assist.stiffness import normal_stiffness_profile, normal_variance
+from app.assist.waiting import PhaseController, make_controller, progress_rate
+from app.config import AssistanceConfig, ImpedanceGains, Scenario
+from app.pipeline import add_run, record_assisted
+
+PROGRESS = AssistanceConfig(target="progress", lag_free=0.01, max_lead=0.03)
+
+
+@pytest.fixture(scope="module")
+def reference(demo_session, scenario):
+    return reference_for(demo_session.model, scenario.control.heading_speed)
+
+
+def test_progress_rate_closed_form():
+    assert progress_rate(-0.05, 0.01, 0.03) == 1.0  # the child is ahead
+    assert progress_rate(0.01, 0.01, 0.03) == 1.0
+    assert progress_rate(0.02, 0.01, 0.03) == pytest.approx(0.5)
+    assert progress_rate(0.03, 0.01, 0.03) == 0.0
+    assert progress_rate(0.5, 0.01, 0.03) == 0.0
+
+
+def test_config_rules():
+    with pytest.raises(ValidationError, match="lag_free .* must be below max_lead"):
+        AssistanceConfig(lag_free=0.05, max_lead=0.04)
+    with pytest.raises(ValidationError, match="swap them"):
+        AssistanceConfig(k_normal_min=500, k_normal_max=100)
+    assert AssistanceConfig().is_paper and not PROGRESS.is_paper
+
+
+def test_the_paper_law_gets_the_paper_controller(reference):
+    ctl = make_controller(reference, table1("T<N", 1), AssistanceConfig(), 0.001)
+    assert type(ctl) is TNAssistController
+
+
+def test_a_phase_controller_on_time_with_fixed_stiffness_is_the_paper_controller(reference):
+    table = reference.table(0.001)
+    gains = table1("N<T", 2)
+    config = AssistanceConfig(normal_stiffness="fixed")
+    paper, same = TNAssistController(table, gains), PhaseController(table, gains, config)
+    paper.reset(-0.098, -0.071)
+    same.reset(-0.098, -0.071)
+    rng = np.random.default_rng(1)
+    for k in range(0, len(table) + 50):
+        fx, fy = rng.normal(0, 3, 2)
+        assert same.step(k, fx, fy, 0.3, 0.3) == paper.step(k, fx, fy)
+        assert same.phase == paper.phase == k * 0.001
+
+
+def test_progress_phase_waits_for_a_child_that_stays_at_a(reference):
+    table = reference.table(0.001)
+    ctl = PhaseController(table, table1("T<N", 1), PROGRESS)
+    (ax, ay), phases = table.rows[0][:2], []
+    ctl.reset(ax, ay)
+    for k in range(8000):
+        mx, my, _, _, c, s = ctl._at(ctl._u)[:6]
+        lag = (mx - ax) * c + (my - ay) * s
+        before = ctl._u
+        ctl.step(k, 0.0, 0.0, ax, ay)
+        if ctl._u > before:  # the phase advanced only while the lead was under max_lead
+            assert lag < PROGRESS.max_lead
+        phases.append(ctl.phase)
+    phases = np.array(phases)
+    assert np.all(np.diff(phases) >= 0)  # never backwards
+    assert phases[-1] < 0.5 * table.duration  # waited far short of the end
+    mean, _ = reference.at(np.array([phases[-1]]))
+    lead = math.hypot(mean[0, 0] - ax, mean[0, 1] - ay)
+    assert PROGRESS.max_lead - 0.001 < lead < PROGRESS.max_lead + 0.001
+    assert ctl.duration == math.inf
+
+
+def test_progress_phase_runs_with_time_for_a_child_on_the_target(reference):
+    table = reference.table(0.001)
+    ctl = PhaseController(table, table1("T<N", 1), PROGRESS)
+    ctl.reset(*table.rows[0][:2])
+    for k in range(len(table) + 10):
+        x, y = table.row(k)[:2]  # the handle on the time target
+        ctl.step(k, 0.0, 0.0, x, y)
+        assert ctl.phase == pytest.approx(min(k, len(table) - 1) * 0.001, abs=1e-9)
+    assert ctl.duration == pytest.approx(table.duration)
+
+
+def test_variance_stiffness_is_the_formula_at_sampled_points(reference):
+    gains = table1("T<N", 2)
+    config = AssistanceConfig(normal_stiffness="variance", k_normal_min=300, k_normal_max=1500)
+    model = reference.model
+    t = np.linspace(0, model.duration, 37)
+    k = normal_stiffness_profile(reference, gains, config, t)
+    # independently: the GMR covariance along the normal of the held heading
+    cov = model.regress(t).covariance
+    theta = reference.heading_at(t)
+    var = [np.array([-math.sin(a), math.cos(a)]) @ s @ np.array([-math.sin(a), math.cos(a)])
+           for a, s in zip(theta, cov, strict=True)]  # fmt: skip
+    ref = np.median(normal_variance(reference, model.tube.t))
+    want = np.clip(gains.normal.k * ref / np.array(var), 300, 1500)
+    assert k == pytest.approx(want, rel=1e-12)
+    assert k.min() >= 300 and k.max() <= 1500 and k.max() > k.min()
+    # where the demonstrations vary least the normal is stiffest
+    assert k[np.argmin(var)] == k.max()
+
+
+def test_scaling_the_normal_input_is_scaling_m_c_k_and_keeps_xi():
+    r, dt = 2.7, 0.001
+    t_gains, n_gains = ImpedanceGains(m=50, c=140, k=200), ImpedanceGains(m=100, c=280, k=400)
+    scaled = ImpedanceGains(m=100 * r, c=280 * r, k=400 * r)
+    assert scaled.damping_ratio == pytest.approx(n_gains.damping_ratio)
+    assert scaled.natural_frequency == pytest.approx(n_gains.natural_frequency)
+    a, b = TNImpedance(t_gains, n_gains, dt), TNImpedance(t_gains, scaled, dt)
+    a.reset(0.01, -0.02)
+    b.reset(0.01, -0.02)
+    c, s = math.cos(0.3), math.sin(0.3)
+    for i in range(2000):
+        fx, fy = 2 * math.sin(i * 0.01), 3.0
+        assert a.step(c, s, fx, fy, 1 / r) == pytest.approx(b.step(c, s, fx, fy), abs=1e-12)
+
+
+def test_assisted_run_with_a_progress_target_stores_its_phase(demo_session, scenario):
+    s = Scenario.model_validate({"assistance": {"target": "progress"}})
+    gains = table1("T<N", 2)
+    session = add_run(demo_session, record_assisted(s, demo_session.model, gains), gains)
+    run = session.runs[-1]
+    assert run.phase is not None and np.all(np.diff(run.phase) >= 0)
+    assert run.phase[-1] <= demo_session.model.duration + 1e-9
+    assert np.any(run.phase < run.t - 0.05)  # it waited at some point
+    # the stored target is the learnt mean at the phase, and dev_tn is taken there
+    mean, theta = reference_for(demo_session.model, scenario.control.heading_speed).at(run.phase)
+    assert run.target_xy == pytest.approx(mean, abs=1e-6)
+    d = run.master_xy - mean
+    normal = -np.sin(theta) * d[:, 0] + np.cos(theta) * d[:, 1]
+    assert run.dev_tn[:, 1] == pytest.approx(normal, abs=1e-9)
