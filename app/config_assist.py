@@ -70,7 +70,7 @@ class SpasticityConfig(_Model):
     damping: float = Field(
         default=0.0,
         ge=0.0,
-        le=500.0,
+        le=100.0,  # applied explicitly at the control rate: far more needs a heavier handle
         description="resistance per m/s of speed over the threshold; 0: none [N s/m]",
     )
     threshold: float = Field(

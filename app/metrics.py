@@ -24,10 +24,13 @@ from app.movement import (
     movement_time,
     n_speed_peaks,
     path_length_ratio,
+    positive_work,
     share_in_tube,
     share_opposing,
     sparc,
+    time_against,
     work,
+    work_share,
 )
 
 __all__ = [
@@ -48,8 +51,11 @@ __all__ = [
     "path_length_ratio",
     "share_in_tube",
     "share_opposing",
+    "positive_work",
     "sparc",
+    "time_against",
     "work",
+    "work_share",
 ]
 
 
@@ -109,6 +115,7 @@ class MovementMetrics(BaseModel):
     )
 
 
+AGAINST_DEAD_BAND = 0.5  # N: a smaller component of F_m against F_ch is not counted as pushing
 TUBE_SIGMA = 2.0  # the stored share in the tube: within 2 sigma, the tube the report draws
 STORED_MOVEMENT = MovementSettings(tube_sigma=TUBE_SIGMA)
 """The settings of the movement metrics stored with every recording (defaults but the tube)."""
@@ -211,6 +218,19 @@ class Metrics(BaseModel):
         "share_opposing",
         "share of samples in which the master's force F_m opposes the handle's motion [-]",
     )
+    robot_work_share: float | None = Field(
+        default=None,
+        ge=0.0,
+        le=1.0,
+        description="the master's share of the positive work on the handle, W+_m / (W+_m + "
+        "W+_ch) [-]",
+    )
+    time_against_child: float | None = Field(
+        default=None,
+        ge=0.0,
+        description=f"time in which F_m has a component over {AGAINST_DEAD_BAND:g} N against "
+        "the child's force [s]",
+    )
 
     @model_validator(mode="after")
     def _timing(self) -> Metrics:
@@ -261,6 +281,12 @@ def compute_metrics(
         work_robot=float(np.sum(f_master_xy[:-1] * step)),
         path_length_ratio=float(
             np.sum(np.linalg.norm(np.diff(slave_xy, axis=0), axis=1)) / np.linalg.norm(b - a)
+        ),
+        robot_work_share=work_share(f_master_xy, f_child_xy, master_xy),
+        time_against_child=(
+            time_against(f_master_xy, f_child_xy, float(t[1] - t[0]), AGAINST_DEAD_BAND)
+            if len(t) > 1
+            else 0.0
         ),
     )
     if f_therapist_xy is not None:

@@ -310,3 +310,36 @@ def share_opposing(
     moving = speed > speed_dead_band
     along = np.einsum("ni,ni->n", f[moving], v[moving]) / speed[moving]  # F . v / |v|
     return float(np.sum(along < -force_dead_band) / len(v))
+
+
+def positive_work(force_xy: np.ndarray, xy: np.ndarray) -> float:
+    """The positive part of a force's work along a path [J]: ``sum_k max(0, F_k . (x_{k+1} -
+    x_k))``, the energy it puts into the motion (its braking is not subtracted)."""
+    xy = as_planar("xy", xy)
+    force_xy = as_planar("force_xy", force_xy, n=len(xy))
+    power = np.einsum("ni,ni->n", force_xy[:-1], np.diff(xy, axis=0))
+    return float(np.sum(np.maximum(power, 0.0)))
+
+
+def work_share(f_robot_xy: np.ndarray, f_child_xy: np.ndarray, xy: np.ndarray) -> float | None:
+    """The robot's share of the work that moves the handle [-]: ``W+_robot / (W+_robot +
+    W+_child)`` with W+ the :func:`positive_work`; None when neither does positive work."""
+    robot, child = positive_work(f_robot_xy, xy), positive_work(f_child_xy, xy)
+    total = robot + child
+    return robot / total if total > 0 else None
+
+
+def time_against(
+    f_robot_xy: np.ndarray, f_child_xy: np.ndarray, dt: float, force_dead_band: float = 0.5
+) -> float:
+    """How long the robot pushes against the child [s]: the samples (each ``dt`` long) in which
+    the robot's force has a component against the child's force larger than
+    ``force_dead_band`` N, ``-F_robot . F_child / |F_child| > force_dead_band``."""
+    fc = as_planar("f_child_xy", f_child_xy, min_len=1)
+    fr = as_planar("f_robot_xy", f_robot_xy, n=len(fc), min_len=1)
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt: must be > 0 s, got {dt!r}")
+    size = np.linalg.norm(fc, axis=1)
+    pushing = size > 0
+    against = -np.einsum("ni,ni->n", fr[pushing], fc[pushing]) / size[pushing]
+    return float(np.sum(against > force_dead_band) * dt)

@@ -130,4 +130,12 @@ def test_default_session_is_bit_identical_to_the_paper_only_program(demo_session
         "trials": [_fingerprint(t) for t in demo_session.trials],
         "runs": [_fingerprint(r) for r in demo_session.runs],
     }
+    new = {"robot_work_share", "time_against_child"}  # metrics added since
+    pairs = [(got["baseline"], want["baseline"])]
+    pairs += [*zip(got["trials"], want["trials"], strict=True)]
+    pairs += [*zip(got["runs"], want["runs"], strict=True)]
+    for g, w in pairs:
+        assert set(g["metrics"]) - set(w["metrics"]) == new
+        for name in new:
+            del g["metrics"][name]
     assert got == want

@@ -285,3 +285,27 @@ def test_movement_metrics_model_bounds():
 def test_bad_input_says_what_is_wrong(call, message):
     with pytest.raises(ValueError, match=message):
         call()
+
+
+def test_positive_work_and_the_robots_share_closed_form():
+    from app.movement import positive_work, work_share
+
+    xy = np.column_stack([np.arange(5) * 0.01, np.zeros(5)])  # 4 steps of 1 cm along x
+    robot = np.array([[2.0, 0.0], [2.0, 5.0], [-1.0, 0.0], [3.0, 0.0], [9.0, 9.0]])
+    child = np.array([[1.0, 0.0], [-4.0, 0.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]])
+    assert positive_work(robot, xy) == pytest.approx(0.01 * (2 + 2 + 3))  # braking not counted
+    assert positive_work(child, xy) == pytest.approx(0.01 * (1 + 1 + 1))
+    assert work_share(robot, child, xy) == pytest.approx(7 / 10)
+    assert work_share(np.zeros((5, 2)), np.zeros((5, 2)), xy) is None
+
+
+def test_time_against_counts_pushes_against_the_childs_force():
+    from app.movement import time_against
+
+    child = np.array([[2.0, 0.0], [2.0, 0.0], [0.0, 3.0], [0.0, 0.0], [1.0, 0.0]])
+    robot = np.array([[-0.6, 0.0], [-0.4, 5.0], [1.0, -0.7], [-5.0, 0.0], [3.0, 0.0]])
+    # against: 0.6 > 0.5 yes; 0.4 no; 0.7 yes; the child pushes nothing: no; along: no
+    assert time_against(robot, child, 0.001, 0.5) == pytest.approx(0.002)
+    assert time_against(robot, child, 0.001, 0.0) == pytest.approx(0.003)
+    with pytest.raises(ValueError, match="dt"):
+        time_against(robot, child, 0.0)

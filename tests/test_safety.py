@@ -9,9 +9,25 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from app.assist.adapt import next_gains
 from app.assist.controller import TNAssistController
 from app.assist.reference import reference_for
-from app.config import AssistGains, ChildConfig, FieldConfig, ImpedanceGains, SafetyConfig, Scenario
+from app.assist.waiting import make_controller
+from app.config import (
+    AdaptConfig,
+    AssistanceConfig,
+    AssistGains,
+    ChildConfig,
+    EffortConfig,
+    FieldConfig,
+    ImpedanceGains,
+    NormalStiffness,
+    SafetyConfig,
+    Scenario,
+    SpasticityConfig,
+    TargetLaw,
+    bounds,
+)
 from app.console.panels.gains import RANGES
 from app.evaluate import learn
 from app.pipeline import record_scripted_trial
@@ -152,6 +168,96 @@ def test_commanded_force_never_exceeds_its_limit_for_any_gains_and_child(
     assert (des[:, 1] >= y0).all() and (des[:, 1] <= y1).all()
     speed = np.linalg.norm(np.diff(des, axis=0), axis=1) / world.dt
     assert speed.max() <= scenario.safety.master_speed_limit * (1 + 1e-9)
+
+
+active_child = st.builds(
+    lambda base, strength, weakness, pace, delay, spasticity, threshold: base.model_copy(
+        update={
+            "effort": EffortConfig(strength=strength, weakness=weakness, pace=pace, delay=delay),
+            "spasticity": SpasticityConfig(damping=spasticity, threshold=threshold),
+        }
+    ),
+    child,
+    st.floats(0.0, 50.0),
+    st.floats(0.0, 1.0),
+    st.floats(0.6, 60.0),
+    st.floats(0.0, 1.0),
+    st.floats(*bounds(SpasticityConfig, "damping")),
+    st.floats(0.0, 1.0),
+)
+law = st.builds(
+    lambda target, stiffness, lag_free, lead, k_lo, k_span: AssistanceConfig(
+        target=target,
+        normal_stiffness=stiffness,
+        lag_free=lag_free,
+        max_lead=lag_free + lead,
+        k_normal_min=k_lo,
+        k_normal_max=k_lo + k_span,
+    ),
+    st.sampled_from(list(TargetLaw)),
+    st.sampled_from(list(NormalStiffness)),
+    st.floats(0.0, 0.1),
+    st.floats(1e-3, 0.2),
+    st.floats(1.0, 5e4),
+    st.floats(0.0, 5e4),
+)
+
+
+@settings(
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(tangential=impedance, normal=impedance, child=active_child, law=law,
+       limit=st.floats(0.5, 100.0))  # fmt: skip
+def test_every_law_and_child_stays_within_the_limits(model, tangential, normal, child, law, limit):
+    """Whatever law (time or progress target, fixed or variance stiffness), gains and child
+    (springs, tremor, effort, weakness, spasticity): the safety layer caps the command."""
+    scenario = Scenario(child=child, safety=SafetyConfig(master_force_limit=limit), assistance=law)
+    world = World(scenario)
+    reference = reference_for(model, scenario.control.heading_speed)
+    gains = AssistGains(tangential=tangential, normal=normal)
+    world.reset("assisted", controller=make_controller(reference, gains, law, world.dt))
+    while not world.done:
+        world.step()
+    s = world.samples()
+    assert np.isfinite(s["f_master_xy"]).all() and np.isfinite(s["f_child_xy"]).all()
+    assert np.linalg.norm(s["f_master_xy"], axis=1).max() <= limit * (1 + 2**-52)
+    x0, x1, y0, y1 = world.safety.bounds
+    des = s["x_des_xy"]
+    assert (des[:, 0] >= x0).all() and (des[:, 0] <= x1).all()
+    assert (des[:, 1] >= y0).all() and (des[:, 1] <= y1).all()
+    speed = np.linalg.norm(np.diff(des, axis=0), axis=1) / world.dt
+    assert speed.max() <= scenario.safety.master_speed_limit * (1 + 1e-9)
+    assert np.all(np.diff(s["phase"]) >= 0)  # every target moves forwards only
+
+
+@settings(
+    max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    tangential=impedance,
+    normal=impedance,
+    success=st.booleans(),
+    errors=st.tuples(*[st.floats(0.0, 10.0)] * 3),
+    k_lo=st.floats(1.0, 1e4),
+    k_span=st.floats(0.0, 9e4),
+)
+def test_adapted_gains_stay_within_their_range_and_keep_xi(
+    demo_session, tangential, normal, success, errors, k_lo, k_span
+):
+    run = demo_session.runs[0]
+    metrics = run.metrics.model_copy(update={
+        "success": success, "time_to_b": 5.0 if success else None, "rms_dev_t": errors[0],
+        "rms_dev_n": errors[1], "final_distance_to_b": errors[2]})  # fmt: skip
+    config = AdaptConfig(enabled=True, k_min=k_lo, k_max=k_lo + k_span)
+    gains = AssistGains(tangential=tangential, normal=normal)
+    new = next_gains(gains, metrics, demo_session.model, config, heading_speed=0.005)
+    for old, got in ((tangential, new.tangential), (normal, new.normal)):
+        at_bound = any(getattr(got, n) >= bounds(ImpedanceGains, n)[1] * (1 - 1e-12)
+                       for n in ("m", "c", "k"))  # fmt: skip
+        assert got.k <= config.k_max * (1 + 1e-12)
+        assert got.k >= config.k_min * (1 - 1e-12) or at_bound
+        assert got.damping_ratio == pytest.approx(old.damping_ratio, rel=1e-9)
+        assert got.natural_frequency == pytest.approx(old.natural_frequency, rel=1e-9)
 
 
 @settings(

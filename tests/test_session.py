@@ -371,6 +371,7 @@ def test_a_file_the_version_1_program_wrote_loads(tmp_path):
 
 
 V2_FILE = Path(__file__).parent / "data" / "session_v2.json"  # written by the version-2 program
+V4_METRICS = ("robot_work_share", "time_against_child")
 
 
 def test_a_file_the_version_2_program_wrote_loads_without_movement_metrics(tmp_path):
@@ -383,8 +384,9 @@ def test_a_file_the_version_2_program_wrote_loads_without_movement_metrics(tmp_p
     for rec, old in zip(recordings, stored, strict=True):
         dumped = rec.metrics.model_dump()
         assert {name: dumped[name] for name in old["metrics"]} == old["metrics"]
-        assert set(dumped) - set(old["metrics"]) == set(MOVEMENT_FIELDS)  # new in version 3
-        assert [dumped[name] for name in MOVEMENT_FIELDS] == [None] * len(MOVEMENT_FIELDS)
+        new = {*MOVEMENT_FIELDS, *V4_METRICS}  # new in versions 3 and 4
+        assert set(dumped) - set(old["metrics"]) == new
+        assert [dumped[name] for name in new] == [None] * len(new)
     store = SessionStore(tmp_path)
     store.save(session)
     again = json.loads((store.path(session.name) / "session.json").read_text())

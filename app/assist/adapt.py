@@ -10,6 +10,8 @@ over the tube of ``sqrt(v^T S(t) v)``, v the frame's T or N axis (19) and S the 
     k_D' = clip( f k_D + g_D eps_D,  k_min, k_max )
     m_D' = m_D k_D' / k_D,   c_D' = c_D k_D' / k_D              (31), (32) unchanged
 
+(the factor k_D'/k_D limited where m, c or k would leave the gains' bounds).
+
 e_N is the run's RMS normal deviation; e_T its RMS tangential deviation plus, when the token
 did not reach B, the slave's final distance to B. Within the dead-band the stiffness only
 decays (f < 1): a child who succeeds gets less help next time, one who fails more. The safety
@@ -18,10 +20,12 @@ layer still caps whatever the gains command.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from app.assist.reference import reference_for
-from app.config import AdaptConfig, AssistGains, ImpedanceGains
+from app.config import AdaptConfig, AssistGains, ImpedanceGains, bounds
 from app.learn.trajectory import TrajectoryModel
 from app.metrics import Metrics
 
@@ -53,9 +57,16 @@ def normalised_error(error: float, spread: float, config: AdaptConfig) -> float:
 
 
 def _level(gains: ImpedanceGains, eps: float, gain: float, config: AdaptConfig) -> ImpedanceGains:
+    """k' = clip(f k + g eps, k_min, k_max); m, c, k scaled by k'/k, the factor limited further
+    where m, c or k would leave the bounds of :class:`ImpedanceGains`."""
     k = min(max(config.forgetting * gains.k + gain * eps, config.k_min), config.k_max)
     r = k / gains.k
-    return ImpedanceGains(m=gains.m * r, c=gains.c * r, k=k)
+    for name in ("m", "c", "k"):
+        lo, hi = bounds(ImpedanceGains, name)
+        value = getattr(gains, name)
+        r = min(r, hi / value) if hi is not None else r
+        r = max(r, math.nextafter(lo / value, math.inf)) if lo else r  # gt: strictly above
+    return ImpedanceGains(m=gains.m * r, c=gains.c * r, k=gains.k * r)
 
 
 def next_gains(
