@@ -341,3 +341,45 @@ def test_the_cli_runs_a_sweep_and_prints_the_summary(tmp_path, capsys):
     assert "already holds a sweep (runs.csv): add --resume" in capsys.readouterr().err
     assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--resume"]) == 0
     assert "1 of 1 cases were done before (--resume)" in capsys.readouterr().out
+
+
+# --- laws and series ----------------------------------------------------------------------
+
+LAWS = {
+    "grid": {"child.stiffness": [[60, 66]], "n_demonstrations": [2]},
+    "gains": ["T<N ST=1"],
+    "laws": {
+        "paper": {},
+        "waiting": {"assistance": {"target": "progress"}},
+        "fading": {"assistance": {"adapt": {"enabled": True}}, "runs": 3},
+    },
+}
+
+
+def test_laws_and_series_give_one_row_per_run_with_its_level():
+    (case,) = cases_of(LAWS)
+    assert case.n_rows == 1 + 2 + 1 + 1 + 3
+    rows = run_case(case)
+    assisted = [r for r in rows if r["phase"] == "assisted"]
+    assert [(r["law"], r["run"]) for r in assisted] == [
+        ("paper", 1), ("waiting", 1), ("fading", 1), ("fading", 2), ("fading", 3)]  # fmt: skip
+    paper, waiting, *fading = assisted
+    assert paper["k_t_n_per_m"] == 200.0 and paper["k_n_n_per_m"] == 400.0
+    # the first run of the fading series is the paper's run, bit for bit
+    first = {k: v for k, v in fading[0].items() if k not in ("law", "run")}
+    assert first == {k: v for k, v in paper.items() if k not in ("law", "run")}
+    assert not paper["success"]  # T<N ST=1 on springs of 60 and 66 N/m falls short of B
+    assert fading[1]["k_t_n_per_m"] > 200.0  # more help after the miss
+    assert waiting["success"] == (waiting["time_to_b_s"] is not None)
+    assert case.law_scenario("waiting").assistance.target == "progress"
+    assert case.law_scenario("paper") == case.scenario
+
+
+def test_a_bad_law_is_reported_with_its_place():
+    bad = LAWS | {"laws": {"x": {"assistance": {"target": "sometimes"}}}}
+    with pytest.raises(SpecError, match=r"laws\.x\.assistance\.target: Input should be"):
+        cases_of(bad)
+    with pytest.raises(SpecError, match=r"laws\.y\.assistance\.adapt\.k_min"):
+        cases_of(LAWS | {"laws": {"y": {"assistance": {"adapt": {"k_min": -1}}}}})
+    with pytest.raises(SpecError, match=r"laws\.z\.runs"):
+        cases_of(LAWS | {"laws": {"z": {"runs": 0}}})

@@ -24,9 +24,10 @@ from app.pipeline import (
     record_assisted,
     record_baseline,
     record_scripted_trial,
+    record_series,
     set_baseline,
 )
-from app.session import Session
+from app.session import Session, replace
 from app.sim.world import World
 from app.sweep.spec import SEED_BOUND, Case
 
@@ -52,8 +53,8 @@ METRIC_COLUMNS = {
     name: name + _unit_suffix(field.description) for name, field in Metrics.model_fields.items()
 }
 assert len(set(METRIC_COLUMNS.values())) == len(METRIC_COLUMNS), "metric column names collide"
-ID_COLUMNS = ["case", "phase", "demo_seed", "therapist_seed", "trial", "gains"]
-TAIL_COLUMNS = ["n_learnt", "note"]
+ID_COLUMNS = ["case", "phase", "demo_seed", "therapist_seed", "trial", "gains", "law", "run"]
+TAIL_COLUMNS = ["k_t_n_per_m", "k_n_n_per_m", "n_learnt", "note"]
 
 
 def columns(param_columns: list[str]) -> list[str]:
@@ -87,8 +88,12 @@ def _row(
         **ids,
         "trial": None,
         "gains": None,
+        "law": None,
+        "run": None,
         **case.params,
         **_metric_cells(metrics),
+        "k_t_n_per_m": None,
+        "k_n_n_per_m": None,
         "n_learnt": None,
         "note": note,
     }
@@ -103,7 +108,6 @@ def run_case(case: Case) -> list[dict[str, Any]]:
     """The rows of one case: per demo seed its baseline, demonstrations and assisted runs."""
     scenario = case.scenario
     world = World(scenario)
-    presets = table1_presets()
     try:
         baseline, baseline_error = record_baseline(scenario, world), None
     except CASE_ERRORS as e:
@@ -131,7 +135,6 @@ def run_case(case: Case) -> list[dict[str, Any]]:
             learn_note = "no demonstration placed the token in B: nothing to learn"
         except CASE_ERRORS as e:
             learn_note = f"cannot learn: {_error(e)}"
-        model = current_model(session)
         base = session.baseline
         rows.append(
             _row(case, ids, RecordingKind.UNASSISTED, base and base.metrics, baseline_error)
@@ -144,15 +147,43 @@ def run_case(case: Case) -> list[dict[str, Any]]:
             rows.append(_row(case, ids, RecordingKind.DEMONSTRATION, rec and rec.metrics, note))
             rows[-1]["trial"] = rec and rec.id  # the stored id (none for a trial that raised)
         for name in case.gains:
-            gains = presets[name]
-            metrics, run_note = None, learn_note
-            if model is not None:
-                try:
-                    run = record_assisted(scenario, model, gains, world)
-                    session = add_run(session, run, gains)
-                    metrics = session.runs[-1].metrics
-                except CASE_ERRORS as e:
-                    run_note = _error(e)
-            rows.append(_row(case, ids, RecordingKind.ASSISTED, metrics, run_note))
-            rows[-1] |= {"gains": name, "n_learnt": len(model.trial_ids) if model else 0}
+            for law, spec in case.laws.items():
+                rows += _series(case, ids, session, world, name, law, spec.runs, learn_note)
+    return rows
+
+
+def _series(
+    case: Case,
+    ids: dict[str, Any],
+    session: Session,
+    world: World,
+    gains_name: str,
+    law: str,
+    n_runs: int,
+    note: str | None,
+) -> list[dict[str, Any]]:
+    """The rows of one series of assisted runs from Table 1 setting ``gains_name`` under
+    ``law`` (one run for a series of 1: the paper's single run)."""
+    gains = table1_presets()[gains_name]
+    model = current_model(session)
+    runs, run_note = [], note
+    if model is not None:
+        scenario = case.law_scenario(law)
+        try:
+            if n_runs == 1 and scenario == session.scenario:  # the paper's one run, as before
+                runs = [add_run(session, record_assisted(scenario, model, gains, world),
+                                gains).runs[-1]]  # fmt: skip
+            else:
+                series = record_series(replace(session, scenario=scenario), gains, n_runs, world)
+                runs = series.runs[-n_runs:]
+        except CASE_ERRORS as e:
+            run_note = _error(e)
+    rows = []
+    for i in range(n_runs):
+        rec = runs[i] if i < len(runs) else None
+        rows.append(_row(case, ids, RecordingKind.ASSISTED, rec and rec.metrics, run_note))
+        rows[-1] |= {"gains": gains_name, "law": law, "run": i + 1,
+                     "n_learnt": len(model.trial_ids) if model else 0}  # fmt: skip
+        if rec is not None:
+            rows[-1] |= {"k_t_n_per_m": rec.gains.tangential.k, "k_n_n_per_m": rec.gains.normal.k}
     return rows

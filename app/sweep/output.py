@@ -24,8 +24,8 @@ RUNS, PARQUET, SPEC, BASE, SUMMARY = (
     "runs.csv", "runs.parquet", "spec.json", "scenario.json", "summary.txt"
 )  # fmt: skip
 SUCCESS_PLOT, DEVIATION_PLOT = "success_map.png", "rms_dev_n_by_gains.png"
-INT_COLUMNS = {"case", "demo_seed", "therapist_seed", "trial", "n_learnt"}
-TEXT_COLUMNS = {"phase", "gains", "note"}
+INT_COLUMNS = {"case", "demo_seed", "therapist_seed", "trial", "run", "n_learnt"}
+TEXT_COLUMNS = {"phase", "gains", "law", "note"}
 BOOL_METRICS = {METRIC_COLUMNS[n] for n, f in Metrics.model_fields.items() if f.annotation is bool}
 
 
@@ -161,16 +161,20 @@ class SweepFolder:
     def _sort_key(self, r: dict[str, Any]) -> tuple:
         gains = {g: i for i, g in enumerate(self.spec.gains)}
         seeds = {s: i for i, s in enumerate(self.spec.demo_seeds)}
+        laws = {name: i for i, name in enumerate(self.spec.laws)}
         return (
             r["case"],
             seeds.get(r["demo_seed"], -1),
             PHASE_ORDER[r["phase"]],
             -1 if r["trial"] is None else r["trial"],
             gains.get(r["gains"], -1),
+            laws.get(r["law"], -1),
+            r["run"] or 0,
         )
 
     def finish(self) -> list[dict[str, Any]]:
-        """Sort runs.csv by case, demo seed, phase, trial and gains; write Parquet; the rows."""
+        """Sort runs.csv by case, demo seed, phase, trial, gains, law and run; write Parquet;
+        the rows."""
         rows = sorted(self.read_rows(), key=self._sort_key)
         _write_atomic(self.out / RUNS, self._csv_text(rows, header=True).encode())
         try:
@@ -208,14 +212,20 @@ def _median(values: list[float | None]) -> float | None:
     return statistics.median(kept) if kept else None
 
 
-def summary_table(rows: list[dict[str, Any]], gains: list[str]) -> str:
-    """Per group (baseline, demonstrations, each gains setting): runs, success rate and the
-    medians of time to B (runs that placed the token), RMS normal deviation and peak force."""
-    groups = [(RecordingKind.UNASSISTED.phase, None), (RecordingKind.DEMONSTRATION.phase, None)]
-    groups += [(RecordingKind.ASSISTED.phase, g) for g in gains]
+def summary_table(
+    rows: list[dict[str, Any]], gains: list[str], laws: list[str] | None = None
+) -> str:
+    """Per group (baseline, demonstrations, each gains setting under each law, all runs of a
+    series): runs, success rate and the medians of time to B (runs that placed the token), RMS
+    normal deviation and peak force. With one law the groups are named by the gains only."""
+    laws = laws or [None]
+    groups = [(RecordingKind.UNASSISTED.phase, None, None)]
+    groups += [(RecordingKind.DEMONSTRATION.phase, None, None)]
+    groups += [(RecordingKind.ASSISTED.phase, g, law) for g in gains for law in laws]
+    width = max([16] + [len(f"{g} {law}") + 1 for g in gains for law in laws if len(laws) > 1])
     t_col, n_col, f_col = (METRIC_COLUMNS[k] for k in ("time_to_b", "rms_dev_n", "peak_f_child"))
     head = (
-        f"{'setting':<16} {'runs':>5} {'success':>8} {'median time to B [s]':>21} "
+        f"{'setting':<{width}} {'runs':>5} {'success':>8} {'median time to B [s]':>21} "
         f"{'median RMS N [mm]':>18} {'median peak F_ch [N]':>21}"
     )
     lines = [head, "-" * len(head)]
@@ -223,13 +233,15 @@ def summary_table(rows: list[dict[str, Any]], gains: list[str]) -> str:
     def show(v: float | None, scale: float = 1.0) -> str:
         return "-" if v is None or not math.isfinite(v) else f"{v * scale:.2f}"
 
-    for phase, g in groups:
-        sel = [r for r in rows if r["phase"] == phase and (g is None or r["gains"] == g)]
+    for phase, g, law in groups:
+        sel = [r for r in rows if r["phase"] == phase and (g is None or r["gains"] == g)
+               and (law is None or r.get("law") == law)]  # fmt: skip
         if not sel:
             continue
         rate = sum(bool(r["success"]) for r in sel) / len(sel)
+        label = g if len(laws) == 1 else f"{g} {law}" if g else None
         lines.append(
-            f"{g or phase:<16} {len(sel):>5} {rate * 100:>7.0f}% "
+            f"{label or phase:<{width}} {len(sel):>5} {rate * 100:>7.0f}% "
             f"{show(_median([r[t_col] for r in sel if r['success']])):>21} "
             f"{show(_median([r[n_col] for r in sel]), 1e3):>18} "
             f"{show(_median([r[f_col] for r in sel])):>21}"

@@ -121,7 +121,7 @@ def run_sweep(
                 close()  # stops the workers
             progress.close()
     result.rows = folder.finish()
-    result.summary = summary_table(result.rows, spec.gains)
+    result.summary = summary_table(result.rows, spec.gains, list(spec.laws))
     folder.write_summary(result.summary)
     if not result.interrupted:
         result.plots = write_plots(folder.out, result.rows, params, spec.gains)

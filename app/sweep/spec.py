@@ -16,7 +16,13 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from app.assist.presets import table1_presets
-from app.config import Scenario, ScenarioFileError, format_validation_error, load_scenario
+from app.config import (
+    AssistanceConfig,
+    Scenario,
+    ScenarioFileError,
+    format_validation_error,
+    load_scenario,
+)
 
 DEFAULT_BASE = "default"
 MAX_CASES = 100_000
@@ -43,6 +49,20 @@ class RandomSpec(_Spec):
     )
 
 
+MAX_SERIES = 50  # runs in one series at most
+PAPER_LAW = "paper"
+
+
+class LawSpec(_Spec):
+    """An assistance law of the sweep: settings of ``scenario.assistance`` over the base's, and
+    the number of runs in a row (a series; with ``adapt.enabled`` each run adapts the gains)."""
+
+    assistance: dict[str, Any] = Field(
+        default_factory=dict, description="scenario.assistance values over the base's"
+    )
+    runs: int = Field(default=1, ge=1, le=MAX_SERIES, description="assisted runs in a row")
+
+
 class SweepSpec(_Spec):
     """A population sweep (see docs/sweeps.md)."""
 
@@ -55,6 +75,11 @@ class SweepSpec(_Spec):
     )
     random: RandomSpec | None = None
     gains: list[str] = Field(min_length=1, description="Table 1 settings, one assisted run each")
+    laws: dict[str, LawSpec] = Field(
+        default_factory=lambda: {PAPER_LAW: LawSpec()},
+        min_length=1,
+        description="assistance laws by name; every gains setting runs under each",
+    )
     demo_seeds: list[int] = Field(
         default=[0], min_length=1, description="one series of demonstrations per seed"
     )
@@ -80,6 +105,16 @@ class SweepSpec(_Spec):
         for i, s in enumerate(self.demo_seeds):
             if not 0 <= s < SEED_BOUND:
                 raise ValueError(f"demo_seeds.{i}: {s} is out of range: use 0 <= seed < 2**63")
+        for name, law in self.laws.items():
+            if not name.strip() or len(name) > 40:
+                raise ValueError(f"laws: {name!r}: a law's name is 1-40 characters")
+            try:
+                law_assistance(AssistanceConfig(), law)
+            except ValidationError as e:
+                lines = format_validation_error(e).splitlines()
+                raise ValueError(
+                    "\n".join(f"laws.{name}.assistance.{line}" for line in lines)
+                ) from None
         for key, values in (self.grid or {}).items():
             if not values:
                 raise ValueError(f"grid.{key}: give at least one value")
@@ -95,13 +130,32 @@ class Case(_Spec):
     params: dict[str, Any] = Field(description="the swept keys' values, flattened")
     scenario: Scenario
     gains: list[str]
+    laws: dict[str, LawSpec] = Field(default_factory=lambda: {PAPER_LAW: LawSpec()})
     demo_seeds: list[int]
     entropy: int = Field(ge=0, description="the spec's seed")
 
     @property
     def n_rows(self) -> int:
         """Rows of a finished case: per demo seed a baseline, the demonstrations, the runs."""
-        return len(self.demo_seeds) * (1 + self.scenario.n_demonstrations + len(self.gains))
+        runs = len(self.gains) * sum(law.runs for law in self.laws.values())
+        return len(self.demo_seeds) * (1 + self.scenario.n_demonstrations + runs)
+
+    def law_scenario(self, name: str) -> Scenario:
+        """The case's scenario under law ``name``."""
+        assistance = law_assistance(self.scenario.assistance, self.laws[name])
+        return self.scenario.model_copy(update={"assistance": assistance})
+
+
+def _merged(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merged(base[k], v) if isinstance(v, dict) and isinstance(base.get(k), dict) else v
+    return out
+
+
+def law_assistance(base: AssistanceConfig, law: LawSpec) -> AssistanceConfig:
+    """``base`` with the law's settings laid over it, validated."""
+    return AssistanceConfig.model_validate(_merged(base.model_dump(), law.assistance))
 
 
 # --- dotted keys ---------------------------------------------------------------------------
@@ -299,6 +353,7 @@ def make_cases(spec: SweepSpec, base: Scenario) -> list[Case]:
                 params=params,
                 scenario=scenario,
                 gains=spec.gains,
+                laws=spec.laws,
                 demo_seeds=spec.demo_seeds,
                 entropy=spec.seed,
             )
