@@ -53,7 +53,17 @@ METRIC_COLUMNS = {
     name: name + _unit_suffix(field.description) for name, field in Metrics.model_fields.items()
 }
 assert len(set(METRIC_COLUMNS.values())) == len(METRIC_COLUMNS), "metric column names collide"
-ID_COLUMNS = ["case", "phase", "demo_seed", "therapist_seed", "trial", "gains", "law", "run"]
+ID_COLUMNS = [
+    "case",
+    "group",
+    "phase",
+    "demo_seed",
+    "therapist_seed",
+    "trial",
+    "gains",
+    "law",
+    "run",
+]
 TAIL_COLUMNS = ["k_t_n_per_m", "k_n_n_per_m", "n_learnt", "note"]
 
 
@@ -84,6 +94,7 @@ def _row(
 ) -> dict[str, Any]:
     return {
         "case": case.index,
+        "group": case.group,
         "phase": phase.phase,
         **ids,
         "trial": None,

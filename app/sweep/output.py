@@ -25,7 +25,7 @@ RUNS, PARQUET, SPEC, BASE, SUMMARY = (
 )  # fmt: skip
 SUCCESS_PLOT, DEVIATION_PLOT = "success_map.png", "rms_dev_n_by_gains.png"
 INT_COLUMNS = {"case", "demo_seed", "therapist_seed", "trial", "run", "n_learnt"}
-TEXT_COLUMNS = {"phase", "gains", "law", "note"}
+TEXT_COLUMNS = {"group", "phase", "gains", "law", "note"}
 BOOL_METRICS = {METRIC_COLUMNS[n] for n, f in Metrics.model_fields.items() if f.annotation is bool}
 
 

@@ -23,14 +23,20 @@ from app.config import (
     format_validation_error,
     load_scenario,
 )
+from app.sweep.keys import (  # noqa: F401 - SpecError and the key helpers are imported from here
+    SpecError,
+    check_key,
+    field_errors,
+    flatten,
+    get_path,
+    rebuild,
+    set_path,
+    uniform_ranges,
+)
 
 DEFAULT_BASE = "default"
 MAX_CASES = 100_000
 SEED_BOUND = 2**63  # the CLI's bound on a scripted therapist's seed
-
-
-class SpecError(ValueError):
-    """A sweep spec that cannot run; the message names the place in the spec."""
 
 
 class _Spec(BaseModel):
@@ -42,6 +48,9 @@ class RandomSpec(_Spec):
     ``seed``."""
 
     n: int = Field(ge=1, le=MAX_CASES, description="number of random cases")
+    label: str | None = Field(
+        default=None, max_length=40, description="the cases' group, in the rows' group column"
+    )
     seed: int = Field(default=0, ge=0, lt=SEED_BOUND, description="seed of the draws")
     uniform: dict[str, list[Any]] = Field(
         min_length=1,
@@ -73,7 +82,10 @@ class SweepSpec(_Spec):
     grid: dict[str, list[Any]] | None = Field(
         default=None, description="dotted key -> values; the cases are their cartesian product"
     )
-    random: RandomSpec | None = None
+    random: RandomSpec | list[RandomSpec] | None = Field(
+        default=None,
+        description="random draws: one block, or several (e.g. groups of a population)",
+    )
     gains: list[str] = Field(min_length=1, description="Table 1 settings, one assisted run each")
     laws: dict[str, LawSpec] = Field(
         default_factory=lambda: {PAPER_LAW: LawSpec()},
@@ -89,6 +101,34 @@ class SweepSpec(_Spec):
         lt=SEED_BOUND,
         description="entropy of the per-case seeds (numpy SeedSequence, spawn key = case)",
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _random_blocks(cls, data: Any) -> Any:
+        """One block or a list of blocks, each validated with its place (``random.n``,
+        ``random.1.n``), not with both forms' errors."""
+        if not isinstance(data, dict) or data.get("random") is None:
+            return data
+        given = data["random"]
+        many = isinstance(given, list)
+        blocks, lines = [], []
+        for i, block in enumerate(given if many else [given]):
+            where = f"random.{i}" if many else "random"
+            try:
+                blocks.append(RandomSpec.model_validate(block))
+            except ValidationError as e:
+                lines += [f"{where}.{line}" for line in format_validation_error(e).splitlines()]
+        if lines:
+            raise ValueError("\n".join(lines))
+        return {**data, "random": blocks if many else blocks[0]}
+
+    def blocks(self) -> list[tuple[str, RandomSpec]]:
+        """The random blocks with their place in the spec (``random`` or ``random.2``)."""
+        if self.random is None:
+            return []
+        if isinstance(self.random, RandomSpec):
+            return [("random", self.random)]
+        return [(f"random.{i}", block) for i, block in enumerate(self.random)]
 
     @model_validator(mode="after")
     def _check(self) -> SweepSpec:
@@ -128,6 +168,7 @@ class Case(_Spec):
 
     index: int = Field(ge=0)
     params: dict[str, Any] = Field(description="the swept keys' values, flattened")
+    group: str | None = Field(default=None, description="the label of its random block")
     scenario: Scenario
     gains: list[str]
     laws: dict[str, LawSpec] = Field(default_factory=lambda: {PAPER_LAW: LawSpec()})
@@ -156,78 +197,6 @@ def _merged(base: dict, over: dict) -> dict:
 def law_assistance(base: AssistanceConfig, law: LawSpec) -> AssistanceConfig:
     """``base`` with the law's settings laid over it, validated."""
     return AssistanceConfig.model_validate(_merged(base.model_dump(), law.assistance))
-
-
-# --- dotted keys ---------------------------------------------------------------------------
-
-
-def _section(model: type[BaseModel], where: str) -> str:
-    return f"{where} has: {', '.join(model.model_fields)}"
-
-
-def check_key(key: str, label: str) -> tuple[str, ...]:
-    """The path of dotted ``key`` if it names a value (not a section) of the scenario."""
-    parts = tuple(key.split("."))
-    model: type[BaseModel] = Scenario
-    for depth, part in enumerate(parts):
-        where = ".".join(parts[:depth]) or "the scenario"
-        if part not in model.model_fields:
-            raise SpecError(
-                f"{label}.{key}: no such field in the scenario ({_section(model, where)})"
-            )
-        ann = model.model_fields[part].annotation
-        nested = isinstance(ann, type) and issubclass(ann, BaseModel)
-        last = depth == len(parts) - 1
-        if last and nested:
-            raise SpecError(
-                f"{label}.{key}: is a section, not a value ({_section(ann, key)}): name a field"
-            )
-        if not last and not nested:
-            raise SpecError(
-                f"{label}.{key}: {'.'.join(parts[: depth + 1])} is a value, not a section"
-            )
-        if nested:
-            model = ann
-    return parts
-
-
-def get_path(data: Any, parts: tuple[str, ...]) -> Any:
-    """The value at ``parts`` in a scenario dict or model."""
-    for p in parts:
-        data = data[p] if isinstance(data, dict) else getattr(data, p)
-    return data
-
-
-def set_path(data: dict, parts: tuple[str, ...], value: Any) -> dict:
-    """A copy of the nested dict ``data`` with ``value`` at ``parts``."""
-    head, *rest = parts
-    out = dict(data)
-    out[head] = set_path(data[head], tuple(rest), value) if rest else value
-    return out
-
-
-def flatten(key: str, value: Any) -> dict[str, Any]:
-    """``{key: v}``, or ``{key.0: v0, key.1: v1}`` for a pair (recursively)."""
-    if isinstance(value, list | tuple):
-        out: dict[str, Any] = {}
-        for i, v in enumerate(value):
-            out |= flatten(f"{key}.{i}", v)
-        return out
-    return {key: value}
-
-
-def _field_errors(base: dict, parts: tuple[str, ...], value: Any) -> list[str]:
-    """Errors of ``base`` with ``value`` at ``parts`` that concern that key only."""
-    try:
-        Scenario.model_validate(set_path(base, parts, value))
-    except ValidationError as e:
-        dotted = ".".join(parts)
-        return [
-            line
-            for line in format_validation_error(e).splitlines()
-            if line.startswith((dotted + ":", dotted + "."))
-        ]
-    return []
 
 
 # --- loading and cases ---------------------------------------------------------------------
@@ -270,38 +239,16 @@ def load_base(spec: SweepSpec, folder: Path) -> Scenario:
         raise SpecError("base: " + str(e).replace("\n", "\n  ")) from None
 
 
-def _uniform_ranges(key: str, ranges: list, base_value: Any) -> list[tuple[float, float]]:
-    """[(low, high)] per entry of the key's value (one for a scalar)."""
-    label = f"random.uniform.{key}: {json.dumps(ranges)}"
-    scalar = not isinstance(base_value, list | tuple)
-    items = [ranges] if scalar else ranges
-    want = "[low, high]" if scalar else f"{len(base_value)} ranges [[low, high], ...]"
-    if (not scalar and len(items) != len(base_value)) or any(
-        not isinstance(r, list)
-        or len(r) != 2
-        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in r)
-        for r in items
-    ):
-        raise SpecError(f"{label}: give {want} of numbers")
-    if scalar and not isinstance(base_value, int | float):
-        raise SpecError(f"{label}: {key} is not a number and cannot be drawn uniformly")
-    for lo, hi in items:
-        if not (np.isfinite(lo) and np.isfinite(hi)):
-            raise SpecError(f"{label}: the ends must be finite numbers")
-        if lo > hi:
-            raise SpecError(f"{label}: the low end {lo} is above the high end {hi}: swap them")
-    return [(float(lo), float(hi)) for lo, hi in items]
-
-
 def make_cases(spec: SweepSpec, base: Scenario) -> list[Case]:
     """Every case of the sweep, validated (raises SpecError listing the problems)."""
     base_dict = base.model_dump(mode="json")
     grid = spec.grid or {}
-    uniform = spec.random.uniform if spec.random else {}
+    blocks = spec.blocks()
     paths = {("grid", k): check_key(k, "grid") for k in grid}
-    paths |= {("random.uniform", k): check_key(k, "random.uniform") for k in uniform}
-    n_cases = (math.prod(map(len, grid.values())) if spec.grid is not None else 0) + (
-        spec.random.n if spec.random else 0
+    for where, block in blocks:
+        paths |= {(f"{where}.uniform", k): check_key(k, f"{where}.uniform") for k in block.uniform}
+    n_cases = (math.prod(map(len, grid.values())) if spec.grid is not None else 0) + sum(
+        block.n for _, block in blocks
     )
     if n_cases > MAX_CASES:
         raise SpecError(f"the spec makes {n_cases} cases; at most {MAX_CASES} are allowed")
@@ -309,28 +256,35 @@ def make_cases(spec: SweepSpec, base: Scenario) -> list[Case]:
     for key, values in grid.items():  # each value on its own, against the base
         for v in values:
             errors += [f"grid.{key}: {json.dumps(v)}: {e}" for e in
-                       _field_errors(base_dict, paths["grid", key], v)]  # fmt: skip
-    ranges, scalar = {}, {}
-    for key, rng_spec in uniform.items():
-        parts = paths["random.uniform", key]
-        scalar[key] = not isinstance(get_path(base_dict, parts), list)
-        ranges[key] = _uniform_ranges(key, rng_spec, get_path(base_dict, parts))
-        for end in (0, 1):  # the bounds of each field hold over an interval: test its ends
-            v = [r[end] for r in ranges[key]]
-            errors += [f"random.uniform.{key}: {json.dumps(rng_spec)}: {e}" for e in
-                       _field_errors(base_dict, parts, v[0] if scalar[key] else v)]  # fmt: skip
+                       field_errors(base_dict, paths["grid", key], v)]  # fmt: skip
+    shapes = {}
+    block_ranges = []
+    for where, block in blocks:
+        ranges = {}
+        for key, rng_spec in block.uniform.items():
+            parts = paths[f"{where}.uniform", key]
+            shapes[key] = get_path(base_dict, parts)
+            ranges[key] = uniform_ranges(key, rng_spec, shapes[key], where)
+            for end in (0, 1):  # the bounds of each field hold over an interval: test its ends
+                v = rebuild(shapes[key], iter([r[end] for r in ranges[key]]))
+                errors += [f"{where}.uniform.{key}: {json.dumps(rng_spec)}: {e}" for e in
+                           field_errors(base_dict, parts, v)]  # fmt: skip
+        block_ranges.append(ranges)
     if errors:
         raise SpecError("\n".join(dict.fromkeys(errors)))
 
     values: list[dict[str, Any]] = []
+    groups: list[str | None] = []
     if spec.grid is not None:
         combos = itertools.product(*grid.values())  # the first key varies slowest
         values += [dict(zip(grid, combo, strict=True)) for combo in combos]
-    if spec.random is not None:
-        rng = np.random.default_rng(spec.random.seed)
-        for _ in range(spec.random.n):  # draws in the spec's key order, entry by entry
+        groups += [None] * (len(values))
+    for (_, block), ranges in zip(blocks, block_ranges, strict=True):
+        rng = np.random.default_rng(block.seed)
+        for _ in range(block.n):  # draws in the spec's key order, entry by entry
             draw = {k: [float(rng.uniform(lo, hi)) for lo, hi in r] for k, r in ranges.items()}
-            values.append({k: v[0] if scalar[k] else v for k, v in draw.items()})
+            values.append({k: rebuild(shapes[k], iter(v)) for k, v in draw.items()})
+            groups.append(block.label)
     swept = {k: p for (_, k), p in paths.items()}
     cases = []
     for i, case_values in enumerate(values):
@@ -351,6 +305,7 @@ def make_cases(spec: SweepSpec, base: Scenario) -> list[Case]:
             Case(
                 index=i,
                 params=params,
+                group=groups[i],
                 scenario=scenario,
                 gains=spec.gains,
                 laws=spec.laws,
@@ -366,7 +321,7 @@ def make_cases(spec: SweepSpec, base: Scenario) -> list[Case]:
 
 def param_columns(spec: SweepSpec, base: Scenario) -> list[str]:
     """The flattened names of the swept keys, in the spec's order (grid, then random)."""
-    keys = list(spec.grid or {}) + [k for k in (spec.random.uniform if spec.random else {})]
+    keys = list(spec.grid or {}) + [k for _, block in spec.blocks() for k in block.uniform]
     out: list[str] = []
     for k in dict.fromkeys(keys):
         out += [c for c in flatten(k, get_path(base, tuple(k.split(".")))) if c not in out]
