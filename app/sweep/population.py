@@ -1,0 +1,200 @@
+"""The assistance laws compared over a population sweep's rows (``runs.csv``): per law and
+group of children, the success rate, the runs needed, and the final run's time to B, RMS normal
+deviation, peak child force, the robot's share of the work, the time it pushes against the
+child and SPARC; and the issue's goals checked. ``python -m app.sweep.population DIR`` prints
+the tables (Markdown) of the sweep in DIR (see docs/assistance.md).
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+from collections import defaultdict
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+from app.sweep.case import METRIC_COLUMNS
+
+Row = dict[str, Any]
+PAPER = "paper"
+WAITING = "waiting"
+FADING = "fading"
+PACE, DELAY = "child.effort.pace", "child.effort.delay"
+STRENGTH = "child.effort.strength"
+SUCCESS, TIME_TO_B = METRIC_COLUMNS["success"], METRIC_COLUMNS["time_to_b"]
+FINAL = {  # column: (header, scale) of the final run's medians
+    METRIC_COLUMNS["time_to_b"]: ("time to B [s]", 1.0),
+    METRIC_COLUMNS["rms_dev_n"]: ("RMS N [mm]", 1e3),
+    METRIC_COLUMNS["peak_f_child"]: ("peak F_ch [N]", 1.0),
+    METRIC_COLUMNS["robot_work_share"]: ("robot work share", 1.0),
+    METRIC_COLUMNS["time_against_child"]: ("pushing against [s]", 1.0),
+    METRIC_COLUMNS["sparc"]: ("SPARC", 1.0),
+}
+
+
+def series(rows: Iterable[Row]) -> dict[tuple, list[Row]]:
+    """The assisted rows by (case, demo seed, gains, law), each list in run order."""
+    out: dict[tuple, list[Row]] = defaultdict(list)
+    for r in rows:
+        if r["phase"] == "assisted":
+            out[r["case"], r["demo_seed"], r["gains"], r["law"]].append(r)
+    return {k: sorted(v, key=lambda r: r["run"] or 0) for k, v in out.items()}
+
+
+def demo_time(rows: Iterable[Row]) -> dict[tuple, float]:
+    """The mean time to B of the demonstrations that placed the token, by (case, demo seed)."""
+    times: dict[tuple, list[float]] = defaultdict(list)
+    for r in rows:
+        if r["phase"] == "demonstration" and r[SUCCESS]:
+            times[r["case"], r["demo_seed"]].append(r[TIME_TO_B])
+    return {k: statistics.fmean(v) for k, v in times.items()}
+
+
+def runs_needed(runs: list[Row]) -> int | None:
+    """The 1-based run of the series' first success, or None."""
+    return next((r["run"] for r in runs if r[SUCCESS]), None)
+
+
+def _median(values: Iterable[float | None]) -> float | None:
+    kept = [v for v in values if v is not None]
+    return statistics.median(kept) if kept else None
+
+
+def law_summary(chains: list[list[Row]]) -> dict[str, Any]:
+    """Success rates, runs needed and the final run's medians over the series ``chains``."""
+    n = len(chains)
+    needed = [runs_needed(c) for c in chains]
+    final = [c[-1] for c in chains]
+    out: dict[str, Any] = {
+        "children": n,
+        "first run": sum(bool(c[0][SUCCESS]) for c in chains) / n if n else None,
+        "by last run": sum(k is not None for k in needed) / n if n else None,
+        "runs needed": _median(needed),
+    }
+    for col in FINAL:
+        values = [r[col] for r in final if col != TIME_TO_B or r[SUCCESS]]
+        out[col] = _median(values)
+    return out
+
+
+def eligible(chain: list[Row]) -> bool:
+    """A child whose scripted demonstrations placed the token (a model was learnt)."""
+    return bool(chain[0]["n_learnt"])
+
+
+def compare(
+    rows: list[Row], laws: list[str], keep: Callable[[list[Row]], bool] = eligible
+) -> dict[str, dict[str, Any]]:
+    """law -> :func:`law_summary` over the series that ``keep`` accepts."""
+    chains = series(rows)
+    return {
+        law: law_summary([c for (_, _, _, name), c in chains.items() if name == law and keep(c)])
+        for law in laws
+    }
+
+
+def _cell(v: Any, scale: float = 1.0, share: bool = False) -> str:
+    if v is None:
+        return "-"
+    if share:
+        return f"{100 * v:.1f} %"
+    return f"{v * scale:.2f}" if isinstance(v, float) else str(v)
+
+
+def markdown(table: dict[str, dict[str, Any]], n_runs: dict[str, int]) -> str:
+    """One Markdown row per law."""
+    head = ["law", "runs", "children", "success 1st run", "success by last run", "runs needed"]
+    head += [h for h, _ in FINAL.values()]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for law, s in table.items():
+        cells = [law, str(n_runs.get(law, 1)), str(s["children"]),
+                 _cell(s["first run"], share=True), _cell(s["by last run"], share=True),
+                 _cell(s["runs needed"])]  # fmt: skip
+        cells += [_cell(s[col], scale) for col, (_, scale) in FINAL.items()]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def slower_active(rows: list[Row]) -> Callable[[list[Row]], bool]:
+    """Accepts the series of active children (voluntary effort) whose own reach (delay + pace)
+    ends later than their demonstrations did on average."""
+    demo = demo_time(rows)
+    params = {(r["case"], r["demo_seed"]): r for r in rows if r["phase"] == "baseline"}
+
+    def keep(chain: list[Row]) -> bool:
+        r = chain[0]
+        key = (r["case"], r["demo_seed"])
+        p = params.get(key, r)
+        if not eligible(chain) or not p.get(STRENGTH) or key not in demo:
+            return False
+        return p[PACE] + p[DELAY] > demo[key]
+
+    return keep
+
+
+def paired(rows: list[Row], keep: Callable, col: str, law: str, against: str) -> float | None:
+    """The share of the children ``keep`` accepts whose final run under ``law`` has a lower
+    ``col`` than under ``against``."""
+    chains = series(rows)
+    by_child: dict[tuple, dict[str, Row]] = defaultdict(dict)
+    for (case, seed, gains, name), chain in chains.items():
+        if keep(chain):
+            by_child[case, seed, gains][name] = chain[-1]
+    pairs = [(c[law][col], c[against][col]) for c in by_child.values() if law in c and against in c
+             and c[law][col] is not None and c[against][col] is not None]  # fmt: skip
+    return sum(a < b for a, b in pairs) / len(pairs) if pairs else None
+
+
+def report(rows: list[Row], laws: list[str], n_runs: dict[str, int]) -> str:
+    """The Markdown tables and the goals of docs/assistance.md."""
+    groups = sorted({r["group"] for r in rows if r["group"]})
+    parts = ["### All children whose demonstrations placed the token", ""]
+    parts += [markdown(compare(rows, laws), n_runs), ""]
+    for g in groups:
+        keep = lambda c, g=g: eligible(c) and c[0]["group"] == g  # noqa: E731
+        parts += [f"### Group {g}", "", markdown(compare(rows, laws, keep), n_runs), ""]
+    default = [c for (_, _, _, law), c in series(rows).items() if law == PAPER
+               and c[0]["group"] is None]  # fmt: skip
+    for chain in default:  # the grid case: the default scenario
+        r = chain[0]
+        shown = ", ".join(f"{h} {_cell(r[col], scale)}" for col, (h, scale) in FINAL.items())
+        parts.append(f"- default child, `{PAPER}` law, {r['gains']}: success {r[SUCCESS]}, {shown}")
+    slow = slower_active(rows)
+    parts += ["", "### Active children slower than their demonstrations", ""]
+    parts += [markdown(compare(rows, laws, slow), n_runs), ""]
+    for col in (METRIC_COLUMNS["peak_f_child"], METRIC_COLUMNS["time_against_child"]):
+        share = paired(rows, slow, col, WAITING, PAPER)
+        parts.append(f"- {FINAL[col][0]}: lower with `{WAITING}` than with `{PAPER}` for "
+                     f"{_cell(share, share=True)} of them")  # fmt: skip
+    return "\n".join(parts)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the report of the sweep folder given."""
+    import json
+
+    from app.sweep.output import RUNS, SweepFolder
+    from app.sweep.spec import SweepSpec, param_columns
+
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 1:
+        print("usage: python -m app.sweep.population SWEEP_DIR", file=sys.stderr)
+        return 1
+    out = Path(argv[0])
+    try:
+        spec = SweepSpec.model_validate(json.loads((out / "spec.json").read_text()))
+        from app.config import Scenario
+
+        base = Scenario.model_validate_json((out / "scenario.json").read_text())
+        rows = SweepFolder(out, spec, base, param_columns(spec, base)).read_rows()
+    except (OSError, ValueError) as e:
+        print(f"{out}: not a finished sweep folder ({e}); run python -m app sweep first, "
+              f"it writes {RUNS}", file=sys.stderr)  # fmt: skip
+        return 1
+    print(report(rows, list(spec.laws), {k: v.runs for k, v in spec.laws.items()}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,74 @@
+"""The population report over sweep rows: series, runs needed, success rates, the slower
+active children and paired comparisons, on rows whose answers are known."""
+
+from __future__ import annotations
+
+import pytest
+
+from app.sweep.population import (
+    compare,
+    paired,
+    report,
+    runs_needed,
+    series,
+    slower_active,
+)
+
+
+def _row(case, phase, law=None, run=None, success=False, group="g", **extra):
+    return {"case": case, "demo_seed": 0, "phase": phase, "gains": "T<N ST=1", "law": law,
+            "run": run, "group": group, "success": success,
+            "time_to_b_s": 5.0 + case if success else None, "n_learnt": 2,
+            "rms_dev_n_m": 0.001 * (case + 1), "peak_f_child_n": 3.0 + case,
+            "robot_work_share": 0.5, "time_against_child_s": 2.0 * (run or 1),
+            "sparc": -2.0, "child.effort.strength": 0.0, "child.effort.pace": 6.0,
+            "child.effort.delay": 0.2} | extra  # fmt: skip
+
+
+def _rows():
+    rows = []
+    for case in range(4):  # case c succeeds from run c + 1 of the fading series (never if 3)
+        rows.append(_row(case, "baseline"))
+        rows.append(_row(case, "demonstration", success=True, time_to_b_s=5.0))
+        rows.append(_row(case, "assisted", "paper", 1, success=case == 0))
+        for run in range(1, 4):
+            rows.append(_row(case, "assisted", "fading", run, success=run > case))
+    return rows
+
+
+def test_series_and_runs_needed():
+    chains = series(_rows())
+    assert [r["run"] for r in chains[2, 0, "T<N ST=1", "fading"]] == [1, 2, 3]
+    assert [runs_needed(chains[c, 0, "T<N ST=1", "fading"]) for c in range(4)] == [1, 2, 3, None]
+
+
+def test_compare_gives_the_rates_and_the_final_runs_medians():
+    table = compare(_rows(), ["paper", "fading"])
+    assert table["paper"]["children"] == 4 and table["paper"]["first run"] == 0.25
+    assert table["fading"]["first run"] == 0.25 and table["fading"]["by last run"] == 0.75
+    assert table["fading"]["runs needed"] == 2
+    assert table["fading"]["time_to_b_s"] == pytest.approx(6.0)  # cases 0-2 succeed at the end
+    assert table["fading"]["rms_dev_n_m"] == pytest.approx(0.0025)
+    assert table["fading"]["time_against_child_s"] == 6.0  # the final (3rd) run
+
+
+def test_not_learnt_children_are_left_out():
+    rows = [r | {"n_learnt": 0} if r["case"] == 3 else r for r in _rows()]
+    assert compare(rows, ["fading"])["fading"]["by last run"] == 1.0
+
+
+def test_slower_active_children_and_paired_shares():
+    rows = []
+    for case, pace in ((0, 8.0), (1, 4.0), (2, 9.0)):
+        active = {"child.effort.strength": 5.0, "child.effort.pace": pace}
+        rows.append(_row(case, "baseline", **active))
+        rows.append(_row(case, "demonstration", success=True, time_to_b_s=6.0, **active))
+        rows.append(_row(case, "assisted", "paper", 1, True, peak_f_child_n=5.0, **active))
+        lower = 4.0 if case == 0 else 6.0
+        rows.append(_row(case, "assisted", "waiting", 1, True, peak_f_child_n=lower, **active))
+    keep = slower_active(rows)
+    chains = series(rows)
+    assert [keep(chains[c, 0, "T<N ST=1", "paper"]) for c in range(3)] == [True, False, True]
+    assert paired(rows, keep, "peak_f_child_n", "waiting", "paper") == 0.5
+    text = report(rows, ["paper", "waiting"], {"paper": 1, "waiting": 1})
+    assert "lower with `waiting` than with `paper` for 50.0 % of them" in text
