@@ -110,13 +110,13 @@ class AdaptConfig(_Model):
         "error lies within the dead-band [-]",
     )
     gain_t: float = Field(
-        default=80.0,
+        default=500.0,
         ge=0.0,
         le=1e4,
         description="tangential stiffness added per unit of normalised error [N/m]",
     )
     gain_n: float = Field(
-        default=80.0,
+        default=500.0,
         ge=0.0,
         le=1e4,
         description="normal stiffness added per unit of normalised error [N/m]",
@@ -138,7 +138,7 @@ class AdaptConfig(_Model):
         default=50.0, gt=0.0, le=1e5, description="the stiffness is kept at least this [N/m]"
     )
     k_max: float = Field(
-        default=3000.0, gt=0.0, le=1e5, description="the stiffness is kept at most this [N/m]"
+        default=10000.0, gt=0.0, le=1e5, description="the stiffness is kept at most this [N/m]"
     )
 
     @model_validator(mode="after")
@@ -165,7 +165,7 @@ class AssistanceConfig(_Model):
         "this far behind it along the path [m]",
     )
     max_lead: float = Field(
-        default=0.04,
+        default=0.06,
         gt=0.0,
         le=0.3,
         description="progress target: it stops when it is this far ahead of the child along "

@@ -115,7 +115,7 @@ class MovementMetrics(BaseModel):
     )
 
 
-AGAINST_DEAD_BAND = 0.5  # N: a smaller component of F_m against F_ch is not counted as pushing
+AGAINST_DEAD_BAND = 0.5  # N: smaller force components along or against the motion do not count
 TUBE_SIGMA = 2.0  # the stored share in the tube: within 2 sigma, the tube the report draws
 STORED_MOVEMENT = MovementSettings(tube_sigma=TUBE_SIGMA)
 """The settings of the movement metrics stored with every recording (defaults but the tube)."""
@@ -228,8 +228,8 @@ class Metrics(BaseModel):
     time_against_child: float | None = Field(
         default=None,
         ge=0.0,
-        description=f"time in which F_m has a component over {AGAINST_DEAD_BAND:g} N against "
-        "the child's force [s]",
+        description=f"time in which the handle moves, F_m drives it (over {AGAINST_DEAD_BAND:g} "
+        "N along the motion) and the child's force resists (over the same against it) [s]",
     )
 
     @model_validator(mode="after")
@@ -283,12 +283,13 @@ def compute_metrics(
             np.sum(np.linalg.norm(np.diff(slave_xy, axis=0), axis=1)) / np.linalg.norm(b - a)
         ),
         robot_work_share=work_share(f_master_xy, f_child_xy, master_xy),
-        time_against_child=(
-            time_against(f_master_xy, f_child_xy, float(t[1] - t[0]), AGAINST_DEAD_BAND)
-            if len(t) > 1
-            else 0.0
-        ),
     )
+    if movement is not None:  # the handle moved enough to have a speed (as for the others)
+        velocity = handle_velocity(t, master_xy, STORED_MOVEMENT.lowpass_hz)
+        out["time_against_child"] = time_against(
+            f_master_xy, f_child_xy, velocity, float(t[1] - t[0]),
+            STORED_MOVEMENT.speed_dead_band, AGAINST_DEAD_BAND,
+        )  # fmt: skip
     if f_therapist_xy is not None:
         out["peak_f_therapist"] = float(np.max(np.linalg.norm(f_therapist_xy, axis=1)))
     if dev_tn is not None:

@@ -330,16 +330,28 @@ def work_share(f_robot_xy: np.ndarray, f_child_xy: np.ndarray, xy: np.ndarray) -
 
 
 def time_against(
-    f_robot_xy: np.ndarray, f_child_xy: np.ndarray, dt: float, force_dead_band: float = 0.5
+    f_robot_xy: np.ndarray,
+    f_child_xy: np.ndarray,
+    velocity_xy: np.ndarray,
+    dt: float,
+    speed_dead_band: float = 0.005,
+    force_dead_band: float = 0.5,
 ) -> float:
-    """How long the robot pushes against the child [s]: the samples (each ``dt`` long) in which
-    the robot's force has a component against the child's force larger than
-    ``force_dead_band`` N, ``-F_robot . F_child / |F_child| > force_dead_band``."""
-    fc = as_planar("f_child_xy", f_child_xy, min_len=1)
-    fr = as_planar("f_robot_xy", f_robot_xy, n=len(fc), min_len=1)
+    """How long the robot drives the hand against the child [s]: the samples (each ``dt``
+    long) in which the handle moves faster than ``speed_dead_band``, the robot's force has a
+    component along the motion over ``force_dead_band`` N and the child's force one against
+    it over ``force_dead_band`` N (the robot carries the hand where the child resists going).
+
+    Under admittance control the robot's force nearly always balances the child's
+    (``F_m ~ -F_ch``), so "F_m against F_ch" alone would count nearly every sample."""
+    v = as_planar("velocity_xy", velocity_xy, min_len=1)
+    fc = as_planar("f_child_xy", f_child_xy, n=len(v))
+    fr = as_planar("f_robot_xy", f_robot_xy, n=len(v))
     if not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt: must be > 0 s, got {dt!r}")
-    size = np.linalg.norm(fc, axis=1)
-    pushing = size > 0
-    against = -np.einsum("ni,ni->n", fr[pushing], fc[pushing]) / size[pushing]
-    return float(np.sum(against > force_dead_band) * dt)
+    speed = np.linalg.norm(v, axis=1)
+    moving = speed > speed_dead_band
+    u = v[moving] / speed[moving, None]
+    robot_along = np.einsum("ni,ni->n", fr[moving], u) > force_dead_band
+    child_against = np.einsum("ni,ni->n", fc[moving], u) < -force_dead_band
+    return float(np.sum(robot_along & child_against) * dt)

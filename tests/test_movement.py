@@ -299,13 +299,15 @@ def test_positive_work_and_the_robots_share_closed_form():
     assert work_share(np.zeros((5, 2)), np.zeros((5, 2)), xy) is None
 
 
-def test_time_against_counts_pushes_against_the_childs_force():
+def test_time_against_counts_the_robot_driving_the_hand_against_the_child():
     from app.movement import time_against
 
-    child = np.array([[2.0, 0.0], [2.0, 0.0], [0.0, 3.0], [0.0, 0.0], [1.0, 0.0]])
-    robot = np.array([[-0.6, 0.0], [-0.4, 5.0], [1.0, -0.7], [-5.0, 0.0], [3.0, 0.0]])
-    # against: 0.6 > 0.5 yes; 0.4 no; 0.7 yes; the child pushes nothing: no; along: no
-    assert time_against(robot, child, 0.001, 0.5) == pytest.approx(0.002)
-    assert time_against(robot, child, 0.001, 0.0) == pytest.approx(0.003)
+    v = np.array([[0.1, 0.0], [0.1, 0.0], [0.0, 0.2], [0.001, 0.0], [0.1, 0.0], [0.1, 0.0]])
+    robot = np.array([[2.0, 0.0], [0.4, 0.0], [0.0, 3.0], [5.0, 0.0], [2.0, 9.0], [-2.0, 0.0]])
+    child = np.array([[-2.0, 0.0], [-2.0, 0.0], [5.0, -0.6], [-5.0, 0.0], [-0.4, 0.0], [2.0, 0.0]])
+    # 0: drives, resisted: yes; 1: robot 0.4 N along, under the band; 2: yes (0.6 N against);
+    # 3: the handle hardly moves; 4: the child resists with 0.4 N only; 5: the child leads
+    assert time_against(robot, child, v, 0.001, 0.005, 0.5) == pytest.approx(0.002)
+    assert time_against(robot, child, v, 0.001, 0.005, 0.0) == pytest.approx(0.004)
     with pytest.raises(ValueError, match="dt"):
-        time_against(robot, child, 0.0)
+        time_against(robot, child, v, 0.0)

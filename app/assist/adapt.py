@@ -12,10 +12,11 @@ over the tube of ``sqrt(v^T S(t) v)``, v the frame's T or N axis (19) and S the 
 
 (the factor k_D'/k_D limited where m, c or k would leave the gains' bounds).
 
-e_N is the run's RMS normal deviation; e_T its RMS tangential deviation plus, when the token
-did not reach B, the slave's final distance to B. Within the dead-band the stiffness only
-decays (f < 1): a child who succeeds gets less help next time, one who fails more. The safety
-layer still caps whatever the gains command.
+e_T and e_N are the run's RMS tangential and normal deviations plus, when the token did not
+reach B, the slave's final distance to B (the miss: its direction is not among the metrics, and
+a child held short of B along T or beside it along N needs more help in either). Within the
+dead-band the stiffness only decays (f < 1): a child who succeeds gets less help next time, one
+who fails more. The safety layer still caps whatever the gains command.
 """
 
 from __future__ import annotations
@@ -47,8 +48,8 @@ def run_errors(metrics: Metrics) -> tuple[float, float]:
     """(e_T, e_N) of one run [m]; the run must have been evaluated against a model."""
     if metrics.rms_dev_t is None or metrics.rms_dev_n is None:
         raise ValueError("the run has no T-N deviation (no model): it cannot adapt the gains")
-    e_t = metrics.rms_dev_t + (0.0 if metrics.success else metrics.final_distance_to_b)
-    return e_t, metrics.rms_dev_n
+    miss = 0.0 if metrics.success else metrics.final_distance_to_b  # direction unknown: both
+    return metrics.rms_dev_t + miss, metrics.rms_dev_n + miss
 
 
 def normalised_error(error: float, spread: float, config: AdaptConfig) -> float:
