@@ -14,7 +14,7 @@ import pytest
 from messages import assert_says
 
 from app.__main__ import format_table, main, summary_rows
-from app.session import replace
+from app.session import SCHEMA_VERSION, replace
 from app.store import SessionStore, read_session
 
 V2_FILE = Path(__file__).parent / "data" / "session_v2.json"  # written by the version-2 program
@@ -315,7 +315,7 @@ def test_check_says_which_version_a_file_was_written_in(capsys):
     v1 = Path(__file__).parent / "data" / "session_v1.json"
     assert main(["check", str(v1)]) == 0
     out = capsys.readouterr().out
-    assert_says(out, "valid session", "schema version 1", "read as 3")
+    assert_says(out, "valid session", "schema version 1", f"read as {SCHEMA_VERSION}")
 
 
 def test_table_shows_the_smoothness_and_the_share_in_the_tube(demo_session):

@@ -142,3 +142,20 @@ def test_assisted_run_with_a_progress_target_stores_its_phase(demo_session, scen
     d = run.master_xy - mean
     normal = -np.sin(theta) * d[:, 0] + np.cos(theta) * d[:, 1]
     assert run.dev_tn[:, 1] == pytest.approx(normal, abs=1e-9)
+
+
+def test_a_progress_runs_phase_round_trips_through_the_store(demo_session, tmp_path):
+    from app.storage.exchange import session_json
+    from app.store import SessionStore
+
+    s = Scenario.model_validate({"assistance": {"target": "progress"}})
+    gains = table1("T<N", 2)
+    run = record_assisted(s, demo_session.model, gains)
+    session = add_run(demo_session, run, gains)
+    store = SessionStore(tmp_path)
+    store.save(session)
+    again = store.load(session.name)
+    assert np.array_equal(again.runs[-1].phase, session.runs[-1].phase)
+    assert again.runs[0].phase is None  # a paper run stores none
+    assert again.runs[-1].metrics == session.runs[-1].metrics
+    assert b'"phase"' in session_json(session)
