@@ -70,7 +70,7 @@ def law_summary(chains: list[list[Row]]) -> dict[str, Any]:
         "children": n,
         "first run": sum(bool(c[0][SUCCESS]) for c in chains) / n if n else None,
         "by last run": sum(k is not None for k in needed) / n if n else None,
-        "runs needed": _median(needed),
+        "runs needed": _median(None if k is None else float(k) for k in needed),
     }
     for col in FINAL:
         values = [r[col] for r in final if col != TIME_TO_B or r[SUCCESS]]
