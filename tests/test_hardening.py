@@ -108,7 +108,8 @@ def test_a_session_file_holds_no_identity_but_the_pseudonym(demo_session):
         assert not any(secret in text for _, text in texts), secret
     kinds = {path.split(".")[-1] for path, _ in texts}
     assert kinds <= {"name", "created", "pseudonym", "kind", "elbow", "time_base", "preset",
-                     "covariance_rule", "time", "during", "detail"}, kinds  # fmt: skip
+                     "covariance_rule", "time", "during", "detail", "target",
+                     "normal_stiffness"}, kinds  # fmt: skip
 
 
 def test_the_console_binds_loopback_and_hides_the_share_button(console):
