@@ -24,10 +24,13 @@ from app.movement import (
     movement_time,
     n_speed_peaks,
     path_length_ratio,
+    positive_work,
     share_in_tube,
     share_opposing,
     sparc,
+    time_against,
     work,
+    work_share,
 )
 
 __all__ = [
@@ -48,8 +51,11 @@ __all__ = [
     "path_length_ratio",
     "share_in_tube",
     "share_opposing",
+    "positive_work",
     "sparc",
+    "time_against",
     "work",
+    "work_share",
 ]
 
 
@@ -109,6 +115,7 @@ class MovementMetrics(BaseModel):
     )
 
 
+AGAINST_DEAD_BAND = 0.5  # N: smaller force components along or against the motion do not count
 TUBE_SIGMA = 2.0  # the stored share in the tube: within 2 sigma, the tube the report draws
 STORED_MOVEMENT = MovementSettings(tube_sigma=TUBE_SIGMA)
 """The settings of the movement metrics stored with every recording (defaults but the tube)."""
@@ -211,6 +218,19 @@ class Metrics(BaseModel):
         "share_opposing",
         "share of samples in which the master's force F_m opposes the handle's motion [-]",
     )
+    robot_work_share: float | None = Field(
+        default=None,
+        ge=0.0,
+        le=1.0,
+        description="the master's share of the positive work on the handle, W+_m / (W+_m + "
+        "W+_ch) [-]",
+    )
+    time_against_child: float | None = Field(
+        default=None,
+        ge=0.0,
+        description=f"time in which the handle moves, F_m drives it (over {AGAINST_DEAD_BAND:g} "
+        "N along the motion) and the child's force resists (over the same against it) [s]",
+    )
 
     @model_validator(mode="after")
     def _timing(self) -> Metrics:
@@ -262,7 +282,14 @@ def compute_metrics(
         path_length_ratio=float(
             np.sum(np.linalg.norm(np.diff(slave_xy, axis=0), axis=1)) / np.linalg.norm(b - a)
         ),
+        robot_work_share=work_share(f_master_xy, f_child_xy, master_xy),
     )
+    if movement is not None:  # the handle moved enough to have a speed (as for the others)
+        velocity = handle_velocity(t, master_xy, STORED_MOVEMENT.lowpass_hz)
+        out["time_against_child"] = time_against(
+            f_master_xy, f_child_xy, velocity, float(t[1] - t[0]),
+            STORED_MOVEMENT.speed_dead_band, AGAINST_DEAD_BAND,
+        )  # fmt: skip
     if f_therapist_xy is not None:
         out["peak_f_therapist"] = float(np.max(np.linalg.norm(f_therapist_xy, axis=1)))
     if dev_tn is not None:

@@ -310,3 +310,48 @@ def share_opposing(
     moving = speed > speed_dead_band
     along = np.einsum("ni,ni->n", f[moving], v[moving]) / speed[moving]  # F . v / |v|
     return float(np.sum(along < -force_dead_band) / len(v))
+
+
+def positive_work(force_xy: np.ndarray, xy: np.ndarray) -> float:
+    """The positive part of a force's work along a path [J]: ``sum_k max(0, F_k . (x_{k+1} -
+    x_k))``, the energy it puts into the motion (its braking is not subtracted)."""
+    xy = as_planar("xy", xy)
+    force_xy = as_planar("force_xy", force_xy, n=len(xy))
+    power = np.einsum("ni,ni->n", force_xy[:-1], np.diff(xy, axis=0))
+    return float(np.sum(np.maximum(power, 0.0)))
+
+
+def work_share(f_robot_xy: np.ndarray, f_child_xy: np.ndarray, xy: np.ndarray) -> float | None:
+    """The robot's share of the work that moves the handle [-]: ``W+_robot / (W+_robot +
+    W+_child)`` with W+ the :func:`positive_work`; None when neither does positive work."""
+    robot, child = positive_work(f_robot_xy, xy), positive_work(f_child_xy, xy)
+    total = robot + child
+    return robot / total if total > 0 else None
+
+
+def time_against(
+    f_robot_xy: np.ndarray,
+    f_child_xy: np.ndarray,
+    velocity_xy: np.ndarray,
+    dt: float,
+    speed_dead_band: float = 0.005,
+    force_dead_band: float = 0.5,
+) -> float:
+    """How long the robot drives the hand against the child [s]: the samples (each ``dt``
+    long) in which the handle moves faster than ``speed_dead_band``, the robot's force has a
+    component along the motion over ``force_dead_band`` N and the child's force one against
+    it over ``force_dead_band`` N (the robot carries the hand where the child resists going).
+
+    Under admittance control the robot's force nearly always balances the child's
+    (``F_m ~ -F_ch``), so "F_m against F_ch" alone would count nearly every sample."""
+    v = as_planar("velocity_xy", velocity_xy, min_len=1)
+    fc = as_planar("f_child_xy", f_child_xy, n=len(v))
+    fr = as_planar("f_robot_xy", f_robot_xy, n=len(v))
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt: must be > 0 s, got {dt!r}")
+    speed = np.linalg.norm(v, axis=1)
+    moving = speed > speed_dead_band
+    u = v[moving] / speed[moving, None]
+    robot_along = np.einsum("ni,ni->n", fr[moving], u) > force_dead_band
+    child_against = np.einsum("ni,ni->n", fc[moving], u) < -force_dead_band
+    return float(np.sum(robot_along & child_against) * dt)

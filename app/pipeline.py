@@ -8,9 +8,10 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
-from app.assist.controller import TNAssistController
+from app.assist.adapt import next_gains
 from app.assist.presets import table1, table1_presets
 from app.assist.reference import reference_for
+from app.assist.waiting import make_controller
 from app.config import AssistGains, Scenario
 from app.evaluate import learn, to_recording, with_model
 from app.kinds import RecordingKind
@@ -48,10 +49,12 @@ def record_scripted_trial(
 def record_assisted(
     scenario: Scenario, model: TrajectoryModel, gains: AssistGains, world: World | None = None
 ) -> SimRun:
-    """One assisted run (Fig. 5) with the T-N impedance ``gains``."""
+    """One assisted run (Fig. 5) with the T-N impedance ``gains``, under the law of
+    ``scenario.assistance`` (the paper's by default)."""
     world = world or World(scenario)
-    table = reference_for(model, scenario.control.heading_speed).table(world.dt)
-    world.reset(RecordingKind.ASSISTED, controller=TNAssistController(table, gains))
+    reference = reference_for(model, scenario.control.heading_speed)
+    controller = make_controller(reference, gains, scenario.assistance, world.dt)
+    world.reset(RecordingKind.ASSISTED, controller=controller)
     return world.run()
 
 
@@ -212,6 +215,29 @@ def add_run(
         model_version=model_version,
     )
     return replace(session, runs=[*session.runs, rec])
+
+
+def record_series(
+    session: Session, gains: AssistGains, n_runs: int, world: World | None = None
+) -> Session:
+    """``n_runs`` assisted runs one after the other under the session's assistance law, from
+    ``gains``; with ``scenario.assistance.adapt.enabled`` the gains of each run are those
+    :func:`~app.assist.adapt.next_gains` gives after the one before (help that fades). Each
+    run is stored with the gains it ran with, so the runs' gains are the level's trend."""
+    if n_runs < 1:
+        raise ValueError(f"n_runs: a series needs at least 1 run, got {n_runs}")
+    scenario = session.scenario
+    model = current_model(session)
+    if model is None:
+        raise ValueError("an assisted run needs a learnt model: learn from the trials first")
+    adapt = scenario.assistance.adapt
+    world = world or World(scenario)
+    for i in range(n_runs):
+        if i and adapt.enabled:
+            gains = next_gains(gains, session.runs[-1].metrics, model, adapt,
+                               heading_speed=scenario.control.heading_speed)  # fmt: skip
+        session = add_run(session, record_assisted(scenario, model, gains, world), gains)
+    return session
 
 
 def run_demo(

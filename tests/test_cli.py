@@ -15,7 +15,7 @@ from messages import assert_says
 
 from app.cli import main
 from app.metrics_table import format_table, summary_rows
-from app.session import replace
+from app.session import SCHEMA_VERSION, replace
 from app.store import SessionStore, read_session
 
 V2_FILE = Path(__file__).parent / "data" / "session_v2.json"  # written by the version-2 program
@@ -316,7 +316,7 @@ def test_check_says_which_version_a_file_was_written_in(capsys):
     v1 = Path(__file__).parent / "data" / "session_v1.json"
     assert main(["check", str(v1)]) == 0
     out = capsys.readouterr().out
-    assert_says(out, "valid session", "schema version 1", "read as 3")
+    assert_says(out, "valid session", "schema version 1", f"read as {SCHEMA_VERSION}")
 
 
 def test_table_shows_the_smoothness_and_the_share_in_the_tube(demo_session):
