@@ -210,7 +210,8 @@ def test_the_default_view_frames_the_play_table(chromium, console, tmp_path):
         width = table_width_px(project, console.state.scenario)
         canvas = page.locator("canvas").first.bounding_box()
         print(f"table width in the default view: {width:.0f} px of a {canvas['width']:.0f} px view")
-        assert width > 300
+        # 357 px (34 %) before the table was framed at 56 % of the width; now ~589 px
+        assert width > 0.5 * canvas["width"]
         for point in corners(*master_area(console.state.scenario)):  # the master's area in view
             x, y = project(point)
             assert 0 <= x <= canvas["width"] and 0 <= y <= canvas["height"]

@@ -57,7 +57,7 @@ def test_plots_read_seconds_not_dates(chromium, console):
         for label in ("time [s]", "distance [mm]", "force [N]"):
             assert label in drawn, (label, drawn)
         legend = page.locator(".u-legend").first.inner_text()
-        assert "along the path (T)" in legend and "across the path (N)" in legend
+        assert "along [mm]" in legend and "across [mm]" in legend  # with the units
         assert not DATE.search(legend), legend  # the hovered time is a number of seconds
 
 

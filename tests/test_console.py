@@ -218,8 +218,13 @@ def test_scripted_demonstrations_fill_five_trials_and_learn(learnt):
     assert all(t.metrics.success for t in session.trials)
     assert session.model.trial_ids == [1, 2, 3, 4, 5]
     shown = learnt.learn.diagnostics.content
-    assert session.model.converged and f"finished after {session.model.n_iter} steps" in shown
-    assert "from trials | 1, 2, 3, 4, 5" in shown and "never learnt" not in shown
+    assert session.model.converged and "before it settled" not in shown
+    assert "Learnt from trials 1, 2, 3, 4 and 5 (5 of 5)" in shown and "never learnt" not in shown
+    # the technical figures are in the folder for researchers, not in the therapist's words
+    details = learnt.learn.details.content
+    assert f"| EM iterations | {session.model.n_iter} (converged) |" in details
+    assert f"| Gaussians K of the GMM | {session.model.n_components} |" in details
+    assert "log-likelihood" not in shown and "covariance" not in shown
 
 
 def test_discard_trial_relearns_without_it(learnt):
@@ -412,15 +417,31 @@ def test_play_assisted_animates_and_stores_the_run_with_metrics(learnt):
     run = saved(learnt).runs[0]
     assert run.gains == table1("N<T", 3) and run.metrics.success
     assert run.model_version == saved(learnt).model.version
-    assert "| Run 1: N<T SN=3 | yes |" in r.metrics.content
-    # the plots hold the run's T-N deviation (mm) and child force at 100 Hz
-    t, dev_t, dev_n = r.plot_dev.data
+    # a short row: the run's number, then numbers in the headers' units; the setting in words
+    m = run.metrics
+    row = (
+        f"| 1 | {m.time_to_b:.2f} | {m.rms_dev_t * 1e3:.1f} | {m.rms_dev_n * 1e3:.1f} "
+        f"| {m.peak_f_child:.1f} | {m.sparc:.2f} | {m.share_in_tube * 100:.0f} |"
+    )
+    assert row in r.metrics.content
+    assert "Run 1: Lead along the path, firm (N<T\u00a0SN=3)" in r.metrics.content
+    assert "to B<br>[s]" in r.metrics.content and "peak<br>[N]" in r.metrics.content
+    # the plots hold the run's T-N deviation (mm, to 0.1 mm) and child force at 100 Hz
+    t, dev_t, dev_n = r.plot_dev.handle.data
     assert len(t) == pytest.approx(len(run.t) / 10, abs=1)
-    assert np.allclose(dev_n, run.dev_tn[::10, 1] * 1e3)
-    # the x axis is time in seconds, not a date (uPlot's default); axes labelled, a legend
-    for plot in (r.plot_dev, r.plot_force, r.plot_therapist):
+    assert np.allclose(dev_n, run.dev_tn[::10, 1] * 1e3, rtol=0, atol=0.05 + 1e-9)
+    _, f_t, _ = r.plot_force.handle.data
+    assert np.allclose(f_t, run.f_child_tn[::10, 0], rtol=0, atol=0.005 + 1e-9)  # to 0.01 N
+    assert "no run yet" not in r.plot_dev.handle.title
+    # the x axis is time in seconds, not a date (uPlot's default); axes labelled with units,
+    # the legend entries with units, several y ticks (at most 18 px apart)
+    for plot in (r.plot_dev.handle, r.plot_force.handle, r.plot_therapist.handle):
         assert plot.scales["x"]["time"] is False and plot.legend["show"]
-        assert plot.axes[0]["label"] == "time [s]" and plot.axes[1]["label"]
+        assert plot.axes[0]["label"] == "time [s]" and plot.axes[1]["label"].endswith("]")
+        assert plot.series[0]["label"] == "t [s]"
+        unit = plot.axes[1]["label"].split("[")[1]
+        assert all(line["label"].endswith(f"[{unit}") for line in plot.series[1:])
+        assert plot.axes[1]["space"] <= 18
         assert plot.padding[0] > 0  # room for the top y label
     # the live trace followed the master handle
     assert len(learnt.scene._trace_master) > 20
@@ -431,8 +452,9 @@ def test_play_assisted_animates_and_stores_the_run_with_metrics(learnt):
     assert tuple(learnt.scene.token.position[:2]) == pytest.approx((ax, ay), abs=0.02)
     assert np.hypot(token_end[0] - ax, token_end[1] - ay) > 0.1
     assert not learnt.scene.target.visible and learnt.scene._trace_master == []
-    t, dev_t, _ = r.plot_dev.data
-    assert list(t) == [0.0, 1.0] and not dev_t.any()  # empty: 0 to 1 s, no date
+    t, dev_t, _ = r.plot_dev.handle.data
+    assert list(t) == [0.0, 1.0] and np.isnan(dev_t).all()  # empty: 0 to 1 s, no line, no date
+    assert r.plot_dev.handle.title.endswith("no run yet") and not r.plot_dev.has_data
 
 
 def test_restart_and_stop_drop_the_replay(learnt):
@@ -440,10 +462,14 @@ def test_restart_and_stop_drop_the_replay(learnt):
     r.speed.value = "×2"
     r.play_assisted()
     time.sleep(0.2)
+    assert not r.restart_button.disabled  # a run in progress can be restarted
     r.restart()
     assert learnt.loop.running and learnt.loop.sim_time() < 0.3
     r.stop()
     assert not learnt.loop.running and saved(learnt).runs == []
+    assert r.restart_button.disabled  # nothing to restart any more
+    with pytest.raises(RuntimeError, match="no run to restart"):
+        r.restart()
 
 
 def test_baseline_replay_is_stored_as_the_baseline(console):
@@ -452,15 +478,16 @@ def test_baseline_replay_is_stored_as_the_baseline(console):
     assert console.loop.wait_idle(20)
     baseline = saved(console).baseline
     assert baseline is not None and not baseline.metrics.success  # Fig. 7: the child misses B
-    assert "Unassisted baseline" in console.replay.metrics.content
+    content = console.replay.metrics.content
+    assert "| alone | no |" in content and "alone: unassisted baseline" in content
 
 
 def test_therapist_force_plot_of_a_chosen_trial(learnt):
     r = learnt.replay
     r.trial_pick.value = "Trial 3"
     trial = learnt.state.session.trials[2]
-    t, f_t, f_n = r.plot_therapist.data
-    assert np.allclose(f_t, trial.f_therapist_tn[::10, 0])
+    t, f_t, f_n = r.plot_therapist.handle.data
+    assert np.allclose(f_t, trial.f_therapist_tn[::10, 0], rtol=0, atol=0.005 + 1e-9)
     assert t[-1] == pytest.approx(trial.t[::10][-1])
 
 
@@ -496,7 +523,7 @@ def test_reports_and_exports_are_downloads_of_the_open_session(learnt, tmp_path)
     assert "therapy/dataset_description.json" in names
     motion = [n for n in names if n.endswith("_motion.tsv")]
     assert len(motion) == len(session.trials) + len(session.runs)
-    assert "SPARC" in learnt.replay.metrics.content and "%" in learnt.replay.metrics.content
+    assert "SPARC" in learnt.replay.metrics.content and "[%]" in learnt.replay.metrics.content
 
 
 def test_export_json_round_trips_and_csv_has_one_row_per_sample(learnt, tmp_path):
@@ -617,7 +644,8 @@ def test_a_run_keeps_the_model_it_followed_when_the_model_changes_meanwhile(lear
     session = saved(learnt)
     assert session.model.version == version + 1
     assert session.runs[0].model_version == version
-    assert "(older model)" in learnt.replay.metrics.content
+    content = learnt.replay.metrics.content
+    assert "| 1* |" in content and "* made with an older model" in content
 
 
 def test_buttons_follow_the_loop_in_every_panel(learnt):
@@ -798,10 +826,12 @@ def test_the_run_table_pages_newest_first_under_the_plots(learnt):
     assert replay.page.options == ("newest 1-10 of 25", "11-20 of 25", "21-25 of 25")
     assert replay.page.value == "newest 1-10 of 25"
     content = replay.metrics.content
-    assert "Run 25:" in content and "Run 16:" in content and "Run 15:" not in content
-    assert content.index("Run 25:") < content.index("Run 16:")  # newest first
+    assert "| 25 |" in content and "| 16 |" in content and "| 15 |" not in content
+    assert content.index("| 25 |") < content.index("| 16 |")  # newest first
     replay.page.value = "21-25 of 25"  # as a click in the list does
     content = replay.metrics.content
-    assert "Run 5:" in content and "Run 1:" in content and "Run 6:" not in content
-    order = [h.order for h in (replay.pick, replay.plot_dev, replay.plot_force, replay.metrics)]
+    assert "| 5 |" in content and "| 1 |" in content and "| 6 |" not in content
+    assert "Runs 5, 4, 3, 2, 1:" in content  # one line per setting under the table
+    plots = (replay.plot_dev.handle, replay.plot_force.handle)
+    order = [h.order for h in (replay.pick, *plots, replay.metrics)]
     assert order == sorted(order)  # the plots above the table

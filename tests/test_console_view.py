@@ -10,9 +10,17 @@ import pytest
 
 from app.console import camera
 from app.console.camera import View
-from app.console.layers import COLORS, LAYER_LABELS
+from app.console.layers import COLORS, LAYER_HINTS, LAYER_LABELS
 from app.console.panels.view import KEY, colour_key
-from app.console.scene import COIL_HEIGHT, HAND_HEIGHT, master_area, to_master_area
+from app.console.scene import (
+    COIL_HEIGHT,
+    HAND_HEIGHT,
+    HANDLE_SQUARE,
+    HANDLE_X,
+    HANDLE_Y,
+    master_area,
+    to_master_area,
+)
 from app.sim.field import TokenState
 from app.sim.world import World
 
@@ -56,14 +64,68 @@ def test_the_views_frame_the_table_and_zoom_around_it(console):
     for pose in (task, top):
         x, y, z = pose.look_at
         assert abs(x) <= w / 2 and abs(y) <= d / 2 and z == 0.0
-    # the top view looks straight down at the table's centre, the table filling 80 % of it
+    # the top view looks straight down at the table's centre, the table filling 80 % of it,
+    # from high up with a long lens: the slave's upper link is drawn near its true width
     direction = np.subtract(top.look_at, top.position) / top.distance
     assert direction == pytest.approx((0, 0, -1), abs=1e-2)
     assert max(w, d) / (2 * top.distance * math.tan(top.fov / 2)) == pytest.approx(0.8)
+    elbow_height = 0.3  # above the slave's elbow at A or B (0.25 m): magnified < 1.3 x
+    assert top.distance / (top.distance - elbow_height) < 1.3
     # the task view is from the child's side, above the table, and new tabs start with it
     assert task.position[1] < -d / 2 and task.position[2] > 0
     assert tuple(console.server.initial_camera.look_at) == pytest.approx(task.look_at)
     assert console.server.initial_camera.fov == pytest.approx(task.fov)
+
+
+def test_the_default_view_frames_the_table_large_with_both_robots(console):
+    """In the 3-D area of a 1440x900 window (the panel docked) the play table spans 56 % of
+    the width, the master's plate and the slave's arm in view (the pinhole projection checked
+    against a hand-made point first)."""
+    scenario = console.state.scenario
+    task = camera.view_of(scenario, View.TASK)
+    width, height = camera.VIEW_PX
+    (centre,) = camera.project(task, [task.look_at])
+    assert centre == pytest.approx((width / 2, height / 2))  # the orbit point mid-view
+    w, d = scenario.field.table_size
+    table = camera.project(task, [(x, y, 0) for x in (-w / 2, w / 2) for y in (-d / 2, d / 2)])
+    assert np.ptp(table[:, 0]) == pytest.approx(camera.TABLE_SHARE * width, rel=1e-3)
+    assert 0.55 <= camera.TABLE_SHARE <= 0.6
+    x0, x1, y0, y1 = master_area(scenario)
+    plate = [(x, y, 0) for x in (x0, x1) for y in (y0, y1)]
+    slave = [node(console, f"/slave/{n}").position for n in ("base", "link_0", "coil")]
+    for u, v in camera.project(task, [*plate, *slave]):
+        assert 0 < u < width and 0 < v < height
+    assert (table >= 0).all() and (table[:, 0] <= width).all() and (table[:, 1] <= height).all()
+
+
+def test_the_slave_arm_is_see_through_and_the_box_labels_large(console):
+    for name in ("link_0", "link_1", "coil"):
+        assert node(console, f"/slave/{name}").opacity < 0.6
+    for box in ("A", "B"):
+        assert node(console, f"/field/box_{box}/label").font_screen_scale >= 2.0
+
+
+def test_the_words_for_the_handle_are_the_colours_drawn(console):
+    """The gizmo is drei's: red and green arrows and a blue square; the key and the trial's
+    words say so, and nothing calls it pink."""
+    text = colour_key()
+    for color in (HANDLE_SQUARE, HANDLE_X, HANDLE_Y):
+        r, g, b = color
+        assert f"background:rgb({r},{g},{b})" in text
+    console.demonstrate.start_trial()
+    status = console.demonstrate.status.content
+    console.demonstrate.cancel_trial()
+    said = [m.body for m in console.messages if m.title == "Trial started"]
+    for words in (status, said[-1]):
+        assert "blue square between the red and green arrows" in words and "pink" not in words
+
+
+def test_one_name_per_layer_and_the_paper_only_in_the_hints(console):
+    boxes = console.learn.layer_boxes
+    for name, label in LAYER_LABELS.items():
+        assert boxes[name].label == label and boxes[name].hint == LAYER_HINTS[name]
+        assert not any(term in label for term in ("GMM", "GMR", "σ"))
+    assert any("GMR" in hint for hint in LAYER_HINTS.values())
 
 
 def test_the_colour_key_names_every_layer_in_its_colour(console):

@@ -30,13 +30,27 @@ from app.session import Recording
 log = logging.getLogger(__name__)
 
 LAYERS = ("trials", "ellipses_1", "ellipses_2", "mean", "tube", "preview")
+# one name per layer, in a therapist's words, used by the colour key, the layer switches, the
+# gains sentence and the guide; the paper's terms (GMM, GMR, sigma) only in the hints
 LAYER_LABELS = {
-    "trials": "Demonstrated paths",
-    "ellipses_1": "GMM ellipses 1σ",
-    "ellipses_2": "GMM ellipses 2σ",
-    "mean": "GMR mean",
-    "tube": "GMR tube",
-    "preview": "Assisted path preview",
+    "trials": "Your demonstrations",
+    "ellipses_1": "Learnt pieces, narrow",
+    "ellipses_2": "Learnt pieces, wide",
+    "mean": "Learnt path",
+    "tube": "Variability band",
+    "preview": "Child's path (preview)",
+}
+LAYER_HINTS = {
+    "trials": "the path of each demonstration (Fig. 8a)",
+    "ellipses_1": "the pieces of the movement the computer learnt: the GMM's Gaussians as "
+    "ellipses at 1 σ (Fig. 8b)",
+    "ellipses_2": "the pieces of the movement the computer learnt: the GMM's Gaussians as "
+    "ellipses at 2 σ (Fig. 8b)",
+    "mean": "the learnt average path: the GMR mean μ_t, eq. (12) (Fig. 8c)",
+    "tube": "how much your demonstrations varied around the learnt path: the GMR tube, "
+    "± the band's width in σ of eq. (16)",
+    "preview": "the path the child would follow with the gains in use: a preview of an "
+    "assisted run (purple)",
 }
 Z = {"trials": 0.001, "ellipses_1": 0.0015, "ellipses_2": 0.0014, "mean": 0.002, "tube": 0.0008}
 Z_PREVIEW = 0.0025

@@ -21,18 +21,24 @@ from app.sim.field import TokenState
 from app.sim.slave import phantom_points
 from app.sim.world import Pose, World
 
-MASTER_OFFSET = np.array([-0.42, 0.25])  # the master's own area, left of the play table [m]
+MASTER_OFFSET = np.array([-0.42, 0.35])  # the master's own area, behind the table to its left [m]
 MASTER_AREA = (0.5, 0.5)  # the master's plate (width, depth) [m], from 0.12 m behind its base
 HAND_HEIGHT = 0.03  # the therapist's handle, just above the slave's coil [m]
 HANDLE_PX = 140  # the handle's arrows on screen, whatever the zoom [px]
 LINK_RADIUS = 0.012
 COIL_HEIGHT = 0.012  # the coil as drawn [m]
 TRACE_SPACING = 0.002  # a live trace keeps a point every 2 mm of path
+SLAVE_OPACITY = 0.4  # the slave's links and coil are see-through: box B and the token show
+BOX_LABEL_SCALE, ROBOT_LABEL_SCALE = 2.0, 1.3  # labels' size, in units of viser's 12 px
 
 WOOD, BOX_A, BOX_B = (235, 218, 190), (70, 130, 220), (60, 170, 90)
 TOKEN, METAL, MASTER, SLAVE = (200, 60, 50), (150, 150, 160), (240, 150, 40), (90, 90, 110)
 HAND, CHILD, TRACE_M, TRACE_S = (220, 50, 160), (120, 120, 255), (240, 150, 40), (40, 40, 40)
 TANGENTIAL, NORMAL, TARGET = (220, 40, 40), (40, 170, 60), (255, 200, 0)
+# the handle's gizmo as the browser draws it: drei's PivotControls in its default axis colours
+# (viser's add_transform_controls has no colour option): a red arrow along X1, a green one along
+# X2, and a blue square between them that moves the handle in the table's plane
+HANDLE_X, HANDLE_Y, HANDLE_SQUARE = (255, 32, 96), (32, 223, 128), (32, 128, 255)
 
 
 def to_master_area(xy) -> np.ndarray:
@@ -114,7 +120,10 @@ class RobotScene:
                     f"/field/box_{name}/wall_{i}", color=color, dimensions=(sx, sy, 0.008),
                     position=(cx + dx, cy + dy, 0.004),
                 )  # fmt: skip
-            scene.add_label(f"/field/box_{name}/label", name, position=(cx, cy - h - 0.015, 0.01))
+            scene.add_label(
+                f"/field/box_{name}/label", name, position=(cx, cy - h - 0.008, 0.01),
+                font_screen_scale=BOX_LABEL_SCALE, anchor="top-center",
+            )  # fmt: skip
         self.token = scene.add_cylinder(
             "/field/token", radius=f.token_radius, height=0.005, color=TOKEN,
             position=(*f.box_a.center, 0.0025),
@@ -152,7 +161,10 @@ class RobotScene:
         self.anchors = [
             scene.add_icosphere(f"/child/anchor_{i}", radius=0.01, color=CHILD) for i in range(2)
         ]
-        scene.add_label("/master/label", "master (child)", position=(bx, by + 0.55, 0.01))
+        scene.add_label(
+            "/master/label", "master (child)", position=(bx, by + 0.55, 0.01),
+            font_screen_scale=ROBOT_LABEL_SCALE, anchor="bottom-center",
+        )  # fmt: skip
         self._place_anchors()
 
     def _place_anchors(self) -> None:
@@ -167,11 +179,22 @@ class RobotScene:
         )
         l1, l2 = s.link_lengths
         self.slave_links = [
-            scene.add_cylinder(f"/slave/link_{i}", radius=0.009, height=length, color=SLAVE)
+            scene.add_cylinder(
+                f"/slave/link_{i}",
+                radius=0.009,
+                height=length,
+                color=SLAVE,
+                opacity=SLAVE_OPACITY,
+            )  # fmt: skip
             for i, length in enumerate((l1, l2))
         ]
-        self.coil = scene.add_cylinder("/slave/coil", radius=0.012, height=COIL_HEIGHT, color=METAL)
-        scene.add_label("/slave/label", "slave (field)", position=(bx + 0.12, by + 0.05, 0.02))
+        self.coil = scene.add_cylinder(
+            "/slave/coil", radius=0.012, height=COIL_HEIGHT, color=METAL, opacity=SLAVE_OPACITY
+        )
+        scene.add_label(
+            "/slave/label", "slave (field)", position=(bx, by, bz + 0.01),
+            font_screen_scale=ROBOT_LABEL_SCALE, anchor="bottom-center",
+        )  # fmt: skip
 
     def _build_hand(self) -> None:
         scene, f = self.server.scene, self.scenario.field

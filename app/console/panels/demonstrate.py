@@ -129,7 +129,8 @@ class DemonstratePanel:
         limit = scenario.trial.drag_time_limit
         console.notify(
             "Trial started",
-            f"demonstration {n}: drag the pink handle from A to B and hold it over B until the "
+            f"demonstration {n}: drag the blue square between the red and green arrows from A "
+            "to B and hold it over B until the "
             f"token drops. The {limit:.0f} s clock starts when the handle moves.",
             client=client,
         )
@@ -352,7 +353,8 @@ class DemonstratePanel:
         if loop.waiting:
             self.clock.value = 0.0
             self.status.content = (
-                "**Trial ready** — drag the pink handle from A to B and hold it over B until the "
+                "**Trial ready** — drag the blue square between the red and green arrows from "
+                "A to B and hold it over B until the "
                 f"token drops. The clock ({limit:.0f} s) starts when the handle moves."
             )
             return

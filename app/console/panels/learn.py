@@ -8,32 +8,18 @@ from typing import TYPE_CHECKING
 import viser
 
 from app.config import LearnConfig, bounds
-from app.console.layers import LAYER_LABELS, LAYERS
+from app.console.layers import LAYER_HINTS, LAYER_LABELS, LAYERS
 from app.console.owner import owned
 from app.console.panels.sessions import md_escape
 from app.console.state import MODEL, SESSION, SETTINGS, TRIALS
 
 if TYPE_CHECKING:
     from app.console.app import Console
+    from app.learn.trajectory import TrajectoryModel
 
 K_MIN, K_MAX = (int(v) for v in bounds(LearnConfig, "n_components"))  # what the scenario takes
 SIGMA_RANGE = (0.5, 3.0)
 NBSP = "\u00a0"  # a number and its unit never break apart
-# the layers in plain words; the paper's names go to the hints
-PLAIN = {
-    "trials": ("Your paths", "each demonstration's path of the slave"),
-    "ellipses_1": ("Pieces, narrow", "the learnt pieces of the movement: GMM ellipses at 1 σ"),
-    "ellipses_2": ("Pieces, wide", "the learnt pieces of the movement: GMM ellipses at 2 σ"),
-    "mean": ("Learnt path", "the learnt average path: the GMR mean μ_t (12)"),
-    "tube": (
-        "Your variability",
-        "a band around the learnt path: the GMR tube, ± the width below in σ (16)",
-    ),
-    "preview": (
-        "Child's path",
-        "the path the child would follow with the gains (the preview of an assisted run)",
-    ),
-}
 
 
 class LearnPanel:
@@ -54,15 +40,17 @@ class LearnPanel:
             self.auto = gui.add_checkbox("Learn after each new trial", True)
             self.learn_button = gui.add_button("Learn", color="blue")
             self.diagnostics = gui.add_markdown("")
+            with gui.add_folder("Details for researchers", expand_by_default=False):
+                self.details = gui.add_markdown("")
             with gui.add_folder("Layers"):
                 self.layer_boxes = {
-                    name: gui.add_checkbox(*PLAIN.get(name, (LAYER_LABELS[name],))[:1], True,
-                                           hint=PLAIN.get(name, ("", None))[1])
+                    name: gui.add_checkbox(LAYER_LABELS[name], True, hint=LAYER_HINTS[name])
                     for name in LAYERS
-                }  # fmt: skip
+                }
                 self.sigma = gui.add_slider(
                     "Width of the band", *SIGMA_RANGE, 0.5, 2.0,
-                    hint="the tube's half-width in standard deviations σ of GMR (16)",
+                    hint="the half-width of the variability band in standard deviations σ of "
+                    "the GMR tube, eq. (16)",
                 )  # fmt: skip
         self.learn_button.on_click(cb(self.learn_now))
         self.k.on_update(cb(self.k_changed))
@@ -80,19 +68,17 @@ class LearnPanel:
         """Fit the GMM with the K of the slider on every trial; a notification while it fits."""
         console = self.console
         k = self._read_k(client)
-        learning = console.busy_until(console.state.learn(k), "Learning",
-                                      f"fitting K = {k} Gaussians…", client)  # fmt: skip
+        body = f"learning the path from the trials (detail {k})…"
+        learning = console.busy_until(console.state.learn(k), "Learning", body, client)
 
         def done(finished: Future) -> None:
-            model = finished.result().model  # a refusal is the caller's
+            session = finished.result()  # a refusal is the caller's
+            model = session.model
+            settled = "" if model.converged else UNSETTLED
             console.notify(
-                "Model learnt",
-                f"K = {model.n_components} from {len(model.trial_ids)} trials, "
-                f"{'converged' if model.converged else 'NOT converged'} in {model.n_iter} "
-                "iterations",
-                "success",
-                client,
-            )
+                "Model learnt", learnt_from(model.trial_ids, len(session.trials)) + settled,
+                "success", client,
+            )  # fmt: skip
 
         return self.owner.after(learning, done)
 
@@ -149,21 +135,16 @@ class LearnPanel:
                 f"_No model yet: {n} trial(s). Record trials, then Learn._"
                 if n else "_No model yet: record demonstrations first._"
             )  # fmt: skip
+            self.details.content = "_Nothing learnt yet._"
             return
         learnt = set(model.trial_ids)
         waiting = [t.id for t in session.trials if t.id not in learnt and t.metrics.success]
         failed = [t.id for t in session.trials if not t.metrics.success]
+        pieces = f"{model.n_components} piece{'s' if model.n_components != 1 else ''}"
         lines = [
-            "| what was learnt | |",
-            "|---|---|",
-            f"| detail (Gaussians K) | {model.n_components} |",
-            f"| from trials | {', '.join(map(str, model.trial_ids))} |",
-            f"| fit score (higher: closer to the trials) | {model.log_likelihood:.1f} |",
-            f"| learning | {'finished' if model.converged else 'stopped before it settled'} "
-            f"after {model.n_iter} steps |",
-            f"| variability rule | {model.covariance_rule} |",
-            f"| learnt movement lasts | {model.duration:.2f}{NBSP}s |",
-            f"| model version | {model.version} |",
+            f"**{learnt_from(model.trial_ids, len(session.trials))}**. The learnt movement "
+            f"lasts {model.duration:.1f}{NBSP}s, described in {pieces}."
+            + ("" if model.converged else UNSETTLED)
         ]
         if waiting:
             lines.append(
@@ -176,8 +157,44 @@ class LearnPanel:
             )
         lines += [f"\n_Note: {md_escape(note)}._" for note in model.notes]
         self.diagnostics.content = "\n".join(lines)
+        self.details.content = research_details(model)
+
+
+UNSETTLED = (
+    " Learning stopped before it settled: press *Learn* again, or change *Detail of the "
+    "learnt path*."
+)
+
+
+def _and(items: list) -> str:
+    """'1', '1 and 2', '1, 2 and 4'."""
+    words = [str(i) for i in items]
+    return words[0] if len(words) == 1 else f"{', '.join(words[:-1])} and {words[-1]}"
+
+
+def learnt_from(ids: list[int], n_trials: int) -> str:
+    """'Learnt from trials 1, 2, 4 and 5 (4 of 5)'."""
+    which = f"trial {ids[0]}" if len(ids) == 1 else f"trials {_and(ids)}"
+    return f"Learnt from {which} ({len(ids)} of {n_trials})"
+
+
+def research_details(model: TrajectoryModel) -> str:
+    """The learning's technical figures (the folder *Details for researchers*)."""
+    settled = "converged" if model.converged else "not converged"
+    rows = [
+        "| | |",
+        "|---|---|",
+        f"| Gaussians K of the GMM | {model.n_components} |",
+        f"| trials used | {', '.join(map(str, model.trial_ids))} |",
+        f"| log-likelihood (EM) | {model.log_likelihood:.1f} |",
+        f"| EM iterations | {model.n_iter} ({settled}) |",
+        f"| covariance rule | {model.covariance_rule} |",
+        f"| duration of the mean | {model.duration:.2f}{NBSP}s |",
+        f"| model version | {model.version} |",
+    ]
+    return "\n".join(rows)
 
 
 def _trials(ids: list[int]) -> str:
-    """'Trial 3' or 'Trials 1, 4'."""
-    return f"Trial {ids[0]}" if len(ids) == 1 else f"Trials {', '.join(map(str, ids))}"
+    """'Trial 3' or 'Trials 1 and 4'."""
+    return f"Trial {ids[0]}" if len(ids) == 1 else f"Trials {_and(ids)}"

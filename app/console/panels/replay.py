@@ -10,11 +10,12 @@ import numpy as np
 import viser
 
 from app.assist.controller import TNAssistController
+from app.assist.presets import preset_words
 from app.assist.reference import reference_for
 from app.console.loop import SPEEDS, RunRequest
 from app.console.owner import owned
 from app.console.panels.demonstrate import trial_label
-from app.console.plots import add_time_plot, empty, series
+from app.console.plots import DISTANCE, FORCE, TimePlot
 from app.console.state import BASELINE, MODEL, RUNS, SESSION, TRIALS
 from app.kinds import RecordingKind
 from app.session import Recording
@@ -26,21 +27,36 @@ if TYPE_CHECKING:
 SPEED_LABELS = {f"×{s:g}": s for s in SPEEDS}
 RUNS_PER_PAGE = 10  # rows of the run table at a time: the newest first
 BASELINE_LABEL = "Unassisted baseline"
+BASELINE_ROW = "alone"  # the baseline's short name in the run table
+OLDER = "*"  # marks a run of an older model in the run table
 NONE = "(none)"
 PLOT_RATE_HZ = 100.0  # samples drawn per second of a recording
-NBSP = "\u00a0"  # a number and its unit never break apart
+OWN_VALUES = "own values"
+# the run table's columns: the units in the headers once, numbers only in the cells
+TABLE_HEAD = (
+    "| run | to B<br>[s] | along<br>[mm] | across<br>[mm] | peak<br>[N] | smooth "
+    "| in tube<br>[%] |",
+    "|:--|--:|--:|--:|--:|--:|--:|",
+)
 TABLE_KEY = (
-    "_To B: when the token was dropped in B. Along, across: how far the hand stayed from the "
-    "moving target along and across the path (RMS). Peak force: the child's largest force. "
-    "Smooth: SPARC, closer to 0 is smoother. In tube: share of the run inside the learnt "
+    "_To B: when the token was dropped in B (no: never). Along, across: how far the hand "
+    "stayed from the moving target, along and across the path (RMS). Peak: the child's largest "
+    "force. Smooth: closer to 0 is smoother (SPARC). In tube: share of the run inside the learnt "
     "band._"
 )
 
 
+def setting_words(rec: Recording) -> str:
+    """The gains of a run in words: a Table 1 setting, or the sliders' own values."""
+    preset = rec.gains.preset if rec.gains is not None else None
+    return OWN_VALUES if not preset else preset_words(preset)
+
+
 def run_label(rec: Recording) -> str:
+    """A run as the *Plot run* list names it."""
     if rec.kind is RecordingKind.UNASSISTED:
         return BASELINE_LABEL
-    return f"Run {rec.id}: {rec.gains.preset or 'custom gains'}"
+    return f"Run {rec.id}: {setting_words(rec)}"
 
 
 def _page_label(first: int, n: int) -> str:
@@ -52,7 +68,7 @@ def _page_label(first: int, n: int) -> str:
 
 
 # T and N of the moving frame (Figs. 9 and 11): along the learnt path, and across it
-TN_LINES = (series("along the path (T)", "red"), series("across the path (N)", "green"))
+TN_LINES = (("along", "red"), ("across", "green"))
 
 
 def _thin(rec: Recording, *signals: np.ndarray | None) -> tuple[np.ndarray, ...]:
@@ -60,8 +76,43 @@ def _thin(rec: Recording, *signals: np.ndarray | None) -> tuple[np.ndarray, ...]
     step = max(1, int(round(1.0 / (PLOT_RATE_HZ * float(rec.t[1] - rec.t[0])))))
     out = [np.asarray(rec.t[::step], float)]
     for s in signals:
-        out.append(np.zeros(len(out[0])) if s is None else np.asarray(s[::step], float))
+        out.append(np.full(len(out[0]), np.nan) if s is None else np.asarray(s[::step], float))
     return tuple(out)
+
+
+def table_row(rec: Recording, current_model: int | None) -> str:
+    """One run of the run table: a short name, then numbers in the headers' units."""
+    m = rec.metrics
+
+    def num(v: float | None, scale: float = 1.0, fmt: str = ".1f") -> str:
+        return "–" if v is None else format(v * scale, fmt)
+
+    if rec.kind is RecordingKind.UNASSISTED:
+        name = BASELINE_ROW
+    else:
+        older = rec.kind is RecordingKind.ASSISTED and rec.model_version != current_model
+        name = f"{rec.id}{OLDER if older else ''}"
+    to_b = num(m.time_to_b, fmt=".2f") if m.success else "no"
+    along, across = num(m.rms_dev_t, 1e3), num(m.rms_dev_n, 1e3)  # m -> mm
+    tube = num(m.share_in_tube, 100.0, ".0f")
+    cells = (name, to_b, along, across, num(m.peak_f_child), num(m.sparc, fmt=".2f"), tube)
+    return "| " + " | ".join(cells) + " |"
+
+
+def settings_legend(shown: list[Recording], current_model: int | None) -> str:
+    """The settings of the rows shown, in words, one line per setting: 'Runs 7, 5: …'."""
+    by_setting: dict[str, list[str]] = {}
+    lines = []
+    for rec in shown:
+        if rec.kind is RecordingKind.UNASSISTED:
+            lines.append(f"{BASELINE_ROW}: {BASELINE_LABEL.lower()}, the child without help")
+        else:
+            by_setting.setdefault(setting_words(rec), []).append(str(rec.id))
+    for words, ids in by_setting.items():
+        lines.append(f"{'Run' if len(ids) == 1 else 'Runs'} {', '.join(ids)}: {words}")
+    if any(r.kind is RecordingKind.ASSISTED and r.model_version != current_model for r in shown):
+        lines.append(f"{OLDER} made with an older model")
+    return "  \n".join(lines)
 
 
 class ReplayPanel:
@@ -83,16 +134,16 @@ class ReplayPanel:
             )
             console.safety.add_stop_button()  # within reach while the replay runs
             self.pick = gui.add_dropdown("Plot run", (NONE,))
-            self.plot_dev = add_time_plot(
-                gui, "How far the hand is from the moving target", "distance [mm]", TN_LINES
+            self.plot_dev = TimePlot(
+                gui, "How far the hand is from the moving target", DISTANCE, TN_LINES
             )
-            self.plot_force = add_time_plot(gui, "The child's force", "force [N]", TN_LINES)
+            self.plot_force = TimePlot(gui, "The child's force", FORCE, TN_LINES)
             # the table under the plots, newest runs first, a page at a time
             self.page = gui.add_dropdown("Runs shown", (_page_label(0, 0),))
             self.metrics = gui.add_markdown("")
             self.trial_pick = gui.add_dropdown("Therapist force of", (NONE,))
-            self.plot_therapist = add_time_plot(
-                gui, "The therapist's force in the trial", "force [N]", TN_LINES
+            self.plot_therapist = TimePlot(
+                gui, "The therapist's force in the trial", FORCE, TN_LINES
             )
         self.play_button.on_click(cb(self.play_assisted))
         self.baseline_button.on_click(cb(self.play_baseline))
@@ -146,13 +197,11 @@ class ReplayPanel:
 
     @owned
     def restart(self, client: viser.ClientHandle | None = None) -> None:
-        """The same run again from its start (the current gains for an assisted run)."""
-        if self._last_start is None:
-            raise RuntimeError("nothing has been played yet")
-        loop = self.console.loop
-        if loop.mode is RecordingKind.DEMONSTRATION:
-            raise RuntimeError("a demonstration is running: finish or cancel it")
-        loop.cancel()
+        """The run in progress again from its start (the current gains for an assisted run);
+        the part already played is not stored."""
+        if not self._replaying() or self._last_start is None:
+            raise RuntimeError("no run to restart: press Play assisted or Play unassisted baseline")
+        self.console.loop.cancel()
         if self._last_start is RecordingKind.ASSISTED:
             self.play_assisted(client)
         else:
@@ -195,9 +244,8 @@ class ReplayPanel:
         self.baseline_button.disabled = busy or loop.stopped
         self.pause_button.disabled = self.stop_button.disabled = not replaying or loop.stopped
         self.pause_button.label = "Resume" if replaying and loop.paused else "Pause"
-        self.restart_button.disabled = (
-            self._last_start is None or loop.mode is RecordingKind.DEMONSTRATION or loop.stopped
-        )
+        # a restart starts the run in progress again: there is none to restart otherwise
+        self.restart_button.disabled = not replaying or self._last_start is None or loop.stopped
         if what & {SESSION, RUNS, BASELINE, MODEL}:
             self._metrics_table()
             self._runs_list()
@@ -222,25 +270,12 @@ class ReplayPanel:
         first = pages.index(self.page.value) * RUNS_PER_PAGE
         shown = [session.baseline] if session.baseline is not None else []
         shown += runs[first : first + RUNS_PER_PAGE]
-        rows = [TABLE_KEY, "", "| run | in B | to B | along | across | peak force | smooth "
-                "| in tube |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
-        for rec in shown:
-            m = rec.metrics
-
-            def mm(v: float | None) -> str:
-                return "–" if v is None else f"{v * 1e3:.1f}{NBSP}mm"
-
-            name = run_label(rec)
-            if rec.kind is RecordingKind.ASSISTED and rec.model_version != current:
-                name += " (older model)"
-            tb = "–" if m.time_to_b is None else f"{m.time_to_b:.2f}{NBSP}s"
-            sparc = "–" if m.sparc is None else f"{m.sparc:.2f}"
-            tube = "–" if m.share_in_tube is None else f"{m.share_in_tube:.0%}"
-            rows.append(
-                f"| {name} | {'yes' if m.success else 'no'} | {tb} | {mm(m.rms_dev_t)} "
-                f"| {mm(m.rms_dev_n)} | {m.peak_f_child:.2f}{NBSP}N | {sparc} | {tube} |"
-            )
-        self.metrics.content = "\n".join(rows) if len(rows) > 4 else "_No runs yet._"
+        if not shown:
+            self.metrics.content = "_No runs yet._"
+            return
+        rows = [*TABLE_HEAD, *(table_row(rec, current) for rec in shown)]
+        legend = settings_legend(shown, current)
+        self.metrics.content = "\n".join(rows) + f"\n\n{legend}\n\n{TABLE_KEY}"
 
     def _runs_list(self) -> None:
         labels = tuple(run_label(r) for r in self._recordings()) or (NONE,)
@@ -260,18 +295,19 @@ class ReplayPanel:
         by_label = {run_label(r): r for r in self._recordings()}
         rec = by_label.get(self.pick.value)
         if rec is None or rec.dev_tn is None:
-            self.plot_dev.data = self.plot_force.data = empty(2)
+            self.plot_dev.clear()
+            self.plot_force.clear()
             return
         t, dev, force = _thin(rec, rec.dev_tn, rec.f_child_tn)
-        self.plot_dev.data = (t, dev[:, 0] * 1e3, dev[:, 1] * 1e3)
-        self.plot_force.data = (t, force[:, 0], force[:, 1])
+        self.plot_dev.show(t, dev[:, 0] * 1e3, dev[:, 1] * 1e3)  # m -> mm
+        self.plot_force.show(t, force[:, 0], force[:, 1])
 
     def plot_trial(self) -> None:
         """The therapist's force in T-N of the trial picked (Fig. 9)."""
         by_label = {trial_label(t.id): t for t in self.console.state.session.trials}
         rec = by_label.get(self.trial_pick.value)
         if rec is None or rec.f_therapist_tn is None:
-            self.plot_therapist.data = empty(2)
+            self.plot_therapist.clear()
             return
         t, force = _thin(rec, rec.f_therapist_tn)
-        self.plot_therapist.data = (t, force[:, 0], force[:, 1])
+        self.plot_therapist.show(t, force[:, 0], force[:, 1])
