@@ -180,12 +180,8 @@ class RobotScene:
         l1, l2 = s.link_lengths
         self.slave_links = [
             scene.add_cylinder(
-                f"/slave/link_{i}",
-                radius=0.009,
-                height=length,
-                color=SLAVE,
-                opacity=SLAVE_OPACITY,
-            )  # fmt: skip
+                f"/slave/link_{i}", radius=0.009, height=length, color=SLAVE, opacity=SLAVE_OPACITY
+            )
             for i, length in enumerate((l1, l2))
         ]
         self.coil = scene.add_cylinder(
