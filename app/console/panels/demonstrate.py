@@ -129,8 +129,9 @@ class DemonstratePanel:
         limit = scenario.trial.drag_time_limit
         console.notify(
             "Trial started",
-            f"demonstration {n}: drag the pink handle from A to B and hold it over B until the "
-            f"token drops. The {limit:.0f} s clock starts when the handle moves.",
+            f"demonstration {n}: drag the blue square between the red and green arrows from A "
+            "to B and hold it still over the middle of B. The "
+            f"{limit:.0f} s clock starts when the handle moves.",
             client=client,
         )
 
@@ -353,8 +354,9 @@ class DemonstratePanel:
         if loop.waiting:
             self.clock.value = 0.0
             self.status.content = (
-                "**Trial ready** — drag the pink handle from A to B and hold it still over the "
-                f"middle of B. The clock ({limit:.0f} s) starts when the handle moves."
+                "**Trial ready** — drag the blue square between the red and green arrows from "
+                "A to B and hold it still over the middle of B. The clock "
+                f"({limit:.0f} s) starts when the handle moves."
             )
             return
         t = loop.sim_time()
