@@ -104,7 +104,8 @@ def to_recording(
 ) -> Recording:
     """A session recording of a simulated run, with its T-N signals and metrics.
 
-    An assisted run gives the model it followed and that model's version in the session.
+    An assisted run gives the model it followed and that model's version in the session, and
+    is stored with the law it ran under (``scenario.assistance``).
     """
     if record.stopped == "estop":
         raise ValueError(
@@ -129,6 +130,7 @@ def to_recording(
         seed=seed,
         pick_time=record.pick_time,
         gains=gains,
+        assistance=scenario.assistance if record.mode is RecordingKind.ASSISTED else None,
         model_version=model_version,
         **fields,
         **derived,

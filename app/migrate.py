@@ -13,8 +13,9 @@ not know (newer, or never written) is refused with a message that says what to d
   ``trial_ids`` are raised by one); the model may carry its learning ``notes`` (none in older
   files).
 - 3 -> 4: an assisted run may store the ``phase`` of a target that waits for the child and the
-  scenario may hold ``assistance`` and the child's ``effort`` and ``spasticity``; older files
-  have none of them, which means the paper's law and child: nothing to change.
+  ``assistance`` law it ran under, and the scenario may hold ``assistance`` and the child's
+  ``effort`` and ``spasticity``; older files have none of them, which means the paper's law and
+  child: nothing to change.
 """
 
 from __future__ import annotations

@@ -193,11 +193,13 @@ def add_run(
     gains: AssistGains,
     model: TrajectoryModel | None = None,
     model_version: int | None = None,
+    scenario: Scenario | None = None,
 ) -> Session:
     """The session with one more assisted run.
 
     The run is evaluated against the model it followed: ``model`` of version ``model_version``
-    if given (a run that started before a re-learning), else the session's current model.
+    if given (a run that started before a re-learning), else the session's current model. It
+    is stored with the law of ``scenario`` (the one it ran in; default the session's).
     """
     if model is None:
         model = current_model(session)
@@ -206,8 +208,9 @@ def add_run(
         model_version = session.model.version
     elif model_version is None:
         raise ValueError("add_run: give the version of the model the run followed")
+    law = session.scenario.assistance if scenario is None else scenario.assistance
     rec = to_recording(
-        session.scenario,
+        session.scenario.model_copy(update={"assistance": law}),
         record,
         next_id(session.runs),
         gains=gains,

@@ -24,7 +24,7 @@ from pydantic import (
 )
 
 from app.arrays import MAX_COUNT, Series, SignalPlanar, Stored, stored_length
-from app.config import AssistGains, Scenario
+from app.config import AssistanceConfig, AssistGains, Scenario
 from app.kinds import RecordingKind
 from app.learn.trajectory import TrajectoryModel
 from app.metrics import Metrics
@@ -96,6 +96,11 @@ class Recording(_Base):
     pick_time: float | None = Field(default=None, description="token picked in A [s]")
     drop_time: float | None = Field(default=None, description="token dropped in B [s]")
     gains: AssistGains | None = Field(default=None, description="T-N impedance of a run")
+    assistance: AssistanceConfig | None = Field(
+        default=None,
+        description="the assistance law an assisted run ran under (none in files before "
+        "version 4: the paper's)",
+    )
     model_version: int | None = Field(
         default=None,
         ge=1,

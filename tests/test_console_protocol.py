@@ -386,6 +386,7 @@ def test_an_upload_is_acknowledged_to_its_tab_only_and_its_notice_taken_away(
     uploader, other = connect(), connect()
     upload(uploader, console, "demo.json", demo_session.model_dump_json().encode(), parts=3)
     assert wait_until(lambda: console.state.session.name == "demo", timeout=10)
+    console.owner.call(lambda: None)  # the panels have drawn the opened session (K1 too)
     barrier(uploader, console)
     acks = [m for m in uploader.received if m["type"] == "FileTransferPartAck"]
     assert [a["transferred_bytes"] == a["total_bytes"] for a in acks] == [False, False, True]

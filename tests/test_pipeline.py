@@ -97,3 +97,23 @@ def test_a_learnt_path_that_ends_off_the_middle_of_b_is_noted(demo_session):
     assert "within 12 mm" in note  # B's half size 20 mm less the token's radius 8 mm
     relearnt = learn(scenario, demo_session.trials, version=2)
     assert relearnt.notes[-1] == note
+
+
+def test_a_run_is_stored_with_the_law_it_ran_under(demo_session, tmp_path):
+    from app.assist.presets import table1
+    from app.config import AssistanceConfig, TargetLaw
+    from app.pipeline import add_run, record_assisted
+    from app.store import SessionStore
+
+    waiting = AssistanceConfig(target=TargetLaw.PROGRESS)
+    scenario = demo_session.scenario.model_copy(update={"assistance": waiting})
+    gains = table1("T<N", 2)
+    record = record_assisted(scenario, demo_session.model, gains)
+    session = add_run(demo_session, record, gains, scenario=scenario)
+    assert session.runs[-1].assistance == waiting  # what it ran under...
+    assert session.scenario.assistance == AssistanceConfig()  # ...not the session's default
+    assert all(r.assistance == AssistanceConfig() for r in session.runs[:-1])  # the paper's
+    assert demo_session.trials[0].assistance is None and demo_session.baseline.assistance is None
+    store = SessionStore(tmp_path)
+    store.save(session)
+    assert store.load(session.name).runs[-1].assistance == waiting
