@@ -226,10 +226,18 @@ def check_sample_times(label: str, rec: Recording, dt: float) -> None:
 
 class SessionEvent(_Base):
     """Something the session must remember that is not a recording: an emergency stop, its
-    release, a change of the safety limits, a console that stopped during a run."""
+    release, a change of the safety limits or of the assistance law, a console that stopped
+    during a run."""
 
     time: IsoTime = Field(description="ISO 8601 time of the event")
-    kind: Literal["estop", "estop_released", "limits_changed", "interrupted", "migrated"]
+    kind: Literal[
+        "estop",
+        "estop_released",
+        "limits_changed",
+        "assistance_changed",
+        "interrupted",
+        "migrated",
+    ]
     during: RecordingKind | None = Field(
         default=None, description="the kind of run in progress, if any"
     )

@@ -22,6 +22,7 @@ SLOW_MODULES = {
     "test_fuzz_sessions.py": "fuzzes the session reader with hypothesis",
     "test_properties.py": "hypothesis property tests",
     "test_console.py": "replays and drags in real time on a live console",
+    "test_console_laws.py": "assisted runs and series in real time on a live console",
     "test_console_safety.py": "E-stops during real-time runs and scripted batches",
     "test_report.py": "renders the paper's figures of whole sessions",
 }

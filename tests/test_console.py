@@ -428,7 +428,7 @@ def test_play_assisted_animates_and_stores_the_run_with_metrics(learnt):
     m = run.metrics
     row = (
         f"| 1 | {m.time_to_b:.2f} | {m.rms_dev_t * 1e3:.1f} | {m.rms_dev_n * 1e3:.1f} "
-        f"| {m.peak_f_child:.1f} | {m.sparc:.2f} | {m.share_in_tube * 100:.0f} |"
+        f"| {m.peak_f_master:.1f} | {m.sparc:.2f} | {m.share_in_tube * 100:.0f} |"
     )
     assert row in r.metrics.content
     assert "Run 1: Lead along the path, firm (N<T\u00a0SN=3)" in r.metrics.content

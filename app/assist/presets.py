@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from app.config import AssistGains, ImpedanceGains
+from app.config import AssistanceConfig, AssistGains, ImpedanceGains, NormalStiffness, TargetLaw
 
 # Table 1 base rows (m, c, k) before scaling by ST or SN.
 _SOFT = (50.0, 140.0, 200.0)
@@ -57,6 +57,24 @@ def preset_words(name: str) -> str:
                 paper = name.replace(" ", "\u00a0")  # never broken across lines
                 return f"{_FAMILY_WORDS[family]}, {_SCALE_WORDS[scale]} ({paper})"
     raise ValueError(f"{name!r} is not a Table 1 preset; they are {', '.join(table1_presets())}")
+
+
+TARGET_WORDS = {
+    TargetLaw.TIME: "runs on with time (the paper)",
+    TargetLaw.PROGRESS: "waits for the child",
+}
+STIFFNESS_WORDS = {
+    NormalStiffness.FIXED: "the same all along (the paper)",
+    NormalStiffness.VARIANCE: "from your demonstrations: firm where they agreed",
+}
+
+
+def law_words(law: AssistanceConfig) -> str:
+    """An assistance law in plain words: 'target waits for the child, stiffness across the path
+    the same all along (the paper), help fades'."""
+    words = f"target {TARGET_WORDS[law.target]}, stiffness across the path "
+    words += STIFFNESS_WORDS[law.normal_stiffness]
+    return words + (", help fades" if law.adapt.enabled else "")
 
 
 def design(damping_ratio: float, natural_frequency: float, mass: float) -> ImpedanceGains:

@@ -23,6 +23,7 @@ from pydantic import ValidationError
 
 from app.assist.reference import ReferenceTrajectory, reference_for
 from app.config import format_validation_error
+from app.console.changes import Changed
 from app.console.layers import ModelLayers
 from app.console.loop import LoopState, RealTimeLoop, RunRequest
 from app.console.numbers import checked_number
@@ -83,6 +84,7 @@ class Console:
         state.on_save_error = lambda e: self.report(e, None, "saving")
         self.preview = Preview(self.owner, self._preview_ready)
         self._run_token: int | None = None  # the live run's marker (recovery)
+        self._stored = False  # the live assisted run was stored (a series goes on)
         self.safety = SafetyPanel(self)  # first: the E-stop is the top of the panel
         self.recover = RecoverPanel(self)
         self.sessions = SessionsPanel(self)
@@ -289,6 +291,7 @@ class Console:
             self.layers.draw_trials(session.trials)
         if what & {SESSION, MODEL}:
             self.layers.draw_model(self.reference)
+        if what & {SESSION, MODEL, Changed.ASSISTANCE}:
             self.request_preview()
         for panel in self._panels():
             panel.refresh(what)
@@ -326,7 +329,8 @@ class Console:
             if request.kind is RecordingKind.DEMONSTRATION:
                 self._store_trial(record)
             elif request.kind is RecordingKind.ASSISTED:
-                self.state.add_run(record, request.gains, request.model)
+                self.state.add_run(record, request.gains, request.model, request.scenario)
+                self._stored = True
                 self.notify("Assisted run stored", self.replay.summary(record), "success")
             else:
                 self.state.set_baseline(record)
@@ -352,6 +356,8 @@ class Console:
         self.state.clear_running(token)
         self.scene.show_hand(False)
         self.refresh_controls()
+        stored, self._stored = self._stored, False
+        self.gains.laws.run_over(request, stored)  # a series goes on
 
     def _store_trial(self, record: SimRun) -> None:
         """A dragged demonstration ended: stored, and learnt from if it placed the token (a

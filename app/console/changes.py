@@ -17,5 +17,6 @@ class Changed(StrEnum):
     SETTINGS = "settings"  # the scenario's learning settings (K)
     EVENTS = "events"  # the session's event log
     SAFETY = "safety"  # its safety limits
+    ASSISTANCE = "assistance"  # its assistance law (scenario.assistance)
     CONTROLS = "controls"  # what may be started now (a run, a batch or the E-stop changed)
     SAVED = "saved"  # the session reached the disk, or could not

@@ -15,7 +15,8 @@ import threading
 from collections.abc import Callable
 from concurrent.futures import Future
 
-from app.config import AssistGains, ChildConfig, SafetyConfig, Scenario
+from app.assist.presets import law_words
+from app.config import AssistanceConfig, AssistGains, ChildConfig, SafetyConfig, Scenario
 from app.console import recovery
 from app.console.batch import Batch, ScriptedBatches
 from app.console.changes import Changed
@@ -242,10 +243,26 @@ class ConsoleState(ScriptedBatches):
         record: SimRun,
         gains: AssistGains,
         model: TrajectoryModel | None = None,
+        scenario: Scenario | None = None,
     ) -> None:
-        """Store an assisted run, evaluated against the model it followed (default: current)."""
+        """Store an assisted run, evaluated against the model it followed (default: current),
+        with the law of the scenario it ran in (default: the session's)."""
         version = None if model is None else model.version
-        self.apply(lambda s: add_run(s, record, gains, model, version), RUNS)
+        self.apply(lambda s: add_run(s, record, gains, model, version, scenario), RUNS)
+
+    @owned
+    def set_assistance(self, assistance: AssistanceConfig) -> bool:
+        """Use this assistance law from the next run on (recorded as an event); False if it is
+        the one in use. Refused while something moves."""
+        if self.busy:
+            raise RuntimeError("a run is in progress: the help changes between runs")
+        old = self.scenario.assistance
+        if assistance == old:
+            return False
+        scenario = Scenario.model_validate({**self.scenario.model_dump(), "assistance": assistance})
+        self.apply(lambda s: replace(s, scenario=scenario), Changed.ASSISTANCE)
+        self.record_event("assistance_changed", detail=law_words(assistance))
+        return True
 
     @owned
     def set_gains(self, gains: AssistGains) -> None:

@@ -18,6 +18,7 @@ from app.assist.presets import preset_words, table1_presets
 from app.config import AssistGains, ImpedanceGains
 from app.console.changes import Changed
 from app.console.owner import owned
+from app.console.panels.laws import LawsBox
 from app.console.panels.suggest import SuggestBox
 from app.console.state import MODEL, SESSION
 
@@ -73,6 +74,7 @@ class GainsPanel:
                 "Setting", (CUSTOM, *OPTIONS), initial_value=_option(gains), hint=PRESET_HINT
             )
             self.suggest = SuggestBox(console, self)
+            self.laws = LawsBox(console)
             self.keep = gui.add_checkbox(
                 "Scale together, keep how it settles", False,
                 hint="one slider per direction scales m, c and k by one factor: the damping "
@@ -230,7 +232,8 @@ class GainsPanel:
             self.preview_md.content = (
                 "_Whether the child would reach B shows once a model is learnt._"
             )
-        self.suggest.refresh(what & {SESSION, MODEL, Changed.GAINS})
+        self.suggest.refresh(what & {SESSION, MODEL, Changed.GAINS, Changed.ASSISTANCE})
+        self.laws.refresh(what)
 
 
 def _option(gains: AssistGains) -> str:

@@ -9,9 +9,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 import viser
 
-from app.assist.controller import TNAssistController
 from app.assist.presets import preset_words
 from app.assist.reference import reference_for
+from app.assist.waiting import make_controller
 from app.console.loop import SPEEDS, RunRequest
 from app.console.owner import owned
 from app.console.panels.demonstrate import trial_label
@@ -40,9 +40,9 @@ TABLE_HEAD = (
 )
 TABLE_KEY = (
     "_To B: when the token was dropped in B (no: never). Along, across: how far the hand "
-    "stayed from the moving target, along and across the path (RMS). Peak: the child's largest "
-    "force. Smooth: closer to 0 is smoother (SPARC). In tube: share of the run inside the learnt "
-    "band._"
+    "stayed from the moving target, along and across the path (RMS). Peak: the largest force "
+    "the robot pushed the child's hand with (as in Suggest gains). Smooth: closer to 0 is "
+    "smoother (SPARC). In tube: share of the run inside the learnt band._"
 )
 
 
@@ -95,7 +95,7 @@ def table_row(rec: Recording, current_model: int | None) -> str:
     to_b = num(m.time_to_b, fmt=".2f") if m.success else "no"
     along, across = num(m.rms_dev_t, 1e3), num(m.rms_dev_n, 1e3)  # m -> mm
     tube = num(m.share_in_tube, 100.0, ".0f")
-    cells = (name, to_b, along, across, num(m.peak_f_child), num(m.sparc, fmt=".2f"), tube)
+    cells = (name, to_b, along, across, num(m.peak_f_master), num(m.sparc, fmt=".2f"), tube)
     return "| " + " | ".join(cells) + " |"
 
 
@@ -164,8 +164,9 @@ class ReplayPanel:
         if model is None:
             raise RuntimeError("no model yet: record demonstrations and learn first")
         reference = reference_for(model, state.scenario.control.heading_speed)
-        table = reference.table(state.scenario.control.dt)
-        self._start(RecordingKind.ASSISTED, controller=TNAssistController(table, gains),
+        law = state.scenario.assistance  # the paper's, or another (How the help works)
+        controller = make_controller(reference, gains, law, state.scenario.control.dt)
+        self._start(RecordingKind.ASSISTED, controller=controller,
                     gains=gains, model=model)  # fmt: skip
 
     @owned

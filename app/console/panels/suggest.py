@@ -79,7 +79,7 @@ class SuggestBox:
     def refresh(self, what: set[str]) -> None:
         """A new session or model: the old table no longer applies. Gains changed by hand
         after it: the table stays, saying it was made for other gains."""
-        if what & {Changed.SESSION, Changed.MODEL}:
+        if what & {Changed.SESSION, Changed.MODEL, Changed.ASSISTANCE}:
             self.last = None
             self.table.content = ""
         elif Changed.GAINS in what and self.last is not None:

@@ -1,0 +1,248 @@
+"""How the help works (inside the Gains folder): the assistance law beside the paper's, and a
+series of runs whose help fades.
+
+The law is the session's ``scenario.assistance`` (changed between runs, recorded as an event;
+each run stores the law it ran under). The paper's law is the default: a target that runs with
+time and one normal stiffness along the whole path. The options (``docs/assistance.md``): a
+target that waits for the child, a normal stiffness from the demonstrations' variability (its
+profile drawn against the path's time), and help that fades after each run of a series.
+
+*Play a series* plays N assisted runs one after another in the real-time loop (each stored,
+each stoppable by the E-stop); with the fading help on, the gains of each run are those
+:func:`app.assist.adapt.next_gains` gives after the one before. The trend plot shows the
+stiffness of every run of the session, and whether it reached B.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import viser
+
+from app.assist.adapt import next_gains
+from app.assist.presets import STIFFNESS_WORDS, TARGET_WORDS
+from app.assist.reference import reference_for
+from app.assist.stiffness import normal_stiffness_profile
+from app.config import AssistanceConfig, NormalStiffness, TargetLaw, bounds
+from app.console.changes import Changed
+from app.console.owner import owned
+from app.console.plots import AXIS_FONT, empty, series
+from app.kinds import RecordingKind
+
+if TYPE_CHECKING:
+    from app.console.app import Console
+    from app.console.loop import RunRequest
+
+TARGETS = {words: law for law, words in TARGET_WORDS.items()}
+STIFFNESSES = {words: law for law, words in STIFFNESS_WORDS.items()}
+LEAD_CM = tuple(100.0 * b for b in bounds(AssistanceConfig, "max_lead"))
+K_N_RANGE = (bounds(AssistanceConfig, "k_normal_min")[0] or 1.0,
+             bounds(AssistanceConfig, "k_normal_max")[1])  # fmt: skip
+SERIES_MAX = 10
+
+
+class LawsBox:
+    """The law's controls, the k_N profile, the series and its trend (in the Gains folder)."""
+
+    def __init__(self, console: Console) -> None:
+        self.console = console
+        self.owner = console.owner
+        self._series_left = 0  # runs still to play in the series under way
+        gui, cb = console.server.gui, console.callback
+        law = console.state.scenario.assistance
+        with gui.add_folder("How the help works", expand_by_default=False):
+            self.target = gui.add_dropdown(
+                "The moving target", tuple(TARGETS), initial_value=TARGET_WORDS[law.target],
+                hint="the paper's target runs on with time whatever the child does; one that "
+                "waits slows down when the child falls behind along the path and never runs "
+                "ahead by more than the lead below (docs: assistance)",
+            )  # fmt: skip
+            self.lead = gui.add_slider(
+                "Target's lead at most [cm]", *LEAD_CM, 0.5, 100.0 * law.max_lead,
+                hint="the waiting target stops this far ahead of the child along the path "
+                "(assistance.max_lead)",
+            )  # fmt: skip
+            self.stiffness = gui.add_dropdown(
+                "Stiffness across the path", tuple(STIFFNESSES),
+                initial_value=STIFFNESS_WORDS[law.normal_stiffness],
+                hint="the paper: the same k_N all along. From your demonstrations: k_N is "
+                "higher where your trials agreed and lower where they varied (minimal "
+                "intervention), within the range below; damping and heaviness follow, so the "
+                "way it settles stays",
+            )  # fmt: skip
+            self.k_min = gui.add_slider(
+                "Softest across the path [N/m]", *K_N_RANGE, 5.0, law.k_normal_min,
+                hint="k_N is kept at least this (assistance.k_normal_min)",
+            )  # fmt: skip
+            self.k_max = gui.add_slider(
+                "Firmest across the path [N/m]", *K_N_RANGE, 5.0, law.k_normal_max,
+                hint="k_N is kept at most this (assistance.k_normal_max)",
+            )  # fmt: skip
+            self.profile = gui.add_uplot(
+                empty(1), ({"label": "time [s]"}, series("across", "green", "N/m")),
+                title="Stiffness across the path along the movement",
+                scales={"x": {"time": False}}, legend={"show": True},
+                axes=({"label": "time along the path [s]", "font": AXIS_FONT},
+                      {"label": "k_N [N/m]", "font": AXIS_FONT, "size": 52}),
+                aspect=2.0, visible=False,
+            )  # fmt: skip
+            self.fading = gui.add_checkbox(
+                "Help fades as the child succeeds", law.adapt.enabled,
+                hint="in a series, after each run the stiffness goes down if the child kept to "
+                "the path and reached B, and up if not (error-based, with forgetting; the "
+                "demonstrations' own spread counts as no error)",
+            )  # fmt: skip
+            self.apply_button = gui.add_button("Use this help", hint="from the next run on")
+            self.law_md = gui.add_markdown("")
+            self.n_runs = gui.add_slider("Runs in a series", 1, SERIES_MAX, 1, 5)
+            self.series_button = gui.add_button(
+                "Play a series", hint="assisted runs one after another, each stored; with the "
+                "fading help each starts from what the one before showed",
+            )  # fmt: skip
+            self.trend = gui.add_uplot(
+                empty(2), ({"label": "run"}, series("along", "red", "N/m"),
+                            series("across", "green", "N/m")),
+                title="Stiffness of each run", scales={"x": {"time": False}},
+                legend={"show": True},
+                axes=({"label": "run", "font": AXIS_FONT},
+                      {"label": "stiffness [N/m]", "font": AXIS_FONT, "size": 52}),
+                aspect=2.0,
+            )  # fmt: skip
+            self.trend_md = gui.add_markdown("")
+        self.apply_button.on_click(cb(self.apply))
+        self.series_button.on_click(cb(self.play_series))
+        self._show(law)
+
+    # --- callbacks (on the owner thread) ------------------------------------------------------
+    def chosen(self) -> AssistanceConfig:
+        """The law the controls describe (not yet in use)."""
+        law = self.console.state.scenario.assistance
+        target, stiffness = self.target.value, self.stiffness.value
+        if target not in TARGETS or stiffness not in STIFFNESSES:
+            raise ValueError("pick one of the listed targets and stiffnesses")
+        c = self.console.clamp_number
+        lead = c(self.lead, *LEAD_CM, 100.0 * law.max_lead) / 100.0
+        k_min = c(self.k_min, *K_N_RANGE, law.k_normal_min)
+        k_max = c(self.k_max, *K_N_RANGE, law.k_normal_max)
+        if k_min > k_max:
+            raise ValueError(
+                f"the softest stiffness ({k_min:g} N/m) is above the firmest ({k_max:g} N/m)"
+            )
+        lag_free = min(law.lag_free, lead / 2)
+        return law.model_copy(
+            update={
+                "target": TARGETS[target], "max_lead": lead, "lag_free": lag_free,
+                "normal_stiffness": STIFFNESSES[stiffness], "k_normal_min": k_min,
+                "k_normal_max": k_max,
+                "adapt": law.adapt.model_copy(update={"enabled": bool(self.fading.value)}),
+            }
+        )  # fmt: skip
+
+    @owned
+    def apply(self, client: viser.ClientHandle | None = None) -> bool:
+        """Use the chosen law from the next run on (refused while something moves)."""
+        law = AssistanceConfig.model_validate(self.chosen().model_dump())
+        changed = self.console.state.set_assistance(law)
+        if changed:
+            self.console.notify("Help changed", "from the next run on", "success", client)
+        else:
+            self.console.notify("Help", "unchanged: nothing to apply", client=client)
+        return changed
+
+    @owned
+    def play_series(self, client: viser.ClientHandle | None = None) -> None:
+        """Play ``Runs in a series`` assisted runs one after another (see the module doc)."""
+        n = int(self.console.clamp_number(self.n_runs, 1, SERIES_MAX, 5, client))
+        self._series_left = n - 1
+        try:
+            self.console.replay.play_assisted(client)
+        except Exception:
+            self._series_left = 0
+            raise
+        self.console.notify("Series", f"run 1 of {n}", client=client)
+
+    def run_over(self, request: RunRequest, stored: bool) -> None:
+        """(Owner.) A run of the loop is over: the series goes on with the next run, with the
+        gains the fading help gives after this one, unless it was not stored (stopped, E-stop)
+        or the session changed."""
+        if self._series_left <= 0 or request.kind is not RecordingKind.ASSISTED:
+            return
+        state = self.console.state
+        if not stored or state.latch.is_set() or request.session_name != state.session.name:
+            self._series_left = 0
+            self.console.notify("Series ended", "the last run was not stored", "error")
+            return
+        self._series_left -= 1
+        law = state.scenario.assistance
+        last = state.session.runs[-1]
+        if law.adapt.enabled and state.model is not None:
+            gains = next_gains(last.gains, last.metrics, state.model, law.adapt,
+                               heading_speed=state.scenario.control.heading_speed)  # fmt: skip
+            self.console.gains.set_gains(gains)
+        self.owner.submit(self._next_run)  # a command of its own, after this run's end
+
+    def _next_run(self) -> None:
+        try:
+            self.console.replay.play_assisted()
+        except Exception as e:
+            self._series_left = 0
+            self.console.report(e, None, "the series")
+
+    def stop_series(self) -> None:
+        """No more runs of the series (Stop, E-stop)."""
+        self._series_left = 0
+
+    # --- view ---------------------------------------------------------------------------------
+    def refresh(self, what: set[str]) -> None:
+        state = self.console.state
+        if what & {Changed.SESSION, Changed.ASSISTANCE}:
+            self._show(state.scenario.assistance)
+        if what & {Changed.SESSION, Changed.ASSISTANCE, Changed.MODEL, Changed.GAINS}:
+            self._draw_profile()
+        if what & {Changed.SESSION, Changed.RUNS}:
+            self._draw_trend()
+        busy = state.busy
+        self.apply_button.disabled = busy
+        self.series_button.disabled = busy or state.model is None or self.console.loop.stopped
+
+    def _show(self, law: AssistanceConfig) -> None:
+        self.target.value = TARGET_WORDS[law.target]
+        self.stiffness.value = STIFFNESS_WORDS[law.normal_stiffness]
+        self.lead.value = 100.0 * law.max_lead
+        self.k_min.value, self.k_max.value = law.k_normal_min, law.k_normal_max
+        self.fading.value = law.adapt.enabled
+        self.lead.visible = law.target is TargetLaw.PROGRESS
+        variance = law.normal_stiffness is NormalStiffness.VARIANCE
+        self.k_min.visible = self.k_max.visible = self.profile.visible = variance
+        paper = law.is_paper and not law.adapt.enabled
+        self.law_md.content = (
+            "In use: **the paper's help**." if paper else
+            f"In use: target **{TARGET_WORDS[law.target]}**, stiffness across the path "
+            f"**{STIFFNESS_WORDS[law.normal_stiffness]}**"
+            + (", **help fades** in a series." if law.adapt.enabled else ".")
+        )  # fmt: skip
+
+    def _draw_profile(self) -> None:
+        state = self.console.state
+        law, model = state.scenario.assistance, state.model
+        if law.normal_stiffness is not NormalStiffness.VARIANCE or model is None:
+            return
+        reference = reference_for(model, state.scenario.control.heading_speed)
+        t = model.tube.t
+        k = normal_stiffness_profile(reference, state.gains, law, t)
+        self.profile.data = (np.round(t, 2), np.round(k, 1))
+
+    def _draw_trend(self) -> None:
+        runs = self.console.state.session.runs
+        if not runs:
+            self.trend.data = empty(2)
+            self.trend_md.content = "_No runs yet._"
+            return
+        ids = np.array([r.id for r in runs], float)
+        k_t = np.array([r.gains.tangential.k for r in runs])
+        k_n = np.array([r.gains.normal.k for r in runs])
+        self.trend.data = (ids, k_t, k_n)
+        last = runs[-10:]
+        marks = " ".join(f"{r.id}{'✔' if r.metrics.success else '✘'}" for r in last)
+        self.trend_md.content = f"Reached B (✔) or not (✘), the last runs: {marks}"

@@ -1,0 +1,80 @@
+"""The console's *How the help works* (issue: assistance beyond the paper): the law picked in
+the Gains folder is used by the live run, the preview and Suggest gains, stored with each run and
+recorded as an event; a series of runs with the fading help changes the gains run by run."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from viser_client import wait_until
+
+from app.assist.adapt import next_gains
+from app.assist.presets import STIFFNESS_WORDS, TARGET_WORDS, table1
+from app.config import AssistanceConfig, NormalStiffness, TargetLaw
+
+
+@pytest.fixture
+def learnt(console):
+    console.demonstrate.scripted_demonstrations()
+    assert console.preview.wait_idle(10)
+    console.replay.speed.value = "×4"
+    return console
+
+
+def test_the_waiting_target_is_used_by_the_run_and_stored_with_it(learnt):
+    laws = learnt.gains.laws
+    assert learnt.state.scenario.assistance == AssistanceConfig()  # the paper's by default
+    assert "the paper's help" in laws.law_md.content and not laws.lead.visible
+    laws.target.value = TARGET_WORDS[TargetLaw.PROGRESS]
+    laws.lead.value = 5.0  # cm
+    assert laws.apply()
+    law = learnt.state.scenario.assistance
+    assert law.target is TargetLaw.PROGRESS and law.max_lead == pytest.approx(0.05)
+    assert laws.lead.visible and "waits for the child" in laws.law_md.content
+    event = learnt.state.session.events[-1]
+    assert event.kind == "assistance_changed" and "waits for the child" in event.detail
+    assert learnt.preview.wait_idle(10)
+    assert learnt.preview.last.record.signals["phase"] is not None  # the preview follows it
+    learnt.replay.play_assisted()
+    assert learnt.loop.wait_idle(30)
+    run = learnt.state.store.load(learnt.state.session.name).runs[-1]
+    assert run.assistance == law and run.phase is not None
+    assert np.all(np.diff(run.phase) >= 0) and np.any(run.phase < run.t)  # it waited
+    assert not laws.apply()  # the same again: nothing changes
+
+
+def test_the_variance_stiffness_draws_its_profile_within_the_range(learnt):
+    laws = learnt.gains.laws
+    laws.stiffness.value = STIFFNESS_WORDS[NormalStiffness.VARIANCE]
+    laws.k_min.value, laws.k_max.value = 100.0, 900.0
+    laws.apply()
+    assert laws.profile.visible and laws.k_min.visible
+    t, k = laws.profile.data
+    assert len(t) == len(learnt.state.model.tube.t) and np.all((k >= 100.0) & (k <= 900.0))
+    assert k.max() > k.min()  # firm where the demonstrations agreed, softer where they varied
+    laws.k_min.value = 2000.0  # above the firmest: refused, nothing changes
+    with pytest.raises(ValueError, match="above the firmest"):
+        laws.apply()
+    assert learnt.state.scenario.assistance.k_normal_min == 100.0
+
+
+def test_a_series_with_fading_help_changes_the_gains_run_by_run(learnt):
+    laws = learnt.gains.laws
+    laws.fading.value = True
+    laws.apply()
+    learnt.gains.set_gains(table1("T<N", 1))
+    laws.n_runs.value = 3
+    laws.play_series()
+    assert wait_until(lambda: len(learnt.state.session.runs) == 3, timeout=60)
+    assert learnt.loop.wait_idle(30)
+    runs = learnt.state.session.runs
+    model, adapt = learnt.state.model, learnt.state.scenario.assistance.adapt
+    speed = learnt.state.scenario.control.heading_speed
+    for before, after in zip(runs, runs[1:], strict=False):  # each from the one before
+        assert after.gains == next_gains(before.gains, before.metrics, model, adapt,
+                                         heading_speed=speed)  # fmt: skip
+    assert runs[0].gains == table1("T<N", 1) and runs[1].gains != runs[0].gains
+    ids, k_t, k_n = laws.trend.data
+    assert list(ids) == [r.id for r in runs] and list(k_n) == [r.gains.normal.k for r in runs]
+    assert all(r.assistance.adapt.enabled for r in runs)
+    assert len(learnt.state.session.runs) == 3  # and no fourth
