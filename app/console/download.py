@@ -24,7 +24,7 @@ from pathlib import Path
 import viser
 from viser import _messages
 
-CHUNK_BYTES = 1 << 20
+CHUNK_BYTES = 1 << 18  # 256 KiB: 1 MiB parts cut the scene updates during a download to ~30/s
 WINDOW = 4  # parts queued but not yet handed to the socket
 
 
