@@ -183,9 +183,11 @@ def test_first_load_draws_the_master_in_its_area_and_the_slave_over_the_table(ch
         client = next(iter(console.server.get_clients().values()))
         project = pixel_of(page, client)
         nodes = console.server.scene._handle_from_node_name
-        knob = project(nodes["/master/knob"].position)
+        at = np.asarray(nodes["/master/knob"].position, float)
+        knob = project(at)
+        foot = project((at[0], at[1], 0.0))  # under the knob, on the plate (the knob is raised)
         area = [project(c) for c in corners(*master_area(scenario))]
-        assert inside(area, knob), (knob, area)
+        assert inside(area, foot), (foot, area)
         w, d = scenario.field.table_size
         table = [project(c) for c in corners(-w / 2, w / 2, -d / 2, d / 2)]
         assert inside(table, project(nodes["/slave/coil"].position))

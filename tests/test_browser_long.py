@@ -31,12 +31,12 @@ def test_a_300_recording_session_pages_its_run_table_under_the_plots(
     console = build_console(store, "long", port=0)
     try:
         with console_page(chromium, console) as page:
-            table = page.locator("table").filter(has_text="peak force")
+            table = page.locator("table").filter(has_text="in tube")
             table.wait_for(timeout=30_000)
             rows = table.locator("tbody tr")
             assert rows.count() == 11  # the baseline and ten runs
             first_run = rows.nth(1).locator("td").first.inner_text()
-            assert first_run.startswith(f"Run {session.runs[-1].id}")  # the newest first
+            assert first_run.strip() == str(session.runs[-1].id)  # the newest first
             box = table.bounding_box()
             assert box["height"] < 600  # one screen, not 11,000 px
             plot = page.get_by_text("How far the hand is from the moving target").first
@@ -47,9 +47,7 @@ def test_a_300_recording_session_pages_its_run_table_under_the_plots(
             page.get_by_role("option", name=oldest).click()
             wait_until(lambda: console.replay.page.value == oldest, 10, "the oldest page")
             wait_until(lambda: rows.count() == 5, 10, "the baseline and four runs")
-            assert (
-                rows.nth(4).locator("td").first.inner_text().startswith(f"Run {session.runs[0].id}")
-            )
+            assert rows.nth(4).locator("td").first.inner_text().strip() == str(session.runs[0].id)
     finally:
         console.close()
         console.server.stop()

@@ -45,7 +45,7 @@ def test_plots_read_seconds_not_dates(chromium, console):
         page.get_by_role("button", name="Play assisted").click()
         wait_until(lambda: len(console.state.session.runs) == 1, 60, "the run to be stored")
         page.evaluate("window.__drawn.length = 0")
-        plot = page.locator(".uplot").first
+        plot = page.locator(".uplot:visible").first  # (the folded Gains plots are hidden)
         plot.scroll_into_view_if_needed()
         box = plot.bounding_box()
         page.mouse.move(box["x"] + box["width"] * 0.5, box["y"] + box["height"] * 0.5)
@@ -56,7 +56,7 @@ def test_plots_read_seconds_not_dates(chromium, console):
         assert not [t for t in drawn if DATE.search(t)], drawn
         for label in ("time [s]", "distance [mm]", "force [N]"):
             assert label in drawn, (label, drawn)
-        legend = page.locator(".u-legend").first.inner_text()
+        legend = plot.locator(".u-legend").first.inner_text()
         assert "along [mm]" in legend and "across [mm]" in legend  # with the units
         assert not DATE.search(legend), legend  # the hovered time is a number of seconds
 

@@ -166,9 +166,10 @@ def test_safety_limits_apply_to_the_next_run_and_are_recorded(learnt):
     with pytest.raises(RuntimeError, match="between runs"):
         console.safety.apply_limits()
     console.replay.stop()
-    console.safety.force.value = 1e9  # a raw client's value: clamped to the slider
+    console.safety.force.value = 1e9  # a raw client's value: not used, the limit in use stays
     console.safety.apply_limits()
-    assert console.state.scenario.safety.master_force_limit == 100.0
+    assert console.state.scenario.safety.master_force_limit == 4.0
+    assert wait_until(lambda: console.safety.force.value == 4.0)  # and back in the box
 
 
 def test_a_run_leaves_a_marker_until_it_ends(console):

@@ -534,10 +534,12 @@ def test_schema_versions_migrate_load_or_say_why_not(version):
     text = json.dumps(doc)
     if type(version) is not int:
         assert_says(_refusal(text), "schema_version: ", "whole number")
-    elif version == 1:
-        expected = replace(BASE, events=[]).model_dump_json()
+    elif version in (1, 2):  # their models had no notes (this short one has one: it ends off B)
+        model = BASE.model.model_copy(update={"notes": []})
+        events = [] if version == 1 else BASE.events
+        expected = replace(BASE, events=events, model=model).model_dump_json()
         assert parse_session(text, SOURCE).model_dump_json() == expected
-    elif version in (2, 3):
+    elif version in (3, 4):
         assert parse_session(text, SOURCE).model_dump_json() == TEXT
     else:
         message = _refusal(text)

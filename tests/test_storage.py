@@ -65,7 +65,8 @@ def test_a_session_opens_lazily_and_reads_a_recording_when_needed(
 ):
     store = SessionStore(tmp_path)
     store.save(demo_session)
-    folder_mod.CACHE.clear()
+    # a cache of its own: a console of an earlier test may still put recordings in the shared one
+    monkeypatch.setattr(folder_mod, "CACHE", folder_mod._Cache(folder_mod.CACHE_BYTES))
     reads = []
     real = folder_mod.RecordingFile.load
     monkeypatch.setattr(folder_mod.RecordingFile, "load", lambda s: reads.append(s.file) or real(s))

@@ -64,7 +64,7 @@ class LawsBox:
                 "(assistance.max_lead)",
             )  # fmt: skip
             self.stiffness = gui.add_dropdown(
-                "Stiffness across the path", tuple(STIFFNESSES),
+                "Across the path, the stiffness is", tuple(STIFFNESSES),
                 initial_value=STIFFNESS_WORDS[law.normal_stiffness],
                 hint="the paper: the same k_N all along. From your demonstrations: k_N is "
                 "higher where your trials agreed and lower where they varied (minimal "
