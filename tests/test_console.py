@@ -252,23 +252,38 @@ def test_the_discard_button_asks_for_a_second_click(learnt):
 
 
 def test_child_profile_applies_to_an_empty_session_and_starts_a_new_one_otherwise(console):
-    d = console.demonstrate
+    d = console.demonstrate.child
     d.k1.value, d.k2.value, d.pseudonym.value = 35.0, 12.5, "lion"
-    d.apply_child()
+    d.apply()
     assert console.state.session.name == "therapy"
     assert saved(console).scenario.child.stiffness == (35.0, 12.5)
     console.demonstrate.scripted_demonstrations()
     d.k1.value = 60.0
-    d.apply_child()
+    d.apply()
     new = console.state.session
     assert new.name != "therapy" and new.trials == [] and new.scenario.child.stiffness[0] == 60.0
     assert len(console.state.store.load("therapy").trials) == 5  # the old session is kept
     assert new.scenario.child.pseudonym == "lion"
 
 
+def test_a_child_who_moves_on_their_own_is_set_in_the_profile(console):
+    d = console.demonstrate.child
+    assert d.effort.value == 0.0 and d.spasticity.value == 0.0  # the paper's child
+    d.effort.value, d.pace.value, d.spasticity.value = 8.0, 9.0, 20.0
+    d.apply()
+    child = console.state.scenario.child
+    assert (child.effort.strength, child.effort.pace, child.spasticity.damping) == (8.0, 9.0, 20.0)
+    assert child.effort.weakness == 0.0 and child.stiffness == (20.0, 22.0)  # the rest kept
+    console.sessions.new_session()  # the same child in a new session: the sliders show it
+    d.effort.value = 0.0
+    console.sessions.picker.value = console.state.session.name
+    console.sessions.open_picked()
+    assert d.effort.value == 8.0
+
+
 def test_a_bad_pseudonym_is_refused_and_nothing_changes(console):
-    console.demonstrate.pseudonym.value = ""
-    console.demonstrate.apply_button.value = True
+    console.demonstrate.child.pseudonym.value = ""
+    console.demonstrate.child.apply_button.value = True
     assert "pseudonym" in errors(console)[-1].body
     assert console.state.scenario.child.pseudonym == "child-1"
 
@@ -602,8 +617,8 @@ def test_a_session_goes_on_with_its_last_runs_gains_and_a_new_child_with_the_def
     learnt.replay.play_assisted()
     assert learnt.loop.wait_idle(30)
     learnt.gains.set_gains(table1("T<N", 1))  # changed after the run, never played
-    learnt.demonstrate.k1.value = 30.0
-    learnt.demonstrate.apply_child()  # a new child: a new session, the paper's default
+    learnt.demonstrate.child.k1.value = 30.0
+    learnt.demonstrate.child.apply()  # a new child: a new session, the paper's default
     assert learnt.state.gains == table1("T<N", 2)
     assert learnt.gains.sliders["tangential", "k"].value == table1("T<N", 2).tangential.k
     learnt.sessions.picker.value = "therapy"
@@ -613,9 +628,9 @@ def test_a_session_goes_on_with_its_last_runs_gains_and_a_new_child_with_the_def
 
 
 def test_a_new_child_profile_says_it_continues_in_a_new_session(learnt):
-    learnt.demonstrate.k1.value = 30.0
-    learnt.demonstrate.pseudonym.value = "lion"
-    learnt.demonstrate.apply_child()
+    learnt.demonstrate.child.k1.value = 30.0
+    learnt.demonstrate.child.pseudonym.value = "lion"
+    learnt.demonstrate.child.apply()
     new = learnt.state.session
     assert new.name != "therapy" and new.scenario.child.pseudonym == "lion"
     info = learnt.sessions.info.content
@@ -725,7 +740,7 @@ def test_opening_a_session_keeps_its_k(console):
 
 
 def test_an_unchanged_child_profile_keeps_the_session(learnt):
-    learnt.demonstrate.apply_child()
+    learnt.demonstrate.child.apply()
     assert learnt.state.session.name == "therapy"
 
 

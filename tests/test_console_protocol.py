@@ -71,7 +71,7 @@ def notes(client: RawClient, since: int = 0) -> list[str]:
 def barrier(client: RawClient, console) -> None:
     """Wait until the server has handled all ``client`` sent: messages are handled in order, and
     viser sets a slider's value first, even for a client without camera (K1 has no callback)."""
-    k1 = console.demonstrate.k1
+    k1 = console.demonstrate.child.k1
     value = (k1.value + 1.0) % 200.0
     gui(client, k1, value=value)
     assert wait_until(lambda: k1.value == value)
@@ -448,7 +448,7 @@ def test_a_huge_text_is_neither_kept_nor_sent_to_other_tabs(console, connect):
     from app.console.guard import MAX_TEXT_CHARS
 
     sender, watcher = connect(), connect()
-    field = console.demonstrate.pseudonym
+    field = console.demonstrate.child.pseudonym
     before = field.value
     since_w, since_s = len(watcher.received), len(sender.received)
     gui(sender, field, value="x" * (40 * 2**20))
@@ -472,12 +472,14 @@ def test_a_download_streams_from_disk_with_few_parts_in_memory(console, connect,
     path = tmp_path / "big.zip"
     path.write_bytes(data)
     buffer = client._websock_connection.get_message_buffer()
-    waiting, push = [], buffer.push
+    waiting, parts_pushed, push = [], [], buffer.push
 
     def counting_push(message):  # parts queued but not yet taken by the client's socket
         push(message)
         if type(message).__name__ == "FileTransferPart":
-            waiting.append(buffer.message_counter - 1 - buffer.generator_cursors[client.client_id])
+            parts_pushed.append(buffer.message_counter - 1)
+            cursor = buffer.generator_cursors[client.client_id]
+            waiting.append(sum(i > cursor for i in parts_pushed))
 
     buffer.push = counting_push
     assert send_file(client, "big.zip", path, chunk_bytes=2**20, window=2) == 6
@@ -492,4 +494,4 @@ def test_a_download_streams_from_disk_with_few_parts_in_memory(console, connect,
     assert start["mime_type"] == "application/zip" and start["save_immediately"]
     got = b"".join(m["content"] for m in sorted(parts(), key=lambda m: m["part_index"]))
     assert got == data
-    assert max(waiting) <= 2 + 1  # the window, plus any message queued meanwhile by the scene
+    assert max(waiting) <= 2  # the window: never more parts waiting in the server's buffer

@@ -10,6 +10,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -67,9 +68,15 @@ def test_a_session_opens_lazily_and_reads_a_recording_when_needed(
     store.save(demo_session)
     # a cache of its own: a console of an earlier test may still put recordings in the shared one
     monkeypatch.setattr(folder_mod, "CACHE", folder_mod._Cache(folder_mod.CACHE_BYTES))
-    reads = []
+    reads, me = [], threading.get_ident()
     real = folder_mod.RecordingFile.load
-    monkeypatch.setattr(folder_mod.RecordingFile, "load", lambda s: reads.append(s.file) or real(s))
+
+    def load(source):  # this test's reads only (another test's thread may be reading its own)
+        if threading.get_ident() == me and source.folder == store.folder("demo"):
+            reads.append(source.file)
+        return real(source)
+
+    monkeypatch.setattr(folder_mod.RecordingFile, "load", load)
     session = store.load("demo")
     assert reads == [] and not any(r.signals_loaded() for _, r in session.recordings())
     assert [r.metrics.success for r in session.runs] == [

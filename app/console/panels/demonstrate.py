@@ -12,9 +12,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 import viser
 
-from app.config import ChildConfig, bounds
 from app.console.loop import RunRequest
 from app.console.owner import owned
+from app.console.panels.child import ChildBox
 from app.console.scene import HAND_HEIGHT
 from app.console.state import SESSION, TRIALS
 from app.kinds import RecordingKind
@@ -28,10 +28,6 @@ if TYPE_CHECKING:
 
 NO_TRIAL = "(no trial)"
 IDENTITY = (1.0, 0.0, 0.0, 0.0)
-# the sliders span what the scenario accepts
-K_RANGE = bounds(ChildConfig, "stiffness")
-TREMOR_RANGE = bounds(ChildConfig, "tremor_amplitude")
-TREMOR_HZ_RANGE = bounds(ChildConfig, "tremor_hz")
 CLOCK_PERIOD = 0.25  # the trial's time bar is redrawn four times a second (wall clock) [s]
 CONFIRM_WITHIN = 10.0  # a second click on Discard within this confirms it [s]
 
@@ -54,21 +50,10 @@ class DemonstratePanel:
         self.owner = console.owner
         self._last_drag = console.state.scenario.field.box_a.center
         gui, cb = console.server.gui, console.callback
-        child = console.state.scenario.child
         with gui.add_folder("Demonstrate"):
             self.status = gui.add_markdown("")
             self.clock = gui.add_progress_bar(0.0, visible=False, color="green")
-            with gui.add_folder("Child profile", expand_by_default=False):
-                self.k1 = gui.add_slider("Spring K1 [N/m]", *K_RANGE, 0.5, child.stiffness[0])
-                self.k2 = gui.add_slider("Spring K2 [N/m]", *K_RANGE, 0.5, child.stiffness[1])
-                self.tremor = gui.add_slider(
-                    "Tremor [N]", *TREMOR_RANGE, 0.05, child.tremor_amplitude
-                )
-                self.tremor_hz = gui.add_slider(
-                    "Tremor rate [Hz]", *TREMOR_HZ_RANGE, 0.5, child.tremor_hz
-                )
-                self.pseudonym = gui.add_text("Pseudonym (never a real name)", child.pseudonym)
-                self.apply_button = gui.add_button("Apply child profile")
+            self.child = ChildBox(console)
             self.start_button = gui.add_button("Start trial", color="green")
             self.finish_button = gui.add_button("Finish trial", disabled=True)
             self.cancel_button = gui.add_button("Cancel trial", disabled=True)
@@ -80,7 +65,6 @@ class DemonstratePanel:
             self.trials_table = gui.add_markdown("")
             self.pick = gui.add_dropdown("Trial", (NO_TRIAL,))
             self.discard_button = gui.add_button("Discard trial", color="red")
-        self.apply_button.on_click(cb(self.apply_child))
         self.start_button.on_click(cb(self.start_trial))
         self.finish_button.on_click(cb(self.finish_trial))
         self.cancel_button.on_click(cb(self.cancel_trial))
@@ -280,36 +264,6 @@ class DemonstratePanel:
 
         return self.owner.after(self.console.state.discard_trial(ids[label]), done)
 
-    @owned
-    def apply_child(self, client: viser.ClientHandle | None = None) -> None:
-        """Use the profile in the sliders; a session with recordings continues in a new one."""
-        c = self.console
-        old = c.state.scenario.child
-        k1 = c.clamp_number(self.k1, *K_RANGE, old.stiffness[0], client)
-        k2 = c.clamp_number(self.k2, *K_RANGE, old.stiffness[1], client)
-        amp = c.clamp_number(self.tremor, *TREMOR_RANGE, old.tremor_amplitude, client)
-        hz = c.clamp_number(self.tremor_hz, *TREMOR_HZ_RANGE, old.tremor_hz, client)
-        child = ChildConfig.model_validate(
-            {**old.model_dump(), "stiffness": (k1, k2), "tremor_amplitude": amp,
-             "tremor_hz": hz, "pseudonym": self.pseudonym.value.strip()}
-        )  # fmt: skip
-        if child == old:
-            c.notify("Child profile", "unchanged: nothing to apply", client=client)
-            return
-        if c.loop.running:
-            raise RuntimeError("a run is in progress: finish or stop it first")
-        in_place = c.state.set_child(child)
-        if in_place:
-            c.notify("Child profile", "applied to this session", "success", client)
-        else:
-            c.notify(
-                "Child profile",
-                f"the recordings so far belong to the old profile: continuing in the new "
-                f"session {c.state.session.name!r}",
-                "info",
-                client,
-            )
-
     # --- view ---------------------------------------------------------------------------------
     def refresh(self, what: set[str]) -> None:
         console = self.console
@@ -317,7 +271,7 @@ class DemonstratePanel:
         demonstrating = console.loop.mode is RecordingKind.DEMONSTRATION
         busy, stopped = console.state.busy, console.loop.stopped
         self.start_button.disabled = self.scripted_button.disabled = busy or stopped
-        self.apply_button.disabled = busy
+        self.child.enable(busy)
         self.discard_button.disabled = busy or not session.trials  # nothing to discard
         self.finish_button.disabled = self.cancel_button.disabled = (
             not demonstrating or console.loop.stopped
@@ -328,11 +282,7 @@ class DemonstratePanel:
         else:
             self.status.content = f"{len(session.trials)} trial(s) in this session."
         if SESSION in what:
-            child = session.scenario.child
-            self.k1.value, self.k2.value = child.stiffness
-            self.tremor.value = child.tremor_amplitude
-            self.tremor_hz.value = child.tremor_hz
-            self.pseudonym.value = child.pseudonym
+            self.child.show(session.scenario.child)
             self.scripted_button.label = (
                 f"Scripted demonstrations ({session.scenario.n_demonstrations})"
             )
