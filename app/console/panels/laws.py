@@ -25,6 +25,7 @@ from app.assist.presets import STIFFNESS_WORDS, TARGET_WORDS
 from app.assist.reference import reference_for
 from app.assist.stiffness import normal_stiffness_profile
 from app.config import AssistanceConfig, NormalStiffness, TargetLaw, bounds
+from app.config_assist import AdaptConfig
 from app.console.changes import Changed
 from app.console.owner import owned
 from app.console.plots import AXIS_FONT, empty, series
@@ -37,8 +38,9 @@ if TYPE_CHECKING:
 TARGETS = {words: law for law, words in TARGET_WORDS.items()}
 STIFFNESSES = {words: law for law, words in STIFFNESS_WORDS.items()}
 LEAD_CM = tuple(100.0 * b for b in bounds(AssistanceConfig, "max_lead"))
-K_N_RANGE = (bounds(AssistanceConfig, "k_normal_min")[0] or 1.0,
-             bounds(AssistanceConfig, "k_normal_max")[1])  # fmt: skip
+# the sliders' span: the scenario accepts k_N up to 1e5 N/m (from a file), but a slider that
+# wide cannot set the useful range; 10 kN/m is the adaptation's own default ceiling
+K_N_RANGE = (5.0, AdaptConfig.model_fields["k_max"].default)
 SERIES_MAX = 10
 
 
@@ -106,7 +108,7 @@ class LawsBox:
                 title="Stiffness of each run", scales={"x": {"time": False}},
                 legend={"show": True},
                 axes=({"label": "run", "font": AXIS_FONT},
-                      {"label": "stiffness [N/m]", "font": AXIS_FONT, "size": 52}),
+                      {"label": "k [N/m]", "font": AXIS_FONT, "size": 52}),
                 aspect=2.0,
             )  # fmt: skip
             self.trend_md = gui.add_markdown("")
