@@ -98,3 +98,18 @@ def test_a_series_stores_each_runs_level(demo_session):
     assert runs[2].metrics.success
     with pytest.raises(ValueError, match="at least 1 run"):
         record_series(demo_session, start, 0)
+
+
+def test_a_level_at_the_mass_bound_stays_within_it_after_rounding():
+    """m = 35.857142857142854 kg scaled by 1e4 / m gives 10000.000000000002 in floating point:
+    the adapted mass is kept at the bound (found by the property test of test_safety.py)."""
+    from app.assist.adapt import _level
+    from app.config import ImpedanceGains, bounds
+
+    m = 35.857142857142854
+    assert m * (1e4 / m) > 1e4  # the rounding this guards against
+    gains = ImpedanceGains(m=m, c=2.0 * m, k=m)  # k = m: the mass reaches its bound first
+    config = AdaptConfig(enabled=True, k_min=1e4, k_max=1e5)  # asks for k (so m) x 1e4 / m+
+    got = _level(gains, 0.0, 0.0, config)
+    assert got.m == bounds(ImpedanceGains, "m")[1] == 1e4
+    assert got.damping_ratio == pytest.approx(gains.damping_ratio, rel=1e-12)

@@ -45,8 +45,17 @@ def test_plots_read_seconds_not_dates(chromium, console):
         page.get_by_role("button", name="Play assisted").click()
         wait_until(lambda: len(console.state.session.runs) == 1, 60, "the run to be stored")
         page.evaluate("window.__drawn.length = 0")
-        plot = page.locator(".uplot:visible").first  # (the folded Gains plots are hidden)
-        plot.scroll_into_view_if_needed()
+        # the deviation plot (the folded Gains plots are hidden); viser redraws a plot's element
+        # when its data arrives, so a scroll may meet a detached one: tried again
+        plot = page.locator(".uplot:visible", has_text="How far the hand").first
+        for attempt in range(5):
+            try:
+                plot.scroll_into_view_if_needed(timeout=5_000)
+                break
+            except Exception:
+                if attempt == 4:
+                    raise
+                page.wait_for_timeout(500)
         box = plot.bounding_box()
         page.mouse.move(box["x"] + box["width"] * 0.5, box["y"] + box["height"] * 0.5)
         page.wait_for_timeout(1500)

@@ -67,7 +67,13 @@ def _level(gains: ImpedanceGains, eps: float, gain: float, config: AdaptConfig) 
         value = getattr(gains, name)
         r = min(r, hi / value) if hi is not None else r
         r = max(r, math.nextafter(lo / value, math.inf)) if lo else r  # gt: strictly above
-    return ImpedanceGains(m=gains.m * r, c=gains.c * r, k=gains.k * r)
+    scaled = {}
+    for name in ("m", "c", "k"):  # and kept within them after rounding (one ulp either way)
+        lo, hi = bounds(ImpedanceGains, name)
+        value = getattr(gains, name) * r
+        value = min(value, hi) if hi is not None else value
+        scaled[name] = max(value, math.nextafter(lo, math.inf)) if lo is not None else value
+    return ImpedanceGains(**scaled)
 
 
 def next_gains(
