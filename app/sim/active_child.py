@@ -23,16 +23,7 @@ import math
 
 from app.config import ChildConfig, FieldConfig
 from app.sim.child import SpringChild
-
-
-def minimum_jerk(u: float) -> tuple[float, float]:
-    """s(u) = 10u^3 - 15u^4 + 6u^5 and ds/du on u in [0, 1] (held outside)."""
-    if u <= 0.0:
-        return 0.0, 0.0
-    if u >= 1.0:
-        return 1.0, 0.0
-    u2 = u * u
-    return u2 * u * (10.0 - 15.0 * u + 6.0 * u2), 30.0 * u2 * (1.0 - u) ** 2
+from app.sim.therapist import minimum_jerk
 
 
 def saturate(fx: float, fy: float, limit: float) -> tuple[float, float]:
