@@ -191,10 +191,6 @@ class LawsBox:
             self._series_left = 0
             self.console.report(e, None, "the series")
 
-    def stop_series(self) -> None:
-        """No more runs of the series (Stop, E-stop)."""
-        self._series_left = 0
-
     # --- view ---------------------------------------------------------------------------------
     def refresh(self, what: set[str]) -> None:
         state = self.console.state
