@@ -25,6 +25,7 @@ SLOW_MODULES = {
     "test_console_laws.py": "assisted runs and series in real time on a live console",
     "test_console_safety.py": "E-stops during real-time runs and scripted batches",
     "test_report.py": "renders the paper's figures of whole sessions",
+    "test_console_close.py": "closes a console in the middle of an export and a fit",
 }
 
 

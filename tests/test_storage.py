@@ -10,7 +10,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -66,14 +65,13 @@ def test_a_session_opens_lazily_and_reads_a_recording_when_needed(
 ):
     store = SessionStore(tmp_path)
     store.save(demo_session)
-    # a cache of its own: a console of an earlier test may still put recordings in the shared one
+    # a cache of its own, empty (the shared one may hold this test's files from an earlier test)
     monkeypatch.setattr(folder_mod, "CACHE", folder_mod._Cache(folder_mod.CACHE_BYTES))
-    reads, me = [], threading.get_ident()
+    reads = []
     real = folder_mod.RecordingFile.load
 
-    def load(source):  # this test's reads only (another test's thread may be reading its own)
-        if threading.get_ident() == me and source.folder == store.folder("demo"):
-            reads.append(source.file)
+    def load(source):  # every thread's reads (a closed console leaves no reader behind)
+        reads.append(source.file)
         return real(source)
 
     monkeypatch.setattr(folder_mod.RecordingFile, "load", load)
@@ -284,6 +282,9 @@ def test_saves_killed_at_random_moments_never_lose_a_completed_run(tmp_path, dem
         proc = subprocess.Popen([sys.executable, "-c", WRITER, str(store.directory)], cwd=ROOT,
                                 stdout=subprocess.PIPE, text=True)  # fmt: skip
         assert proc.stdout.readline().strip() == "ready"
+        # one save completed first, so that the kill falls during a later one, whatever the
+        # machine's speed (a busy machine may complete none in a fixed time)
+        completed.append(int(proc.stdout.readline()))
         time.sleep(rng.uniform(0.0, 0.3))
         proc.send_signal(signal.SIGKILL)
         proc.wait(10)
@@ -294,7 +295,7 @@ def test_saves_killed_at_random_moments_never_lose_a_completed_run(tmp_path, dem
         assert set(completed) <= set(ids), "a completed run was lost"
         assert ids == sorted(ids) and len(set(ids)) == len(ids)
         assert not list((tmp_path / "sessions" / "demo").glob(".*.tmp"))
-    assert len(completed) > 15  # the kills fell during saves, not only before the first
+    assert len(completed) >= 15  # every kill came after a completed save
     back = parse_session(session_json(store.load("demo")), "all")  # every file whole
     assert [r.id for r in back.runs][: len(demo_session.runs)] == [r.id for r in demo_session.runs]
 

@@ -128,8 +128,8 @@ class Console:
 
     def callback(self, fn: Callable[..., Any], on_owner: bool = True) -> Callable[[Any], None]:
         """A GUI event handler calling ``fn(client)`` as a command on the owner thread (or, with
-        ``on_owner=False``, in viser's thread for work that only reads the session, such as an
-        export); it waits for the command and any job it starts. Any failure becomes a
+        ``on_owner=False``, on the owner's export lane for work that only reads the session,
+        such as an export); it waits for the command and any job it starts. Any failure becomes a
         notification, so no message from a client can stop the server or leave it half-changed."""
 
         @functools.wraps(fn)
@@ -139,7 +139,7 @@ class Console:
                 if on_owner:
                     self.owner.call(fn, client)
                 else:
-                    fn(client)
+                    self.owner.export(fn, client)
             except Exception as e:
                 self.report(e, client, getattr(fn, "__name__", "action"))
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import threading
 from typing import TYPE_CHECKING, Any
 
 import viser
@@ -64,6 +63,4 @@ def _put_back_later(
                 client,
             )
 
-    timer = threading.Timer(TYPING_PAUSE_S, lambda: console.owner.submit(check))
-    timer.daemon = True
-    timer.start()
+    console.owner.later(TYPING_PAUSE_S, check)

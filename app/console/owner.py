@@ -32,12 +32,18 @@ T = TypeVar("T")
 TICK_S = 0.002  # while a run is loaded, the owner wakes this often to step it
 
 
+EXPORTS_AT_ONCE = 4  # downloads to several tabs at a time (the others run their work in order)
+CLOSE_WAIT_S = 30.0  # close() waits this long for the owner thread before it gives up on it
+
+
 class Lane(StrEnum):
-    """The worker threads: slow pure work, and writing files. Each runs its work in order, and
-    a save never waits behind a fit, nor a fit behind a save."""
+    """The worker threads: slow pure work, writing files, and exports (which only read the
+    session; up to ``EXPORTS_AT_ONCE`` at a time). The job and save lanes each run their work
+    in order; a save never waits behind a fit or an export, nor a fit behind a save."""
 
     JOB = "job"
     SAVE = "save"
+    EXPORT = "export"
 
 
 _EMPTY = object()
@@ -49,7 +55,10 @@ class Owner:
     def __init__(self, name: str = "console-owner") -> None:
         self._queue: queue.SimpleQueue = queue.SimpleQueue()  # (fn, args, future), None: stop
         self._lanes = {
-            lane: ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"console-{lane}")
+            lane: ThreadPoolExecutor(
+                max_workers=EXPORTS_AT_ONCE if lane is Lane.EXPORT else 1,
+                thread_name_prefix=f"console-{lane}",
+            )
             for lane in Lane
         }
         self._pending_jobs = 0  # counted on the owner thread only
@@ -59,6 +68,8 @@ class Owner:
         self.listeners: list[Callable[[set[str]], None]] = []
         self.tick: Callable[[], None] | None = None
         self.busy: Callable[[], bool] = lambda: False
+        self.on_close: list[Callable[[], None]] = []  # stop what a lane waits for (a process)
+        self._timers: list[threading.Timer] = []
         self._closed = False
         self._thread = threading.Thread(target=self._work, name=name, daemon=True)
         self._thread.start()
@@ -106,15 +117,44 @@ class Owner:
         the lane needs nothing from the owner to write)."""
         self._lanes[Lane.SAVE].submit(lambda: None).result(timeout)
 
+    def export(self, fn: Callable[..., T], *args: Any) -> T:
+        """(Not on the owner thread.) ``fn(*args)`` on the export lane, for work that only reads
+        the session (a download); the caller waits for it. It ends before :meth:`close` returns."""
+        if self.here:
+            raise RuntimeError("an export on the owner thread would hold the real-time loop")
+        return self._lanes[Lane.EXPORT].submit(fn, *args).result()
+
+    def later(self, delay_s: float, fn: Callable[..., Any], *args: Any) -> None:
+        """Submit ``fn(*args)`` as a command after ``delay_s`` (cancelled by :meth:`close`)."""
+        timer = threading.Timer(delay_s, self.submit, (fn, *args))
+        timer.daemon = True
+        self._timers = [t for t in self._timers if t.is_alive()] + [timer]
+        timer.start()
+
     def close(self) -> None:
-        """Stop the owner thread: saves under way are finished, other jobs dropped, and every
-        future not done yet is failed (nobody waits for ever)."""
+        """Stop the owner thread and every worker: the job running is finished (a fit or a
+        preview: under two seconds) and those waiting are dropped, saves under way are finished,
+        exports are stopped (``on_close``) and waited for, timers are cancelled, and every future
+        not done yet is failed (nobody waits for ever). When it returns nothing of the console's
+        runs or touches its files."""
         self._closed = True
+        for timer in self._timers:
+            timer.cancel()
         self._queue.put(None)
         if not self.here:
-            self._thread.join(timeout=5.0)
-        self._lanes[Lane.JOB].shutdown(wait=False, cancel_futures=True)
+            self._thread.join(timeout=CLOSE_WAIT_S)
+            if self._thread.is_alive():
+                log.error("the console's owner thread did not stop within %g s", CLOSE_WAIT_S)
+        for stop in self.on_close:
+            try:
+                stop()
+            except Exception:
+                log.exception("stopping a console worker failed")
+        self._lanes[Lane.EXPORT].shutdown(wait=True, cancel_futures=True)
+        self._lanes[Lane.JOB].shutdown(wait=True, cancel_futures=True)
         self._lanes[Lane.SAVE].shutdown(wait=True)  # what was stored reaches the disk
+        for timer in self._timers:
+            timer.join()
         self._drain()
         closed = RuntimeError("the console was closed before this was done")
         for future in list(self._outcomes):

@@ -43,6 +43,9 @@ class SessionsPanel:
         self._shown = console.state.session  # the session the last refresh showed
         self._moved = ""  # says so after a new child profile opened a new session
         self._select: str | None = None  # a session to pick in the list once it is listed
+        self._exports: set[subprocess.Popen] = set()  # the export processes running
+        self._closing = False
+        console.owner.on_close.append(self._stop_exports)
         gui, cb = console.server.gui, console.callback
         with gui.add_folder("Session"):
             self.info = gui.add_markdown("")
@@ -117,16 +120,38 @@ class SessionsPanel:
     def _write_samples(self, name: str, path: Path) -> Path:
         directory = str(self.console.state.store.directory)
         args = ["export", name, "--samples", str(path), "--sessions", directory]
-        done = subprocess.run(
+        proc = subprocess.Popen(
             [sys.executable, "-c", NICE_CLI, *args],
-            capture_output=True,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
             text=True,
-            timeout=EXPORT_TIMEOUT_S,
         )
-        if done.returncode != 0:
-            lines = done.stderr.strip().splitlines() or [f"exit code {done.returncode}"]
+        self._exports.add(proc)
+        if self._closing:  # closed between the check of close() and this process's start
+            proc.kill()
+        try:
+            _, err = proc.communicate(timeout=EXPORT_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+            raise RuntimeError(
+                f"the samples could not be exported within {EXPORT_TIMEOUT_S:g} s"
+            ) from None
+        finally:
+            self._exports.discard(proc)
+        if proc.returncode < 0:
+            raise RuntimeError("the samples export was stopped: the console closed")
+        if proc.returncode != 0:
+            lines = err.strip().splitlines() or [f"exit code {proc.returncode}"]
             raise RuntimeError(f"the samples could not be exported: {lines[-1]}")
         return path
+
+    def _stop_exports(self) -> None:
+        """(On close.) End the export processes: nothing reads the session's files after it."""
+        self._closing = True
+        for proc in list(self._exports):
+            proc.kill()
+            proc.wait()
 
     def uploaded(self, file: viser.UploadedFile, client: viser.ClientHandle | None = None) -> None:
         """An uploaded file: imported, or a notification saying why not."""
