@@ -1,16 +1,38 @@
-# Every target sets itself up: a fresh machine needs only Python 3.11+ with venv.
+# Every target sets itself up: a fresh machine needs only Python 3.11 with venv. The venv gets the
+# exact, hash-checked versions of requirements/test.lock (CPython 3.11, x86_64 Linux), then the
+# project itself without its dependencies; pyproject.toml keeps the ranges for other installs.
 PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+LOCK   := requirements/test.lock
+UV     := uv==0.13.8
 
-.PHONY: run test test-fast lint format demo bench bench-sweep bench-storage bench-suggest clean
+.PHONY: run test test-fast lint format demo bench bench-sweep bench-storage bench-suggest lock \
+	reference clean
 
-$(STAMP): pyproject.toml
-	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
+# --no-build-isolation: the editable install builds with the lock's setuptools, nothing unhashed
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+
+$(STAMP): pyproject.toml $(LOCK) | $(PY)
+	$(PY) -m pip install --quiet --require-hashes -r $(LOCK)
+	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $(STAMP)
+
+## lock: requirements/test.lock anew, at the newest releases pyproject.toml's ranges allow, for
+##       CPython 3.11 on x86_64 Linux (uv installed into the venv); then make test, commit if it passes
+lock: | $(PY)
+	$(PY) -m pip install --quiet '$(UV)'
+	$(PY) -m uv pip compile pyproject.toml requirements/test.in --extra test --upgrade \
+		--generate-hashes --python-version 3.11 --python-platform x86_64-unknown-linux-gnu \
+		--custom-compile-command 'make lock' --quiet -o $(LOCK)
+	$(MAKE) $(STAMP)
+
+## reference: tests/data/default_session.json anew from this program (only after a change meant
+##            to alter the default session's numbers: docs/testing.md)
+reference: $(STAMP)
+	OPENBLAS_NUM_THREADS=1 $(PY) tests/default_session.py
 
 ## run: the therapist's console on http://127.0.0.1:8080 (opens the browser)
 run: $(STAMP)
@@ -35,7 +57,8 @@ test-fast: $(STAMP)
 ## bench: speed and size figures against the targets and the peers (installs the gmr peer),
 ##        then the sweep's figures (bench-sweep)
 bench: $(STAMP)
-	$(PY) -c 'import gmr' 2>/dev/null || $(PY) -m pip install --quiet -e '.[test,bench]'
+	$(PY) -c 'import gmr' 2>/dev/null || \
+		$(PY) -m pip install --quiet --no-build-isolation -e '.[bench]'  # adds gmr, keeps the lock's
 	$(PY) bench/bench.py
 	$(PY) bench/sweep_bench.py
 

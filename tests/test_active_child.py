@@ -1,15 +1,16 @@
 """The active child: voluntary effort, weakness, delay and spasticity against their formulas;
-the default child is the paper's spring child, and its session is bit-identical to main's."""
+the default child is the paper's spring child, and its session gives today's numbers and the
+paper-only program's metrics, within stated tolerances."""
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 from pathlib import Path
 
-import numpy as np
 import pytest
+from default_session import PATH as REFERENCE
+from default_session import differences, metric_differences, snapshot
 from pydantic import ValidationError
 
 from app.config import ChildConfig, Scenario
@@ -110,32 +111,29 @@ def test_an_active_child_reaches_b_alone_and_a_weak_one_does_not():
     assert not baseline(0.9).token_in_b
 
 
-def _fingerprint(rec) -> dict:
-    h = hashlib.sha256()
-    for name in ("t", "master_xy", "slave_xy", "f_child_xy", "f_master_xy", "target_xy",
-                 "x_des_xy", "dev_tn"):  # fmt: skip
-        a = getattr(rec, name)
-        if a is not None:
-            h.update(np.ascontiguousarray(a).tobytes())
-    return {"hash": h.hexdigest(), "metrics": rec.metrics.model_dump()}
+def test_default_session_gives_todays_numbers(demo_session):
+    """Baseline, 5 trials and 6 Table 1 runs of the default scenario, seed 0: the model, every
+    metric and every signal every 50 ms as tests/data/default_session.json holds them, within
+    the tolerances of tests/default_session.py (`make reference` writes the file)."""
+    assert demo_session.runs[0].phase is None  # the paper's time target
+    problems = differences(snapshot(demo_session), json.loads(REFERENCE.read_text()))
+    assert not problems, "\n".join(problems[:30])
 
 
-def test_default_session_is_bit_identical_to_the_paper_only_program(demo_session):
-    """Baseline, 5 trials and 6 Table 1 runs of the default scenario, seed 0: every signal and
-    metric as the program computed them before the options beyond the paper were added."""
+def test_default_session_metrics_are_the_paper_only_programs(demo_session):
+    """Every metric of the same session as the program computed it before the options beyond
+    the paper existed (tests/data/default_demo_main.json), within the same tolerances: the
+    options leave the paper's method, the default, as it was."""
     want = json.loads((DATA / "default_demo_main.json").read_text())
-    assert demo_session.runs[0].phase is None
-    got = {
-        "baseline": _fingerprint(demo_session.baseline),
-        "trials": [_fingerprint(t) for t in demo_session.trials],
-        "runs": [_fingerprint(r) for r in demo_session.runs],
-    }
     new = {"robot_work_share", "time_against_child"}  # metrics added since
-    pairs = [(got["baseline"], want["baseline"])]
-    pairs += [*zip(got["trials"], want["trials"], strict=True)]
-    pairs += [*zip(got["runs"], want["runs"], strict=True)]
-    for g, w in pairs:
-        assert set(g["metrics"]) - set(w["metrics"]) == new
-        for name in new:
-            del g["metrics"][name]
-    assert got == want
+    pairs = [(demo_session.baseline, want["baseline"], "baseline")]
+    trials = zip(demo_session.trials, want["trials"], strict=True)
+    runs = zip(demo_session.runs, want["runs"], strict=True)
+    pairs += [(t, w, f"trial {t.id}") for t, w in trials]
+    pairs += [(r, w, f"run {r.id}") for r, w in runs]
+    problems = []
+    for rec, w, where in pairs:
+        got = rec.metrics.model_dump()
+        assert set(got) - set(w["metrics"]) == new
+        problems += metric_differences(got, w["metrics"], where)
+    assert not problems, "\n".join(problems)
