@@ -8,7 +8,8 @@ is meant to alter these numbers (docs/testing.md).
 
 The numbers are compared with tolerances, never bit for bit: another CPU, BLAS kernel or thread
 count changes their last bits (measured: 1e-15 in the model, 4e-14 relative in the metrics, one
-float32 step of one stored sample; docs/testing.md). Each tolerance below says what it stands for.
+float32 step of one stored sample; docs/testing.md). tests/tolerances.py says what each
+tolerance stands for.
 """
 
 from __future__ import annotations
@@ -23,31 +24,21 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tolerances import (
+    FORCE_TOL,
+    LOG_LIKELIHOOD_REL,
+    METRIC_ABS,
+    METRIC_REL,
+    MODEL_TOL,
+    POSITION_TOL,
+    TIME_TOL,
+)
 
 PATH = Path(__file__).parent / "data" / "default_session.json"
 SUBSAMPLE = 0.05  # [s] one stored sample every 50 ms of the 1 kHz recordings
 # Digits written: 9 give a float32 signal exactly; 12 give the float64 times to 1e-11 s.
 DIGITS = {"t": 12, "phase": 12}
 FLOAT32_DIGITS = 9
-
-# Positions [m]: 1 um, far below a handle encoder's resolution (~10 um) and ~30 float32 steps at
-# the workspace's largest coordinate (the signals are stored as float32: 3e-8 m at 0.3 m), while
-# any change to the method moves the hand by millimetres.
-POSITION_TOL = 1e-6
-# Forces [N]: 0.1 mN, below any force sensor's resolution and ~25 float32 steps at the 30 N limit.
-FORCE_TOL = 1e-4
-# Times [s]: 1 ns; the samples are k dt and a pick or drop one step (1 ms) later is a change.
-TIME_TOL = 1e-9
-# Metrics, relative: machines differ by up to 1.1e-13 (measured), and one stored sample one
-# float32 step off moves a metric by up to 6e-10 (measured, the tube deviations); 1e-7 leaves
-# room for ~100 such steps and is far below what a change to the method does (percent).
-METRIC_REL = 1e-7
-# ... and absolute, for metrics that are zero (no master force in the baseline): in their units.
-METRIC_ABS = 1e-12
-# The learnt model: BLAS kernels change priors and means by ~1e-14 (measured); 1e-9 (1 nm, 1 ns)
-# is far above that and far below a change in the demonstrations (micrometres and more).
-MODEL_TOL = {"priors": 1e-9, "means": 1e-9, "covariances": 1e-12}  # [-], [m | s], [m^2 | s^2]
-LOG_LIKELIHOOD_REL = 1e-9  # of a sum over ~3000 samples
 
 # every array a Recording holds, by its unit
 SIGNAL_TOL = {
@@ -166,20 +157,24 @@ def differences(got: Mapping[str, Any], want: Mapping[str, Any]) -> list[str]:
 
 
 def largest_differences(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, float]:
-    """The largest difference between two snapshots: of the model's arrays (absolute) and of
-    the metrics (relative), for reports."""
+    """The largest difference between two snapshots, for reports: of the model's arrays and of
+    the signals (absolute, in their units), and of the metrics (relative)."""
     out = {
         name: float(np.max(np.abs(np.subtract(a["model"][name], b["model"][name]))))
         for name in MODEL_TOL
     }
-    rel = 0.0
+    rel, signal = 0.0, 0.0
     recs_b = dict(_recordings(b))
     for where, rec in _recordings(a):
         for name, x in rec["metrics"].items():
             y = recs_b[where]["metrics"].get(name)
             if isinstance(x, float) and isinstance(y, float) and x != y:
                 rel = max(rel, abs(x - y) / max(abs(x), abs(y)))
+        for name, x in rec["signals"].items():
+            d = np.abs(np.subtract(x, recs_b[where]["signals"][name]))
+            signal = max(signal, float(np.max(d, initial=0.0)))
     out["metrics (relative)"] = rel
+    out["signals every 50 ms"] = signal
     return out
 
 

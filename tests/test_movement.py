@@ -45,8 +45,9 @@ LDLJ_MIN_JERK = -math.log(204.8)
 
 
 def test_reference_values():
-    assert round(sparc(V_REF, 100.0), 5) == -1.41403
-    assert round(ldlj(V_REF, 100.0), 5) == -5.81636
+    # their implementation gives these to 5 decimals: within half the last one
+    assert sparc(V_REF, 100.0) == pytest.approx(-1.41403, abs=5e-6)
+    assert ldlj(V_REF, 100.0) == pytest.approx(-5.81636, abs=5e-6)
 
 
 def test_ldlj_of_minimum_jerk_matches_closed_form():

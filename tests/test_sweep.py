@@ -6,11 +6,13 @@ from __future__ import annotations
 import csv
 import itertools
 import json
+import math
 import statistics
 import sys
 
 import numpy as np
 import pytest
+from tolerances import METRIC_ABS, METRIC_REL
 
 from app.__main__ import main
 from app.config import Scenario
@@ -327,7 +329,27 @@ def test_two_workers_give_the_same_rows_as_one(small, tmp_path, backend):
     spec, base = parse_spec(SMALL)
     result = run_sweep(spec, base, make_cases(spec, base), tmp_path, workers=2, backend=backend)
     assert sorted(result.ran) == [0, 1, 2]
-    assert (tmp_path / "runs.csv").read_bytes() == (out / "runs.csv").read_bytes()
+    assert_same_rows(tmp_path / "runs.csv", out / "runs.csv")
+
+
+def assert_same_rows(got_path, want_path):
+    """Two runs.csv written by different processes: the same columns, rows and row order, every
+    text cell (phase, gains, note, booleans, ids, counts) the same, and every number within the
+    metrics' tolerance (tests/tolerances.py): another process may use another BLAS kernel or
+    thread count, which changes last bits, never a count, an order or a success."""
+    got, want = read_csv(got_path), read_csv(want_path)
+    assert len(got) == len(want) and list(got[0]) == list(want[0])
+    for i, (g, w) in enumerate(zip(got, want, strict=True)):
+        for column, expected in w.items():
+            if g[column] == expected:
+                continue
+            try:
+                a, b = float(g[column]), float(expected)
+            except ValueError:
+                raise AssertionError(
+                    f"row {i}, {column}: {g[column]!r}, not {expected!r}"
+                ) from None
+            assert math.isclose(a, b, rel_tol=METRIC_REL, abs_tol=METRIC_ABS), (i, column, a, b)
 
 
 def test_the_cli_runs_a_sweep_and_prints_the_summary(tmp_path, capsys):
