@@ -7,7 +7,7 @@ for the baseline, the 5 scripted demonstrations and the 6 Table 1 runs of the de
 is meant to alter these numbers (docs/testing.md).
 
 The numbers are compared with tolerances, never bit for bit: another CPU, BLAS kernel or thread
-count changes their last bits (measured: 1e-15 in the model, 4e-14 relative in the metrics, one
+count changes their last bits (measured: 1e-14 in the model, 6e-14 relative in the metrics, one
 float32 step of one stored sample; docs/testing.md). tests/tolerances.py says what each
 tolerance stands for.
 """

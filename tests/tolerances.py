@@ -2,7 +2,7 @@
 each with what it stands for (docs/testing.md: what reproduces bit for bit, what to a tolerance).
 
 Measured on one machine (OpenBLAS kernels Haswell, Sandybridge and Prescott; 1 and 2 threads):
-the learnt model differs by ~1e-14 between kernels, the metrics by up to 4e-14 relative, and the
+the learnt model differs by up to 9e-15 between kernels, the metrics by up to 6e-14 relative, the
 stored float32 signals by one float32 step at a sample or two; against a file written on another
 machine, the metrics by up to 1.1e-13 relative.
 """
