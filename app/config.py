@@ -84,7 +84,25 @@ class FieldConfig(_Model):
     token_radius: float = Field(default=0.008, gt=0.001, le=0.05, description="token radius [m]")
     token_mass: float = Field(default=0.01, gt=0.0, le=1.0, description="token mass [kg]")
     token_friction: float = Field(
-        default=20.0, gt=0.0, le=1e4, description="table's viscous drag on a loose token [N s/m]"
+        default=0.0,
+        ge=0.0,
+        le=1e4,
+        description="viscous drag on a loose token, beyond the floor's Coulomb friction (none on "
+        "a dry floor; 20 before the floor had friction) [N s/m]",
+    )
+    token_floor_friction: float = Field(
+        default=0.4,
+        ge=0.0,
+        le=2.0,
+        description="kinetic Coulomb friction coefficient of the steel token on the box's floor "
+        "(and against its walls), mu: a sliding token decelerates by mu g [-]",
+    )
+    token_restitution: float = Field(
+        default=0.3,
+        ge=0.0,
+        le=1.0,
+        description="coefficient of restitution of the token against the box walls: the share "
+        "of its normal speed it keeps when it hits one [-]",
     )
 
     @model_validator(mode="after")
@@ -400,6 +418,13 @@ class TrialConfig(_Model):
         ge=0.0,
         le=5.0,
         description="a shorter demonstration is a slip of the mouse and is not stored [s]",
+    )
+    placement_speed: float = Field(
+        default=0.25,
+        gt=0.0,
+        le=5.0,
+        description="a token the coil dropped while the slave moved slower than this was placed "
+        "under control; faster, it was flung (the coil's rule still counts it as success) [m/s]",
     )
 
 

@@ -88,6 +88,8 @@ def _evaluate(
         f_child_tn=out["f_child_tn"],
         f_therapist_xy=fields.get("f_therapist_xy"),
         movement=_movement(scenario, kind, fields, model),
+        token_xy=fields["token_xy"],
+        placement_speed=scenario.trial.placement_speed,
     )
     return out
 

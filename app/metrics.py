@@ -9,6 +9,7 @@ are given are taken in the frame of the learnt GMR mean (the controller's frame,
 from __future__ import annotations
 
 import math
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
@@ -40,7 +41,11 @@ __all__ = [
     "Metrics",
     "MovementMetrics",
     "MovementSettings",
+    "Placement",
     "compute_metrics",
+    "drop_metrics",
+    "drop_speed",
+    "flung_words",
     "handle_velocity",
     "initial_direction_error",
     "ldlj",
@@ -49,11 +54,13 @@ __all__ = [
     "movement_time",
     "n_speed_peaks",
     "path_length_ratio",
+    "placement",
     "share_in_tube",
     "share_opposing",
     "positive_work",
     "sparc",
     "time_against",
+    "token_travel",
     "work",
     "work_share",
 ]
@@ -147,6 +154,24 @@ class Metrics(BaseModel):
     time_to_b: float | None = Field(
         ge=0.0, description="time at which the token was dropped in B [s]"
     )
+    controlled: bool | None = Field(
+        default=None,
+        description="the token was placed (success) with the slave slower than the scenario's "
+        "trial.placement_speed at the drop; false when it was flung or not placed; None when "
+        "the speed at the drop is not known",
+    )
+    drop_speed: float | None = Field(
+        default=None,
+        ge=0.0,
+        description="speed of the slave end-effector when the coil released the token in B "
+        "(central differences of the slave's position) [m/s]",
+    )
+    token_travel: float | None = Field(
+        default=None,
+        ge=0.0,
+        description="path of the token from its release in B to rest, or to the end of the "
+        "recording [m]",
+    )
     duration: float = Field(ge=0.0, description="length of the recording [s]")
     final_distance_to_b: float = Field(
         ge=0.0, description="slave end-effector to B's centre at the end [m]"
@@ -236,7 +261,37 @@ class Metrics(BaseModel):
     def _timing(self) -> Metrics:
         if self.success != (self.time_to_b is not None):
             raise ValueError("time_to_b: must be given exactly when success is true")
+        if not self.success and (self.controlled or self.drop_speed is not None
+                                 or self.token_travel is not None):  # fmt: skip
+            raise ValueError(
+                "controlled, drop_speed, token_travel: a token not placed in B has no drop"
+            )
         return self
+
+
+class Placement(StrEnum):
+    """How a recording ended for the token, in words: :func:`placement`."""
+
+    CONTROLLED = "placed"  # dropped in B with the slave slower than trial.placement_speed
+    FLUNG = "flung"  # dropped in B (the coil's rule: success) while the slave moved fast
+    UNKNOWN = "placed, speed unknown"  # success, in a file without the speed at the drop
+    MISSED = "not placed"
+
+
+def placement(m: Metrics) -> Placement:
+    """The recording's :class:`Placement` from its ``success`` and ``controlled``."""
+    if not m.success:
+        return Placement.MISSED
+    if m.controlled is None:
+        return Placement.UNKNOWN
+    return Placement.CONTROLLED if m.controlled else Placement.FLUNG
+
+
+def flung_words(m: Metrics) -> str | None:
+    """'flung, 1.0 m/s' for a token flung into B (its speed at the drop), else None."""
+    if placement(m) is not Placement.FLUNG:
+        return None
+    return f"{Placement.FLUNG}, {m.drop_speed:.1f} m/s"
 
 
 MOVEMENT_FIELDS = tuple(
@@ -249,6 +304,52 @@ here, the path ratio on the slave's path)."""
 
 def _rms(a: np.ndarray) -> float:
     return float(np.sqrt(np.mean(a**2)))
+
+
+def _drop_index(t: np.ndarray, drop_time: float) -> int:
+    """The first sample at or after ``drop_time`` (the last if the recording ends first)."""
+    return min(int(np.searchsorted(t, drop_time - 1e-9)), len(t) - 1)
+
+
+def drop_speed(t: np.ndarray, xy: np.ndarray, drop_time: float) -> float:
+    """The speed [m/s] of ``xy`` at the sample of ``drop_time``: central differences of the
+    position, one-sided at the recording's ends (``np.gradient``). A simulated slave is noise
+    free: at 1 kHz the error is dt^2/6 times the jerk, micrometres per second."""
+    i = _drop_index(t, drop_time)
+    lo, hi = max(i - 1, 0), min(i + 2, len(t))
+    if hi - lo < 2:
+        raise ValueError("t: one sample has no speed")
+    v = np.gradient(xy[lo:hi], t[lo:hi], axis=0)[i - lo]
+    return float(np.hypot(v[0], v[1]))
+
+
+def token_travel(t: np.ndarray, token_xy: np.ndarray, drop_time: float) -> float:
+    """The token's path [m] from the sample of ``drop_time`` (where the coil let go of it) to
+    the end of the recording: the sum of its steps, none once it rests."""
+    i = _drop_index(t, drop_time)
+    return float(np.sum(np.linalg.norm(np.diff(token_xy[i:], axis=0), axis=1)))
+
+
+def drop_metrics(
+    t: np.ndarray,
+    slave_xy: np.ndarray,
+    token_xy: np.ndarray | None,
+    drop_time: float | None,
+    success: bool,
+    placement_speed: float | None,
+) -> dict[str, Any]:
+    """``drop_speed``, ``token_travel`` and ``controlled`` of one recording: a placement is
+    controlled when the slave was slower than ``placement_speed`` (the scenario's
+    ``trial.placement_speed``) as the coil let go; None where not known (no threshold given,
+    no token signal)."""
+    if not success or drop_time is None:
+        return {"controlled": False, "drop_speed": None, "token_travel": None}
+    speed = drop_speed(t, slave_xy, drop_time)
+    return {
+        "drop_speed": speed,
+        "token_travel": None if token_xy is None else token_travel(t, token_xy, drop_time),
+        "controlled": None if placement_speed is None else speed < placement_speed,
+    }
 
 
 def compute_metrics(
@@ -265,9 +366,12 @@ def compute_metrics(
     f_child_tn: np.ndarray | None = None,
     f_therapist_xy: np.ndarray | None = None,
     movement: MovementMetrics | None = None,
+    token_xy: np.ndarray | None = None,
+    placement_speed: float | None = None,
 ) -> Metrics:
     """All metrics of one recording; the movement metrics are copied from ``movement`` (from
-    :func:`movement_metrics` on ``master_xy``), left None without it."""
+    :func:`movement_metrics` on ``master_xy``), left None without it; the drop's from
+    :func:`drop_metrics` (``placement_speed``: the scenario's ``trial.placement_speed``)."""
     a, b = np.array(field.box_a.center), np.array(field.box_b.center)
     step = np.diff(master_xy, axis=0)
     out = dict(
@@ -284,6 +388,7 @@ def compute_metrics(
         ),
         robot_work_share=work_share(f_master_xy, f_child_xy, master_xy),
     )
+    out |= drop_metrics(t, slave_xy, token_xy, drop_time, success, placement_speed)
     if movement is not None:  # the handle moved enough to have a speed (as for the others)
         velocity = handle_velocity(t, master_xy, STORED_MOVEMENT.lowpass_hz)
         out["time_against_child"] = time_against(

@@ -7,7 +7,9 @@ A column is named after its field with the field's SI unit appended, as in the s
 unit is read from the field's description, so the table follows the schema. A metric a
 recording does not have (no model, no movement, a file older than schema version 3) is an empty
 cell. Numbers are written with all their digits (``repr``), so the table holds what the file
-holds.
+holds. A last column, ``placement``, says in words how the token ended
+(:class:`~app.metrics.Placement`): ``placed``, ``flung`` (dropped in B while the slave moved
+faster than ``trial.placement_speed``), ``not placed``.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import io
 import re
 
 from app.kinds import RecordingKind
-from app.metrics import Metrics
+from app.metrics import Metrics, flung_words, placement
 from app.session import Recording, Session
 
 _UNIT = re.compile(r"\[([^\]]+)\]\s*$")  # a description ends in its unit: "... [m/s]"
@@ -40,7 +42,8 @@ def column(name: str) -> str:
 
 
 METRIC_COLUMNS = tuple(column(name) for name in Metrics.model_fields)
-COLUMNS = RECORDING_COLUMNS + METRIC_COLUMNS
+DERIVED_COLUMNS = ("placement",)
+COLUMNS = RECORDING_COLUMNS + METRIC_COLUMNS + DERIVED_COLUMNS
 
 
 def cell(value: object) -> str:
@@ -63,7 +66,8 @@ def metrics_rows(session: Session) -> list[list[str]]:
     for rec in recordings(session):
         preset = rec.gains.preset if rec.gains is not None else None
         head = [rec.kind.phase, rec.id, preset, rec.model_version]
-        rows.append([cell(v) for v in head + list(rec.metrics.model_dump().values())])
+        values = head + list(rec.metrics.model_dump().values()) + [placement(rec.metrics)]
+        rows.append([cell(v) for v in values])
     return rows
 
 
@@ -77,6 +81,14 @@ def metrics_csv(session: Session) -> str:
 
 
 # --- the main ones, as text ---------------------------------------------------------------------
+
+
+def success_words(m: Metrics) -> str:
+    """'yes', 'no', or for a token flung into B 'yes (flung, 1.0 m/s)'."""
+    if not m.success:
+        return "no"
+    flung = flung_words(m)
+    return "yes" if flung is None else f"yes ({flung})"
 
 
 def _label(rec: Recording) -> str:
@@ -97,6 +109,9 @@ def summary_rows(session: Session) -> list[dict]:
                 "run": _label(rec),
                 "kind": rec.kind,
                 "success": m.success,
+                "controlled": m.controlled,
+                "drop_speed_m_per_s": m.drop_speed,
+                "placed": success_words(m),
                 "time_to_b_s": m.time_to_b,
                 "rms_dev_t_m": m.rms_dev_t,
                 "rms_dev_n_m": m.rms_dev_n,
@@ -114,14 +129,15 @@ def format_table(rows: list[dict]) -> str:
     def num(v: float | None, scale: float = 1.0, fmt: str = "{:.2f}") -> str:
         return "-" if v is None else fmt.format(v * scale)
 
+    w = max([7] + [len(r["placed"]) for r in rows])  # 'yes (flung, 1.0 m/s)' widens it
     head = (
-        f"{'run':<16} {'success':>7} {'time to B [s]':>13} {'RMS T [mm]':>10} "
+        f"{'run':<16} {'success':>{w}} {'time to B [s]':>13} {'RMS T [mm]':>10} "
         f"{'RMS N [mm]':>10} {'peak F_ch [N]':>13} {'SPARC':>6} {'in tube [%]':>11}"
     )
     lines = [head, "-" * len(head)]
     for r in rows:
         lines.append(
-            f"{r['run']:<16} {'yes' if r['success'] else 'no':>7} {num(r['time_to_b_s']):>13} "
+            f"{r['run']:<16} {r['placed']:>{w}} {num(r['time_to_b_s']):>13} "
             f"{num(r['rms_dev_t_m'], 1e3):>10} {num(r['rms_dev_n_m'], 1e3):>10} "
             f"{num(r['peak_f_child_n']):>13} {num(r['sparc']):>6} "
             f"{num(r['share_in_tube'], 100, '{:.1f}'):>11}"

@@ -27,7 +27,7 @@ from app.arrays import MAX_COUNT, Series, SignalPlanar, Stored, stored_length
 from app.config import AssistanceConfig, AssistGains, Scenario
 from app.kinds import RecordingKind
 from app.learn.trajectory import TrajectoryModel
-from app.metrics import Metrics
+from app.metrics import Metrics, drop_metrics
 from app.migrate import SCHEMA_VERSION
 
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
@@ -251,6 +251,17 @@ class SessionEvent(_Base):
     detail: str = Field(default="", max_length=500, description="what happened, for people")
 
 
+def _fill_drop_metrics(rec: Recording, placement_speed: float) -> None:
+    """Give a recording evaluated before the drop metrics existed (``controlled`` unknown) its
+    speed at the drop, the token's travel and ``controlled``, from its stored arrays."""
+    m = rec.metrics
+    if m.controlled is not None or m.drop_speed is not None:
+        return
+    found = drop_metrics(rec.t, rec.slave_xy, rec.token_xy, rec.drop_time, m.success,
+                         placement_speed)  # fmt: skip
+    rec.metrics = m.model_copy(update=found)
+
+
 class Session(_Base):
     """Everything recorded in one session with one child."""
 
@@ -315,6 +326,7 @@ class Session(_Base):
         for label, rec in self.recordings():
             if rec.signals_loaded():  # a lazy one is checked when its file is read
                 check_sample_times(label, rec, self.scenario.control.dt)
+                _fill_drop_metrics(rec, self.scenario.trial.placement_speed)
         return self
 
     def recordings(self) -> list[tuple[str, Recording]]:

@@ -372,6 +372,7 @@ def test_a_file_the_version_1_program_wrote_loads(tmp_path):
 
 V2_FILE = Path(__file__).parent / "data" / "session_v2.json"  # written by the version-2 program
 V4_METRICS = ("robot_work_share", "time_against_child")
+DROP_METRICS = ("controlled", "drop_speed", "token_travel")  # filled from the arrays on reading
 
 
 def test_a_file_the_version_2_program_wrote_loads_without_movement_metrics(tmp_path):
@@ -385,8 +386,18 @@ def test_a_file_the_version_2_program_wrote_loads_without_movement_metrics(tmp_p
         dumped = rec.metrics.model_dump()
         assert {name: dumped[name] for name in old["metrics"]} == old["metrics"]
         new = {*MOVEMENT_FIELDS, *V4_METRICS}  # new in versions 3 and 4
-        assert set(dumped) - set(old["metrics"]) == new
+        assert set(dumped) - set(old["metrics"]) == new | set(DROP_METRICS)
         assert [dumped[name] for name in new] == [None] * len(new)
+        if not rec.metrics.success:
+            assert (dumped["controlled"], dumped["drop_speed"]) == (False, None)
+            continue
+        i = int(np.flatnonzero(np.isclose(rec.t, rec.drop_time))[0])  # the drop's sample
+        v = np.gradient(rec.slave_xy, rec.t, axis=0)[i]
+        assert dumped["drop_speed"] == pytest.approx(np.hypot(*v), rel=1e-9)
+        steps = np.diff(rec.token_xy[i:], axis=0)
+        assert dumped["token_travel"] == pytest.approx(np.hypot(*steps.T).sum(), rel=1e-9)
+        limit = session.scenario.trial.placement_speed
+        assert dumped["controlled"] is (dumped["drop_speed"] < limit)
     store = SessionStore(tmp_path)
     store.save(session)
     again = json.loads((store.path(session.name) / "session.json").read_text())

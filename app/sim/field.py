@@ -1,11 +1,13 @@
 """The play field: table, boxes A and B with walls, the metal token, and the coil on the slave.
 
-pymunk holds the table edges and box walls (static segments) and the token (a dynamic disc with
-the table's viscous drag). The coil is charged when the end-effector is over box A and near the
-token: the token is lifted out of the space and moves with the end-effector, adding its mass to
-the slave's. The coil is discharged when the end-effector is over box B: the token drops back into
-the space with the end-effector's velocity and stays, held by the walls (pymunk contacts) and the
-drag. The space is stepped only while the token is loose on the table.
+pymunk holds the table edges and box walls (static segments) and the token (a dynamic disc). The
+coil is charged when the end-effector is over box A and near the token: the token is lifted out of
+the space and moves with the end-effector, adding its mass to the slave's. The coil is discharged
+when the end-effector is over box B: the token drops back into the space with the end-effector's
+velocity and slides on the box's floor until the floor's kinetic Coulomb friction stops it,
+bouncing off the walls (pymunk contacts, with the token's restitution and friction). The fall
+from the coil to the floor is not modelled (see docs/method.md, "The token's release"). The
+space is stepped only while the token is loose on the table.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import pymunk
 from app.config import BoxConfig, FieldConfig
 from app.sim.slave import SlaveRobot
 
+GRAVITY = 9.81  # standard gravity [m/s^2]: the floor carries the token's weight m g
 WALL_CATEGORY = 0b01
 TOKEN_CATEGORY = 0b10
 _WALL_THICKNESS = 0.002
@@ -38,7 +41,7 @@ def _box_walls(space: pymunk.Space, box: BoxConfig) -> None:
     for a, b in zip(corners, corners[1:] + corners[:1], strict=True):
         seg = pymunk.Segment(space.static_body, a, b, _WALL_THICKNESS)
         seg.filter = pymunk.ShapeFilter(categories=WALL_CATEGORY)
-        seg.friction = 0.5
+        seg.friction = seg.elasticity = 1.0  # pymunk multiplies: the token's values hold
         space.add(seg)
 
 
@@ -54,6 +57,7 @@ class PlayField:
         for a, b in zip(table, table[1:] + table[:1], strict=True):
             seg = pymunk.Segment(space.static_body, a, b, _WALL_THICKNESS)
             seg.filter = pymunk.ShapeFilter(categories=WALL_CATEGORY)
+            seg.friction = seg.elasticity = 1.0
             space.add(seg)
         _box_walls(space, config.box_a)
         _box_walls(space, config.box_b)
@@ -62,14 +66,21 @@ class PlayField:
             config.token_mass, pymunk.moment_for_circle(config.token_mass, 0, r)
         )
         self._token_shape = pymunk.Circle(self.token, r)
-        self._token_shape.friction = 0.5
-        self._token_shape.elasticity = 0.1
+        # against a wall: Coulomb friction mu and restitution e (pymunk's contact model; the
+        # walls' 1.0 make the products these)
+        self._token_shape.friction = config.token_floor_friction
+        self._token_shape.elasticity = config.token_restitution
         self._token_shape.filter = pymunk.ShapeFilter(categories=TOKEN_CATEGORY, mask=WALL_CATEGORY)
         space.add(self.token, self._token_shape)
-        # A loose token slides on the table with viscous drag, m v' = -c v: over a step its
-        # velocity (and spin) decays by exp(-c/m dt), which is pymunk's space damping raised to
-        # dt (the token is the space's only moving body; no Python callback in the step).
+        # An optional viscous drag, m v' = -c v: over a step the velocity (and spin) decays by
+        # exp(-c/m dt), which is pymunk's space damping raised to dt (the token is the space's
+        # only moving body). None by default: the floor's Coulomb friction is _floor_friction.
         space.damping = math.exp(-config.token_friction / config.token_mass)
+        self._slide_decel = config.token_floor_friction * GRAVITY  # mu g [m/s^2]
+        # a spinning disc on a floor with uniform pressure: friction torque (2/3) mu m g r on
+        # I = m r^2 / 2 gives the angular deceleration (4/3) mu g / r [rad/s^2]
+        self._spin_decel = 4.0 / 3.0 * self._slide_decel / r
+        self.release_speed: float | None = None  # the slave's speed when the coil let go
         self._carried = False
         self._a_zone = (config.box_a.center, config.box_a.half_size - r)
         self._b_zone = (config.box_b.center, config.box_b.half_size - r)
@@ -87,6 +98,7 @@ class PlayField:
         self.state = TokenState.READY
         self.pick_time = None
         self.drop_time = None
+        self.release_speed = None
 
     def _attach(self) -> None:
         self.space.remove(self.token, self._token_shape)
@@ -98,7 +110,8 @@ class PlayField:
             return
         self._slave.mass = self._slave.config.mass
         self.token.position = self._slave.position
-        self.token.velocity = self._slave.velocity
+        self.token.velocity = vx, vy = self._slave.velocity
+        self.release_speed = math.hypot(vx, vy)
         self.token.angular_velocity = 0.0
         self.space.add(self.token, self._token_shape)
         self._carried = False
@@ -129,9 +142,25 @@ class PlayField:
         return p.x, p.y
 
     def step(self, dt: float) -> None:
-        """Advance the loose token (contacts with the walls, table drag)."""
+        """Advance the loose token (floor friction, then contacts with the walls)."""
         if not self._carried:
+            self._floor_friction(dt)
             self.space.step(dt)
+
+    def _floor_friction(self, dt: float) -> None:
+        """Kinetic Coulomb friction of the floor on the sliding token over one step (explicit):
+        m dv/dt = -mu m g v/|v|, so |v| falls by mu g dt and stops at zero (then static friction
+        holds it); its spin falls likewise by (4/3) mu g / r dt."""
+        body = self.token
+        vx, vy = body.velocity
+        w = body.angular_velocity
+        if vx == 0.0 and vy == 0.0 and w == 0.0:
+            return
+        speed, dv = math.hypot(vx, vy), self._slide_decel * dt
+        scale = 0.0 if speed <= dv else (speed - dv) / speed
+        body.velocity = vx * scale, vy * scale
+        dw = self._spin_decel * dt
+        body.angular_velocity = 0.0 if abs(w) <= dw else w - math.copysign(dw, w)
 
     def token_in_box_b(self) -> bool:
         """True if the token lies within box B's walls."""

@@ -26,7 +26,8 @@ RUNS, PARQUET, SPEC, BASE, SUMMARY = (
 SUCCESS_PLOT, DEVIATION_PLOT = "success_map.png", "rms_dev_n_by_gains.png"
 INT_COLUMNS = {"case", "demo_seed", "therapist_seed", "trial", "run", "n_learnt"}
 TEXT_COLUMNS = {"group", "phase", "gains", "law", "note"}
-BOOL_METRICS = {METRIC_COLUMNS[n] for n, f in Metrics.model_fields.items() if f.annotation is bool}
+BOOL_METRICS = {METRIC_COLUMNS[n] for n, f in Metrics.model_fields.items()
+                if f.annotation in (bool, bool | None)}  # fmt: skip
 
 
 class OutputError(ValueError):
@@ -216,16 +217,20 @@ def summary_table(
     rows: list[dict[str, Any]], gains: list[str], laws: list[str] | None = None
 ) -> str:
     """Per group (baseline, demonstrations, each gains setting under each law, all runs of a
-    series): runs, success rate and the medians of time to B (runs that placed the token), RMS
-    normal deviation and peak force. With one law the groups are named by the gains only."""
+    series): runs, success rate, the rate of success with control (placed slower than
+    ``trial.placement_speed``, not flung) and the medians of time to B (runs that placed the
+    token), RMS normal deviation and peak force. With one law the groups are named by the gains
+    only."""
     laws = laws or [None]
     groups = [(RecordingKind.UNASSISTED.phase, None, None)]
     groups += [(RecordingKind.DEMONSTRATION.phase, None, None)]
     groups += [(RecordingKind.ASSISTED.phase, g, law) for g in gains for law in laws]
     width = max([16] + [len(f"{g} {law}") + 1 for g in gains for law in laws if len(laws) > 1])
     t_col, n_col, f_col = (METRIC_COLUMNS[k] for k in ("time_to_b", "rms_dev_n", "peak_f_child"))
+    c_col = METRIC_COLUMNS["controlled"]
     head = (
-        f"{'setting':<{width}} {'runs':>5} {'success':>8} {'median time to B [s]':>21} "
+        f"{'setting':<{width}} {'runs':>5} {'success':>8} {'controlled':>10} "
+        f"{'median time to B [s]':>21} "
         f"{'median RMS N [mm]':>18} {'median peak F_ch [N]':>21}"
     )
     lines = [head, "-" * len(head)]
@@ -239,9 +244,11 @@ def summary_table(
         if not sel:
             continue
         rate = sum(bool(r["success"]) for r in sel) / len(sel)
+        controlled = sum(bool(r[c_col]) for r in sel) / len(sel)
         label = g if len(laws) == 1 else f"{g} {law}" if g else None
         lines.append(
             f"{label or phase:<{width}} {len(sel):>5} {rate * 100:>7.0f}% "
+            f"{controlled * 100:>9.0f}% "
             f"{show(_median([r[t_col] for r in sel if r['success']])):>21} "
             f"{show(_median([r[n_col] for r in sel]), 1e3):>18} "
             f"{show(_median([r[f_col] for r in sel])):>21}"

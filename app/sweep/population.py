@@ -1,5 +1,6 @@
 """The assistance laws compared over a population sweep's rows (``runs.csv``): per law and
-group of children, the success rate, the runs needed, and the final run's time to B, RMS normal
+group of children, the success rate, the runs needed, the rate of success with control (placed
+slower than ``trial.placement_speed``, not flung), and the final run's time to B, RMS normal
 deviation, peak child force, the robot's share of the work, the time it pushes against the
 child and SPARC; and the issue's goals checked. ``python -m app.sweep.population DIR`` prints
 the tables (Markdown) of the sweep in DIR (see docs/assistance.md).
@@ -23,6 +24,7 @@ FADING = "fading"
 PACE, DELAY = "child.effort.pace", "child.effort.delay"
 STRENGTH = "child.effort.strength"
 SUCCESS, TIME_TO_B = METRIC_COLUMNS["success"], METRIC_COLUMNS["time_to_b"]
+CONTROLLED = METRIC_COLUMNS["controlled"]  # placed, and slower than trial.placement_speed
 FINAL = {  # column: (header, scale) of the final run's medians
     METRIC_COLUMNS["time_to_b"]: ("time to B [s]", 1.0),
     METRIC_COLUMNS["rms_dev_n"]: ("RMS N [mm]", 1e3),
@@ -51,9 +53,9 @@ def demo_time(rows: Iterable[Row]) -> dict[tuple, float]:
     return {k: statistics.fmean(v) for k, v in times.items()}
 
 
-def runs_needed(runs: list[Row]) -> int | None:
-    """The 1-based run of the series' first success, or None."""
-    return next((r["run"] for r in runs if r[SUCCESS]), None)
+def runs_needed(runs: list[Row], col: str = SUCCESS) -> int | None:
+    """The 1-based run of the series' first success (or first true ``col``), or None."""
+    return next((r["run"] for r in runs if r[col]), None)
 
 
 def _median(values: Iterable[float | None]) -> float | None:
@@ -71,6 +73,10 @@ def law_summary(chains: list[list[Row]]) -> dict[str, Any]:
         "first run": sum(bool(c[0][SUCCESS]) for c in chains) / n if n else None,
         "by last run": sum(k is not None for k in needed) / n if n else None,
         "runs needed": _median(None if k is None else float(k) for k in needed),
+        "controlled 1st run": sum(bool(c[0][CONTROLLED]) for c in chains) / n if n else None,
+        "controlled by last run": (
+            sum(runs_needed(c, CONTROLLED) is not None for c in chains) / n if n else None
+        ),
     }
     for col in FINAL:
         values = [r[col] for r in final if col != TIME_TO_B or r[SUCCESS]]
@@ -105,12 +111,14 @@ def _cell(v: Any, scale: float = 1.0, share: bool = False) -> str:
 def markdown(table: dict[str, dict[str, Any]], n_runs: dict[str, int]) -> str:
     """One Markdown row per law."""
     head = ["law", "runs", "children", "success 1st run", "success by last run", "runs needed"]
+    head += ["controlled 1st run", "controlled by last run"]  # success, not flung
     head += [h for h, _ in FINAL.values()]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for law, s in table.items():
         cells = [law, str(n_runs.get(law, 1)), str(s["children"]),
                  _cell(s["first run"], share=True), _cell(s["by last run"], share=True),
-                 _cell(s["runs needed"])]  # fmt: skip
+                 _cell(s["runs needed"]), _cell(s["controlled 1st run"], share=True),
+                 _cell(s["controlled by last run"], share=True)]  # fmt: skip
         cells += [_cell(s[col], scale) for col, (_, scale) in FINAL.items()]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -159,7 +167,8 @@ def report(rows: list[Row], laws: list[str], n_runs: dict[str, int]) -> str:
     for chain in default:  # the grid case: the default scenario
         r = chain[0]
         shown = ", ".join(f"{h} {_cell(r[col], scale)}" for col, (h, scale) in FINAL.items())
-        parts.append(f"- default child, `{PAPER}` law, {r['gains']}: success {r[SUCCESS]}, {shown}")
+        parts.append(f"- default child, `{PAPER}` law, {r['gains']}: success {r[SUCCESS]} "
+                     f"(controlled {r[CONTROLLED]}), {shown}")  # fmt: skip
     slow = slower_active(rows)
     parts += ["", "### Active children slower than their demonstrations", ""]
     parts += [markdown(compare(rows, laws, slow), n_runs), ""]

@@ -18,6 +18,7 @@ from app.console.panels.demonstrate import trial_label
 from app.console.plots import DISTANCE, FORCE, TimePlot
 from app.console.state import BASELINE, MODEL, RUNS, SESSION, TRIALS
 from app.kinds import RecordingKind
+from app.metrics import flung_words
 from app.session import Recording
 from app.sim.world import SimRun
 
@@ -39,7 +40,8 @@ TABLE_HEAD = (
     "|:--|--:|--:|--:|--:|--:|--:|",
 )
 TABLE_KEY = (
-    "_To B: when the token was dropped in B (no: never). Along, across: how far the hand "
+    "_To B: when the token was dropped in B (no: never; flung: dropped while the robot moved "
+    "faster than a placement, at that speed). Along, across: how far the hand "
     "stayed from the moving target, along and across the path (RMS). Peak: the largest force "
     "the robot pushed the child's hand with (as in Suggest gains). Smooth: closer to 0 is "
     "smoother (SPARC). In tube: share of the run inside the learnt band._"
@@ -93,6 +95,8 @@ def table_row(rec: Recording, current_model: int | None) -> str:
         older = rec.kind is RecordingKind.ASSISTED and rec.model_version != current_model
         name = f"{rec.id}{OLDER if older else ''}"
     to_b = num(m.time_to_b, fmt=".2f") if m.success else "no"
+    flung = flung_words(m)
+    to_b += "" if flung is None else f" ({flung})"
     along, across = num(m.rms_dev_t, 1e3), num(m.rms_dev_n, 1e3)  # m -> mm
     tube = num(m.share_in_tube, 100.0, ".0f")
     cells = (name, to_b, along, across, num(m.peak_f_master), num(m.sparc, fmt=".2f"), tube)
