@@ -313,8 +313,10 @@ def _drop_index(t: np.ndarray, drop_time: float) -> int:
 
 def drop_speed(t: np.ndarray, xy: np.ndarray, drop_time: float) -> float:
     """The speed [m/s] of ``xy`` at the sample of ``drop_time``: central differences of the
-    position, one-sided at the recording's ends (``np.gradient``). A simulated slave is noise
-    free: at 1 kHz the error is dt^2/6 times the jerk, micrometres per second."""
+    position, one-sided at the recording's ends (``np.gradient``). The simulated slave is noise
+    free; against its integrator's velocity (semi-implicit Euler: the backward difference) the
+    central difference is off by its acceleration times dt/2 (1.7 mm/s at 1 kHz when a flung
+    slave crosses B at 1 m/s and 3.4 m/s^2)."""
     i = _drop_index(t, drop_time)
     lo, hi = max(i - 1, 0), min(i + 2, len(t))
     if hi - lo < 2:

@@ -72,3 +72,26 @@ def test_slower_active_children_and_paired_shares():
     assert paired(rows, keep, "peak_f_child_n", "waiting", "paper") == 0.5
     text = report(rows, ["paper", "waiting"], {"paper": 1, "waiting": 1})
     assert "lower with `waiting` than with `paper` for 50.0 % of them" in text
+
+
+def test_success_with_control_is_counted_beside_success():
+    # the fading series of case c succeeds from run c + 1; its first success is flung (not
+    # controlled) for case 1, so that child places with control only from run 3
+    rows = []
+    for r in _rows():
+        flung = r["case"] == 1 and r["run"] == 2
+        rows.append(r | {"controlled": bool(r["success"]) and not flung})
+    table = compare(rows, ["paper", "fading"])
+    fading = table["fading"]
+    assert (fading["by last run"], fading["controlled by last run"]) == (0.75, 0.75)
+    assert fading["controlled 1st run"] == 0.25  # case 0 only
+    chains = series(rows)
+    assert runs_needed(chains[1, 0, "T<N ST=1", "fading"], "controlled") == 3
+    # a flung success in a first run: success 1st run 25 %, controlled 1st run 0 %
+    flung_first = [r | {"controlled": False} if r["law"] == "paper" else r for r in rows]
+    paper = compare(flung_first, ["paper"])["paper"]
+    assert (paper["first run"], paper["controlled 1st run"]) == (0.25, 0.0)
+    text = report(flung_first, ["paper"], {"paper": 1})
+    head = text.splitlines()[2]
+    assert "controlled 1st run" in head and "controlled by last run" in head
+    assert "| 25.0 % | 25.0 % | 1.00 | 0.0 % | 0.0 % |" in text

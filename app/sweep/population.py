@@ -55,7 +55,7 @@ def demo_time(rows: Iterable[Row]) -> dict[tuple, float]:
 
 def runs_needed(runs: list[Row], col: str = SUCCESS) -> int | None:
     """The 1-based run of the series' first success (or first true ``col``), or None."""
-    return next((r["run"] for r in runs if r[col]), None)
+    return next((r["run"] for r in runs if r.get(col)), None)
 
 
 def _median(values: Iterable[float | None]) -> float | None:
@@ -73,7 +73,7 @@ def law_summary(chains: list[list[Row]]) -> dict[str, Any]:
         "first run": sum(bool(c[0][SUCCESS]) for c in chains) / n if n else None,
         "by last run": sum(k is not None for k in needed) / n if n else None,
         "runs needed": _median(None if k is None else float(k) for k in needed),
-        "controlled 1st run": sum(bool(c[0][CONTROLLED]) for c in chains) / n if n else None,
+        "controlled 1st run": sum(bool(c[0].get(CONTROLLED)) for c in chains) / n if n else None,
         "controlled by last run": (
             sum(runs_needed(c, CONTROLLED) is not None for c in chains) / n if n else None
         ),
@@ -168,7 +168,7 @@ def report(rows: list[Row], laws: list[str], n_runs: dict[str, int]) -> str:
         r = chain[0]
         shown = ", ".join(f"{h} {_cell(r[col], scale)}" for col, (h, scale) in FINAL.items())
         parts.append(f"- default child, `{PAPER}` law, {r['gains']}: success {r[SUCCESS]} "
-                     f"(controlled {r[CONTROLLED]}), {shown}")  # fmt: skip
+                     f"(controlled {r.get(CONTROLLED)}), {shown}")  # fmt: skip
     slow = slower_active(rows)
     parts += ["", "### Active children slower than their demonstrations", ""]
     parts += [markdown(compare(rows, laws, slow), n_runs), ""]
