@@ -257,8 +257,11 @@ def _fill_drop_metrics(rec: Recording, placement_speed: float) -> None:
     m = rec.metrics
     if m.controlled is not None or m.drop_speed is not None:
         return
-    found = drop_metrics(rec.t, rec.slave_xy, rec.token_xy, rec.drop_time, m.success,
-                         placement_speed)  # fmt: skip
+    try:
+        found = drop_metrics(rec.t, rec.slave_xy, rec.token_xy, rec.drop_time, m.success,
+                             placement_speed)  # fmt: skip
+    except ValueError:  # a single sample has no speed: the fields stay unknown
+        return
     rec.metrics = m.model_copy(update=found)
 
 

@@ -243,6 +243,10 @@ def test_the_folder_holds_sorted_rows_spec_summary_and_plots(small):
     med = statistics.median(r["rms_dev_n_m"] for r in sel if r["rms_dev_n_m"] is not None)
     line = next(s for s in summary.splitlines() if s.startswith("T<N ST=2"))
     assert f"{rate:.0f}%" in line and f"{med * 1e3:.2f}" in line
+    # success with control beside success: the CSV's controlled cells read back as booleans
+    assert all(isinstance(r["controlled"], bool) for r in sel)
+    controlled = 100 * sum(r["controlled"] for r in sel) / len(sel)
+    assert line.split()[3:5] == [f"{rate:.0f}%", f"{controlled:.0f}%"]
 
 
 def test_the_success_map_is_drawn_over_two_swept_scalars(tmp_path):
