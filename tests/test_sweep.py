@@ -19,7 +19,7 @@ from app.pipeline import run_demo
 from app.sweep import run as sweep_run
 from app.sweep.case import METRIC_COLUMNS, run_case, therapist_seed
 from app.sweep.engine import Backend, EngineError, run_cases
-from app.sweep.output import OutputError, SweepFolder, write_plots
+from app.sweep.output import OutputError, SweepFolder, parse_cell, write_plots
 from app.sweep.run import run_sweep
 from app.sweep.spec import SpecError, inert_warnings, make_cases, parse_spec
 
@@ -243,9 +243,10 @@ def test_the_folder_holds_sorted_rows_spec_summary_and_plots(small):
     med = statistics.median(r["rms_dev_n_m"] for r in sel if r["rms_dev_n_m"] is not None)
     line = next(s for s in summary.splitlines() if s.startswith("T<N ST=2"))
     assert f"{rate:.0f}%" in line and f"{med * 1e3:.2f}" in line
-    # success with control beside success: the CSV's controlled cells read back as booleans
-    assert all(isinstance(r["controlled"], bool) for r in sel)
-    controlled = 100 * sum(r["controlled"] for r in sel) / len(sel)
+    # success with control beside success; the CSV's controlled cells read back as booleans
+    assert {r["controlled"] for r in lines} <= {"true", "false", ""}  # "": no recording
+    assert parse_cell("controlled", "false") is False and parse_cell("controlled", "true") is True
+    controlled = 100 * sum(bool(r["controlled"]) for r in sel) / len(sel)
     assert line.split()[3:5] == [f"{rate:.0f}%", f"{controlled:.0f}%"]
 
 
