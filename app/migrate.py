@@ -16,6 +16,12 @@ not know (newer, or never written) is refused with a message that says what to d
   ``assistance`` law it ran under, and the scenario may hold ``assistance`` and the child's
   ``effort`` and ``spasticity``; older files have none of them, which means the paper's law and
   child: nothing to change.
+- within 4 (no step): the metrics gained ``controlled``, ``drop_speed`` and ``token_travel``
+  (optional; a file read whole without them gets them from its arrays, :mod:`app.session`), the
+  scenario the token's ``field.token_floor_friction`` and ``token_restitution`` and
+  ``trial.placement_speed`` (absent: the defaults; a stored ``token_friction`` keeps its meaning,
+  a viscous drag). A new version would make every version-4 session folder unreadable (folders
+  are written in the current version only), and no stored value changes meaning.
 """
 
 from __future__ import annotations
