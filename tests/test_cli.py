@@ -187,7 +187,9 @@ def _faster(rec, n=8):
 
 def _missed(rec):
     """The trial as if the token had not been placed in B."""
-    metrics = rec.metrics.model_copy(update={"success": False, "time_to_b": None})
+    missed = {"success": False, "time_to_b": None, "controlled": False, "drop_speed": None,
+              "token_travel": None}  # fmt: skip
+    metrics = rec.metrics.model_copy(update=missed)
     return replace(rec, metrics=metrics, drop_time=None)
 
 
@@ -331,7 +333,7 @@ def test_table_shows_the_smoothness_and_the_share_in_the_tube(demo_session):
 
 def test_metrics_command_writes_every_metric_of_every_recording(demo_session, tmp_path, capsys):
     from app.metrics import Metrics
-    from app.metrics_table import COLUMNS, RECORDING_COLUMNS
+    from app.metrics_table import COLUMNS, DERIVED_COLUMNS, RECORDING_COLUMNS
 
     SessionStore(tmp_path).save(demo_session)
     out = tmp_path / "tables" / "metrics.csv"
@@ -339,7 +341,8 @@ def test_metrics_command_writes_every_metric_of_every_recording(demo_session, tm
     assert_says(capsys.readouterr().out, "12 recordings", "demo", str(out))
     header, *rows = list(csv.reader(out.read_text().splitlines()))
     assert tuple(header) == COLUMNS and len(set(header)) == len(header)
-    assert len(header) == len(RECORDING_COLUMNS) + len(Metrics.model_fields)
+    n_fields = len(Metrics.model_fields)
+    assert len(header) == len(RECORDING_COLUMNS) + n_fields + len(DERIVED_COLUMNS)
     # the SI unit of each field, as its description gives it, ends the column's name
     named = {"time_to_b_s", "rms_dev_n_m", "peak_f_child_N", "work_robot_J", "sparc",
              "peak_speed_m_per_s", "initial_direction_error_rad", "share_in_tube"}  # fmt: skip
@@ -351,7 +354,9 @@ def test_metrics_command_writes_every_metric_of_every_recording(demo_session, tm
         assert (cells["phase"], int(cells["id"])) == (rec.kind.phase, rec.id)
         assert cells["preset"] == (rec.gains.preset if rec.gains else "")
         values = rec.metrics.model_dump().values()
-        for name, value in zip(header[len(RECORDING_COLUMNS) :], values, strict=True):
+        assert cells["placement"] == ("placed" if rec.metrics.success else "not placed")
+        metric_columns = header[len(RECORDING_COLUMNS) : len(RECORDING_COLUMNS) + n_fields]
+        for name, value in zip(metric_columns, values, strict=True):
             if value is None:
                 assert cells[name] == ""
             elif isinstance(value, bool):
