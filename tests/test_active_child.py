@@ -125,7 +125,7 @@ def test_default_session_metrics_are_the_paper_only_programs(demo_session):
     the paper existed (tests/data/default_demo_main.json), within the same tolerances: the
     options leave the paper's method, the default, as it was."""
     want = json.loads((DATA / "default_demo_main.json").read_text())
-    new = {"robot_work_share", "time_against_child"}  # metrics added since
+    new = {"robot_work_share", "time_against_child", "drop_speed", "token_travel", "controlled"}
     pairs = [(demo_session.baseline, want["baseline"], "baseline")]
     trials = zip(demo_session.trials, want["trials"], strict=True)
     runs = zip(demo_session.runs, want["runs"], strict=True)
