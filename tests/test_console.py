@@ -61,6 +61,21 @@ def drag_line(console, start, end, seconds, rate_hz=20.0):
 
 
 # --- launch ----------------------------------------------------------------------------------
+def every_tenth_and_the_last(n: int) -> list[int]:
+    """The samples a plot of a 1 kHz recording shows (100 Hz, and the last one)."""
+    return sorted(set(range(0, n, 10)) | {n - 1})
+
+
+def assert_fits(y0: float, y1: float, values: np.ndarray, decimals: int) -> None:
+    """The y range [y0, y1] holds the values (as rounded for the legend) and fits them: at most
+    one 1-2-5 step (a fifth to a half of their span) beyond them on each side."""
+    v = np.round(np.asarray(values, float), decimals)
+    lo, hi = float(v.min()), float(v.max())
+    assert y0 <= lo and y1 >= hi, (y0, y1, lo, hi)
+    span = max(hi - lo, 10.0 ** (1 - decimals))
+    assert lo - y0 <= 0.5 * span + 1e-9 and y1 - hi <= 0.5 * span + 1e-9, (y0, y1, lo, hi)
+
+
 def test_server_binds_loopback_and_names_a_new_session(console):
     assert console.server.get_host() == "127.0.0.1"
     assert console.server.get_port() > 0
@@ -450,10 +465,16 @@ def test_play_assisted_animates_and_stores_the_run_with_metrics(learnt):
     assert "to B<br>[s]" in r.metrics.content and "peak<br>[N]" in r.metrics.content
     # the plots hold the run's T-N deviation (mm, to 0.1 mm) and child force at 100 Hz
     t, dev_t, dev_n = r.plot_dev.handle.data
-    assert len(t) == pytest.approx(len(run.t) / 10, abs=1)
-    assert np.allclose(dev_n, run.dev_tn[::10, 1] * 1e3, rtol=0, atol=0.05 + 1e-9)
+    shown = every_tenth_and_the_last(len(run.t))
+    assert np.allclose(t, run.t[shown], rtol=0, atol=0.005 + 1e-9)  # to 10 ms
+    assert np.allclose(dev_n, run.dev_tn[shown, 1] * 1e3, rtol=0, atol=0.05 + 1e-9)
     _, f_t, _ = r.plot_force.handle.data
-    assert np.allclose(f_t, run.f_child_tn[::10, 0], rtol=0, atol=0.005 + 1e-9)  # to 0.01 N
+    assert np.allclose(f_t, run.f_child_tn[shown, 0], rtol=0, atol=0.005 + 1e-9)  # to 0.01 N
+    # each plot spans the run, 0 to its last sample, and its y range holds every value shown
+    for plot, signal, scale in ((r.plot_dev, run.dev_tn, 1e3), (r.plot_force, run.f_child_tn, 1)):
+        (x0, x1), (y0, y1) = plot.ranges
+        assert (x0, x1) == (0.0, pytest.approx(run.t[-1], abs=0.005))
+        assert_fits(y0, y1, signal[shown] * scale, plot.quantity.decimals)
     assert "no run yet" not in r.plot_dev.handle.title
     # the x axis is time in seconds, not a date (uPlot's default); axes labelled with units,
     # the legend entries with units, several y ticks (at most 18 px apart)
@@ -477,6 +498,103 @@ def test_play_assisted_animates_and_stores_the_run_with_metrics(learnt):
     t, dev_t, _ = r.plot_dev.handle.data
     assert list(t) == [0.0, 1.0] and np.isnan(dev_t).all()  # empty: 0 to 1 s, no line, no date
     assert r.plot_dev.handle.title.endswith("no run yet") and not r.plot_dev.has_data
+
+
+def watch_plot(console, plot, poll_s: float = 0.01) -> list[tuple[float, float, tuple]]:
+    """While a run is loaded: (wall clock [s], simulated time [s], data) at every change of the
+    plot's data, read as a client would get it (the handle's props)."""
+    seen, last = [], None
+    while console.loop.running:
+        data = plot.handle.data
+        if data is not last:
+            seen.append((time.perf_counter(), console.loop.sim_time(), data, plot.ranges))
+            last = data
+        time.sleep(poll_s)
+    return seen
+
+
+def test_the_run_plots_grow_while_an_assisted_run_plays(learnt):
+    """At x1 the deviation and force plots change at least 5 times per second of wall clock
+    with the samples so far, in the frame of the model the run follows; the progress line
+    says how far it got; the stored run then replaces the live data."""
+    r, loop = learnt.replay, learnt.loop
+    r.speed.value = "×1"
+    r.play_assisted()
+    start = time.perf_counter()
+    seen = watch_plot(learnt, r.plot_dev)
+    wall = time.perf_counter() - start
+    assert loop.wait_idle(10)
+    run = saved(learnt).runs[0]
+    live = [s for s in seen if len(s[2][0]) > 1 and s[2][0][-1] < run.t[-1] - 0.05]
+    rate = len(live) / wall
+    assert rate >= 5.0, (len(live), wall)  # updates per second of wall clock (= simulated, x1)
+    assert loop.stats.live_updates >= 5 * wall * 0.9
+    limit = loop.world.time_limit
+    lengths = [len(s[2][0]) for s in live]
+    assert lengths == sorted(lengths) and lengths[-1] > lengths[0] + 100  # it grew
+    for _wall, sim, data, ((x0, x1), (y0, y1)) in live:
+        t, dev_t, dev_n = data
+        assert (x0, x1) == (0.0, limit)  # the run's time limit while it plays
+        assert sim - 0.25 <= t[-1] <= sim + 1e-9  # the samples so far (one update behind)
+        assert y0 <= np.nanmin([dev_t, dev_n]) and y1 >= np.nanmax([dev_t, dev_n])
+    # the live values are the stored run's (22) at the same samples, to the 0.1 mm shown
+    t, dev_t, dev_n = live[-1][2]
+    k = np.round(t / float(run.t[1] - run.t[0])).astype(int)
+    assert np.allclose(dev_t, run.dev_tn[k, 0] * 1e3, rtol=0, atol=0.05 + 1e-4)
+    assert np.allclose(dev_n, run.dev_tn[k, 1] * 1e3, rtol=0, atol=0.05 + 1e-4)
+    # stored: the plot spans the run, 0 to its end, and the progress line is gone
+    assert r.plot_dev.ranges[0] == (0.0, pytest.approx(run.t[-1], abs=0.005))
+    assert r.progress.content == ""
+
+
+def test_a_dragged_demonstration_plots_the_therapists_force_as_it_goes(learnt):
+    """With a model, the therapist's force plot of a dragged trial grows while it is dragged;
+    the stored trial is then shown (the newest in the list)."""
+    r, field = learnt.replay, learnt.state.scenario.field
+    learnt.demonstrate.start_trial()
+    drag = threading.Thread(
+        target=drag_line, args=(learnt, field.box_a.center, field.box_b.center, 2.5)
+    )
+    drag.start()
+    seen = watch_plot(learnt, r.plot_therapist)
+    drag.join()
+    assert learnt.loop.wait_idle(15)
+    trial = saved(learnt).trials[-1]
+    live = [s for s in seen if len(s[2][0]) > 1 and s[2][0][-1] < trial.t[-1] - 0.05]
+    assert len(live) >= 5 and len(live[-1][2][0]) > len(live[0][2][0])
+    assert all(s[3][0] == (0.0, learnt.loop.world.time_limit) for s in live)
+    assert r.trial_pick.value == f"Trial {trial.id}"
+    assert r.plot_therapist.ranges[0] == (0.0, pytest.approx(trial.t[-1], abs=0.005))
+
+
+def test_the_progress_line_tells_time_and_token_and_a_baseline_plots_live(learnt):
+    r, loop = learnt.replay, learnt.loop
+    r.speed.value = "×2"
+    r.play_baseline()
+    time.sleep(0.6)
+    text = r.progress.content
+    assert text.startswith("**Baseline playing**") and f"of {loop.world.time_limit:.0f} s" in text
+    assert "the token is" in text
+    seen = watch_plot(learnt, r.plot_force)
+    assert loop.wait_idle(10)
+    assert len([s for s in seen if len(s[2][0]) > 1]) >= 5
+    assert r.progress.content == ""
+
+
+def test_a_stopped_run_gives_the_plots_back_to_the_stored_run(learnt):
+    r, loop = learnt.replay, learnt.loop
+    r.speed.value = "×4"
+    r.play_assisted()
+    assert loop.wait_idle(15)
+    stored = r.plot_dev.handle.data
+    r.play_assisted()
+    assert wait_until(lambda: r.live.updates >= 3, 5)
+    assert r.plot_dev.handle.data[0][-1] < stored[0][-1]  # the live run, shorter so far
+    r.stop()
+    learnt.owner.call(lambda: None)
+    t, dev_t, _ = r.plot_dev.handle.data
+    assert np.array_equal(t, stored[0]) and np.array_equal(dev_t, stored[1], equal_nan=True)
+    assert r.plot_dev.ranges[0] == (0.0, pytest.approx(stored[0][-1]))
 
 
 def test_restart_and_stop_drop_the_replay(learnt):
@@ -509,8 +627,16 @@ def test_therapist_force_plot_of_a_chosen_trial(learnt):
     r.trial_pick.value = "Trial 3"
     trial = learnt.state.session.trials[2]
     t, f_t, f_n = r.plot_therapist.handle.data
-    assert np.allclose(f_t, trial.f_therapist_tn[::10, 0], rtol=0, atol=0.005 + 1e-9)
-    assert t[-1] == pytest.approx(trial.t[::10][-1])
+    shown = every_tenth_and_the_last(len(trial.t))
+    assert np.allclose(f_t, trial.f_therapist_tn[shown, 0], rtol=0, atol=0.005 + 1e-9)
+    assert t[-1] == pytest.approx(trial.t[-1], abs=0.005)  # the plot ends where the trial does
+    (x0, x1), (y0, y1) = r.plot_therapist.ranges
+    assert (x0, x1) == (0.0, pytest.approx(trial.t[-1], abs=0.005))
+    assert_fits(y0, y1, trial.f_therapist_tn[shown], 2)
+    r.trial_pick.value = "Trial 1"  # another trial: the plot spans that one
+    first = learnt.state.session.trials[0]
+    assert r.plot_therapist.ranges[0] == (0.0, pytest.approx(first.t[-1], abs=0.005))
+    assert r.plot_therapist.handle.data[0][-1] == pytest.approx(first.t[-1], abs=0.005)
 
 
 # --- sessions --------------------------------------------------------------------------------

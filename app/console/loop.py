@@ -6,7 +6,9 @@ It has no thread of its own: the console's owner thread (:mod:`app.console.owner
 control method runs on that thread too (callers elsewhere wait for it). Its state is one
 :class:`LoopState`. When the world is done (token placed and settled, time limit, E-stop) or
 :meth:`finish` is called, ``on_finished`` gets the run's record and its :class:`RunRequest`;
-:meth:`cancel` drops the run. After every run ``on_idle`` gets its request.
+:meth:`cancel` drops the run. After every run ``on_idle`` gets its request. While a run plays,
+``on_live`` (if set) gets the world and the request ``LIVE_RATE_HZ`` times a second of wall clock
+(the live plots: it reads the samples so far; its cost is counted in :class:`LoopStats`).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ log = logging.getLogger(__name__)
 
 SPEEDS = (0.5, 1.0, 2.0, 4.0)
 FRAME_RATE_HZ = 50.0
+LIVE_RATE_HZ = 10.0  # live plot updates per second of wall clock
 MAX_CATCH_UP_S = 0.25  # after a stall longer than this the run is slowed instead of jumping
 
 
@@ -66,6 +69,8 @@ class LoopStats:
     max_lag_s: float = 0.0  # largest (wall-clock target - simulated time), scaled to sim time
     stalls: int = 0  # times the loop was more than MAX_CATCH_UP_S behind and gave the time up
     started_wall: float = field(default_factory=time.perf_counter)
+    live_updates: int = 0  # calls of on_live
+    live_s: float = 0.0  # wall-clock time spent in them [s]
 
 
 class RealTimeLoop:
@@ -95,6 +100,8 @@ class RealTimeLoop:
         self._run_id = 0
         self._anchor = (0.0, 0.0)  # (wall clock, simulated time) the pacing counts from
         self._next_frame = 0.0
+        self.on_live: Callable[[World, RunRequest], None] | None = None
+        self._next_live = 0.0
 
     # --- reading (any thread: plain attributes) ----------------------------------------------
     @property
@@ -159,7 +166,7 @@ class RealTimeLoop:
         self.request, self._speed = request, request.speed
         self.stats = LoopStats()
         self._anchor = (time.perf_counter(), 0.0)
-        self._next_frame = self._anchor[0]
+        self._next_frame = self._next_live = self._anchor[0]
         self.state = LoopState.RUNNING
         self._run_id += 1
         self.owner.changed.add(CONTROLS)
@@ -238,6 +245,8 @@ class RealTimeLoop:
             self.stats.steps += 1
         if now >= self._next_frame or world.done:
             self._frame(world, now)
+        if self.on_live is not None and now >= self._next_live and not world.done:
+            self._live(world, now)
         if world.done:
             self._end(store=True)
 
@@ -248,6 +257,16 @@ class RealTimeLoop:
             log.exception("drawing a frame failed")
         self.stats.frames += 1
         self._next_frame = max(self._next_frame + self.frame_period, now)
+
+    def _live(self, world: World, now: float) -> None:
+        start = time.perf_counter()
+        try:
+            self.on_live(world, self.request)
+        except Exception:  # plotting is best effort too
+            log.exception("drawing the live plots failed")
+        self.stats.live_updates += 1
+        self.stats.live_s += time.perf_counter() - start
+        self._next_live = max(self._next_live + 1.0 / LIVE_RATE_HZ, now)
 
     def _reanchor(self) -> None:
         self._anchor = (time.perf_counter(), self.world.t)

@@ -28,7 +28,16 @@ from app.config import AssistanceConfig, NormalStiffness, TargetLaw, bounds
 from app.config_assist import AdaptConfig
 from app.console.changes import Changed
 from app.console.owner import owned
-from app.console.plots import AXIS_FONT, empty, series
+from app.console.plots import (
+    AXIS_FONT,
+    EMPTY_RANGE,
+    empty,
+    fitted_range,
+    scales,
+    series,
+    show_ranged,
+    x_range,
+)
 from app.kinds import RecordingKind
 
 if TYPE_CHECKING:
@@ -84,7 +93,7 @@ class LawsBox:
             self.profile = gui.add_uplot(
                 empty(1), ({"label": "time [s]"}, series("across", "green", "N/m")),
                 title="Stiffness across the path along the movement",
-                scales={"x": {"time": False}}, legend={"show": True},
+                scales=scales(EMPTY_RANGE, EMPTY_RANGE), legend={"show": True},
                 axes=({"label": "time along the path [s]", "font": AXIS_FONT},
                       {"label": "k_N [N/m]", "font": AXIS_FONT, "size": 52}),
                 aspect=2.0, visible=False,
@@ -105,7 +114,7 @@ class LawsBox:
             self.trend = gui.add_uplot(
                 empty(2), ({"label": "run"}, series("along", "red", "N/m"),
                             series("across", "green", "N/m")),
-                title="Stiffness of each run", scales={"x": {"time": False}},
+                title="Stiffness of each run", scales=scales(EMPTY_RANGE, EMPTY_RANGE),
                 legend={"show": True},
                 axes=({"label": "run", "font": AXIS_FONT},
                       {"label": "k [N/m]", "font": AXIS_FONT, "size": 52}),
@@ -229,18 +238,19 @@ class LawsBox:
         reference = reference_for(model, state.scenario.control.heading_speed)
         t = model.tube.t
         k = normal_stiffness_profile(reference, state.gains, law, t)
-        self.profile.data = (np.round(t, 2), np.round(k, 1))
+        data = (np.round(t, 2), np.round(k, 1))
+        show_ranged(self.profile, data, x_range(data[0]), fitted_range(data[1], decimals=1))
 
     def _draw_trend(self) -> None:
         runs = self.console.state.session.runs
         if not runs:
-            self.trend.data = empty(2)
+            show_ranged(self.trend, empty(2), EMPTY_RANGE, EMPTY_RANGE)
             self.trend_md.content = "_No runs yet._"
             return
         ids = np.array([r.id for r in runs], float)
         k_t = np.array([r.gains.tangential.k for r in runs])
         k_n = np.array([r.gains.normal.k for r in runs])
-        self.trend.data = (ids, k_t, k_n)
+        show_ranged(self.trend, (ids, k_t, k_n), x_range(ids), fitted_range(k_t, k_n, decimals=0))
         last = runs[-10:]
         marks = " ".join(f"{r.id}{'✔' if r.metrics.success else '✘'}" for r in last)
         self.trend_md.content = f"Reached B (✔) or not (✘), the last runs: {marks}"

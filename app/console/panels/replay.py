@@ -12,6 +12,7 @@ import viser
 from app.assist.presets import preset_words
 from app.assist.reference import reference_for
 from app.assist.waiting import make_controller
+from app.console.live import LivePlots, progress_words
 from app.console.loop import SPEEDS, RunRequest
 from app.console.owner import owned
 from app.console.panels.demonstrate import trial_label
@@ -72,11 +73,16 @@ TN_LINES = (("along", "red"), ("across", "green"))
 
 
 def _thin(rec: Recording, *signals: np.ndarray | None) -> tuple[np.ndarray, ...]:
-    """Time and signals at PLOT_RATE_HZ (plots need no more; payloads stay small)."""
-    step = max(1, int(round(1.0 / (PLOT_RATE_HZ * float(rec.t[1] - rec.t[0])))))
-    out = [np.asarray(rec.t[::step], float)]
+    """Time and signals at PLOT_RATE_HZ (plots need no more; payloads stay small), with the
+    last sample, so the plot ends where the recording does."""
+    n = len(rec.t)
+    step = max(1, int(round(1.0 / (PLOT_RATE_HZ * float(rec.t[1] - rec.t[0]))))) if n > 1 else 1
+    keep = np.arange(0, n, step)
+    if keep[-1] != n - 1:
+        keep = np.append(keep, n - 1)
+    out = [np.asarray(rec.t, float)[keep]]
     for s in signals:
-        out.append(np.full(len(out[0]), np.nan) if s is None else np.asarray(s[::step], float))
+        out.append(np.full(len(keep), np.nan) if s is None else np.asarray(s, float)[keep])
     return tuple(out)
 
 
@@ -122,6 +128,7 @@ class ReplayPanel:
         self.console = console
         self.owner = console.owner
         self._last_start: RecordingKind | None = None
+        self._live_shown = False  # a live run was shown in the plots
         gui, cb = console.server.gui, console.callback
         with gui.add_folder("Assisted replay"):
             self.speed = gui.add_dropdown("Speed", tuple(SPEED_LABELS), initial_value="×1")
@@ -133,6 +140,7 @@ class ReplayPanel:
                 "Stop", disabled=True, hint="end the run now; a stopped run is not stored"
             )
             console.safety.add_stop_button()  # within reach while the replay runs
+            self.progress = gui.add_markdown("")  # the live run's time and token
             self.pick = gui.add_dropdown("Plot run", (NONE,))
             self.plot_dev = TimePlot(
                 gui, "How far the hand is from the moving target", DISTANCE, TN_LINES
@@ -154,6 +162,8 @@ class ReplayPanel:
         self.pick.on_update(cb(lambda client: self.plot_run()))
         self.page.on_update(cb(lambda client: self._metrics_table()))
         self.trial_pick.on_update(cb(lambda client: self.plot_trial()))
+        self.live = LivePlots(self)
+        console.loop.on_live = self.live.update
 
     # --- callbacks (on the owner thread) ------------------------------------------------------
     @owned
@@ -247,11 +257,28 @@ class ReplayPanel:
         self.pause_button.label = "Resume" if replaying and loop.paused else "Pause"
         # a restart starts the run in progress again: there is none to restart otherwise
         self.restart_button.disabled = not replaying or self._last_start is None or loop.stopped
+        self._progress()
         if what & {SESSION, RUNS, BASELINE, MODEL}:
             self._metrics_table()
             self._runs_list()
         if what & {SESSION, TRIALS, MODEL}:
             self._trials_list()
+
+    def _progress(self) -> None:
+        """The live run's progress beside the controls (updated by the live plots while it
+        plays; here on a pause and at its end)."""
+        loop = self.console.loop
+        mode = loop.mode
+        words = "" if mode is None else progress_words(
+            mode, loop.sim_time(), loop.world.time_limit, loop.world.field.state, loop.paused
+        )  # fmt: skip
+        if self.progress.content != words:
+            self.progress.content = words
+        if mode is None and self._live_shown:  # the run ended unstored: its plots go back
+            self._live_shown = False
+            self.plot_run()
+            self.plot_trial()
+        self._live_shown = mode is not None
 
     def _recordings(self) -> list[Recording]:
         s = self.console.state.session
@@ -286,13 +313,16 @@ class ReplayPanel:
 
     def _trials_list(self) -> None:
         labels = tuple(trial_label(t.id) for t in self.console.state.session.trials) or (NONE,)
+        old = tuple(self.trial_pick.options)
         self.trial_pick.options = labels
-        if self.trial_pick.value not in labels:
-            self.trial_pick.value = labels[0]
+        if self.trial_pick.value not in labels or len(labels) > len(old):
+            self.trial_pick.value = labels[-1]  # trials were added: the newest
         self.plot_trial()
 
     def plot_run(self) -> None:
         """Deviation and child force in T-N of the run picked (Fig. 11)."""
+        if self.live.active(self.plot_dev):
+            return  # the live run is drawn; the newest run is picked when it is stored
         by_label = {run_label(r): r for r in self._recordings()}
         rec = by_label.get(self.pick.value)
         if rec is None or rec.dev_tn is None:
@@ -305,6 +335,8 @@ class ReplayPanel:
 
     def plot_trial(self) -> None:
         """The therapist's force in T-N of the trial picked (Fig. 9)."""
+        if self.live.active(self.plot_therapist):
+            return  # the live trial is drawn
         by_label = {trial_label(t.id): t for t in self.console.state.session.trials}
         rec = by_label.get(self.trial_pick.value)
         if rec is None or rec.f_therapist_tn is None:
