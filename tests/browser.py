@@ -69,3 +69,56 @@ def console_page(chromium, console, **options) -> Iterator:
         context.close()
         if console.loop.mode == "demonstration":
             console.demonstrate.cancel_trial()
+
+
+# --- uPlot plots (tests/test_browser_plots.py) -------------------------------------------------
+# viser registers each inline uPlot chart under window.__viserTestpoints.uplots (its own E2E
+# testpoint); the chart is found by the start of its title
+_CHART_JS = """(title) => {
+  const all = Object.values((window.__viserTestpoints || {}).uplots || {});
+  const entry = all.find(e => {
+    const t = e.chart.root.querySelector('.u-title');
+    return t && t.textContent.startsWith(title);
+  });
+  if (!entry) return null;
+  const c = entry.chart, x = c.data[0];
+  return {x: [c.scales.x.min, c.scales.x.max], y: [c.scales.y.min, c.scales.y.max],
+          n: x.length, last: x.length ? x[x.length - 1] : null,
+          title: c.root.querySelector('.u-title').textContent};
+}"""
+
+
+def plot_state(page, title: str) -> dict | None:
+    """What the browser's uPlot chart titled ``title…`` holds: its x and y scale ranges (``x``,
+    ``y``: [min, max]), the number of points ``n`` and the ``last`` time; None if not drawn."""
+    return page.evaluate(_CHART_JS, title)
+
+
+def plot_time_under_pointer(page, title: str, fraction: float) -> tuple[float, float]:
+    """Hover the plot titled ``title…`` at ``fraction`` of its plot area's width (half its
+    height) and read the time the legend shows [s]; also the fraction the pointer landed at.
+    viser replaces a plot's element when its data change, so a stale element is looked up
+    again."""
+    for attempt in range(5):
+        try:
+            plot = page.locator(".uplot:visible", has_text=title).first
+            # scrollIntoView, not Playwright's scroll that waits for the element to stand
+            # still over two animation frames: a loaded software-rendered page may not get there
+            plot.evaluate("el => el.scrollIntoView({block: 'center'})", timeout=15_000)
+            page.wait_for_timeout(300)
+            area = plot.locator(".u-over").first
+            box = area.bounding_box(timeout=15_000)
+            x = round(box["x"] + box["width"] * fraction)
+            page.mouse.move(x, box["y"] + box["height"] / 2)
+            page.wait_for_timeout(300)
+            value = (
+                plot.locator(".u-legend .u-series")
+                .first.locator(".u-value")
+                .inner_text(timeout=5_000)
+            )
+            return float(value), (x - box["x"]) / box["width"]
+        except Exception:
+            if attempt == 4:
+                raise
+            page.wait_for_timeout(500)
+    raise AssertionError("unreachable")
