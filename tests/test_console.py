@@ -448,6 +448,7 @@ def test_play_assisted_animates_and_stores_the_run_with_metrics(learnt):
     paused_at = learnt.loop.sim_time()
     time.sleep(0.3)
     assert learnt.loop.sim_time() == paused_at and r.pause_button.label == "Resume"
+    assert r.progress.content.startswith(f"**Assisted run paused**: {paused_at:.1f} s of ")
     r.toggle_pause()
     assert learnt.loop.wait_idle(15)
     assert learnt.loop.stats.frames > 20

@@ -44,8 +44,8 @@ def progress_words(kind: RecordingKind, t: float, limit: float, token: TokenStat
                    paused: bool = False) -> str:  # fmt: skip
     """The run's progress in a line: its kind, elapsed / limit [s], the token's state."""
     name = kind.noun.capitalize()
-    state = " (paused)" if paused else ""
-    return f"**{name} playing{state}**: {t:.1f} s of {limit:.0f} s — {TOKEN_WORDS[token]}"
+    state = "paused" if paused else "playing"
+    return f"**{name} {state}**: {t:.1f} s of {limit:.0f} s — {TOKEN_WORDS[token]}"
 
 
 class _Series:

@@ -11,13 +11,15 @@ plot holds no drawable point (NaN) and says so in its title, instead of a flat l
 would read as data.
 
 Every plot is sent its x and y ranges with its data (``scales``): uPlot is never left to range
-itself. viser 1.1.1's client keeps an auto-ranged x axis at the *relative* zoom of the data it
-held before, through a React effect that can act on a chart it has just replaced (a title change
-rebuilds the chart): a plot whose first data arrived with its new title sometimes kept the empty
-plot's 0-1 s. An explicit ``range`` is pinned by the client when it builds the chart and kept
-through every data update, whatever order the updates arrive in. Each change of range rebuilds
-the chart in the browser (a few ms), so a live plot keeps its ranges while it grows
-(see :mod:`app.console.live`).
+itself. viser 1.1.1's client re-ranges an auto-ranged x axis after a data change in a React
+effect that keeps the zoom the chart had relative to its previous data; a title change (the
+first data remove *no run yet*) rebuilds the uPlot chart in the same update, and the effect can
+then carry the empty plot's 0-1 s onto the new chart. Seen in Chromium on the first assisted
+run of a fresh console: all three plots at 0-1 s of a 6.9 s run, and their y axes ranged on
+that first second only (uPlot ranges y on the x window shown). An explicit ``range`` is pinned
+by the client when it builds the chart and kept through every data update, whatever order the
+updates arrive in. A change of range rebuilds the chart in the browser (a few ms), so a live
+plot keeps its ranges while it grows (see :mod:`app.console.live`).
 """
 
 from __future__ import annotations
