@@ -1,7 +1,7 @@
 """The console's plots in Chromium (the fixtures of tests/test_browser.py): each visible plot spans
-its recording, 0 s to its end, on a fresh console's first assisted run, after a second run and
-after another trial is picked; its y range holds the recording's values; and the plots grow while
-a run plays.
+its recording, 0 s to its end, on a fresh console's first assisted run, after a second run, after
+the baseline (12 s) is picked in *Plot run* and after another trial is picked; its y range holds
+the recording's values; and the plots grow while a run plays.
 
 How it reads them: the time under the pointer is read in the plot's legend, hovered at 98 % of
 the plot area's width; uPlot shows the time of the sample nearest the pointer, so it must be 98 %
@@ -17,6 +17,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from browser import console_page, control, plot_state, plot_time_under_pointer, wait_until
+
+from app.console.panels.replay import BASELINE_LABEL, run_label
 
 DEV = "How far the hand is from the moving target"
 FORCE = "The child's force"
@@ -37,8 +39,8 @@ def _shown(n: int) -> list[int]:
 def _signals(console) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The plotted recordings: (time [s], values in the plot's unit) by plot title."""
     session, replay = console.state.session, console.replay
-    run = {r.id: r for r in session.runs}
-    rec = run[int(replay.pick.value.split(":")[0].split()[1])]
+    by_label = {run_label(r): r for r in [session.baseline, *session.runs] if r is not None}
+    rec = by_label[replay.pick.value]
     trial = {f"Trial {t.id}": t for t in session.trials}[replay.trial_pick.value]
     return {
         DEV: (rec.t, rec.dev_tn * 1e3),
@@ -77,6 +79,14 @@ def _check_spans(page, console, titles=(DEV, FORCE, THERAPIST)) -> list[str]:
     return seen
 
 
+def _pick(page, label: str, option: str) -> None:
+    """Choose ``option`` in the dropdown ``label`` with the mouse."""
+    select = control(page, label)
+    select.evaluate("el => el.scrollIntoView({block: 'center'})")
+    select.click()
+    page.get_by_role("option", name=option, exact=True).click()
+
+
 def _play(page, console) -> None:
     n = len(console.state.session.runs)
     page.get_by_role("button", name="Play assisted").click()
@@ -110,20 +120,27 @@ def test_plots_span_their_recordings_and_grow_during_a_run(chromium, console):
         console.owner.call(lambda: None)
         first = _check_spans(page, console)
         console.replay.speed.value = "×4"
-        console.gains.preset.value = "N<T SN=3"  # other gains: a run of another length
+        console.gains.preset.value = "N<T SN=3"  # other gains
         _play(page, console)
-        durations = [r.t[-1] for r in console.state.session.runs]
-        assert abs(durations[1] - durations[0]) > 0.1, durations  # the x range must change
         second = _check_spans(page, console, (DEV, FORCE))
+        # the baseline misses B and runs to the time limit: picked in *Plot run*, the plots
+        # span its 12 s
+        page.get_by_role("button", name="Play unassisted baseline").click()
+        wait_until(lambda: console.state.session.baseline is not None, 60, "the baseline")
+        console.owner.call(lambda: None)
+        _pick(page, "Plot run", BASELINE_LABEL)
+        wait_until(lambda: console.replay.pick.value == BASELINE_LABEL, 10, "the baseline picked")
+        console.owner.call(lambda: None)
+        baseline = console.state.session.baseline
+        assert abs(baseline.t[-1] - console.state.session.runs[-1].t[-1]) > 1.0  # another span
+        alone = _check_spans(page, console, (DEV, FORCE))
         trials = console.state.session.trials
         other = next(
             f"Trial {t.id}" for t in trials if f"Trial {t.id}" != console.replay.trial_pick.value
         )
-        pick = control(page, "Therapist force of")
-        pick.scroll_into_view_if_needed()
-        pick.click()
-        page.get_by_role("option", name=other, exact=True).click()
+        _pick(page, "Therapist force of", other)
         wait_until(lambda: console.replay.trial_pick.value == other, 10, "the trial to be picked")
         console.owner.call(lambda: None)
         third = _check_spans(page, console, (THERAPIST,))
-        print("\n".join(["first run:", *first, "second run:", *second, f"{other}:", *third]))
+        print("\n".join(["first run:", *first, "second run:", *second, "baseline:", *alone,
+                         f"{other}:", *third]))  # fmt: skip
