@@ -95,13 +95,85 @@ class NormalStiffness(StrEnum):
     VARIANCE = "variance"  # from the tube's normal variance (minimal intervention)
 
 
+class WaitingLaw(StrEnum):
+    """How the target that waits for the child (``target = "progress"``) sets its pace."""
+
+    FOLLOW = "follow"  # it follows a child who moves towards B on their own (lead shrinks)
+    LEAD = "lead"  # before schema 5: the pace from the lag alone (it keeps leading)
+
+
+class AdaptRule(StrEnum):
+    """How the fading help updates the gains after a run."""
+
+    PROGRESSIVE = "progressive"  # Krebs 2003: down after a success, up after a miss
+    ERROR = "error"  # Emken 2007 / Wolbrecht 2008: k' = f k + g e (before schema 5: the only)
+
+
+class FadeSpeed(StrEnum):
+    """How fast the progressive rule takes help away after a success, in the therapist's words."""
+
+    SLOWLY = "slowly"
+    STEADILY = "steadily"
+    QUICKLY = "quickly"
+
+
+# the share of the stiffness kept after a successful run, per speed [-]
+FADE_FACTORS: dict[FadeSpeed, float] = {
+    FadeSpeed.SLOWLY: 0.85,
+    FadeSpeed.STEADILY: 0.7,
+    FadeSpeed.QUICKLY: 0.5,
+}
+
+
 class AdaptConfig(_Model):
-    """Help that fades: after each assisted run the tangential and normal levels are updated
-    from that run's errors, ``k_next = f k + g e`` (error-based, with forgetting; Emken et al.
-    2007, Wolbrecht et al. 2008); m and c are scaled with k, so (31) and (32) keep their values.
+    """Help that fades, by one of two rules (see docs/method.md, "Help that fades").
+
+    ``progressive`` (the default; performance-based progressive therapy, Krebs et al. 2003):
+    after a run that placed the token within the time allowance k_T and k_N are multiplied by
+    the fading factor of ``fade`` (down to ``floor``); after a miss they rise by ``miss_factor``,
+    never above the least help that has worked in the series. ``error`` (Emken et al. 2007,
+    Wolbrecht et al. 2008): ``k_next = f k + g e`` from the run's errors. Either way m and c are
+    scaled with k, so (31) and (32) keep their values.
     """
 
     enabled: bool = Field(default=False, description="update the gains after every run")
+    rule: AdaptRule = Field(
+        default=AdaptRule.PROGRESSIVE,
+        description="'progressive': less help after each success, more after a miss; 'error': "
+        "from the run's errors (k' = f k + g e)",
+    )
+    fade: FadeSpeed = Field(
+        default=FadeSpeed.STEADILY,
+        description="progressive rule: how fast the help fades after a success ('slowly', "
+        "'steadily', 'quickly': x0.85, x0.7, x0.5)",
+    )
+    time_allowance: float | None = Field(
+        default=None,
+        gt=0.0,
+        le=600.0,
+        description="progressive rule: a run succeeds if the token is in B within this time; "
+        "none: the trial's time limit [s]",
+    )
+    miss_factor: float = Field(
+        default=3.0,
+        ge=1.0,
+        le=10.0,
+        description="progressive rule: the stiffness is multiplied by this after a miss "
+        "(at most back to the least help that has worked) [-]",
+    )
+    floor: float = Field(
+        default=0.0,
+        ge=0.0,
+        le=1e5,
+        description="progressive rule: the stiffness is kept at least this; 0: no floor but the "
+        "gains' own bound [N/m]",
+    )
+    ceiling: float = Field(
+        default=10000.0,
+        gt=0.0,
+        le=1e5,
+        description="progressive rule: the stiffness is kept at most this [N/m]",
+    )
     forgetting: float = Field(
         default=0.85,
         gt=0.0,
@@ -145,7 +217,16 @@ class AdaptConfig(_Model):
     def _range(self) -> AdaptConfig:
         if self.k_min > self.k_max:
             raise ValueError(f"k_min {self.k_min} N/m is above k_max {self.k_max} N/m: swap them")
+        if self.floor > self.ceiling:
+            raise ValueError(
+                f"floor {self.floor} N/m is above ceiling {self.ceiling} N/m: swap them"
+            )
         return self
+
+    @property
+    def fade_factor(self) -> float:
+        """The share of the stiffness kept after a successful run (progressive rule) [-]."""
+        return FADE_FACTORS[self.fade]
 
 
 class AssistanceConfig(_Model):
@@ -170,6 +251,18 @@ class AssistanceConfig(_Model):
         le=0.3,
         description="progress target: it stops when it is this far ahead of the child along "
         "the path [m]",
+    )
+    waiting: WaitingLaw = Field(
+        default=WaitingLaw.FOLLOW,
+        description="progress target: 'follow': it follows a child who moves towards B on "
+        "their own, its lead shrinking; 'lead': its pace from the lag alone",
+    )
+    stall_speed: float = Field(
+        default=0.005,
+        ge=0.0,
+        le=0.2,
+        description="following target: the child counts as moving on their own above this "
+        "speed along the path, pushing towards B [m/s]",
     )
     normal_stiffness: NormalStiffness = Field(
         default=NormalStiffness.FIXED,

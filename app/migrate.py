@@ -16,6 +16,10 @@ not know (newer, or never written) is refused with a message that says what to d
   ``assistance`` law it ran under, and the scenario may hold ``assistance`` and the child's
   ``effort`` and ``spasticity``; older files have none of them, which means the paper's law and
   child: nothing to change.
+- 4 -> 5: the fading help gained a second rule (``adapt.rule``; the new default is
+  ``progressive``) and the waiting target a second pace (``waiting``; the new default is
+  ``follow``): every stored assistance law (the scenario's, each run's) that does not say
+  gets the only ones version 4 had, ``rule = "error"`` and ``waiting = "lead"``.
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ from typing import Any
 
 from app.config import MAX_FORCE_LIMIT, PSEUDONYM
 
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 OLDEST_READABLE = 1
 
 
@@ -114,6 +118,32 @@ def _v3_to_v4(raw: dict[str, Any]) -> dict[str, Any]:
     return {**raw, "schema_version": 4}  # new fields only, whose absence is the paper's law
 
 
+def _v4_law(law: Any) -> Any:
+    """A version-4 assistance law with the meaning it had: the error rule, the lag's pace."""
+    if not isinstance(law, dict):
+        return law  # validation says what is wrong with it
+    law = {"waiting": "lead", **law}
+    if isinstance(law.get("adapt"), dict):
+        law["adapt"] = {"rule": "error", **law["adapt"]}
+    return law
+
+
+def _v4_to_v5(raw: dict[str, Any]) -> dict[str, Any]:
+    raw = dict(raw)
+    scenario = raw.get("scenario")
+    if isinstance(scenario, dict) and "assistance" in scenario:
+        raw["scenario"] = {**scenario, "assistance": _v4_law(scenario["assistance"])}
+    if isinstance(raw.get("runs"), list):
+        raw["runs"] = [
+            {**r, "assistance": _v4_law(r["assistance"])}
+            if isinstance(r, dict) and r.get("assistance") is not None
+            else r
+            for r in raw["runs"]
+        ]
+    raw["schema_version"] = 5
+    return raw
+
+
 def _shown(value: Any) -> str:
     """repr(value), its middle cut out if long (a file may hold a number of 4000 digits)."""
     text = repr(value)
@@ -124,6 +154,7 @@ MIGRATIONS: dict[int, Callable[[dict[str, Any]], dict[str, Any]]] = {
     1: _v1_to_v2,
     2: _v2_to_v3,
     3: _v3_to_v4,
+    4: _v4_to_v5,
 }
 
 

@@ -17,6 +17,7 @@ from app.evaluate import learn, to_recording, with_model
 from app.kinds import RecordingKind
 from app.learn.dataset import LearningInputError
 from app.learn.trajectory import TrajectoryModel
+from app.metrics import Metrics
 from app.session import Recording, Session, replace
 from app.sim.therapist import scripted_therapist
 from app.sim.world import SimRun, World
@@ -235,11 +236,14 @@ def record_series(
         raise ValueError("an assisted run needs a learnt model: learn from the trials first")
     adapt = scenario.assistance.adapt
     world = world or World(scenario)
+    done: list[tuple[AssistGains, Metrics]] = []  # this series' runs
     for i in range(n_runs):
         if i and adapt.enabled:
-            gains = next_gains(gains, session.runs[-1].metrics, model, adapt,
-                               heading_speed=scenario.control.heading_speed)  # fmt: skip
+            gains = next_gains(gains, done[-1][1], model, adapt, earlier=done[:-1],
+                               heading_speed=scenario.control.heading_speed,
+                               time_limit=scenario.trial.time_limit)  # fmt: skip
         session = add_run(session, record_assisted(scenario, model, gains, world), gains)
+        done.append((gains, session.runs[-1].metrics))
     return session
 
 

@@ -10,12 +10,14 @@ import pytest
 from app.assist.adapt import demo_variability, next_gains, normalised_error, run_errors
 from app.assist.presets import table1
 from app.assist.reference import reference_for
-from app.config import AdaptConfig, Scenario
+from app.config import AdaptConfig, AssistGains, ImpedanceGains, Scenario, bounds
+from app.config_assist import FADE_FACTORS, AdaptRule, FadeSpeed, WaitingLaw
 from app.pipeline import record_series
 from app.session import replace
 
-CONFIG = AdaptConfig(enabled=True, forgetting=0.8, gain_t=50.0, gain_n=30.0, dead_band=1.0,
-                     max_error=10.0, k_min=100.0, k_max=2000.0)  # fmt: skip
+CONFIG = AdaptConfig(enabled=True, rule=AdaptRule.ERROR, forgetting=0.8, gain_t=50.0,
+                     gain_n=30.0, dead_band=1.0, max_error=10.0, k_min=100.0,
+                     k_max=2000.0)  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -109,7 +111,151 @@ def test_a_level_at_the_mass_bound_stays_within_it_after_rounding():
     m = 35.857142857142854
     assert m * (1e4 / m) > 1e4  # the rounding this guards against
     gains = ImpedanceGains(m=m, c=2.0 * m, k=m)  # k = m: the mass reaches its bound first
-    config = AdaptConfig(enabled=True, k_min=1e4, k_max=1e5)  # asks for k (so m) x 1e4 / m+
+    config = AdaptConfig(
+        enabled=True, rule=AdaptRule.ERROR, k_min=1e4, k_max=1e5
+    )  # asks for k (so m) x 1e4 / m+
     got = _level(gains, 0.0, 0.0, config)
     assert got.m == bounds(ImpedanceGains, "m")[1] == 1e4
     assert got.damping_ratio == pytest.approx(gains.damping_ratio, rel=1e-12)
+
+
+# --- the progressive rule (the default): less help after each success --------------------------
+
+PROGRESSIVE = AdaptConfig(enabled=True, fade=FadeSpeed.STEADILY, miss_factor=3.0, floor=150.0,
+                          ceiling=5000.0)  # fmt: skip
+
+
+def _next(gains, metrics, model, config=PROGRESSIVE, earlier=(), time_limit=12.0):
+    return next_gains(gains, metrics, model, config, heading_speed=0.1, time_limit=time_limit,
+                      earlier=earlier)  # fmt: skip
+
+
+def _kept_design(old, new):
+    assert new.damping_ratio == pytest.approx(old.damping_ratio, rel=1e-12)  # (31)
+    assert new.natural_frequency == pytest.approx(old.natural_frequency, rel=1e-12)  # (32)
+
+
+def test_enabled_alone_gives_the_progressive_rule():
+    adapt = Scenario.model_validate({"assistance": {"adapt": {"enabled": True}}}).assistance.adapt
+    assert adapt.rule is AdaptRule.PROGRESSIVE and adapt.time_allowance is None
+    assert {s: AdaptConfig(fade=s).fade_factor for s in FadeSpeed} == FADE_FACTORS
+    with pytest.raises(ValueError, match="floor 200.0 N/m is above ceiling 100.0 N/m"):
+        AdaptConfig(floor=200.0, ceiling=100.0)
+
+
+def test_a_success_fades_both_levels_by_the_factor_down_to_the_floor(demo_session):
+    run = demo_session.runs[1]  # T<N ST=2: placed the token
+    assert run.metrics.success and run.metrics.time_to_b < 12.0
+    gains = table1("T<N", 2)  # k 400 / 800 N/m
+    new = _next(gains, run.metrics, demo_session.model)
+    assert new.tangential.k == pytest.approx(0.7 * 400.0) and new.normal.k == pytest.approx(560.0)
+    for old, got in ((gains.tangential, new.tangential), (gains.normal, new.normal)):
+        assert got.m == pytest.approx(0.7 * old.m) and got.c == pytest.approx(0.7 * old.c)
+        _kept_design(old, got)
+    low = _next(new, run.metrics, demo_session.model)  # 0.7 x 280 = 196 -> 196; then the floor
+    assert low.tangential.k == pytest.approx(196.0)
+    assert _next(low, run.metrics, demo_session.model).tangential.k == 150.0  # the floor
+    quick = PROGRESSIVE.model_copy(update={"fade": FadeSpeed.QUICKLY})
+    assert _next(gains, run.metrics, demo_session.model, quick).tangential.k == 200.0
+
+
+def test_a_run_over_the_time_allowance_is_a_miss(demo_session):
+    run = demo_session.runs[1]  # reached B at about 5 s
+    strict = PROGRESSIVE.model_copy(update={"time_allowance": 0.5 * run.metrics.time_to_b})
+    up = _next(table1("T<N", 1), run.metrics, demo_session.model, strict)
+    assert up.tangential.k == pytest.approx(600.0) and up.normal.k == pytest.approx(1200.0)
+    late = _next(table1("T<N", 1), run.metrics, demo_session.model, time_limit=4.0)  # default
+    assert late.tangential.k == pytest.approx(600.0)  # the trial's time limit is the allowance
+
+
+def test_a_miss_raises_the_level_at_most_to_the_ceiling(demo_session):
+    run = demo_session.runs[0]  # T<N ST=1: missed B
+    assert not run.metrics.success
+    gains = table1("T<N", 1)
+    up = _next(gains, run.metrics, demo_session.model)
+    assert up.tangential.k == pytest.approx(600.0) and up.normal.k == pytest.approx(1200.0)
+    _kept_design(gains.tangential, up.tangential)
+    low_ceiling = PROGRESSIVE.model_copy(update={"ceiling": 3000.0})  # 600 x 3, 1200 x 3 > 3000
+    top = _next(table1("T<N", 3), run.metrics, demo_session.model, low_ceiling)
+    assert top.tangential.k == pytest.approx(1800.0) and top.normal.k == 3000.0
+    bound = PROGRESSIVE.model_copy(update={"ceiling": 1e5, "miss_factor": 10.0})
+    huge = AssistGains(tangential=ImpedanceGains(m=5000.0, c=14000.0, k=20000.0),
+                       normal=table1("T<N", 1).normal)  # fmt: skip
+    clipped = _next(huge, run.metrics, demo_session.model, bound)  # m would pass its 1e4 kg
+    assert clipped.tangential.m == bounds(ImpedanceGains, "m")[1]
+    assert clipped.tangential.k == pytest.approx(40000.0)
+    _kept_design(huge.tangential, clipped.tangential)
+
+
+def test_a_miss_after_a_success_goes_back_to_what_worked_then_fades_by_half_steps(
+    demo_session,
+):
+    model = demo_session.model
+    hit, miss = demo_session.runs[1].metrics, demo_session.runs[0].metrics
+    worked = table1("T<N", 2)  # k_T 400 worked ...
+    tried = _next(worked, hit, model)  # ... 280 was tried and missed
+    back = _next(tried, miss, model, earlier=[(worked, hit)])
+    assert back.tangential.k == pytest.approx(400.0) and back.normal.k == pytest.approx(800.0)
+    _kept_design(tried.normal, back.normal)
+    history = [(worked, hit), (tried, miss)]
+    finer = _next(back, hit, model, earlier=history)  # one miss after a success: sqrt(0.7)
+    assert finer.tangential.k == pytest.approx(400.0 * math.sqrt(0.7))
+    history += [(back, hit), (finer, miss)]
+    again = _next(back, hit, model, earlier=history)  # two: 0.7^(1/4)
+    assert again.tangential.k == pytest.approx(400.0 * 0.7**0.25)
+
+
+def test_a_child_who_succeeds_gets_less_help_run_after_run(demo_session):
+    """An active child who reaches B on their own: every run a success, the help x0.7 each."""
+    data = demo_session.scenario.model_dump()
+    data["child"]["effort"] = {"strength": 12.0, "pace": 5.0}
+    data["assistance"] = {"adapt": {"enabled": True}}
+    s = replace(demo_session, scenario=Scenario.model_validate(data))
+    runs = record_series(s, table1("T<N", 2), 4).runs[-4:]
+    assert all(r.metrics.success for r in runs)
+    k = [r.gains.tangential.k for r in runs]
+    assert k == pytest.approx([400.0 * 0.7**i for i in range(4)])
+    assert all(b.gains.normal.k < a.gains.normal.k for a, b in zip(runs, runs[1:], strict=False))
+
+
+def test_a_slow_childs_own_pace_is_not_an_error(demo_session):
+    """A slow active child (pace 12 s against the demonstrations' 5 s) who places the token:
+    measured against the waiting target's phase the lag is small, and the progressive rule
+    lowers the help, where the error rule (its lag behind the clock) raised it."""
+    data = demo_session.scenario.model_dump()
+    data["child"] = {**data["child"], "stiffness": (5.0, 5.0),
+                     "effort": {"strength": 10.0, "pace": 12.0}}  # fmt: skip
+    data["trial"]["time_limit"] = 20.0
+    fading = {"enabled": True}
+    waiting = Scenario.model_validate(data | {"assistance": {"target": "progress",
+                                                             "adapt": fading}})  # fmt: skip
+    error = {"enabled": True, "rule": "error"}
+    clock = Scenario.model_validate(data | {"assistance": {"adapt": error}})
+    start = table1("T<N", 1)
+    on_phase = record_series(replace(demo_session, scenario=waiting), start, 2).runs[-2:]
+    on_clock = record_series(replace(demo_session, scenario=clock), start, 2).runs[-2:]
+    assert on_phase[0].metrics.success and on_phase[0].metrics.time_to_b > 8.0  # its own pace
+    assert on_phase[0].metrics.rms_dev_t < 0.5 * on_clock[0].metrics.rms_dev_t
+    assert on_phase[1].gains.tangential.k < start.tangential.k  # less help after success
+    assert on_clock[1].gains.tangential.k > start.tangential.k  # the clock's lag raised it
+
+
+def test_a_version_4_session_keeps_the_error_rule_and_the_lag_law(demo_session):
+    """A file written before schema 5 (no adapt.rule, no waiting) loads with its meaning."""
+    from app.migrate import migrate
+    from app.session import Session
+
+    data = demo_session.scenario.model_dump(mode="json")
+    law = data["assistance"] | {"target": "progress", "adapt": CONFIG.model_dump(mode="json")}
+    del law["waiting"], law["adapt"]["rule"]
+    for name in ("fade", "time_allowance", "miss_factor", "floor", "ceiling"):
+        del law["adapt"][name]
+    raw = demo_session.model_dump(mode="json") | {"schema_version": 4}
+    raw["scenario"] = data | {"assistance": law}
+    raw["runs"] = [r | {"assistance": law} for r in raw["runs"]]
+    migrated, version = migrate(raw)
+    session = Session.model_validate(migrated)
+    assert version == 4
+    for got in (session.scenario.assistance, *(r.assistance for r in session.runs)):
+        assert got.adapt.rule is AdaptRule.ERROR and got.waiting is WaitingLaw.LEAD
+        assert got.adapt.forgetting == CONFIG.forgetting and got.adapt.gain_t == CONFIG.gain_t

@@ -1,8 +1,26 @@
-"""Help that fades (beyond the paper): the impedance levels updated after each assisted run from
-that run's errors, error-based with a forgetting factor (Emken et al. 2007: ``u_{i+1} = f u_i +
-g e_i``; Wolbrecht et al. 2008: assistance as needed with a forgetting term).
+"""Help that fades (beyond the paper): the impedance levels updated after each assisted run, by
+one of two rules (``AdaptConfig.rule``).
 
-Per direction D in {T, N}, with the demonstrations' own standard deviation d_D along D (the RMS
+**Progressive** (the default; performance-based progressive therapy, Krebs et al. 2003: help
+reduced after successful blocks; faded faster than the child learns, Emken et al. 2007, or the
+child slacks, Wolbrecht et al. 2008). A run succeeds when the token is in B within the time
+allowance T_a (``time_allowance``, default the trial's time limit); the run's errors are not
+used, so a child's own slower pace is never counted against them. Per direction D in {T, N}:
+
+    success:  k_D' = max(phi^(2^-n) k_D, k_floor)     phi: FADE_FACTORS[fade]
+    miss:     k_D' = min(u k_D, k_ok)    if k_D < k_ok  (back to the least help that worked)
+              k_D' = min(u k_D, k_ceil)  otherwise      u: miss_factor
+    m_D' = m_D k_D' / k_D,   c_D' = c_D k_D' / k_D      (31), (32) unchanged
+
+k_ok is the lowest k_D of the series' successful runs so far (none: k_ceil), n the number of
+misses after the series' first success: each such miss halves the next fading step (in log),
+as an adaptive staircase does. After a child's first success every later run's help therefore
+stays at or below it, and the series closes in on the least help with which the child
+succeeds, without leaving the child to fail run after run.
+
+**Error-based** (``rule = "error"``, the only rule before schema 5), with a forgetting factor
+(Emken et al. 2007: ``u_{i+1} = f u_i + g e_i``; Wolbrecht et al. 2008). Per direction D in
+{T, N}, with the demonstrations' own standard deviation d_D along D (the RMS
 over the tube of ``sqrt(v^T S(t) v)``, v the frame's T or N axis (19) and S the GMR covariance
 (16)) and the run's error e_D:
 
@@ -16,17 +34,22 @@ e_T and e_N are the run's RMS tangential and normal deviations plus, when the to
 reach B, the slave's final distance to B (the miss: its direction is not among the metrics, and
 a child held short of B along T or beside it along N needs more help in either). Within the
 dead-band the stiffness only decays (f < 1): a child who succeeds gets less help next time, one
-who fails more. The safety layer still caps whatever the gains command.
+who fails more (but the tangential error counts a slow child's lag behind the clock).
+
+Either way the factor is limited where m, c or k would leave the bounds of
+:class:`ImpedanceGains`. The safety layer still caps whatever the gains command.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
 from app.assist.reference import reference_for
 from app.config import AdaptConfig, AssistGains, ImpedanceGains, bounds
+from app.config_assist import AdaptRule
 from app.learn.trajectory import TrajectoryModel
 from app.metrics import Metrics
 
@@ -58,10 +81,14 @@ def normalised_error(error: float, spread: float, config: AdaptConfig) -> float:
 
 
 def _level(gains: ImpedanceGains, eps: float, gain: float, config: AdaptConfig) -> ImpedanceGains:
-    """k' = clip(f k + g eps, k_min, k_max); m, c, k scaled by k'/k, the factor limited further
-    where m, c or k would leave the bounds of :class:`ImpedanceGains`."""
+    """k' = clip(f k + g eps, k_min, k_max); m, c, k scaled by k'/k."""
     k = min(max(config.forgetting * gains.k + gain * eps, config.k_min), config.k_max)
-    r = k / gains.k
+    return scaled_gains(gains, k / gains.k)
+
+
+def scaled_gains(gains: ImpedanceGains, r: float) -> ImpedanceGains:
+    """m, c and k multiplied by r (so (31) and (32) keep their values), r limited further where
+    m, c or k would leave the bounds of :class:`ImpedanceGains`."""
     for name in ("m", "c", "k"):
         lo, hi = bounds(ImpedanceGains, name)
         value = getattr(gains, name)
@@ -76,6 +103,48 @@ def _level(gains: ImpedanceGains, eps: float, gain: float, config: AdaptConfig) 
     return ImpedanceGains(**scaled)
 
 
+def succeeded(metrics: Metrics, config: AdaptConfig, time_limit: float | None) -> bool:
+    """The progressive rule's success: the token in B within the time allowance (the config's,
+    else ``time_limit``, else any time)."""
+    allowance = config.time_allowance if config.time_allowance is not None else time_limit
+    if not metrics.success:
+        return False
+    return allowance is None or metrics.time_to_b is None or metrics.time_to_b <= allowance
+
+
+def progressive_k(
+    k: float, success: bool, k_ok: float | None, reversals: int, config: AdaptConfig
+) -> float:
+    """The progressive rule's next stiffness of one direction (module doc) [N/m]."""
+    if success:
+        step = config.fade_factor ** (0.5**reversals)  # each miss after a success halves it
+        return max(step * k, config.floor)  # down after a success
+    if k_ok is not None and k < k_ok:
+        return min(config.miss_factor * k, k_ok)  # back to the least help that worked
+    return max(min(config.miss_factor * k, config.ceiling), k)  # up after a miss
+
+
+def _progressive(
+    gains: AssistGains,
+    run_metrics: Metrics,
+    config: AdaptConfig,
+    time_limit: float | None,
+    earlier: Sequence[tuple[AssistGains, Metrics]],
+) -> AssistGains:
+    runs = [(g, succeeded(m, config, time_limit)) for g, m in (*earlier, (gains, run_metrics))]
+    success = runs[-1][1]
+    worked = [g for g, ok in runs if ok]
+    first = next((i for i, (_, ok) in enumerate(runs) if ok), len(runs))
+    reversals = sum(not ok for _, ok in runs[first:])  # misses after the first success
+    out = {}
+    for side in ("tangential", "normal"):
+        imp: ImpedanceGains = getattr(gains, side)
+        k_ok = min((getattr(g, side).k for g in worked), default=None)
+        k = progressive_k(imp.k, success, k_ok, reversals, config)
+        out[side] = scaled_gains(imp, k / imp.k)
+    return AssistGains(**out)
+
+
 def next_gains(
     gains: AssistGains,
     run_metrics: Metrics,
@@ -83,8 +152,14 @@ def next_gains(
     config: AdaptConfig,
     *,
     heading_speed: float,
+    time_limit: float | None = None,
+    earlier: Sequence[tuple[AssistGains, Metrics]] = (),
 ) -> AssistGains:
-    """The gains of the next run after a run with ``run_metrics`` under ``gains``."""
+    """The gains of the next run after a run with ``run_metrics`` under ``gains``; ``earlier``:
+    the series' runs before it (gains, metrics), oldest first; ``time_limit``: the trial's, the
+    default time allowance of the progressive rule [s]."""
+    if config.rule is AdaptRule.PROGRESSIVE:
+        return _progressive(gains, run_metrics, config, time_limit, earlier)
     d_t, d_n = demo_variability(model, heading_speed)
     e_t, e_n = run_errors(run_metrics)
     eps_t, eps_n = normalised_error(e_t, d_t, config), normalised_error(e_n, d_n, config)

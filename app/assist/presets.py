@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 from app.config import AssistanceConfig, AssistGains, ImpedanceGains, NormalStiffness, TargetLaw
+from app.config_assist import FADE_FACTORS, AdaptRule, FadeSpeed
 
 # Table 1 base rows (m, c, k) before scaling by ST or SN.
 _SOFT = (50.0, 140.0, 200.0)
@@ -68,13 +69,26 @@ STIFFNESS_WORDS = {
     NormalStiffness.VARIANCE: "from your demonstrations: firm where they agreed",
 }
 
+RULE_WORDS = {
+    AdaptRule.PROGRESSIVE: "less after each success, more after a miss",
+    AdaptRule.ERROR: "from how far the child strayed (the earlier rule)",
+}
+FADE_WORDS = {
+    speed: f"{speed.value} (×{FADE_FACTORS[speed]:g} after each success)" for speed in FadeSpeed
+}
+
 
 def law_words(law: AssistanceConfig) -> str:
     """An assistance law in plain words: 'target waits for the child, stiffness across the path
-    the same all along (the paper), help fades'."""
+    the same all along (the paper), help fades steadily after each success'."""
     words = f"target {TARGET_WORDS[law.target]}, stiffness across the path "
     words += STIFFNESS_WORDS[law.normal_stiffness]
-    return words + (", help fades" if law.adapt.enabled else "")
+    adapt = law.adapt
+    if not adapt.enabled:
+        return words
+    if adapt.rule is AdaptRule.PROGRESSIVE:
+        return words + f", help fades {adapt.fade.value} after each success"
+    return words + ", help fades with the errors"
 
 
 def design(damping_ratio: float, natural_frequency: float, mass: float) -> ImpedanceGains:

@@ -9,7 +9,18 @@ along the path is ``l = (mu(s) - x) . T(s)``. Each control period
 
 so the phase runs at the demonstrated pace (r = 1) while the child is at most ``lag_free``
 behind, slows linearly beyond, stops when the target leads by ``max_lead``, never runs
-backwards (r >= 0) and ends at the model's duration D. The target's velocity is
+backwards (r >= 0) and ends at the model's duration D.
+
+With ``waiting = "follow"`` (the default since schema 5) the target also follows a child who
+moves towards B on their own: while the child's speed along the path, low-passed
+(``v_T``, time constant ``SPEED_TAU``), exceeds ``stall_speed`` and the child's force pushes
+towards B (``F_ch . T(s) > 0``),
+
+    r_k = min( r_k, clip(-l_k / l_free, 0, 1) )
+
+the target stops at the child (it never leads, so it never pulls) and keeps the demonstrated
+pace only once the child is ``lag_free`` ahead of it. When the child stops or resists, the
+lag law above takes over: the help comes back only when it is needed. The target's velocity is
 ``mu'(s) r``. Mean, velocity and frame are interpolated linearly between the
 :class:`~app.assist.reference.TargetTable` rows around s / dt (the heading is renormalised).
 
@@ -28,11 +39,20 @@ from app.assist.impedance import TNImpedance
 from app.assist.reference import ReferenceTrajectory, TargetTable
 from app.assist.stiffness import normal_stiffness_profile
 from app.config import AssistanceConfig, AssistGains, NormalStiffness, TargetLaw
+from app.config_assist import WaitingLaw
+
+SPEED_TAU = 0.05  # [s] low-pass of the child's speed along the path: tremor does not flip it
 
 
 def progress_rate(lag: float, lag_free: float, max_lead: float) -> float:
     """The phase's rate r in [0, 1] for a lag l along the path [m]."""
     return min(1.0, max(0.0, (max_lead - lag) / (max_lead - lag_free)))
+
+
+def follow_rate(lag: float, lag_free: float) -> float:
+    """The following target's rate while the child moves on their own: 0 when it would lead,
+    1 once the child is ``lag_free`` ahead of it."""
+    return min(1.0, max(0.0, -lag / lag_free)) if lag_free > 0 else float(lag <= 0.0)
 
 
 class PhaseController:
@@ -51,6 +71,8 @@ class PhaseController:
         self.impedance = TNImpedance(gains.tangential, gains.normal, table.dt)
         self.dt = table.dt
         self.progress = config.target is TargetLaw.PROGRESS
+        self.follow = self.progress and config.waiting is WaitingLaw.FOLLOW
+        self._alpha = 1.0 - math.exp(-table.dt / SPEED_TAU)  # the speed's low-pass
         self._rows = table.rows + [table.hold]  # row n + 1: the held end, for interpolation
         self._last = len(table.rows) - 1
         scale = np.ones(len(table.rows)) if normal_scale is None else np.asarray(normal_scale)
@@ -82,6 +104,9 @@ class PhaseController:
         self.phase = 0.0
         self.rate = 1.0
         self.arrived_at: float | None = None
+        self._handle = (x, y)
+        self._v_t = 0.0  # the child's speed along the path, low-passed [m/s]
+        self.following = False  # the last step followed a child moving on their own
 
     def _at(self, u: float) -> tuple[float, ...]:
         """Row at fractional index u: mean, velocity, (cos, sin), 1/r, interpolated."""
@@ -108,6 +133,15 @@ class PhaseController:
         if self.progress:
             lag = (mx - x) * c + (my - y) * s  # l = (mu(s) - x) . T(s)
             rate = progress_rate(lag, self.config.lag_free, self.config.max_lead)
+            if self.follow:
+                px, py = self._handle
+                v_t = ((x - px) * c + (y - py) * s) / self.dt  # handle's speed along T(s)
+                self._v_t += self._alpha * (v_t - self._v_t)
+                self._handle = (x, y)
+                own = self._v_t > self.config.stall_speed and fx * c + fy * s > 0.0
+                self.following = own
+                if own:  # moving towards B on their own: the target does not lead
+                    rate = min(rate, follow_rate(lag, self.config.lag_free))
             if u >= self._last:
                 rate = 0.0  # at the end of the path the target rests
             mvx, mvy = mvx * rate, mvy * rate  # d mu / dt = mu'(s) ds/dt

@@ -29,7 +29,8 @@ from app.pipeline import (
 )
 from app.session import Session, replace
 from app.sim.world import World
-from app.sweep.spec import SEED_BOUND, Case
+from app.suggest import least_help
+from app.sweep.spec import SEED_BOUND, Case, SeriesStart
 
 # what a step may raise on extreme parameters (a validation error is a ValueError): the case
 # gets a row saying so, the sweep goes on
@@ -158,8 +159,8 @@ def run_case(case: Case) -> list[dict[str, Any]]:
             rows.append(_row(case, ids, RecordingKind.DEMONSTRATION, rec and rec.metrics, note))
             rows[-1]["trial"] = rec and rec.id  # the stored id (none for a trial that raised)
         for name in case.gains:
-            for law, spec in case.laws.items():
-                rows += _series(case, ids, session, world, name, law, spec.runs, learn_note)
+            for law in case.laws:
+                rows += _series(case, ids, session, world, name, law, learn_note)
     return rows
 
 
@@ -170,17 +171,21 @@ def _series(
     world: World,
     gains_name: str,
     law: str,
-    n_runs: int,
     note: str | None,
 ) -> list[dict[str, Any]]:
-    """The rows of one series of assisted runs from Table 1 setting ``gains_name`` under
-    ``law`` (one run for a series of 1: the paper's single run)."""
+    """The rows of one series of assisted runs from Table 1 setting ``gains_name`` (or the
+    least help found, for a law that starts there) under ``law`` (one run for a series of 1:
+    the paper's single run)."""
     gains = table1_presets()[gains_name]
+    n_runs = case.laws[law].runs
     model = current_model(session)
     runs, run_note = [], note
     if model is not None:
         scenario = case.law_scenario(law)
         try:
+            if case.laws[law].start is SeriesStart.LEAST:
+                found = least_help(scenario, model, world=world).pick
+                gains = found.gains if found is not None else gains
             if n_runs == 1 and scenario == session.scenario:  # the paper's one run, as before
                 runs = [add_run(session, record_assisted(scenario, model, gains, world),
                                 gains).runs[-1]]  # fmt: skip

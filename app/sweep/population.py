@@ -167,7 +167,84 @@ def report(rows: list[Row], laws: list[str], n_runs: dict[str, int]) -> str:
         share = paired(rows, slow, col, WAITING, PAPER)
         parts.append(f"- {FINAL[col][0]}: lower with `{WAITING}` than with `{PAPER}` for "
                      f"{_cell(share, share=True)} of them")  # fmt: skip
+    parts += ["", "### The goals of help as needed", "", *goal_lines(rows, laws)]
     return "\n".join(parts)
+
+
+# --- help as needed (issue 20): the goals of the progressive rule and the following target ----
+FADING_ERROR = "fading (error rule)"  # the rule before schema 5, named in population_wide.json
+K_T, K_N = "k_t_n_per_m", "k_n_n_per_m"
+KEEP_PACE = 0.8  # slow active children keep their pace: time to B in run 5 >= 80 % of run 1's
+
+
+def _share(flags: list[bool]) -> str:
+    n = sum(flags)
+    return f"{_cell(n / len(flags), share=True)} ({n} of {len(flags)})" if flags else "- (none)"
+
+
+def _by_child(rows: list[Row], law: str, keep: Callable = eligible) -> dict[tuple, list[Row]]:
+    return {(c, s, g): chain for (c, s, g, name), chain in series(rows).items()
+            if name == law and keep(chain)}  # fmt: skip
+
+
+def help_never_above_first(chain: list[Row]) -> bool:
+    """Every later run's k_T and k_N at most run 1's."""
+    first = chain[0]
+    return all(r[K_T] <= first[K_T] and r[K_N] <= first[K_N] for r in chain[1:])
+
+
+def help_lower_at_end(chain: list[Row]) -> bool:
+    """The last run's k_T and k_N both below run 1's."""
+    return chain[-1][K_T] < chain[0][K_T] and chain[-1][K_N] < chain[0][K_N]
+
+
+def kept_pace(chain: list[Row]) -> bool:
+    """The last run's time to B at least KEEP_PACE of run 1's (run 1 succeeded); a last run
+    that missed B is not a child pushed faster."""
+    last = chain[-1]
+    return not last[SUCCESS] or last[TIME_TO_B] >= KEEP_PACE * chain[0][TIME_TO_B]
+
+
+def goal_lines(rows: list[Row], laws: list[str], fading: str = FADING) -> list[str]:
+    """The goals of docs/assistance.md ("help as needed") over the laws the sweep ran."""
+    if fading not in laws:
+        return [f"- (no law named `{fading}`: no goals of the fading help)"]
+    chains = _by_child(rows, fading)
+    reached = [runs_needed(c) is not None for c in chains.values()]
+    out = [f"- `{fading}`: reach B by the last run: {_share(reached)} (goal >= 95 %)"]
+    first = [c for c in chains.values() if c[0][SUCCESS] and c[0][K_T] is not None]
+    out.append("- placed the token in run 1, help in every later run at most run 1's: "
+               + _share([help_never_above_first(c) for c in first]) + " (goal 100 %)")  # fmt: skip
+    out.append("- placed the token in run 1, help lower by the last run: "
+               + _share([help_lower_at_end(c) for c in first]) + " (goal >= 90 %)")  # fmt: skip
+    paper = _by_child(rows, PAPER)
+    force = METRIC_COLUMNS["peak_f_child"]
+    pairs = [(chains[k][-1][force], paper[k][-1][force]) for k in chains if k in paper]
+    out.append(f"- peak child force in the last run at most the `{PAPER}` law's: "
+               + _share([a <= b for a, b in pairs]) + " (goal >= 90 %)")  # fmt: skip
+    work = METRIC_COLUMNS["robot_work_share"]
+    if FADING_ERROR in laws:
+        table = compare(rows, [fading, FADING_ERROR])
+        a, b = table[fading][work], table[FADING_ERROR][work]
+        out.append(f"- robot's share of the work, median of the last run: {_cell(a)} against "
+                   f"{_cell(b)} for `{FADING_ERROR}` (goal: lower)")  # fmt: skip
+    slow = slower_active(rows)
+    paced = [c for c in _by_child(rows, fading, slow).values() if c[0][SUCCESS]]
+    out.append(
+        "- slower active children who placed the token in run 1, time to B in the last "
+        f"run >= {KEEP_PACE:.0%} of run 1's: " + _share([kept_pace(c) for c in paced])
+    )
+    if WAITING in laws:
+        against = METRIC_COLUMNS["time_against_child"]
+        waiting, paper_slow = _by_child(rows, WAITING, slow), _by_child(rows, PAPER, slow)
+        pairs = [(waiting[k][-1][against], paper_slow[k][-1][against]) for k in waiting
+                 if k in paper_slow and waiting[k][-1][against] is not None
+                 and paper_slow[k][-1][against] is not None]  # fmt: skip
+        below, at_most = _share([a < b for a, b in pairs]), _share([a <= b for a, b in pairs])
+        out.append(f"- slower active children, time pushing against them with `{WAITING}` "
+                   f"below the `{PAPER}` law's: {below} (goal >= 80 %); at most it: "
+                   f"{at_most}")  # fmt: skip
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
@@ -62,9 +63,22 @@ MAX_SERIES = 50  # runs in one series at most
 PAPER_LAW = "paper"
 
 
+class SeriesStart(StrEnum):
+    """Where a law's series starts."""
+
+    PRESET = "preset"  # the gains setting of the sweep (a Table 1 row)
+    LEAST = "least"  # app.suggest.least_help's pick for the child (the preset if none)
+
+
 class LawSpec(_Spec):
     """An assistance law of the sweep: settings of ``scenario.assistance`` over the base's, and
     the number of runs in a row (a series; with ``adapt.enabled`` each run adapts the gains)."""
+
+    start: SeriesStart = Field(
+        default=SeriesStart.PRESET,
+        description="'preset': the series starts from the gains setting; 'least': from the "
+        "gentlest scale of the T<N family that brings this child to B (Suggest's search)",
+    )
 
     assistance: dict[str, Any] = Field(
         default_factory=dict, description="scenario.assistance values over the base's"

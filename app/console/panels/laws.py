@@ -9,27 +9,34 @@ profile drawn against the path's time), and help that fades after each run of a 
 
 *Play a series* plays N assisted runs one after another in the real-time loop (each stored,
 each stoppable by the E-stop); with the fading help on, the gains of each run are those
-:func:`app.assist.adapt.next_gains` gives after the one before. The trend plot shows the
-stiffness of every run of the session, and whether it reached B.
+:func:`app.assist.adapt.next_gains` gives after the one before (the rule and how fast it fades
+in the therapist's words). *Find the least help* runs :func:`app.suggest.least_help` (a job) and
+uses its pick, so a series can start from it. The trend plot shows the stiffness of every run
+of the session and, as points, the time to B of each run that reached it
+(:func:`trend_data`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from concurrent.futures import Future
 from typing import TYPE_CHECKING
 
 import numpy as np
 import viser
 
 from app.assist.adapt import next_gains
-from app.assist.presets import STIFFNESS_WORDS, TARGET_WORDS
+from app.assist.presets import FADE_WORDS, RULE_WORDS, STIFFNESS_WORDS, TARGET_WORDS
 from app.assist.reference import reference_for
 from app.assist.stiffness import normal_stiffness_profile
 from app.config import AssistanceConfig, NormalStiffness, TargetLaw, bounds
-from app.config_assist import AdaptConfig
+from app.config_assist import AdaptConfig, AdaptRule
 from app.console.changes import Changed
 from app.console.owner import owned
 from app.console.plots import AXIS_FONT, empty, series
 from app.kinds import RecordingKind
+from app.session import Recording
+from app.suggest import LeastHelp, least_help
 
 if TYPE_CHECKING:
     from app.console.app import Console
@@ -42,6 +49,18 @@ LEAD_CM = tuple(100.0 * b for b in bounds(AssistanceConfig, "max_lead"))
 # wide cannot set the useful range; 10 kN/m is the adaptation's own default ceiling
 K_N_RANGE = (5.0, AdaptConfig.model_fields["k_max"].default)
 SERIES_MAX = 10
+RULES = {words: rule for rule, words in RULE_WORDS.items()}
+FADES = {words: speed for speed, words in FADE_WORDS.items()}
+ALLOWANCE_S = (1.0, 60.0)  # the slider's span of the time allowed to reach B [s]
+
+
+def trend_data(runs: Sequence[Recording]) -> tuple[np.ndarray, ...]:
+    """The trend plot's data: run ids, k_T, k_N [N/m] and the time to B [s] (NaN: missed)."""
+    ids = np.array([r.id for r in runs], float)
+    k_t = np.array([r.gains.tangential.k for r in runs])
+    k_n = np.array([r.gains.normal.k for r in runs])
+    t_b = np.array([r.metrics.time_to_b if r.metrics.success else np.nan for r in runs], float)
+    return ids, np.round(k_t, 1), np.round(k_n, 1), np.round(t_b, 2)
 
 
 class LawsBox:
@@ -91,9 +110,29 @@ class LawsBox:
             )  # fmt: skip
             self.fading = gui.add_checkbox(
                 "Help fades as the child succeeds", law.adapt.enabled,
-                hint="in a series, after each run the stiffness goes down if the child kept to "
-                "the path and reached B, and up if not (error-based, with forgetting; the "
-                "demonstrations' own spread counts as no error)",
+                hint="in a series, after each run in which the child placed the token in time "
+                "the stiffness goes down; after a miss it goes up again, never above the "
+                "least help that has worked (docs: therapist guide)",
+            )  # fmt: skip
+            self.rule = gui.add_dropdown(
+                "After each run, the help", tuple(RULES), initial_value=RULE_WORDS[law.adapt.rule],
+                hint="less after each success (the default) or, the earlier rule, from how far "
+                "the child strayed from the path and from the clock",
+            )  # fmt: skip
+            self.fade = gui.add_dropdown(
+                "The help fades", tuple(FADES), initial_value=FADE_WORDS[law.adapt.fade],
+                hint="how much of the stiffness is kept after a run that placed the token",
+            )  # fmt: skip
+            self.allowance = gui.add_slider(
+                "Time allowed to reach B [s]", *ALLOWANCE_S, 0.5, self._allowance(law),
+                hint="a run counts as a success if the token is in B within this time "
+                "(default: the trial's time limit); the child's own pace within it is never "
+                "an error",
+            )  # fmt: skip
+            self.least_button = gui.add_button(
+                "Find the least help", hint="tries the gentle family (Guide along the path) at "
+                "scales from 1/16 to 4 and uses the gentlest that brings this child to B with "
+                "a second to spare; a series then starts from it",
             )  # fmt: skip
             self.apply_button = gui.add_button("Use this help", hint="from the next run on")
             self.law_md = gui.add_markdown("")
@@ -103,18 +142,30 @@ class LawsBox:
                 "fading help each starts from what the one before showed",
             )  # fmt: skip
             self.trend = gui.add_uplot(
-                empty(2), ({"label": "run"}, series("along", "red", "N/m"),
-                            series("across", "green", "N/m")),
-                title="Stiffness of each run", scales={"x": {"time": False}},
+                empty(3), ({"label": "run"}, series("along", "red", "N/m"),
+                            series("across", "green", "N/m"),
+                            {**series("time to B", "blue", "s"), "scale": "s", "width": 0,
+                             "points": {"show": True, "size": 8}}),
+                title="Stiffness and time to B of each run", scales={"x": {"time": False}},
                 legend={"show": True},
                 axes=({"label": "run", "font": AXIS_FONT},
-                      {"label": "k [N/m]", "font": AXIS_FONT, "size": 52}),
+                      {"label": "k [N/m]", "font": AXIS_FONT, "size": 52},
+                      {"label": "time to B [s]", "font": AXIS_FONT, "scale": "s", "side": 1}),
                 aspect=2.0,
             )  # fmt: skip
             self.trend_md = gui.add_markdown("")
         self.apply_button.on_click(cb(self.apply))
         self.series_button.on_click(cb(self.play_series))
+        self.least_button.on_click(cb(self.find_least))
+        self._series_start = 0  # index in the session's runs of the series' first run
+        self.last_least: LeastHelp | None = None
         self._show(law)
+
+    def _allowance(self, law: AssistanceConfig) -> float:
+        allowance = law.adapt.time_allowance
+        limit = self.console.state.scenario.trial.time_limit
+        value = limit if allowance is None else allowance
+        return min(max(value, ALLOWANCE_S[0]), ALLOWANCE_S[1])
 
     # --- callbacks (on the owner thread) ------------------------------------------------------
     def chosen(self) -> AssistanceConfig:
@@ -132,12 +183,21 @@ class LawsBox:
                 f"the softest stiffness ({k_min:g} N/m) is above the firmest ({k_max:g} N/m)"
             )
         lag_free = min(law.lag_free, lead / 2)
+        if self.rule.value not in RULES or self.fade.value not in FADES:
+            raise ValueError("pick one of the listed rules and speeds of fading")
+        limit = self.console.state.scenario.trial.time_limit
+        allowance = c(self.allowance, *ALLOWANCE_S, self._allowance(law))
+        adapt = law.adapt.model_copy(update={
+            "enabled": bool(self.fading.value), "rule": RULES[self.rule.value],
+            "fade": FADES[self.fade.value],
+            "time_allowance": None if abs(allowance - limit) < 1e-9 else allowance,
+        })  # fmt: skip
         return law.model_copy(
             update={
                 "target": TARGETS[target], "max_lead": lead, "lag_free": lag_free,
                 "normal_stiffness": STIFFNESSES[stiffness], "k_normal_min": k_min,
                 "k_normal_max": k_max,
-                "adapt": law.adapt.model_copy(update={"enabled": bool(self.fading.value)}),
+                "adapt": adapt,
             }
         )  # fmt: skip
 
@@ -157,6 +217,7 @@ class LawsBox:
         """Play ``Runs in a series`` assisted runs one after another (see the module doc)."""
         n = int(self.console.clamp_number(self.n_runs, 1, SERIES_MAX, 5, client))
         self._series_left = n - 1
+        self._series_start = len(self.console.state.session.runs)
         try:
             self.console.replay.play_assisted(client)
         except Exception:
@@ -177,12 +238,49 @@ class LawsBox:
             return
         self._series_left -= 1
         law = state.scenario.assistance
-        last = state.session.runs[-1]
+        done = state.session.runs[self._series_start :]
+        last = done[-1]
         if law.adapt.enabled and state.model is not None:
+            earlier = [(r.gains, r.metrics) for r in done[:-1]]
             gains = next_gains(last.gains, last.metrics, state.model, law.adapt,
-                               heading_speed=state.scenario.control.heading_speed)  # fmt: skip
+                               heading_speed=state.scenario.control.heading_speed,
+                               time_limit=state.scenario.trial.time_limit,
+                               earlier=earlier)  # fmt: skip
             self.console.gains.set_gains(gains)
         self.owner.submit(self._next_run)  # a command of its own, after this run's end
+
+    @owned
+    def find_least(self, client: viser.ClientHandle | None = None) -> Future:
+        """Search the least help that brings this child to B (a job); then use its pick."""
+        state = self.console.state
+        model, scenario, session = state.model, state.scenario, state.session.name
+        if model is None:
+            raise RuntimeError("no model yet: record demonstrations and learn first")
+        self.least_button.disabled = True
+        self.trend_md.content = "_Looking for the least help that works…_"
+
+        def then(done: Future) -> LeastHelp:
+            self.least_button.disabled = False
+            found: LeastHelp = done.result()  # an error is reported by the job's caller
+            if state.session.name != session or state.model is not model:
+                raise RuntimeError("the session or its model changed: press the button again")
+            self.last_least = found
+            tried = len(found.tried)
+            if found.pick is None:
+                self.trend_md.content = f"_None of {tried} settings tried brings the child to B._"
+                self.console.notify("No setting found", "even 4 x the gentle family misses B",
+                                    "error", client)  # fmt: skip
+                return found
+            self.console.gains.set_gains(found.pick.gains)
+            g = found.pick.gains
+            words = (f"the gentle family × {found.scale:.2f} (k along {g.tangential.k:.0f} N/m, "
+                     f"across {g.normal.k:.0f} N/m), B in {found.pick.time_to_b:.1f} s; "
+                     f"{tried} settings tried")  # fmt: skip
+            self.trend_md.content = f"Least help that works: {words}."
+            self.console.notify("Least help found", words, "success", client)
+            return found
+
+        return self.owner.job(lambda: least_help(scenario, model), then)
 
     def _next_run(self) -> None:
         try:
@@ -203,6 +301,7 @@ class LawsBox:
         busy = state.busy
         self.apply_button.disabled = busy
         self.series_button.disabled = busy or state.model is None or self.console.loop.stopped
+        self.least_button.disabled = busy or state.model is None
 
     def _show(self, law: AssistanceConfig) -> None:
         self.target.value = TARGET_WORDS[law.target]
@@ -210,6 +309,12 @@ class LawsBox:
         self.lead.value = 100.0 * law.max_lead
         self.k_min.value, self.k_max.value = law.k_normal_min, law.k_normal_max
         self.fading.value = law.adapt.enabled
+        self.rule.value = RULE_WORDS[law.adapt.rule]
+        self.fade.value = FADE_WORDS[law.adapt.fade]
+        self.allowance.value = self._allowance(law)
+        progressive = law.adapt.rule is AdaptRule.PROGRESSIVE
+        self.rule.visible = law.adapt.enabled
+        self.fade.visible = self.allowance.visible = law.adapt.enabled and progressive
         self.lead.visible = law.target is TargetLaw.PROGRESS
         variance = law.normal_stiffness is NormalStiffness.VARIANCE
         self.k_min.visible = self.k_max.visible = self.profile.visible = variance
@@ -218,7 +323,7 @@ class LawsBox:
             "In use: **the paper's help**." if paper else
             f"In use: target **{TARGET_WORDS[law.target]}**, stiffness across the path "
             f"**{STIFFNESS_WORDS[law.normal_stiffness]}**"
-            + (", **help fades** in a series." if law.adapt.enabled else ".")
+            + (f", **help fades**: {_fading_words(law.adapt)}." if law.adapt.enabled else ".")
         )  # fmt: skip
 
     def _draw_profile(self) -> None:
@@ -234,13 +339,19 @@ class LawsBox:
     def _draw_trend(self) -> None:
         runs = self.console.state.session.runs
         if not runs:
-            self.trend.data = empty(2)
+            self.trend.data = empty(3)
             self.trend_md.content = "_No runs yet._"
             return
-        ids = np.array([r.id for r in runs], float)
-        k_t = np.array([r.gains.tangential.k for r in runs])
-        k_n = np.array([r.gains.normal.k for r in runs])
-        self.trend.data = (ids, k_t, k_n)
-        last = runs[-10:]
-        marks = " ".join(f"{r.id}{'✔' if r.metrics.success else '✘'}" for r in last)
-        self.trend_md.content = f"Reached B (✔) or not (✘), the last runs: {marks}"
+        self.trend.data = trend_data(runs)
+        marks = " · ".join(
+            f"{r.id} ✔ {r.metrics.time_to_b:.1f}\u00a0s" if r.metrics.success else f"{r.id} ✘"
+            for r in runs[-10:]
+        )
+        self.trend_md.content = f"Reached B (✔, in seconds) or not (✘), the last runs: {marks}"
+
+
+def _fading_words(adapt: AdaptConfig) -> str:
+    """The fading rule in the therapist's words."""
+    if adapt.rule is AdaptRule.ERROR:
+        return RULE_WORDS[adapt.rule]
+    return f"{RULE_WORDS[adapt.rule]}, {FADE_WORDS[adapt.fade]}"
