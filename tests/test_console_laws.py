@@ -9,8 +9,10 @@ import pytest
 from viser_client import wait_until
 
 from app.assist.adapt import next_gains
-from app.assist.presets import STIFFNESS_WORDS, TARGET_WORDS, table1
-from app.config import AssistanceConfig, NormalStiffness, TargetLaw
+from app.assist.presets import FADE_WORDS, STIFFNESS_WORDS, TARGET_WORDS, table1
+from app.config import AdaptConfig, AssistanceConfig, NormalStiffness, TargetLaw
+from app.config_assist import AdaptRule, FadeSpeed
+from app.console.panels.laws import trend_data
 
 
 @pytest.fixture
@@ -62,6 +64,8 @@ def test_a_series_with_fading_help_changes_the_gains_run_by_run(learnt):
     laws = learnt.gains.laws
     laws.fading.value = True
     laws.apply()
+    assert learnt.state.scenario.assistance.adapt.rule is AdaptRule.PROGRESSIVE  # the default
+    assert "less after each success" in laws.law_md.content and "steadily" in laws.law_md.content
     learnt.gains.set_gains(table1("T<N", 1))
     laws.n_runs.value = 3
     laws.play_series()
@@ -69,12 +73,60 @@ def test_a_series_with_fading_help_changes_the_gains_run_by_run(learnt):
     assert learnt.loop.wait_idle(30)
     runs = learnt.state.session.runs
     model, adapt = learnt.state.model, learnt.state.scenario.assistance.adapt
-    speed = learnt.state.scenario.control.heading_speed
-    for before, after in zip(runs, runs[1:], strict=False):  # each from the one before
-        assert after.gains == next_gains(before.gains, before.metrics, model, adapt,
-                                         heading_speed=speed)  # fmt: skip
+    speed, limit = (
+        learnt.state.scenario.control.heading_speed,
+        learnt.state.scenario.trial.time_limit,
+    )
+    for i in range(1, 3):  # each from the ones before
+        earlier = [(r.gains, r.metrics) for r in runs[: i - 1]]
+        assert runs[i].gains == next_gains(runs[i - 1].gains, runs[i - 1].metrics, model, adapt,
+                                           heading_speed=speed, time_limit=limit,
+                                           earlier=earlier)  # fmt: skip
     assert runs[0].gains == table1("T<N", 1) and runs[1].gains != runs[0].gains
-    ids, k_t, k_n = laws.trend.data
+    for before, after in zip(runs, runs[1:], strict=False):  # less help after each success
+        up = after.gains.tangential.k > before.gains.tangential.k
+        assert up is not before.metrics.success
+    ids, k_t, k_n, t_b = laws.trend.data
     assert list(ids) == [r.id for r in runs] and list(k_n) == [r.gains.normal.k for r in runs]
+    for r, t in zip(runs, t_b, strict=True):  # the time to B of each run that reached it
+        assert np.isnan(t) if not r.metrics.success else t == pytest.approx(r.metrics.time_to_b,
+                                                                            abs=0.005)  # fmt: skip
     assert all(r.assistance.adapt.enabled for r in runs)
     assert len(learnt.state.session.runs) == 3  # and no fourth
+    marks = laws.trend_md.content
+    assert all(f"{r.id} {'✔' if r.metrics.success else '✘'}" in marks for r in runs)
+
+
+def test_the_trend_shows_the_help_going_down_for_a_child_who_succeeds(learnt):
+    """Runs stored with falling gains, each a success: the plot's lines fall, its points are
+    the times to B (the data the browser draws, computed without one)."""
+    laws, state = learnt.gains.laws, learnt.state
+    start = table1("T<N", 3)  # the default child reaches B with it
+    learnt.gains.set_gains(start)
+    learnt.replay.play_assisted()
+    assert learnt.loop.wait_idle(30)
+    first = state.session.runs[-1]
+    assert first.metrics.success
+    adapt = AdaptConfig(enabled=True)
+    lower = next_gains(first.gains, first.metrics, state.model, adapt,
+                       heading_speed=state.scenario.control.heading_speed,
+                       time_limit=state.scenario.trial.time_limit)  # fmt: skip
+    assert lower.tangential.k == pytest.approx(0.7 * start.tangential.k)
+    data = trend_data(state.session.runs)
+    assert data[1][-1] == pytest.approx(start.tangential.k) and data[3][-1] == pytest.approx(
+        first.metrics.time_to_b, abs=0.005)  # fmt: skip
+    assert [len(d) for d in laws.trend.data] == [len(state.session.runs)] * 4
+
+
+def test_the_least_help_is_found_and_used(learnt):
+    laws = learnt.gains.laws
+    found = laws.find_least()  # from this thread: the owner runs it and waits for the job
+    assert wait_until(lambda: learnt.state.gains == found.pick.gains, timeout=10)
+    assert found.pick.reaches_b and "Least help that works" in laws.trend_md.content
+    laws.fade.value = FADE_WORDS[FadeSpeed.QUICKLY]
+    laws.allowance.value = 8.0
+    laws.fading.value = True
+    laws.apply()
+    adapt = learnt.state.scenario.assistance.adapt
+    assert adapt.fade is FadeSpeed.QUICKLY and adapt.time_allowance == 8.0
+    assert "×0.5 after each success" in laws.law_md.content

@@ -14,9 +14,10 @@ from app.assist.impedance import TNImpedance
 from app.assist.presets import table1
 from app.assist.reference import reference_for
 from app.assist.stiffness import normal_stiffness_profile, normal_variance
-from app.assist.waiting import PhaseController, make_controller, progress_rate
+from app.assist.waiting import PhaseController, follow_rate, make_controller, progress_rate
 from app.config import AssistanceConfig, ImpedanceGains, Scenario
 from app.pipeline import add_run, record_assisted
+from app.session import replace
 
 PROGRESS = AssistanceConfig(target="progress", lag_free=0.01, max_lead=0.03)
 
@@ -59,6 +60,60 @@ def test_a_phase_controller_on_time_with_fixed_stiffness_is_the_paper_controller
         fx, fy = rng.normal(0, 3, 2)
         assert same.step(k, fx, fy, 0.3, 0.3) == paper.step(k, fx, fy)
         assert same.phase == paper.phase == k * 0.001
+
+
+def test_follow_rate_closed_form():
+    assert follow_rate(0.004, 0.01) == 0.0  # the target would lead: it stops
+    assert follow_rate(0.0, 0.01) == 0.0
+    assert follow_rate(-0.005, 0.01) == pytest.approx(0.5)
+    assert follow_rate(-0.02, 0.01) == 1.0  # the child is l_free ahead: the demonstrated pace
+    assert follow_rate(0.001, 0.0) == 0.0 and follow_rate(-0.001, 0.0) == 1.0
+
+
+def _lead_behind_a_pushing_child(reference, law):
+    """The handle moved along the learnt mean at half the demonstrated pace, the child pushing
+    towards B (2 N along the path): the target's largest lead over the handle [m]."""
+    table = reference.table(0.001)
+    ctl = PhaseController(table, table1("T<N", 1), law)
+    ctl.reset(*table.rows[0][:2])
+    leads = []
+    for k in range(2 * len(table)):
+        x, y, _, _, c, s = table.row(k // 2)  # half the pace
+        mx, my, _, _, tc, ts = ctl._at(ctl._u)[:6]
+        leads.append((mx - x) * tc + (my - y) * ts)
+        ctl.step(k, 2.0 * c, 2.0 * s, x, y)
+    n = len(table)
+    return max(leads[n // 2 : 3 * n // 2])  # the middle of the path: the child moves fast
+    # enough to count as moving (near A and B the demonstrated speed, so half of it, is low)
+
+
+def test_the_following_target_does_not_lead_a_child_who_moves_on_their_own(reference):
+    follow = _lead_behind_a_pushing_child(reference, PROGRESS)
+    lead = _lead_behind_a_pushing_child(reference, PROGRESS.model_copy(update={"waiting": "lead"}))
+    assert lead > PROGRESS.lag_free  # the lag law leads the slow child by l_free and more
+    assert follow < 0.5 * PROGRESS.lag_free  # the following one stays at the child (within a
+    # few mm: where the half pace dips under stall_speed the lag law moves it on briefly)
+
+
+def test_the_following_target_pushes_less_against_a_slow_child(demo_session):
+    """A slow active child (pace 12 s, weak springs): the time the robot drives the hand
+    against them, the following target against the lag law alone (the waiting law before
+    schema 5) and the paper's; both waiting laws reach B."""
+    data = demo_session.scenario.model_dump()
+    data["child"] = {**data["child"], "stiffness": (5.0, 5.0),
+                     "effort": {"strength": 10.0, "pace": 12.0}}  # fmt: skip
+    data["trial"]["time_limit"] = 20.0
+    got = {}
+    for name, law in (("follow", {"target": "progress"}), ("paper", {}),
+                      ("lead", {"target": "progress", "waiting": "lead"})):  # fmt: skip
+        scenario = Scenario.model_validate(data | {"assistance": law})
+        record = record_assisted(scenario, demo_session.model, table1("T<N", 1))
+        session = replace(demo_session, scenario=scenario)
+        got[name] = add_run(session, record, table1("T<N", 1)).runs[-1].metrics
+    assert got["follow"].success and got["lead"].success
+    assert got["follow"].time_against_child < 0.25 * got["lead"].time_against_child
+    assert got["follow"].time_against_child < 0.25 * got["paper"].time_against_child
+    assert got["follow"].time_to_b > got["lead"].time_to_b  # at the child's own, slower pace
 
 
 def test_progress_phase_waits_for_a_child_that_stays_at_a(reference):

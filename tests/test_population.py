@@ -7,6 +7,9 @@ import pytest
 
 from app.sweep.population import (
     compare,
+    goal_lines,
+    help_never_above_first,
+    kept_pace,
     paired,
     report,
     runs_needed,
@@ -72,3 +75,33 @@ def test_slower_active_children_and_paired_shares():
     assert paired(rows, keep, "peak_f_child_n", "waiting", "paper") == 0.5
     text = report(rows, ["paper", "waiting"], {"paper": 1, "waiting": 1})
     assert "lower with `waiting` than with `paper` for 50.0 % of them" in text
+
+
+def _goal_rows():
+    """Case 0 succeeds from run 1 and its help falls; case 1 succeeds from run 1 but its help
+    rises in run 2 (the error rule's fault); case 2 misses run 1, reaches B in run 2, with more
+    force than the paper's run."""
+    rows = []
+    ks = {0: [200, 140, 98], 1: [200, 600, 420], 2: [200, 600, 420]}
+    for case, k in ks.items():
+        rows.append(_row(case, "baseline"))
+        rows.append(_row(case, "demonstration", success=True, time_to_b_s=5.0))
+        rows.append(_row(case, "assisted", "paper", 1, success=case < 2, peak_f_child_n=10.0))
+        for run, k_t in enumerate(k, start=1):
+            ok = case < 2 or run > 1
+            rows.append(_row(case, "assisted", "fading", run, success=ok, k_t_n_per_m=k_t,
+                             k_n_n_per_m=2 * k_t, time_to_b_s=8.0 - run if ok else None,
+                             peak_f_child_n=9.0 if case < 2 else 12.0))  # fmt: skip
+    return rows
+
+
+def test_the_goals_of_help_as_needed_are_counted_per_child():
+    lines = goal_lines(_goal_rows(), ["paper", "fading"])
+    text = "\n".join(lines)
+    assert "reach B by the last run: 100.0 % (3 of 3)" in text
+    assert "at most run 1's: 50.0 % (1 of 2)" in text  # case 1's help rose
+    assert "help lower by the last run: 50.0 % (1 of 2)" in text
+    assert "at most the `paper` law's: 66.7 % (2 of 3)" in text  # case 2: 12 N against 10 N
+    assert help_never_above_first([{"k_t_n_per_m": 2, "k_n_n_per_m": 2}] * 2)
+    fast = [{"success": True, "time_to_b_s": 10.0}, {"success": True, "time_to_b_s": 7.9}]
+    assert not kept_pace(fast) and kept_pace([fast[0], fast[0] | {"time_to_b_s": 8.0}])

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from app.assist.presets import preset_words, table1, table1_presets
@@ -16,7 +18,16 @@ from app.pipeline import (
     relearn,
 )
 from app.session import Session
-from app.suggest import CURRENT, Candidate, gentlest, suggest_gains
+from app.suggest import (
+    CURRENT,
+    MARGIN_S,
+    SCALE_GRID,
+    Candidate,
+    family_gains,
+    gentlest,
+    least_help,
+    suggest_gains,
+)
 
 OWN = AssistGains(
     tangential=ImpedanceGains(m=60.0, c=150.0, k=250.0),
@@ -112,3 +123,29 @@ def test_preset_words_name_every_preset_and_refuse_others():
     assert all(name.replace(" ", "\u00a0") in preset_words(name) for name in table1_presets())
     with pytest.raises(ValueError, match="T<N ST=9.*T<N ST=1"):
         preset_words("T<N ST=9")
+
+
+def test_the_least_help_reaches_b_and_the_next_gentler_scale_does_not(demo_session):
+    """The search's pick, and the grid's next smaller scale, run again independently with
+    the pipeline: the pick reaches B a second before the limit, the gentler one does not."""
+    scenario, model = demo_session.scenario, demo_session.model
+    found = least_help(scenario, model)
+    assert found.pick is not None and found.scale in SCALE_GRID
+    assert len(found.tried) <= 2 + math.ceil(math.log2(len(SCALE_GRID)))  # a bisection
+    i = SCALE_GRID.index(found.scale)
+    assert i > 0  # the default child misses B with T<N ST=1 (scale 1): not the grid's first
+    base = table1("T<N", 1)
+    for scale, reaches in ((SCALE_GRID[i], True), (SCALE_GRID[i - 1], False)):
+        gains = family_gains(scale)
+        assert gains.tangential.k == pytest.approx(scale * base.tangential.k)
+        assert gains.normal.damping_ratio == pytest.approx(base.normal.damping_ratio)  # (31)
+        assert gains.normal.natural_frequency == pytest.approx(2.0)  # (32)
+        run = add_run(demo_session, record_assisted(scenario, model, gains), gains).runs[-1]
+        in_time = run.metrics.success and run.metrics.time_to_b <= (
+            scenario.trial.time_limit - MARGIN_S
+        )
+        assert in_time is reaches
+    assert found.pick.gains == family_gains(found.scale)
+    with_search = suggest_gains(scenario, model, table1("T<N", 1), search=True)
+    assert with_search.candidates[-1].gains == found.pick.gains
+    assert "least help: T<N × " in with_search.table()
