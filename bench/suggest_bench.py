@@ -3,8 +3,10 @@ settings previewed for one child and model, and the pick, timed 10 times.
 
 Two children: the default one (one of the seven settings runs to the 12 s limit) and a child
 twice as stiff (four of them do: the slowest case). The current setting is the console's
-default, T<N ST=2. Target: at most 2 s, median and max. Figures move with the machine's other
-load: the load average is printed with them.
+default, T<N ST=2. Target: at most 2 s, median and max. ``--search`` times the suggestion
+with the least-help search as well (``suggest_gains(..., search=True)``: the seven settings
+and about five previews of the T<N family's scales; target 4 s). Figures move with the
+machine's other load: the load average is printed with them.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from app.session import Session
 from app.suggest import suggest_gains
 
 TARGET_S = 2.0
+TARGET_SEARCH_S = 4.0
 
 
 def _child(stiffness: tuple[float, float] | None) -> Scenario:
@@ -31,7 +34,7 @@ def _child(stiffness: tuple[float, float] | None) -> Scenario:
     return Scenario.model_validate(data)
 
 
-def measure(scenario: Scenario, repeat: int) -> tuple[list[float], str, int]:
+def measure(scenario: Scenario, repeat: int, search: bool = False) -> tuple[list[float], str, int]:
     """Seconds of ``repeat`` suggestions; the pick's name; how many settings reach B."""
     session = Session.new("bench", scenario)
     for i in range(scenario.n_demonstrations):
@@ -42,7 +45,7 @@ def measure(scenario: Scenario, repeat: int) -> tuple[list[float], str, int]:
     for _ in range(repeat):
         gc.collect()
         start = time.perf_counter()
-        suggestion = suggest_gains(scenario, model, current)
+        suggestion = suggest_gains(scenario, model, current, search=search)
         times.append(time.perf_counter() - start)
     reaching = sum(c.reaches_b for c in suggestion.candidates)
     return times, suggestion.pick.name if suggestion.pick else "none", reaching
@@ -51,7 +54,9 @@ def measure(scenario: Scenario, repeat: int) -> tuple[list[float], str, int]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=10)
+    parser.add_argument("--search", action="store_true", help="with the least-help search")
     args = parser.parse_args()
+    target = TARGET_SEARCH_S if args.search else TARGET_S
     print(f"load average before: {os.getloadavg()[0]:.2f}")
     print("| child | median | max | settings reaching B | pick | target | met |")
     print("|---|---|---|---|---|---|---|")
@@ -59,11 +64,12 @@ def main() -> None:
         ("default (K 20, 22 N/m)", None),
         ("stiffer (K 40, 44 N/m)", (40.0, 44.0)),
     ):
-        times, pick, reaching = measure(_child(stiffness), args.repeat)
+        times, pick, reaching = measure(_child(stiffness), args.repeat, args.search)
         med, top = statistics.median(times), max(times)
-        met = "yes" if top <= TARGET_S else "no"
-        print(f"| {label} | {med:.2f} s | {top:.2f} s | {reaching} of 7 | {pick} | "
-              f"≤ {TARGET_S:g} s | {met} |")  # fmt: skip
+        met = "yes" if top <= target else "no"
+        n = 8 if args.search else 7
+        print(f"| {label} | {med:.2f} s | {top:.2f} s | {reaching} of {n} | {pick} | "
+              f"≤ {target:g} s | {met} |")  # fmt: skip
     print(f"load average after: {os.getloadavg()[0]:.2f}")
 
 

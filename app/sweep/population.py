@@ -222,6 +222,10 @@ def goal_lines(rows: list[Row], laws: list[str], fading: str = FADING) -> list[s
     pairs = [(chains[k][-1][force], paper[k][-1][force]) for k in chains if k in paper]
     out.append(f"- peak child force in the last run at most the `{PAPER}` law's: "
                + _share([a <= b for a, b in pairs]) + " (goal >= 90 %)")  # fmt: skip
+    placed = [(chains[k][-1][force], paper[k][-1][force]) for k in chains
+              if k in paper and paper[k][-1][SUCCESS]]  # fmt: skip
+    out.append(f"  - of the children the `{PAPER}` law brought to B: "
+               + _share([a <= b for a, b in placed]))  # fmt: skip
     work = METRIC_COLUMNS["robot_work_share"]
     if FADING_ERROR in laws:
         table = compare(rows, [fading, FADING_ERROR])
