@@ -248,16 +248,20 @@ def test_adapted_gains_stay_within_their_range_and_keep_xi(
     metrics = run.metrics.model_copy(update={
         "success": success, "time_to_b": 5.0 if success else None, "rms_dev_t": errors[0],
         "rms_dev_n": errors[1], "final_distance_to_b": errors[2]})  # fmt: skip
-    config = AdaptConfig(enabled=True, k_min=k_lo, k_max=k_lo + k_span)
     gains = AssistGains(tangential=tangential, normal=normal)
-    new = next_gains(gains, metrics, demo_session.model, config, heading_speed=0.005)
-    for old, got in ((tangential, new.tangential), (normal, new.normal)):
-        at_bound = any(getattr(got, n) >= bounds(ImpedanceGains, n)[1] * (1 - 1e-12)
-                       for n in ("m", "c", "k"))  # fmt: skip
-        assert got.k <= config.k_max * (1 + 1e-12)
-        assert got.k >= config.k_min * (1 - 1e-12) or at_bound
-        assert got.damping_ratio == pytest.approx(old.damping_ratio, rel=1e-9)
-        assert got.natural_frequency == pytest.approx(old.natural_frequency, rel=1e-9)
+    for config, lo, hi in (  # the error rule's range and the progressive rule's
+        (AdaptConfig(enabled=True, rule="error", k_min=k_lo, k_max=k_lo + k_span), k_lo,
+         k_lo + k_span),
+        (AdaptConfig(enabled=True, floor=k_lo, ceiling=k_lo + k_span), k_lo, k_lo + k_span),
+    ):  # fmt: skip
+        new = next_gains(gains, metrics, demo_session.model, config, heading_speed=0.005)
+        for old, got in ((tangential, new.tangential), (normal, new.normal)):
+            at_bound = any(getattr(got, n) >= bounds(ImpedanceGains, n)[1] * (1 - 1e-12)
+                           for n in ("m", "c", "k"))  # fmt: skip
+            assert got.k <= hi * (1 + 1e-12)
+            assert got.k >= lo * (1 - 1e-12) or at_bound
+            assert got.damping_ratio == pytest.approx(old.damping_ratio, rel=1e-9)
+            assert got.natural_frequency == pytest.approx(old.natural_frequency, rel=1e-9)
 
 
 @settings(

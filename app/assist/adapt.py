@@ -7,9 +7,10 @@ child slacks, Wolbrecht et al. 2008). A run succeeds when the token is in B with
 allowance T_a (``time_allowance``, default the trial's time limit); the run's errors are not
 used, so a child's own slower pace is never counted against them. Per direction D in {T, N}:
 
-    success:  k_D' = max(phi^(2^-n) k_D, k_floor)     phi: FADE_FACTORS[fade]
+    success:  k_D' = phi^(2^-n) k_D                 phi: FADE_FACTORS[fade]
     miss:     k_D' = min(u k_D, k_ok)    if k_D < k_ok  (back to the least help that worked)
-              k_D' = min(u k_D, k_ceil)  otherwise      u: miss_factor
+              k_D' = u k_D               otherwise      u: miss_factor
+    k_D' kept within [k_floor, k_ceil]
     m_D' = m_D k_D' / k_D,   c_D' = c_D k_D' / k_D      (31), (32) unchanged
 
 k_ok is the lowest k_D of the series' successful runs so far (none: k_ceil), n the number of
@@ -118,10 +119,12 @@ def progressive_k(
     """The progressive rule's next stiffness of one direction (module doc) [N/m]."""
     if success:
         step = config.fade_factor ** (0.5**reversals)  # each miss after a success halves it
-        return max(step * k, config.floor)  # down after a success
-    if k_ok is not None and k < k_ok:
-        return min(config.miss_factor * k, k_ok)  # back to the least help that worked
-    return max(min(config.miss_factor * k, config.ceiling), k)  # up after a miss
+        new = step * k  # down after a success
+    elif k_ok is not None and k < k_ok:
+        new = min(config.miss_factor * k, k_ok)  # back to the least help that worked
+    else:
+        new = config.miss_factor * k  # up after a miss
+    return min(max(new, config.floor), config.ceiling)
 
 
 def _progressive(
