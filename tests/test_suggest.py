@@ -149,3 +149,16 @@ def test_the_least_help_reaches_b_and_the_next_gentler_scale_does_not(demo_sessi
     with_search = suggest_gains(scenario, model, table1("T<N", 1), search=True)
     assert with_search.candidates[-1].gains == found.pick.gains
     assert "least help: T<N × " in with_search.table()
+
+
+def test_a_sweep_law_can_start_its_series_from_the_least_help():
+    from app.sweep.case import run_case
+    from app.sweep.spec import make_cases, parse_spec
+
+    spec, base = parse_spec({"grid": {}, "gains": ["T<N ST=1"],
+                             "laws": {"least": {"start": "least"}}})  # fmt: skip
+    (case,) = make_cases(spec, base)
+    rows = [r for r in run_case(case) if r["phase"] == "assisted"]
+    assert len(rows) == 1 and rows[0]["law"] == "least" and rows[0]["success"]
+    assert rows[0]["k_t_n_per_m"] in [family_gains(s).tangential.k for s in SCALE_GRID]
+    assert rows[0]["k_t_n_per_m"] > table1("T<N", 1).tangential.k  # ST=1 misses B
