@@ -22,6 +22,13 @@ not know (newer, or never written) is refused with a message that says what to d
   ``trial.placement_speed`` (absent: the defaults; a stored ``token_friction`` keeps its meaning,
   a viscous drag). A new version would make every version-4 session folder unreadable (folders
   are written in the current version only), and no stored value changes meaning.
+- within 4 (no step): the fading help gained a second rule (``adapt.rule``, default
+  ``progressive``) and the waiting target a second pace (``waiting``, default ``follow``). A
+  stored law that does not name them ran the only ones version 4 had: read from a file (the
+  validation context :data:`app.config_assist.STORED`), it gets ``rule = "error"`` and
+  ``waiting = "lead"``; a law given as input (a scenario file, the console) gets the defaults.
+  Every file written since names both, so the presence of the field tells them apart in single
+  files and in session folders alike (whose recordings are files of their own).
 """
 
 from __future__ import annotations

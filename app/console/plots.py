@@ -102,9 +102,11 @@ def scales(x: tuple[float, float], y: tuple[float, float]) -> dict:
 
 
 def show_ranged(handle: viser.GuiUplotHandle, data: tuple[np.ndarray, ...],
-                x: tuple[float, float], y: tuple[float, float]) -> None:  # fmt: skip
-    """Data and both ranges into a uPlot handle (the ranges only when they change)."""
-    wanted = scales(x, y)
+                x: tuple[float, float], y: tuple[float, float],
+                all_scales: dict | None = None) -> None:  # fmt: skip
+    """Data and both ranges into a uPlot handle (the ranges only when they change);
+    ``all_scales`` for a plot with more scales than x and y (it holds x and y too)."""
+    wanted = scales(x, y) if all_scales is None else all_scales
     if handle.scales != wanted:
         handle.scales = wanted
     handle.data = data

@@ -18,6 +18,7 @@ from pydantic import ValidationError
 
 from app.arrays import inflation_budget
 from app.config import format_validation_error
+from app.config_assist import STORED
 from app.migrate import SCHEMA_VERSION, SchemaVersionError, migrate
 from app.session import Session
 
@@ -137,7 +138,7 @@ def validate_json(model: type, text: str, source: str, what: str = "session"):
     try:
         # strict: a value of the wrong JSON type is refused, not converted ("1.5" or true for 1.5)
         with inflation_budget(INFLATION_FACTOR * len(text) + INFLATION_FLOOR):
-            return model.model_validate_json(text, strict=True)
+            return model.model_validate_json(text, strict=True, context={STORED: True})
     except ValidationError as e:
         raise SessionFileError(f"{source}: invalid {what}\n{format_validation_error(e)}") from None
     except RecursionError:
