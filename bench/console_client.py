@@ -1,13 +1,13 @@
 """The measuring websocket client of bench/console_figures.py, in a process of its own (as a
 browser would be), so that it does not compete with the console for the interpreter.
 
-    python bench/console_client.py PORT watch NODE SECONDS [--until-download]
+    python bench/console_client.py URL watch NODE SECONDS [--until-download]
         prints the arrival times (perf_counter) of the messages that update scene node NODE
         (with --until-download: from now until a whole file download has arrived, at most
         SECONDS)
-    python bench/console_client.py PORT latency SLIDER_UUID NODE N
+    python bench/console_client.py URL latency SLIDER_UUID NODE N
         N times: sends a new value for the slider, prints the ms until NODE is updated
-    python bench/console_client.py PORT drag HANDLE X0 Y0 X1 Y1 Z SECONDS NODE
+    python bench/console_client.py URL drag HANDLE X0 Y0 X1 Y1 Z SECONDS NODE
         drags the transform control HANDLE from (X0, Y0) to (X1, Y1) at 20 Hz, as a browser
         does, and prints the arrival times of the updates of NODE meanwhile
 
@@ -38,8 +38,8 @@ def downloaded(client: RawClient) -> bool:
 
 
 def main() -> None:
-    port, mode = int(sys.argv[1]), sys.argv[2]
-    client = RawClient(port)
+    url, mode = sys.argv[1], sys.argv[2]  # the console's URL, with its secret
+    client = RawClient(url)
     time.sleep(0.5)  # the initial scene has arrived
     print("ready", flush=True)
     try:

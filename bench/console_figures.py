@@ -32,7 +32,7 @@ class Client:
 
     def __init__(self, console, *args: str) -> None:
         self.process = subprocess.Popen(
-            [sys.executable, str(CLIENT), str(console.server.get_port()), *args],
+            [sys.executable, str(CLIENT), console.url, *args],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
         if self.process.stdout.readline().strip() != "ready":

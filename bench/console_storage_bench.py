@@ -52,7 +52,7 @@ def serve(directory: str) -> None:
     console = build_console(SessionStore(directory, release=True), "bench", port=0)
     opened = time.perf_counter() - t
     freeze_startup_objects()
-    print(json.dumps({"port": console.server.get_port(), "open": opened, "rss": _mb("VmRSS")}),
+    print(json.dumps({"url": console.url, "open": opened, "rss": _mb("VmRSS")}),
           flush=True)  # fmt: skip
     try:
         for line in sys.stdin:
@@ -131,10 +131,10 @@ def _csv_during_runs(console) -> dict:
 
 
 # --- the parent ----------------------------------------------------------------------------------
-def _watched(console: subprocess.Popen, port: int, command: str, until: list[str]) -> dict:
+def _watched(console: subprocess.Popen, url: str, command: str, until: list[str]) -> dict:
     """The console's answer to ``command`` while a client watches the scene; the arrival
     times of the scene updates are put under "arrivals"."""
-    watcher = subprocess.Popen([sys.executable, str(CLIENT), str(port), "watch", MOVING_NODE,
+    watcher = subprocess.Popen([sys.executable, str(CLIENT), url, "watch", MOVING_NODE,
                                 *until], stdout=subprocess.PIPE, text=True)  # fmt: skip
     if watcher.stdout.readline().strip() != "ready":
         raise RuntimeError("the measuring client did not start")
@@ -188,8 +188,8 @@ def main() -> int:
             console.stdin.write(f"play {args.plays}\n")
             console.stdin.flush()
             usable = _answer(console)["usable"]
-            alone = _watched(console, first["port"], "runs 3\n", ["30"])
-            csv = _watched(console, first["port"], "csv\n", ["150", "--until-download"])
+            alone = _watched(console, first["url"], "runs 3\n", ["30"])
+            csv = _watched(console, first["url"], "csv\n", ["150", "--until-download"])
             console.stdin.write("quit\n")
             console.stdin.flush()
             console.wait(30)

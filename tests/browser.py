@@ -62,7 +62,7 @@ def console_page(chromium, console, **options) -> Iterator:
     context = chromium.new_context(viewport={"width": 1440, "height": 900}, **options)
     try:
         page = context.new_page()
-        page.goto(f"http://127.0.0.1:{console.server.get_port()}")
+        page.goto(console.url)
         wait_until(lambda: len(console.server.get_clients()) == 1, 30, "the page to connect")
         yield page
     finally:

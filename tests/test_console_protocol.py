@@ -34,7 +34,7 @@ def connect(console):
 
     def make(camera: bool = True) -> RawClient:
         before = len(console.server.get_clients())
-        client = RawClient(console.server.get_port(), camera)
+        client = RawClient(console.url, camera)
         made.append(client)
         if camera:
             assert wait_until(lambda: len(console.server.get_clients()) == before + 1)

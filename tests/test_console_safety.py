@@ -235,7 +235,7 @@ def test_the_stop_button_halts_even_when_every_worker_is_busy(console):
     busy, holding = threading.Event(), threading.Event()
     pool = console.server.gui._thread_executor
     blockers = [pool.submit(busy.wait, 20) for _ in range(64)]
-    client = RawClient(console.server.get_port())
+    client = RawClient(console.url)
     try:
         assert wait_until(lambda: len(console.server.get_clients()) == 1)
         console.owner.submit(lambda: (holding.set(), busy.wait(20)))  # the owner is held
@@ -376,7 +376,7 @@ def test_every_stop_button_halts_a_run(console):
     from viser_client import RawClient
 
     assert len(console.safety.stop_buttons) == 3
-    client = RawClient(console.server.get_port())
+    client = RawClient(console.url)
     try:
         assert wait_until(lambda: len(console.server.get_clients()) == 1)
         for button in console.safety.stop_buttons:

@@ -38,13 +38,13 @@ class Served:
             if not line:
                 raise AssertionError("serve ended early:\n" + "".join(self.lines))
             self.lines.append(line)
-            found = re.search(r"console: http://127\.0\.0\.1:(\d+)", line)
+            found = re.search(r"console: (http://127\.0\.0\.1:(\d+)/\S*)", line)
             if found:
-                self.port = int(found.group(1))
+                self.url, self.port = found.group(1), int(found.group(2))
                 break
         else:
             raise AssertionError("serve printed no address:\n" + "".join(self.lines))
-        self.client = RawClient(self.port)
+        self.client = RawClient(self.url)
 
     def component(self, kind: str, label: str) -> dict:
         """The newest creation message of the GUI component of type ``kind`` with ``label``."""

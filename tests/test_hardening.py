@@ -116,7 +116,7 @@ def test_the_console_binds_loopback_and_hides_the_share_button(console):
     from viser_client import RawClient, wait_until
 
     assert console.server.get_host() == "127.0.0.1"
-    client = RawClient(console.server.get_port())
+    client = RawClient(console.url)
     try:
         assert wait_until(lambda: any(m["type"] == "ThemeConfigurationMessage"
                                       for m in client.received))  # fmt: skip

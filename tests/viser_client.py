@@ -31,9 +31,10 @@ class RawClient:
     """Decodes every message the server sends into ``received``; ``frames`` keeps, per websocket
     message, its arrival time and its messages."""
 
-    def __init__(self, port: int, camera: bool = True) -> None:
-        self.ws = ws_connect(
-            f"ws://127.0.0.1:{port}", subprotocols=[Subprotocol(f"viser-v{viser.__version__}")],
+    def __init__(self, url: str, camera: bool = True) -> None:
+        self.ws = ws_connect(  # the console's URL, with its secret (console.url)
+            url.replace("http://", "ws://", 1),
+            subprotocols=[Subprotocol(f"viser-v{viser.__version__}")],
             max_size=None, open_timeout=5, close_timeout=1,
         )  # fmt: skip
         self.received: list[dict] = []

@@ -12,6 +12,7 @@ import webbrowser
 
 import viser
 
+from app.console.access import Gate, disable_share_tunnel, gated_start, host_names, new_secret
 from app.console.app import Console
 from app.console.guard import guard_gui_updates, limit_uploads
 from app.console.state import IMPORT_LIMIT_BYTES, ConsoleState
@@ -53,16 +54,24 @@ def build_console(
     session: str | None = None,
     host: str = "127.0.0.1",
     port: int = 8080,
+    secret: str | None = None,
 ) -> Console:
-    """A viser server (share button off) with the console on the session ``session`` (default:
-    the most recent one in the store, or a new one)."""
+    """A viser server (share tunnel removed, only its own page with ``secret`` let in:
+    app/console/access.py) with the console on the session ``session`` (default: the most
+    recent one in the store, or a new one). ``console.url`` is the address to open, with the
+    secret (default: a new one)."""
     check_host(host)
-    server = viser.ViserServer(host=host, port=port, verbose=False)
+    gate = Gate(new_secret() if secret is None else secret, host_names(host))
+    with gated_start(gate):
+        server = viser.ViserServer(host=host, port=port, verbose=False)
     try:
+        gate.require_installed()
+        disable_share_tunnel(server)
         guard_gui_updates(server)
         state = ConsoleState.open(store, session)
         console = Console(server, state)
         limit_uploads(server, IMPORT_LIMIT_BYTES, console.upload_refused)
+        console.url = f"{url_of(host, server.get_port())}/?token={gate.secret}"
         return console
     except BaseException:
         server.stop()
@@ -96,11 +105,12 @@ def serve(
     if not is_loopback(host):
         say(
             f"warning: --host {host} exposes the console (and the session files it opens) to "
-            "other machines on the network; there is no login"
+            "other machines on the network; there is no login yet (only the secret in the "
+            "address below, sent unencrypted)"
         )
     console = build_console(store, session, host, port)
     freeze_startup_objects()
-    url = url_of(host, console.server.get_port())
+    url = console.url
     for item in console.state.interrupted:
         say(f"{item.describe()} The console offers to continue it.")
     say(f"console: {url}  (session {console.state.session.name!r}, files in {store.directory})")

@@ -8,16 +8,15 @@ the sheet makes the slider handles 14 x 20 px instead of viser's 8 x 12 px (inli
 ``!important``).
 
 A slider's number box ignores what is not a number ("abc") but then stays blank, although the
-slider keeps its value. A small script, started by the HTML element (an image that cannot load
-runs its ``onerror``: the page runs no ``<script>`` put in with HTML), remembers each number
-box's last valid text; when the box is left (or Enter is pressed) holding anything else, it puts
-that text back, as typing it would (so the server is sent the same value, which changes
-nothing), and shows for a few seconds why: "abc is not a number: kept 120".
+slider keeps its value. A small script (``SCRIPT``; app/console/access.py serves it as a file
+of the console and adds a ``<script src>`` for it to viser's page, whose policy forbids inline
+scripts and event handlers) remembers each number box's last valid text; when the box is left
+(or Enter is pressed) holding anything else, it puts that text back, as typing it would (so the
+server is sent the same value, which changes nothing), and shows for a few seconds why: "abc is
+not a number: kept 120".
 """
 
 from __future__ import annotations
-
-import html
 
 import viser
 
@@ -75,11 +74,10 @@ SCRIPT = f"""
 
 
 def page_extras() -> str:
-    """The HTML element: the style sheet and the number boxes' script."""
-    starter = html.escape(SCRIPT.replace("\n", " "), quote=True)
-    return f'<style>{CSS}</style><img src="data:," alt="" style="display:none" onerror="{starter}">'
+    """The HTML element: the style sheet (the script is not HTML: see above)."""
+    return f"<style>{CSS}</style>"
 
 
 def add_page_extras(server: viser.ViserServer) -> viser.GuiHtmlHandle:
-    """Add the element at the bottom of the panel (it shows nothing)."""
+    """Add the style sheet at the bottom of the panel (it shows nothing)."""
     return server.gui.add_html(page_extras())
