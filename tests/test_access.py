@@ -149,6 +149,8 @@ def test_the_gate_s_rules_for_each_bind():
     assert loopback.refused(request("127.0.0.1:8080", path="/?token=s3crét"), 8080) is (
         Refused.SECRET  # not ASCII: refused, not an error
     )
+    twice = Headers([("Host", "127.0.0.1:8080"), ("Host", "evil.example")])
+    assert loopback.refused(Request("/?token=s3cret", twice), 8080) is Refused.HOST
     anywhere = Gate("s3cret", host_names("0.0.0.0"))  # listening on every interface
     assert anywhere.refused(request("192.168.1.5:8080", "http://192.168.1.5:8080"), 8080) is None
     assert anywhere.refused(request("192.168.1.5:8080", "http://evil.example"), 8080) is (

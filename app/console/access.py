@@ -269,15 +269,19 @@ class Gate:
 
     def refused(self, request: Request, port: int) -> Refused | None:
         """Why ``request`` (to the console on ``port``) is refused, or None."""
-        host = (request.headers.get("Host") or "").lower()
+        hosts, origins = request.headers.get_all("Host"), request.headers.get_all("Origin")
+        if len(hosts) != 1:
+            return Refused.HOST
+        if len(origins) > 1:
+            return Refused.ORIGIN
+        host = hosts[0].lower()
         if self.hosts is not None:
             allowed = {f"{name}:{port}" for name in self.hosts}
             if port == 80:
                 allowed |= self.hosts
             if host not in allowed:
                 return Refused.HOST
-        origin = request.headers.get("Origin")
-        if origin is not None and origin.lower() != f"http://{host}":
+        if origins and origins[0].lower() != f"http://{host}":
             return Refused.ORIGIN
         token, _ = _query_token(request.path)
         kept = _cookie_token(request.headers, cookie_name(port))

@@ -12,7 +12,14 @@ import webbrowser
 
 import viser
 
-from app.console.access import Gate, disable_share_tunnel, gated_start, host_names, new_secret
+from app.console.access import (
+    Gate,
+    disable_share_tunnel,
+    gated_start,
+    host_names,
+    new_secret,
+    page_policy,
+)
 from app.console.app import Console
 from app.console.guard import guard_gui_updates, limit_uploads
 from app.console.state import IMPORT_LIMIT_BYTES, ConsoleState
@@ -66,6 +73,7 @@ def build_console(
         server = viser.ViserServer(host=host, port=port, verbose=False)
     try:
         gate.require_installed()
+        page_policy()  # viser's page and its policy, once per process: a changed viser fails here
         disable_share_tunnel(server)
         guard_gui_updates(server)
         state = ConsoleState.open(store, session)
