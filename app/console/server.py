@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import gc
+import io
 import ipaddress
 import logging
 import socket
@@ -69,7 +71,8 @@ def build_console(
     secret (default: a new one)."""
     check_host(host)
     gate = Gate(new_secret() if secret is None else secret, host_names(host))
-    with gated_start(gate):
+    # viser prints its address (without the secret, so refused) even when not verbose: not shown
+    with gated_start(gate), contextlib.redirect_stdout(io.StringIO()):
         server = viser.ViserServer(host=host, port=port, verbose=False)
     try:
         gate.require_installed()
