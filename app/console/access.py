@@ -172,11 +172,16 @@ def page_policy(page: Path = VISER_PAGE) -> Page:
       ``new Function``: without it the console still works but every page logs a CSP EvalError.
       It does not allow inline scripts or event handlers;
     - ``style-src 'unsafe-inline'``: the client's components set inline styles (Mantine) and
-      it adds its style sheet as a ``<style>`` element;
-    - ``img-src data: blob:`` and ``worker-src blob:``: the icon is a data: URL; the client
-      draws textures and runs workers from blob: URLs it makes itself;
-    - ``connect-src 'self' data: blob:``: the websocket back to this console only; the client
-      fetches its WebAssembly decoder and its environment map from data: URLs.
+      it adds its style sheet as a ``<style>`` element (without it the page shows nothing);
+    - ``img-src data:``: the page's icon is a data: URL (without it: a CSP error on load);
+    - ``worker-src blob:``: the client runs its workers from blob: URLs it makes itself
+      (without it the page never connects);
+    - ``connect-src 'self' data:``: the websocket back to this console only; the client
+      fetches the sorter's WebAssembly from a data: URL (without it: a page error on load).
+
+    Everything else falls back to ``default-src 'self'``: measured in Chromium 156 by taking
+    out one source at a time, ``img-src blob:``, ``font-src data:`` and ``connect-src blob:``
+    are not needed.
     """
     text = page.read_text(encoding="utf-8")
     boot = _BOOT.search(text)
@@ -191,10 +196,9 @@ def page_policy(page: Path = VISER_PAGE) -> Page:
         "default-src 'self'",
         f"script-src 'self' {_sha256(boot.group(4))} {_sha256(code)} 'unsafe-eval'",
         "style-src 'self' 'unsafe-inline'",
-        "img-src 'self' data: blob:",
-        "font-src 'self' data:",
+        "img-src 'self' data:",
         "worker-src 'self' blob:",
-        "connect-src 'self' data: blob:",
+        "connect-src 'self' data:",
         "object-src 'none'",
         "base-uri 'none'",
         "form-action 'none'",
