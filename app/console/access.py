@@ -49,6 +49,7 @@ from urllib.parse import parse_qsl, urlencode, urlsplit
 import numpy as np
 import viser
 import websockets.asyncio.server
+import websockets.exceptions
 import zstandard
 from websockets.asyncio.server import ServerConnection
 from websockets.datastructures import Headers
@@ -358,7 +359,11 @@ class _QuietHandshakes(logging.Filter):
     speculative connection): viser adds the same filter, but only once its own handler runs."""
 
     def filter(self, record: logging.LogRecord) -> bool:
-        return record.getMessage() != "opening handshake failed"
+        error = record.exc_info[1] if record.exc_info else None
+        return not (
+            record.getMessage() == "opening handshake failed"
+            and isinstance(error, websockets.exceptions.InvalidMessage)
+        )  # an error of the check itself is still logged
 
 
 logging.getLogger("websockets.server").addFilter(_QuietHandshakes())
