@@ -389,6 +389,21 @@ class TrialConfig(_Model):
         description="a demonstration dragged in the console ends this long after the handle "
         "first moves [s]",
     )
+    rest_speed: float = Field(
+        default=0.01,
+        gt=0.0,
+        le=1.0,
+        description="a dragged demonstration's hand and slave are at rest below this speed [m/s]",
+    )
+    rest_window: float = Field(
+        default=2.0,
+        ge=0.05,
+        le=10.0,
+        description="a dragged demonstration whose token is placed ends once the hand and the "
+        "slave have rested over B's drop zone this long, in simulated time; longer than the "
+        "longest gap between drag messages of a slow browser (1.8 s seen with software WebGL); "
+        "once the mouse button is released no message can come, and the rest counts at once [s]",
+    )
     hold_time: float = Field(
         default=0.5,
         ge=0.0,

@@ -14,7 +14,6 @@ from __future__ import annotations
 import io
 import os
 import shutil
-import time
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +21,7 @@ from browser import console_page, control, number_input, wait_until
 
 from app.console import camera
 from app.console.camera import View
-from app.console.scene import HANDLE_PX, master_area
+from app.console.scene import master_area
 from app.store import read_session
 
 README_SHOT = Path(__file__).resolve().parents[1] / "static" / "console.png"
@@ -139,17 +138,6 @@ def test_the_emergency_stop_in_the_page_halts_a_trial(chromium, console):
 
 # --- the view and the demonstration by mouse -------------------------------------------------
 NO_NOTICES = ".mantine-Notifications-root { display: none; }"  # a notice may cover the scene
-# drei's PivotControls (viser's transform controls) draw the square that drags in the plane
-# between the two arrows, its centre 1.7/7 of the gizmo's size along both axes (checked on a
-# screenshot of the default view: ~50 px right of the handle's origin, 0.04 m on the table)
-SQUARE_AT = 1.7 / 7
-
-
-def world_per_pixel(client, point) -> float:
-    """Metres per screen pixel at ``point`` (the scale a fixed-size gizmo is drawn with)."""
-    cam = client.camera
-    depth = np.linalg.norm(np.asarray(point, float) - np.asarray(cam.position, float))
-    return 2.0 * depth * np.tan(cam.fov / 2) / cam.image_height
 
 
 def inside(quad, point) -> bool:
@@ -232,59 +220,3 @@ def test_the_default_view_frames_the_play_table(chromium, console, tmp_path):
                 and np.allclose(client.camera.look_at, w.look_at, atol=1e-3),
                 10, f"the {label}",
             )  # fmt: skip
-
-
-def drag_handle_to_b(page, console, client, seconds: float = 2.5, hold: float = 8.0):
-    """As a person: press on the handle's square, move to B's centre in small steps, hold
-    there until the token drops (at most ``hold`` s), release. Returns the wall time from the
-    press to the drop (None if it did not drop)."""
-    field = console.state.scenario.field
-    hand = np.array(console.scene.hand_control.position, float)
-    s = SQUARE_AT * HANDLE_PX * world_per_pixel(client, hand)
-    grab = hand + (s, s, 0.0)
-    goal = grab + (np.array([*field.box_b.center, hand[2]]) - hand)
-    project = pixel_of(page, client)
-    (x0, y0), (x1, y1) = project(grab), project(goal)
-    page.mouse.move(x0, y0)
-    page.wait_for_timeout(300)  # the square highlights under the pointer
-    page.mouse.down()
-    start, u = time.monotonic(), 0.0
-    while u < 1.0:  # paced by the clock: each move may take a few hundred ms here
-        u = min(1.0, (time.monotonic() - start) / seconds)
-        page.mouse.move(x0 + u * (x1 - x0), y0 + u * (y1 - y0))
-    world = console.loop.world
-    end = time.monotonic() + hold
-    while world.placed_at is None and time.monotonic() < end:
-        page.wait_for_timeout(100)
-    dropped = time.monotonic() - start if world.placed_at is not None else None
-    page.mouse.up()
-    return dropped
-
-
-def test_ten_mouse_drags_place_the_token(chromium, console):
-    """Ten demonstrations dragged with the mouse from A to B's centre and held there: the
-    token is placed in at least 9 of them."""
-    placed, times = 0, []
-    with console_page(chromium, console) as page:
-        page.add_style_tag(content=NO_NOTICES)
-        page.wait_for_timeout(1500)
-        client = next(iter(console.server.get_clients().values()))
-        start = page.get_by_role("button", name="Start trial")
-        for i in range(10):
-            start.click(timeout=20_000)
-            clicked = time.monotonic()
-            wait_until(lambda: console.loop.mode == "demonstration", 10, "the trial to start")
-            page.wait_for_timeout(700)  # the handle is drawn
-            pressed = time.monotonic()
-            dropped = drag_handle_to_b(page, console, client)
-            if console.loop.mode == "demonstration" and dropped is None:
-                console.demonstrate.finish_trial()  # a failed trial: stored as such
-            wait_until(lambda: not console.loop.running, 15, "the trial to be stored")
-            trial = console.state.session.trials[-1]
-            assert trial.id == i + 1
-            if trial.metrics.success:
-                placed += 1
-                times.append(pressed - clicked + dropped)
-        print(f"mouse drags placed: {placed}/10; Start trial -> token in B: median "
-              f"{np.median(times):.1f} s, max {np.max(times):.1f} s")  # fmt: skip
-    assert placed >= 9

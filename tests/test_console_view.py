@@ -4,6 +4,7 @@ views, the colour key, the trace switch and the carried token."""
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -14,14 +15,17 @@ from app.console.layers import COLORS, LAYER_HINTS, LAYER_LABELS
 from app.console.panels.view import KEY, colour_key
 from app.console.scene import (
     COIL_HEIGHT,
+    DROP_ZONE,
+    HAND,
     HAND_HEIGHT,
     HANDLE_SQUARE,
-    HANDLE_X,
-    HANDLE_Y,
+    SQUARE_OFFSET,
+    SQUARE_SIDE,
     master_area,
     to_master_area,
 )
-from app.sim.field import TokenState
+from app.sim.field import PlayField, TokenState
+from app.sim.slave import SlaveRobot
 from app.sim.world import World
 
 
@@ -106,18 +110,20 @@ def test_the_slave_arm_is_see_through_and_the_box_labels_large(console):
 
 
 def test_the_words_for_the_handle_are_the_colours_drawn(console):
-    """The gizmo is drei's: red and green arrows and a blue square; the key and the trial's
-    words say so, and nothing calls it pink."""
+    """The handle is drei's plane square alone (blue), the hand a pink ball at its middle, the
+    drop zone a white outline in B: the key and the trial's words say so, and name no arrows."""
     text = colour_key()
-    for color in (HANDLE_SQUARE, HANDLE_X, HANDLE_Y):
+    for color in (HANDLE_SQUARE, HAND, DROP_ZONE):
         r, g, b = color
         assert f"background:rgb({r},{g},{b})" in text
+    assert not re.search(r"\barrow", text)
     console.demonstrate.start_trial()
     status = console.demonstrate.status.content
     console.demonstrate.cancel_trial()
     said = [m.body for m in console.messages if m.title == "Trial started"]
     for words in (status, said[-1]):
-        assert "blue square between the red and green arrows" in words and "pink" not in words
+        assert "blue square" in words and "pink ball at its middle" in words
+        assert "drop zone drawn in B" in words and not re.search(r"\barrow", words)
 
 
 def test_one_name_per_layer_and_the_paper_only_in_the_hints(console):
@@ -160,9 +166,60 @@ def test_a_new_session_shows_the_robots_at_rest_and_no_target(console):
     assert not scene.target.visible
 
 
-def test_the_handle_is_planar_fixed_on_screen_and_over_the_arms(console):
+def test_the_handle_is_a_square_whose_middle_is_the_hand(console):
+    """drei's PlaneSlider draws the square centred at scale * 1.7 / 7 along X1 and X2 from the
+    gizmo's origin; the gizmo's frame is shifted back by as much, so the square's middle (in
+    metres, whatever the zoom) is the control's position, which is the hand."""
     hand = console.scene.hand_control
-    assert hand.fixed and hand.scale >= 100  # pixels, whatever the zoom
-    assert hand.active_axes == (True, True, False) and not hand.disable_sliders
-    assert hand.depth_test is False
-    assert hand.position[2] == pytest.approx(HAND_HEIGHT)
+    assert not hand.fixed and hand.disable_axes and not hand.disable_sliders
+    assert hand.active_axes == (True, True, False) and hand.disable_rotations
+    assert hand.scale * 1.7 / 7 == pytest.approx(SQUARE_OFFSET)
+    assert hand.scale * 0.225 == pytest.approx(SQUARE_SIDE)
+    frame = node(console, "/therapist/square")
+    assert hand.name.startswith("/therapist/square/")
+    assert tuple(frame.position) == pytest.approx((-SQUARE_OFFSET, -SQUARE_OFFSET, 0.0))
+    assert tuple(frame.wxyz) == pytest.approx((1.0, 0.0, 0.0, 0.0))
+    assert hand.position[2] == pytest.approx(HAND_HEIGHT) and HAND_HEIGHT < 0.005  # on the table
+    # the pink ball (your hand) is drawn at the square's middle, lying on the table
+    console.demonstrate.start_trial()
+    knob = node(console, "/therapist/knob")
+    assert tuple(knob.position[:2]) == pytest.approx(tuple(hand.position[:2]))
+    assert knob.position[2] - knob.radius == pytest.approx(HAND_HEIGHT)
+    console.demonstrate.cancel_trial()
+
+
+def test_the_drop_zone_is_drawn_where_the_coil_drops_the_token(console):
+    """The white outline in B is the field's discharge zone: a coil just inside it drops the
+    token, one just outside does not (app/sim/field.py decides, not the drawing)."""
+    scenario = console.state.scenario
+    points = np.asarray(node(console, "/field/box_B/drop_zone").points).reshape(-1, 3)
+    (bx, by), eps = scenario.field.box_b.center, 1e-4
+    h = float(np.abs(points[:, 0] - bx).max())
+    assert np.abs(points[:, 1] - by).max() == pytest.approx(h)
+    for inside, dropped in ((h - eps, True), (h + eps, False)):
+        field = PlayField(scenario.field, SlaveRobot(scenario.slave))
+        field.reset()
+        ax, ay = scenario.field.box_a.center
+        field.update_coil(ax, ay, 0.0)
+        assert field.state is TokenState.CARRIED
+        field.update_coil(bx + inside, by - inside, 1.0)
+        assert (field.state is TokenState.PLACED) == dropped
+
+
+def test_the_time_limit_is_set_in_the_console_and_counted_down(console):
+    """*Time limit* sets the session's drag_time_limit (saved with its scenario), refuses a
+    value out of the config's bounds, and the next trial counts down from it over the table."""
+    demo = console.demonstrate
+    demo.time_limit.value = 45.0  # as typed in the page
+    assert console.state.scenario.trial.drag_time_limit == 45.0
+    console.owner.call(console.state.flush)
+    assert console.state.store.load("therapy").scenario.trial.drag_time_limit == 45.0
+    demo.time_limit.value = 0.5  # the config's bound is exclusive: refused, put back
+    assert console.state.scenario.trial.drag_time_limit == 45.0 and demo.time_limit.value == 45.0
+    assert any("drag_time_limit" in m.body for m in console.messages if m.title == "Not done")
+    demo.start_trial()
+    assert console.loop.world.time_limit == 45.0 and demo.time_limit.disabled
+    clock = console.scene.clock
+    assert clock.visible and clock.text.startswith("45 s")
+    assert "45 s" in demo.status.content
+    demo.cancel_trial()

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from app.config import Scenario
-from app.sim.therapist import DraggedHand, TherapistCoupling, scripted_therapist
+from app.sim.therapist import DraggedHand, TherapistCoupling, drop_zone_half, scripted_therapist
 from app.sim.world import World
 
 
@@ -110,7 +110,7 @@ def test_a_hand_held_on_b_holds_the_slave_there_and_places_the_token():
     # a stiff child (3x the default springs) pulls the slave back through the coupling spring
     s = Scenario.model_validate({
         "child": {"stiffness": (60.0, 66.0)},
-        "trial": {"hold_time": 4.0, "drag_time_limit": 8.0},
+        "trial": {"hold_time": 4.0, "drag_time_limit": 10.0},
     })  # fmt: skip
     tolerance = s.field.box_b.half_size - s.field.token_radius  # the coil drops within this
     k_c = s.therapist.coupling_stiffness
@@ -147,33 +147,101 @@ def test_a_dragged_trial_has_its_own_time_limit():
         world.reset("demonstration", hand=hand, time_limit=0.0)
 
 
+def _drag(scenario: Scenario, path, times, release_at=None):
+    """A dragged trial whose drag messages arrive at ``times`` (simulated seconds) with the
+    positions ``path(t)``; the button is let go at ``release_at`` if given. Returns the record
+    and the hand."""
+    world = World(scenario)
+    hand = DraggedHand.over_table(
+        scenario.field, scenario.field.box_a.center, therapist=scenario.therapist,
+        trial=scenario.trial,
+    )  # fmt: skip
+    world.reset("demonstration", hand=hand, time_limit=scenario.trial.drag_time_limit)
+    pending = list(times)
+    while not world.done:
+        while pending and pending[0] <= world.t:
+            hand.set(*path(pending.pop(0)), world.t)
+        if release_at is not None and world.t >= release_at:
+            hand.release()
+            release_at = None
+        world.step()
+    return world.record(), hand
+
+
+def _a_to(scenario: Scenario, goal, seconds: float):
+    """A straight drag from A to ``goal`` over ``seconds``, then held there."""
+    a, g = np.array(scenario.field.box_a.center), np.array(goal)
+    return lambda t: tuple(a + min(1.0, t / seconds) * (g - a))
+
+
 def test_a_dragged_trial_records_the_hand_on_to_where_it_rests_after_the_drop():
     """A mouse drag reaches B's drop zone (the coil drops the token there) and then goes on,
-    slowly, to B's middle: the trial ends once the hand has rested for the hold time, so the
-    recording (what is learnt) ends at the middle, not where the token dropped."""
+    slowly, to B's middle: the trial ends once the hand and the slave have rested for the rest
+    window (then the hold time), so the recording (what is learnt) ends at the middle, not
+    where the token dropped."""
     s = Scenario()
-    world = World(s)
-    hand = DraggedHand.over_table(s.field, s.field.box_a.center, therapist=s.therapist)
-    world.reset("demonstration", hand=hand, time_limit=s.trial.drag_time_limit)
     (ax, ay), (bx, by) = s.field.box_a.center, s.field.box_b.center
-    zone = s.field.box_b.half_size - s.field.token_radius  # the coil drops within this of B
+    zone = drop_zone_half(s.field)  # the coil drops within this of B
     edge = (bx - 0.9 * zone, by)  # inside the zone, at its edge
-    while not world.done:
-        t = world.t
-        if world.k % 50 == 0:
-            if t < 3.0:  # to the zone's edge in 3 s, then on to the middle in 1 s more
-                u = t / 3.0
-                x, y = ax + u * (edge[0] - ax), ay + u * (edge[1] - ay)
-            else:
-                u = min(1.0, (t - 3.0) / 1.0)
-                x, y = edge[0] + u * (bx - edge[0]), edge[1] + u * (by - edge[1])
-            hand.set(x, y, t)
-        world.step()
-    rec = world.record()
+
+    def path(t):  # to the zone's edge in 3 s, then on to the middle in 1 s more
+        if t < 3.0:
+            return ax + t / 3.0 * (edge[0] - ax), ay + t / 3.0 * (edge[1] - ay)
+        u = min(1.0, (t - 3.0) / 1.0)
+        return edge[0] + u * (bx - edge[0]), edge[1] + u * (by - edge[1])
+
+    rec, hand = _drag(s, path, np.arange(0.0, 6.0, 0.05))
     assert rec.token_in_b and rec.stopped == "placed"
     assert rec.drop_time < 3.6  # dropped on the way to the middle
-    # at rest from the last sample that moved it more than REST_THRESHOLD (up to a 20 Hz period)
-    assert 4.0 + hand.delay - 0.06 <= hand.finished_at <= 4.0 + hand.delay
+    rested = hand.finished_at - s.trial.rest_window  # when hand and slave came to rest
+    assert 4.0 + hand.delay <= rested <= 4.0 + hand.delay + 0.5  # the slave settles after the hand
     assert rec.duration == pytest.approx(hand.finished_at + s.trial.hold_time, abs=2e-3)
     slave = rec.signals["slave_xy"]
     assert np.hypot(*(slave[-1] - (bx, by))) < 0.2 * zone  # the recording ends at B's middle
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_slow_browser_s_drag_ends_only_once_the_hand_rests_over_b(seed):
+    """Drag messages 0.5-1.8 s apart (software WebGL): between them the hand waits still, but
+    the trial does not end there; it ends after the last message, with the slave over B."""
+    s = Scenario()
+    rng = np.random.default_rng(seed)
+    times = np.cumsum(rng.uniform(0.5, 1.8, 12))
+    b = np.array(s.field.box_b.center)
+    seconds = float(times[-1])  # the pointer moves until the last message, and stops there
+    rec, hand = _drag(s, _a_to(s, b, seconds), [0.05, *times])
+    assert rec.token_in_b and rec.stopped == "placed"
+    # the hand reaches the last position a delay after it; only then may the rest begin
+    assert rec.duration >= seconds + hand.delay + s.trial.rest_window + s.trial.hold_time - 2e-3
+    zone = drop_zone_half(s.field)
+    assert np.all(np.abs(rec.signals["slave_xy"][-1] - b) <= zone)
+    assert np.hypot(*(rec.signals["slave_xy"][-1] - b)) < 0.2 * zone
+
+
+def test_a_hand_resting_off_b_does_not_end_the_trial():
+    """The token dropped in B, then the hand went on past B and rests there: no stored success
+    ends with the slave off B; the trial runs on to its limit (or Finish)."""
+    s = Scenario.model_validate({"trial": {"drag_time_limit": 8.0}})
+    b = np.array(s.field.box_b.center)
+    beyond = b + (0.0, 0.06)  # 6 cm past B's centre, off the box
+    a = np.array(s.field.box_a.center)
+
+    def path(t):  # A to B in 2 s, a second over B, then on past it
+        if t < 3.0:
+            return tuple(a + min(1.0, t / 2.0) * (b - a))
+        return tuple(b + min(1.0, t - 3.0) * (beyond - b))
+
+    rec, hand = _drag(s, path, np.arange(0.0, 5.0, 0.05))
+    assert rec.drop_time is not None and rec.stopped == "time_limit"
+    assert hand.finished_at == math.inf  # it rests, but not over B
+
+
+def test_letting_go_over_b_ends_the_trial_without_the_window():
+    """Once the button is up no drag can come: the rest counts at once, then the hold time."""
+    s = Scenario()
+    b = s.field.box_b.center
+    rec, hand = _drag(s, _a_to(s, b, 2.0), np.arange(0.0, 2.05, 0.05), release_at=2.2)
+    assert rec.token_in_b and rec.stopped == "placed"
+    assert hand.finished_at < 2.0 + hand.delay + 0.5  # when the slave settled, no window added
+    assert rec.duration == pytest.approx(hand.finished_at + s.trial.hold_time, abs=2e-3)
+    assert rec.duration < 2.0 + s.trial.rest_window

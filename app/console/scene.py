@@ -19,26 +19,37 @@ from app.console.shapes import lift, link_pose, polyline, spring
 from app.kinds import RecordingKind
 from app.sim.field import TokenState
 from app.sim.slave import phantom_points
+from app.sim.therapist import drop_zone_half
 from app.sim.world import Pose, World
 
 MASTER_OFFSET = np.array([-0.42, 0.35])  # the master's own area, behind the table to its left [m]
 MASTER_AREA = (0.5, 0.5)  # the master's plate (width, depth) [m], from 0.12 m behind its base
-HAND_HEIGHT = 0.03  # the therapist's handle, just above the slave's coil [m]
-HANDLE_PX = 140  # the handle's arrows on screen, whatever the zoom [px]
+HAND_HEIGHT = 0.002  # the therapist's handle and hand: on the table, just above B's floor [m]
+# The handle is drei's PivotControls (viser's transform controls) with its plane square only.
+# Not ``fixed``, its size is in metres: the square, side HANDLE_SCALE * 0.225, is centred at
+# HANDLE_SCALE * 1.7 / 7 along X1 and X2 from the gizmo's origin (drei's PlaneSlider). The gizmo
+# sits in a frame shifted back by that much, so the square's centre is the hand: the point a
+# therapist presses is the point that goes where they put it, in every view and zoom.
+HANDLE_SCALE = 0.1  # [m]: a 22.5 mm square, about the coil's size
+SQUARE_SIDE = 0.225 * HANDLE_SCALE  # [m]
+SQUARE_OFFSET = HANDLE_SCALE * 1.7 / 7  # the square's centre from the gizmo's origin [m]
+HANDLE_OPACITY = 0.75  # the square is see-through: the table under it shows
+HAND_RADIUS = 0.005  # the pink "your hand" ball [m]
 LINK_RADIUS = 0.012
 COIL_HEIGHT = 0.012  # the coil as drawn [m]
 TRACE_SPACING = 0.002  # a live trace keeps a point every 2 mm of path
 SLAVE_OPACITY = 0.4  # the slave's links and coil are see-through: box B and the token show
 BOX_LABEL_SCALE, ROBOT_LABEL_SCALE = 2.0, 1.3  # labels' size, in units of viser's 12 px
 
-WOOD, BOX_A, BOX_B = (235, 218, 190), (70, 130, 220), (60, 170, 90)
+WOOD, BOX_A, BOX_B = (235, 218, 190), (160, 110, 70), (60, 170, 90)  # A brown: the handle is blue
 TOKEN, METAL, MASTER, SLAVE = (200, 60, 50), (150, 150, 160), (240, 150, 40), (90, 90, 110)
 HAND, CHILD, TRACE_M, TRACE_S = (220, 50, 160), (120, 120, 255), (240, 150, 40), (40, 40, 40)
 TANGENTIAL, NORMAL, TARGET = (220, 40, 40), (40, 170, 60), (255, 200, 0)
-# the handle's gizmo as the browser draws it: drei's PivotControls in its default axis colours
-# (viser's add_transform_controls has no colour option): a red arrow along X1, a green one along
-# X2, and a blue square between them that moves the handle in the table's plane
-HANDLE_X, HANDLE_Y, HANDLE_SQUARE = (255, 32, 96), (32, 223, 128), (32, 128, 255)
+# the handle as the browser draws it: drei's PivotControls' square in the X1-X2 plane in its
+# default colour (viser's add_transform_controls has no colour option), yellow under the pointer
+HANDLE_SQUARE, HANDLE_HOVERED = (32, 128, 255), (255, 255, 64)
+DROP_ZONE = (255, 255, 255)  # the outline in B within which the coil drops the token
+CLOCK_LABEL_SCALE = 2.4  # the countdown over the table, in units of viser's 12 px
 
 
 def to_master_area(xy) -> np.ndarray:
@@ -124,6 +135,17 @@ class RobotScene:
                 f"/field/box_{name}/label", name, position=(cx, cy - h - 0.008, 0.01),
                 font_screen_scale=BOX_LABEL_SCALE, anchor="top-center",
             )  # fmt: skip
+        (cx, cy), h = f.box_b.center, drop_zone_half(f)
+        zone = np.array([(cx - h, cy - h), (cx + h, cy - h), (cx + h, cy + h), (cx - h, cy + h)])
+        scene.add_line_segments(
+            "/field/box_B/drop_zone", polyline(lift(np.vstack([zone, zone[:1]]), 0.0012)),
+            DROP_ZONE, thickness=0.0015,
+        )  # fmt: skip
+        w, d = f.table_size
+        self.clock = scene.add_label(
+            "/field/clock", "", position=(0.0, d / 2 + 0.01, 0.02),
+            font_screen_scale=CLOCK_LABEL_SCALE, anchor="bottom-center", visible=False,
+        )  # fmt: skip
         self.token = scene.add_cylinder(
             "/field/token", radius=f.token_radius, height=0.005, color=TOKEN,
             position=(*f.box_a.center, 0.0025),
@@ -194,10 +216,14 @@ class RobotScene:
 
     def _build_hand(self) -> None:
         scene, f = self.server.scene, self.scenario.field
+        # the gizmo's frame: shifted so that the square's centre is at the control's position
+        scene.add_frame(
+            "/therapist/square", show_axes=False, position=(-SQUARE_OFFSET, -SQUARE_OFFSET, 0.0)
+        )
         self._add_hand_control((*f.box_a.center, HAND_HEIGHT), visible=False)
         self.hand_knob = scene.add_icosphere(
-            "/therapist/knob", radius=0.01, color=HAND, visible=False
-        )
+            "/therapist/knob", radius=HAND_RADIUS, color=HAND, visible=False
+        )  # (see-through objects are drawn after the square, so the ball is drawn over it)
         self.coupling = scene.add_line_segments(
             "/therapist/coupling", polyline(np.zeros((2, 3))), HAND, thickness=0.002, visible=False
         )
@@ -210,13 +236,13 @@ class RobotScene:
         return ((-w / 2 - x, w / 2 - x), (-d / 2 - y, d / 2 - y), (0.0, 0.0))
 
     def _add_hand_control(self, position: tuple[float, float, float], visible: bool) -> None:
-        # a planar handle (two arrows and the square between them in the table plane) of a fixed
-        # size on screen, drawn over the arms (no depth test) so that it is never hidden
+        # the square alone (no arrows, no rings) in the table plane, drawn over the arms (no
+        # depth test) so that it is never hidden; its position is the hand's (see SQUARE_OFFSET)
         self.hand_control = self.server.scene.add_transform_controls(
-            "/therapist/hand", scale=HANDLE_PX, fixed=True, line_width=5.0,
-            active_axes=(True, True, False), disable_rotations=True, disable_sliders=False,
-            depth_test=False, translation_limits=self._limits_from(position), position=position,
-            visible=visible,
+            "/therapist/square/hand", scale=HANDLE_SCALE, fixed=False, line_width=3.0,
+            active_axes=(True, True, False), disable_axes=True, disable_rotations=True,
+            disable_sliders=False, depth_test=True, opacity=HANDLE_OPACITY,
+            translation_limits=self._limits_from(position), position=position, visible=visible,
         )  # fmt: skip
         if self._drag_handler is not None:
             self.hand_control.on_update(self._drag_handler)
@@ -255,8 +281,14 @@ class RobotScene:
         if at is not None:
             self.hand_control.translation_limits = self._limits_from(at)
             self.hand_control.position = (*at, HAND_HEIGHT)
-        for node in (self.hand_control, self.hand_knob, self.coupling):
+            self.hand_knob.position = (*at, HAND_HEIGHT + HAND_RADIUS)
+        for node in (self.hand_control, self.hand_knob, self.coupling, self.clock):
             node.visible = visible
+
+    def show_clock(self, text: str) -> None:
+        """The countdown over the table's far edge (shown with the handle)."""
+        if self.clock.text != text:
+            self.clock.text = text
 
     def show_assist(self, visible: bool) -> None:
         """Show the moving target and the T-N frame (during an assisted run)."""
@@ -289,9 +321,9 @@ class RobotScene:
             self._pose_slave(pose)
             self._pose_token(pose)
             if pose.mode is RecordingKind.DEMONSTRATION:
-                hand = (*pose.hand, HAND_HEIGHT)
+                hand = (*pose.hand, HAND_HEIGHT + HAND_RADIUS)  # the ball lies on the table
                 self.hand_knob.position = hand
-                self.coupling.points = polyline(np.array([hand, (*pose.slave, 0.03)]))
+                self.coupling.points = polyline(np.array([hand, (*pose.slave, hand[2])]))
             if pose.mode is RecordingKind.ASSISTED:
                 self._pose_frame(pose)
             self._extend_traces(pose)

@@ -229,6 +229,22 @@ class ConsoleState(ScriptedBatches):
         return self._in_job(lambda s: discard_trial(s, trial_id), TRIALS, MODEL)
 
     @owned
+    def set_drag_time_limit(self, seconds: float) -> bool:
+        """The time limit of the next dragged demonstrations (kept in the session's scenario,
+        ``trial.drag_time_limit``); False if it is the one in use. Refused while something
+        moves; a value out of the config's bounds is refused with its bound."""
+        if self.busy:
+            raise RuntimeError("a trial or run is in progress: the time limit changes between them")
+        trial = self.scenario.trial.model_dump()
+        if trial["drag_time_limit"] == seconds:
+            return False
+        scenario = Scenario.model_validate(
+            {**self.scenario.model_dump(), "trial": {**trial, "drag_time_limit": seconds}}
+        )
+        self.apply(lambda s: replace(s, scenario=scenario), SETTINGS)
+        return True
+
+    @owned
     def set_n_components(self, n_components: int) -> None:
         """K for the next learning (kept in the session's scenario)."""
         self.apply(lambda s: with_k(s, n_components), SETTINGS)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from app.config import FieldConfig, Scenario, TherapistConfig
+from app.config import FieldConfig, Scenario, TherapistConfig, TrialConfig
 
 
 class TherapistCoupling:
@@ -166,25 +166,61 @@ def scripted_therapist(scenario: Scenario, seed: int, index: int) -> ScriptedThe
     )
 
 
+@dataclass(frozen=True)
+class RestRule:
+    """When a dragged hand has come to rest: the hand (the drag) and the slave both slower than
+    ``speed`` for ``window`` seconds of simulated time, with the slave inside ``zone`` (x0, x1,
+    y0, y1) if one is given (B's drop zone: a trial then always ends with the slave over B)."""
+
+    speed: float  # [m/s]
+    window: float  # [s]
+    zone: tuple[float, float, float, float] | None = None
+
+    @classmethod
+    def over_b(cls, field: FieldConfig, trial: TrialConfig) -> RestRule:
+        """At rest over box B's drop zone (:func:`drop_zone_half`)."""
+        (cx, cy), h = field.box_b.center, drop_zone_half(field)
+        return cls(trial.rest_speed, trial.rest_window, (cx - h, cx + h, cy - h, cy + h))
+
+    def inside(self, x: float, y: float) -> bool:
+        """The slave at (x, y) counts as resting where it is."""
+        if self.zone is None:
+            return True
+        x0, x1, y0, y1 = self.zone
+        return x0 <= x <= x1 and y0 <= y <= y1
+
+
+def drop_zone_half(field: FieldConfig) -> float:
+    """Half the side of B's drop zone [m]: B's half size less the token's radius, the zone in
+    which app/sim/field.py's coil discharges (the paper's "the coil is discharged when the
+    slave reaches box B")."""
+    return field.box_b.half_size - field.token_radius
+
+
 class DraggedHand:
     """The therapist's hand from a pointer drag: sparse samples, followed smoothly at 1 kHz.
 
-    Drag positions arrive at ~20 Hz from another thread (``set``); the control loop asks for the
-    hand at every step (``hand``). The hand runs ``delay`` seconds behind the newest sample and
-    moves linearly between samples, so its velocity is defined and the coupling feels no steps;
-    the default delay of two drag periods absorbs late messages. Samples are kept back to twice
-    the delay before the newest, whatever their rate; one older than the newest is stale and is
-    dropped. Positions are clamped to the workspace; NaN or infinite ones are refused.
+    Drag positions arrive at ~20 Hz (0.2-1.8 s apart with software WebGL) from another thread
+    (``set``); the control loop asks for the hand at every step (``hand``). The hand runs
+    ``delay`` seconds behind the newest sample and moves linearly between samples, so its
+    velocity is defined and the coupling feels no steps; the default delay of two drag periods
+    absorbs late messages. Samples are kept back to twice the delay before the newest, whatever
+    their rate; one older than the newest is stale and is dropped. Positions are clamped to the
+    workspace; NaN or infinite ones are refused.
 
     The trial starts when the hand first moves (``moved``: a drag more than ``MOVE_THRESHOLD``
     from the start); the hand ramps from the start to that first sample over one drag period.
     With a ``correction`` (:class:`LagCorrection`) the hand holds the slave where the handle
     is, as a therapist pushing harder would: the slave's steady error (the child's pull against
     the coupling spring) is integrated away.
+
+    Rest (``finished_at``) is judged in simulated time from the motion of the hand and the slave
+    at every control step (:class:`RestRule`), not from the drag messages: a slow browser's
+    gaps between messages are shorter than the rule's window. Once the mouse button is released
+    (``release``) no message can move the hand any more, and rest counts at once.
     """
 
     MOVE_THRESHOLD = 0.001  # a drag further than this from the start starts the trial [m]
-    REST_THRESHOLD = 0.002  # a drag within this of where the hand stopped keeps it at rest [m]
     FIRST_SAMPLE_BEFORE = 0.05  # the ramp to the first moved sample: one ~20 Hz drag period [s]
 
     def __init__(
@@ -193,16 +229,24 @@ class DraggedHand:
         bounds: tuple[float, float, float, float],
         delay: float = 0.1,
         correction: LagCorrection | None = None,
+        rest: RestRule | None = None,
     ) -> None:
         self.bounds = bounds
         self.delay = delay
         self.correction = correction
+        if rest is None:
+            trial = TrialConfig()
+            rest = RestRule(trial.rest_speed, trial.rest_window)
+        self.rest = rest
         self._lock = threading.Lock()
         x, y = self._clamp(*start)
         self.start = (x, y)
         self.moved = False  # set once, by the drag that starts the trial
-        self._rest = (x, y, 0.0)  # where the hand last stopped, and when it got there
+        self._released = False  # the mouse button is up: no drag message can come
         self._samples: deque[tuple[float, float, float]] = deque([(0.0, x, y)], maxlen=100_000)
+        # (control loop only) the slave's last position, and since when hand and slave rest
+        self._slave: tuple[float, float] | None = None
+        self._rest_since: float | None = None
 
     @classmethod
     def over_table(
@@ -211,16 +255,20 @@ class DraggedHand:
         start: tuple[float, float],
         delay: float = 0.1,
         therapist: TherapistConfig | None = None,
+        trial: TrialConfig | None = None,
     ) -> DraggedHand:
-        """A hand limited to the play table; with ``therapist``, it corrects the slave's steady
-        error with that configuration's ``drag_correction_time``, up to the force limit."""
+        """A hand limited to the play table, at rest only over B's drop zone (with ``trial``'s
+        rest speed and window, default the default trial's); with ``therapist``, it corrects
+        the slave's steady error with that configuration's ``drag_correction_time``, up to the
+        force limit."""
         w, d = field.table_size
         correction = None
         if therapist is not None:
             # |F_th| = k_c |x_hand - x_s| reaches the hand's force limit at this correction
             limit = therapist.force_limit / therapist.coupling_stiffness
             correction = LagCorrection(therapist.drag_correction_time, limit)
-        return cls(start, (-w / 2, w / 2, -d / 2, d / 2), delay, correction)
+        rest = RestRule.over_b(field, trial if trial is not None else TrialConfig())
+        return cls(start, (-w / 2, w / 2, -d / 2, d / 2), delay, correction, rest)
 
     def _clamp(self, x: float, y: float) -> tuple[float, float]:
         x0, x1, y0, y1 = self.bounds
@@ -245,26 +293,49 @@ class DraggedHand:
             if t < samples[-1][0]:
                 return x, y  # stale: a newer position is already known
             samples.append((float(t), x, y))
-            rx, ry, _ = self._rest
-            if math.hypot(x - rx, y - ry) > self.REST_THRESHOLD:
-                self._rest = (x, y, float(t) + self.delay)  # the hand gets there a delay later
+            self._released = False  # a drag moves it: the button is down
             while len(samples) > 2 and samples[1][0] <= t - 2.0 * self.delay:
                 samples.popleft()  # keep what a query up to a delay late may still need
         return x, y
 
+    def release(self) -> None:
+        """The mouse button is up (the drag's end): no message can move the hand until the next
+        drag, so its rest counts without the window (see :class:`RestRule`)."""
+        with self._lock:
+            self._released = True
+
     @property
     def finished_at(self) -> float:
-        """When the hand last came to rest [s]: a dragged trial whose token is placed ends once
-        the hand has rested for the trial's hold time, so a demonstration records the therapist
-        moving on from B's edge to where they hold the token (its middle), not only up to the
-        drop."""
+        """When the hand finished [s]: the time at which the hand and the slave had rested over
+        the rule's zone for its window (at once when released), or infinity while they have
+        not. A dragged trial whose token is placed ends a hold time after that, so a
+        demonstration records the therapist moving on from B's edge to where they hold the
+        token, and always ends with the slave over B."""
+        since = self._rest_since
+        if since is None:
+            return math.inf
         with self._lock:
-            return self._rest[2]
+            released = self._released
+        return since if released else since + self.rest.window
 
     def hand(self, t: float, sx: float, sy: float, dt: float) -> tuple[float, float, float, float]:
         """Hand position and velocity at time t: the drag, corrected for the slave's steady
-        error if the hand has a correction."""
+        error if the hand has a correction. (Control loop.) Also tracks rest: the drag's speed
+        and the slave's (from its last position) below the rule's speed, the slave in its zone."""
         hand = self.drag_position(t)
+        last, self._slave = self._slave, (sx, sy)
+        rule = self.rest
+        slow = (
+            last is not None
+            and dt > 0.0
+            and math.hypot(hand[2], hand[3]) < rule.speed
+            and math.hypot(sx - last[0], sy - last[1]) < rule.speed * dt
+            and rule.inside(sx, sy)
+        )
+        if not slow:
+            self._rest_since = None
+        elif self._rest_since is None:
+            self._rest_since = t
         if self.correction is None:
             return hand
         return self.correction.apply(*hand, sx, sy, dt)

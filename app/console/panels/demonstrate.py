@@ -12,11 +12,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 import viser
 
+from app.config import TrialConfig, bounds
 from app.console.loop import RunRequest
 from app.console.owner import owned
 from app.console.panels.child import ChildBox
 from app.console.scene import HAND_HEIGHT
-from app.console.state import SESSION, TRIALS
+from app.console.state import SESSION, SETTINGS, TRIALS
 from app.kinds import RecordingKind
 from app.pipeline import next_id
 from app.session import Recording
@@ -30,6 +31,20 @@ NO_TRIAL = "(no trial)"
 IDENTITY = (1.0, 0.0, 0.0, 0.0)
 CLOCK_PERIOD = 0.25  # the trial's time bar is redrawn four times a second (wall clock) [s]
 CONFIRM_WITHIN = 10.0  # a second click on Discard within this confirms it [s]
+LIMIT_RANGE = bounds(TrialConfig, "drag_time_limit")  # the time limit a therapist may set [s]
+HOW_TO_DRAG = (
+    "press on the blue square (your hand: the pink ball at its middle), move it to box B and "
+    "bring the coil into B: the token drops as soon as the coil is inside the drop zone drawn "
+    "in B (the white square)"
+)
+
+
+def drop_words(rest_window: float) -> str:
+    """What ends a trial once the token is in B, in the therapist's words."""
+    return (
+        f"hold the square still over B for {rest_window:g} s (or let go of the mouse button), "
+        "with the coil inside the drop zone: the trial then ends and is stored"
+    )
 
 
 def trial_label(trial_id: int) -> str:
@@ -54,6 +69,11 @@ class DemonstratePanel:
             self.status = gui.add_markdown("")
             self.clock = gui.add_progress_bar(0.0, visible=False, color="green")
             self.child = ChildBox(console)
+            lo, hi = LIMIT_RANGE
+            self.time_limit = gui.add_number(
+                "Time limit [s]", console.state.scenario.trial.drag_time_limit, min=lo, max=hi,
+                step=1.0, hint="a dragged trial ends this long after the square first moves",
+            )  # fmt: skip
             self.start_button = gui.add_button("Start trial", color="green")
             self.finish_button = gui.add_button("Finish trial", disabled=True)
             self.cancel_button = gui.add_button("Cancel trial", disabled=True)
@@ -66,6 +86,7 @@ class DemonstratePanel:
             self.pick = gui.add_dropdown("Trial", (NO_TRIAL,))
             self.discard_button = gui.add_button("Discard trial", color="red")
         self.start_button.on_click(cb(self.start_trial))
+        self.time_limit.on_update(cb(self.time_limit_set))
         self.finish_button.on_click(cb(self.finish_trial))
         self.cancel_button.on_click(cb(self.cancel_trial))
         self.scripted_button.on_click(cb(self.scripted_demonstrations))
@@ -76,6 +97,9 @@ class DemonstratePanel:
         async def _dragged(event: viser.TransformControlsEvent) -> None:
             # async: drag messages are handled in order on viser's loop (the work is tiny)
             self.dragged(event.target.position, event.target.wxyz, event.client)
+            hand = self.hand
+            if event.phase == "end" and hand is not None:
+                hand.release()  # the button is up: the hand rests where it was let go
 
         console.scene.set_drag_handler(_dragged)
 
@@ -93,7 +117,9 @@ class DemonstratePanel:
         state = console.state
         scenario = state.scenario
         field = scenario.field
-        hand = DraggedHand.over_table(field, field.box_a.center, therapist=scenario.therapist)
+        hand = DraggedHand.over_table(
+            field, field.box_a.center, therapist=scenario.therapist, trial=scenario.trial
+        )
         # the loop refuses a second start (two clicks, two tabs): only then is the scene touched
         console.start_run(RunRequest(
             RecordingKind.DEMONSTRATION, state.session.name, scenario, hand=hand,
@@ -113,11 +139,20 @@ class DemonstratePanel:
         limit = scenario.trial.drag_time_limit
         console.notify(
             "Trial started",
-            f"demonstration {n}: drag the blue square between the red and green arrows from A "
-            "to B and hold it still over the middle of B. The "
-            f"{limit:.0f} s clock starts when the handle moves.",
+            f"demonstration {n}: {HOW_TO_DRAG}. The {limit:g} s clock starts when the square "
+            "moves.",
             client=client,
         )
+
+    @owned
+    def time_limit_set(self, client: viser.ClientHandle | None = None) -> None:
+        """*Time limit*: the next dragged trials' limit, kept in the session's scenario; a
+        refused value is put back."""
+        try:
+            self.console.state.set_drag_time_limit(float(self.time_limit.value))
+        except Exception:
+            self.time_limit.value = self.console.state.scenario.trial.drag_time_limit
+            raise
 
     def dragged(self, position, wxyz, client: viser.ClientHandle | None = None) -> None:
         """A transform-control message from a client: the hand follows (x, y); the handle is put
@@ -272,6 +307,11 @@ class DemonstratePanel:
         busy, stopped = console.state.busy, console.loop.stopped
         self.start_button.disabled = self.scripted_button.disabled = busy or stopped
         self.child.enable(busy)
+        self.time_limit.disabled = busy or stopped
+        if what & {SESSION, SETTINGS}:
+            limit = session.scenario.trial.drag_time_limit
+            if self.time_limit.value != limit:
+                self.time_limit.value = limit
         self.discard_button.disabled = busy or not session.trials  # nothing to discard
         self.finish_button.disabled = self.cancel_button.disabled = (
             not demonstrating or console.loop.stopped
@@ -300,30 +340,32 @@ class DemonstratePanel:
 
     def _draw_clock(self) -> None:
         loop = self.console.loop
-        limit = loop.world.time_limit
+        world = loop.world
+        limit = world.time_limit
+        window = world.scenario.trial.rest_window
         if loop.waiting:
             self.clock.value = 0.0
             self.status.content = (
-                "**Trial ready** — drag the blue square between the red and green arrows from "
-                "A to B and hold it still over the middle of B. The clock "
-                f"({limit:.0f} s) starts when the handle moves."
+                f"**Trial ready** — {HOW_TO_DRAG}. The clock ({limit:g} s) starts when the "
+                "square moves."
             )
+            self.console.scene.show_clock(f"{limit:.0f} s: move the square to start")
             return
         t = loop.sim_time()
+        left = max(0.0, limit - t)
         self.clock.value = min(100.0, 100.0 * t / limit)
-        color = "green" if limit - t > 5.0 else "red"
+        color = "green" if left > 5.0 else "red"
         if self.clock.color != color:
             self.clock.color = color
-        left = f"**Trial running** — {max(0.0, limit - t):.0f} s of {limit:.0f} s left"
-        if loop.world.placed_at is None:
+        self.console.scene.show_clock(f"{math.ceil(left):.0f} s left")
+        head = f"## {math.ceil(left):.0f} s left\n\n**Trial running** ({limit:g} s)"
+        if world.placed_at is None:
             self.status.content = (
-                f"{left}: hold the handle over the middle of B until the token drops."
+                f"{head}: bring the coil into box B; the token drops as soon as the coil is "
+                "inside the drop zone drawn in B (the white square)."
             )
         else:
-            self.status.content = (
-                f"{left}: the token is in B. Hold the handle still over the middle of B: the "
-                "trial ends when it rests."
-            )
+            self.status.content = f"{head}: the token is in B. Now {drop_words(window)}."
 
     def _list_trials(self) -> None:
         session = self.console.state.session

@@ -1,0 +1,180 @@
+"""Demonstrations dragged with the mouse in Chromium, as the therapist's guide says: press on the
+blue square (found from what is drawn: its 3-D centre projected with the camera the page
+reports, and the screenshot's colour there checked), move that point to B's centre as drawn,
+straight, curved or slowly, in the default view, the top view and zoomed in; then let go, or
+hold still until the trial ends. Also with the mouse moves throttled to one every 0.5 s (a slow
+browser). Every stored trial that placed the token ends with the slave over B's drop zone.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+
+import numpy as np
+import pytest
+from browser import console_page, wait_until
+from test_browser import NO_NOTICES, pixel_of
+
+from app.console import camera
+from app.console.camera import View
+from app.console.scene import HAND, HAND_HEIGHT, HANDLE_SQUARE
+from app.sim.therapist import drop_zone_half
+
+pytestmark = pytest.mark.slow
+AIM_MM = 5.0  # the square's middle ends within this of where the pointer put it [mm]
+
+
+def on_handle(color, tol=70) -> bool:
+    """``color`` is the handle's: the square's blue, the pink hand ball at its middle, or a mix
+    of the two at the ball's edge (each channel within ``tol``: the renderer's lighting and the
+    square's see-through blend with the table under it). The table, box A (brown) and box B
+    (green) are further from every such mix."""
+    c = np.asarray(color, float)
+    mixes = [
+        u * np.asarray(HANDLE_SQUARE) + (1 - u) * np.asarray(HAND) for u in np.linspace(0, 1, 21)
+    ]
+    return min(np.abs(c - m).max() for m in mixes) <= tol
+
+
+def press_point(page, console, client) -> tuple[float, float]:
+    """Where the guide says to press: the middle of the blue square, as drawn. Its 3-D centre
+    (the hand) projected with the page's camera; the screenshot there must show the square's
+    blue (or the pink hand ball at its middle)."""
+    from PIL import Image
+
+    hand = np.asarray(console.scene.hand_control.position, float)
+    x, y = pixel_of(page, client)(hand)
+    image = Image.open(io.BytesIO(page.screenshot())).convert("RGB")
+    scale = image.width / page.viewport_size["width"]
+    seen = image.getpixel((round(x * scale), round(y * scale)))
+    assert on_handle(seen), (seen, (x, y))
+    return x, y
+
+
+def b_centre_px(page, console, client) -> tuple[float, float]:
+    """B's centre as drawn: the middle of its floor."""
+    bx, by = console.state.scenario.field.box_b.center
+    return pixel_of(page, client)((bx, by, 0.001))
+
+
+def drag(page, start, goal, seconds: float, bend: float = 0.0, every: float = 0.0) -> None:
+    """Mouse down at ``start``, move to ``goal`` over ``seconds`` (a quadratic curve bent by
+    ``bend`` px sideways; one move each ``every`` s if given, else as fast as the page takes
+    them), the button kept down."""
+    (x0, y0), (x1, y1) = start, goal
+    nx, ny = -(y1 - y0), x1 - x0
+    n = np.hypot(nx, ny) or 1.0
+    cx, cy = (x0 + x1) / 2 + bend * nx / n, (y0 + y1) / 2 + bend * ny / n
+    page.mouse.move(x0, y0)
+    page.wait_for_timeout(300)  # the square highlights under the pointer
+    page.mouse.down()
+    begin, u = time.monotonic(), 0.0
+    while u < 1.0:
+        u = min(1.0, (time.monotonic() - begin) / seconds)
+        a, b, c = (1 - u) ** 2, 2 * u * (1 - u), u * u
+        page.mouse.move(a * x0 + b * cx + c * x1, a * y0 + b * cy + c * y1)
+        if every:
+            page.wait_for_timeout(every * 1000)
+
+
+def demonstrate(page, console, client, seconds, bend=0.0, every=0.0, let_go=True) -> dict:
+    """One trial as a therapist does it: Start trial, press on the square, drag it to B, hold
+    until the token drops, then let go (or keep holding still until the trial ends)."""
+    page.get_by_role("button", name="Start trial").click(timeout=20_000)
+    wait_until(lambda: console.loop.mode == "demonstration", 10, "the trial to start")
+    page.wait_for_timeout(700)  # the square is drawn
+    n = len(console.state.session.trials)
+    start = press_point(page, console, client)
+    drag(page, start, b_centre_px(page, console, client), seconds, bend, every)
+    world = console.loop.world
+    end = time.monotonic() + 10.0
+    while world.placed_at is None and time.monotonic() < end:
+        page.wait_for_timeout(100)
+    if let_go:
+        page.mouse.up()
+    end = time.monotonic() + 10.0
+    while console.loop.running and time.monotonic() < end:
+        page.wait_for_timeout(100)
+    square = np.asarray(console.scene.hand_control.position[:2], float)
+    if not let_go:
+        page.mouse.up()
+    if console.loop.mode == "demonstration":
+        console.demonstrate.finish_trial()  # not ended by itself: stored as it is
+    wait_until(lambda: not console.loop.running, 15, "the trial to be stored")
+    trial = console.state.session.trials[-1]
+    assert trial.id == n + 1
+    b = np.asarray(console.state.scenario.field.box_b.center)
+    slave = 1e3 * np.hypot(*(np.asarray(trial.slave_xy[-1]) - b))
+    print(f"trial {trial.id}: placed {trial.metrics.success}, square "
+          f"{1e3 * np.hypot(*(square - b)):.1f} mm from B, slave {slave:.1f} mm, "
+          f"{trial.t[-1]:.1f} s")  # fmt: skip
+    return {
+        "placed": trial.metrics.success,
+        "square_mm": 1e3 * float(np.hypot(*(square - b))),
+        "trial": trial,
+    }
+
+
+def _slave_end(trial) -> np.ndarray:
+    return np.asarray(trial.slave_xy[-1], float)
+
+
+def _check(results, console, what: str) -> None:
+    field = console.state.scenario.field
+    b, zone = np.asarray(field.box_b.center), drop_zone_half(field)
+    placed = [r for r in results if r["placed"]]
+    aims = [r["square_mm"] for r in results]
+    ends = [1e3 * float(np.hypot(*(_slave_end(r["trial"]) - b))) for r in placed]
+    print(f"{what}: placed {len(placed)}/{len(results)}; the square's middle ended "
+          f"{np.median(aims):.1f} mm (max {np.max(aims):.1f}) from B's centre; the slave "
+          f"{np.median(ends):.1f} mm (max {np.max(ends):.1f})")  # fmt: skip
+    assert len(placed) >= 9
+    assert max(aims) <= AIM_MM  # the point pressed is the point that went where it was put
+    for r in placed:  # a stored success ends with the slave over B's drop zone
+        assert np.all(np.abs(_slave_end(r["trial"]) - b) <= zone + 1e-9)
+
+
+def _to_view(page, console, client, label: str, view: View) -> None:
+    page.get_by_role("button", name=label).click()
+    want = camera.view_of(console.state.scenario, view)
+    wait_until(lambda: np.allclose(client.camera.position, want.position, atol=1e-3), 10, label)
+    page.wait_for_timeout(500)
+
+
+def test_ten_demonstrations_pressed_on_the_square_and_put_on_b_place_the_token(chromium, console):
+    """The guide's words, done with the mouse: press on the blue square, move it to B's centre
+    (straight, curved, slowly; the default view, zoomed in, the top view), let go."""
+    results = []
+    with console_page(chromium, console) as page:
+        page.add_style_tag(content=NO_NOTICES)
+        page.wait_for_timeout(1500)
+        client = next(iter(console.server.get_clients().values()))
+        for seconds, bend in ((2.5, 0.0), (2.5, 0.0), (3.0, 60.0), (3.0, -60.0), (6.0, 0.0)):
+            results.append(demonstrate(page, console, client, seconds, bend))
+        canvas = page.locator("canvas").first.bounding_box()
+        page.mouse.move(canvas["x"] + canvas["width"] / 2, canvas["y"] + canvas["height"] / 2)
+        page.mouse.wheel(0, -400)  # zoomed in
+        page.wait_for_timeout(800)
+        results.append(demonstrate(page, console, client, 2.5))
+        _to_view(page, console, client, "Top view", View.TOP)
+        for seconds, bend in ((2.5, 0.0), (2.5, 0.0), (3.0, 80.0), (4.0, -50.0)):
+            results.append(demonstrate(page, console, client, seconds, bend))
+    _check(results, console, "pressed on the square")
+
+
+def test_throttled_mouse_moves_place_the_token_and_end_over_b(chromium, console):
+    """One mouse move every 0.5 s (a slow browser's drag messages): the token is placed and the
+    trial ends with the slave over B, whether the therapist lets go or holds still."""
+    results = []
+    with console_page(chromium, console) as page:
+        page.add_style_tag(content=NO_NOTICES)
+        page.wait_for_timeout(1500)
+        client = next(iter(console.server.get_clients().values()))
+        for i, (seconds, bend) in enumerate(((3.0, 0.0), (3.0, 60.0), (4.0, -40.0)) * 3):
+            results.append(demonstrate(page, console, client, seconds, bend, every=0.5,
+                                       let_go=i % 2 == 0))  # fmt: skip
+        _to_view(page, console, client, "Top view", View.TOP)
+        results.append(demonstrate(page, console, client, 3.0, every=0.5, let_go=False))
+    _check(results, console, "throttled to a move every 0.5 s")
+    assert HAND_HEIGHT < 0.005  # the square lies on the table: what is seen on B is on B
