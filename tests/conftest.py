@@ -19,6 +19,7 @@ SLOW_MODULES = {
     "test_browser.py": "drives Chromium",
     "test_browser_long.py": "drives Chromium on a 300-recording session",
     "test_browser_words.py": "drives Chromium",
+    "test_browser_drag.py": "drags demonstrations with the mouse in Chromium",
     "test_fuzz_sessions.py": "fuzzes the session reader with hypothesis",
     "test_properties.py": "hypothesis property tests",
     "test_console.py": "replays and drags in real time on a live console",

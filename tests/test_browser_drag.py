@@ -12,7 +12,6 @@ import io
 import time
 
 import numpy as np
-import pytest
 from browser import console_page, wait_until
 from test_browser import NO_NOTICES, pixel_of
 
@@ -21,7 +20,6 @@ from app.console.camera import View
 from app.console.scene import HAND, HAND_HEIGHT, HANDLE_SQUARE
 from app.sim.therapist import drop_zone_half
 
-pytestmark = pytest.mark.slow
 AIM_MM = 5.0  # the square's middle ends within this of where the pointer put it [mm]
 
 

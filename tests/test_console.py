@@ -29,6 +29,7 @@ from app.console.server import check_host, is_loopback, url_of
 from app.console.state import ConsoleState
 from app.export import COLUMNS
 from app.session import Session
+from app.sim.therapist import drop_zone_half
 from app.store import SessionStore, parse_session
 
 
@@ -104,15 +105,38 @@ def test_a_dragged_trial_starts_its_clock_when_the_handle_first_moves(console):
     time.sleep(0.3)  # finding the handle: the clock stands still
     assert console.loop.waiting and console.loop.sim_time() == 0.0
     assert console.loop.world.time_limit == limit > console.state.scenario.trial.time_limit
-    assert "starts when the handle moves" in d.status.content and d.clock.value == 0.0
+    assert "starts when the square moves" in d.status.content and d.clock.value == 0.0
     d.drag_to(-0.099, -0.07)
     assert wait_until(lambda: console.loop.sim_time() > 0.6)
     assert not console.loop.waiting and d.clock.visible
     # the time bar and the time left, redrawn a few times a second
     assert wait_until(lambda: 100 * 0.5 / limit < d.clock.value < 100 * 2.0 / limit)
-    assert re.search(rf"\*\*Trial running\*\* — (29|30) s of {limit:.0f} s left", d.status.content)
+    assert re.search(rf"(29|30) s left\n\n\*\*Trial running\*\* \({limit:g} s\)", d.status.content)
+    assert re.fullmatch("(29|30) s left", console.scene.clock.text)  # the countdown over the table
     d.cancel_trial()
     assert not d.clock.visible
+
+
+def test_finish_with_the_token_in_b_and_the_coil_off_b_is_refused(console):
+    """A stored success ends with the slave over B: Finish is refused while the coil is off
+    B's drop zone after the drop, and the trial goes on."""
+    d = console.demonstrate
+    (ax, ay), (bx, by) = (
+        console.state.scenario.field.box_a.center,
+        console.state.scenario.field.box_b.center,
+    )
+    d.start_trial()
+    for u in np.linspace(0.05, 1.0, 20):  # A to B in ~1 s
+        d.drag_to(ax + u * (bx - ax), ay + u * (by - ay))
+        time.sleep(0.05)
+    assert wait_until(lambda: console.loop.world.placed_at is not None)
+    d.drag_to(bx, by + 0.08)  # on past B, off the box
+    zone = drop_zone_half(field)
+    assert wait_until(lambda: console.loop.world.slave.position[1] > by + 2 * zone)
+    with pytest.raises(ValueError, match="not over B's drop zone"):
+        d.finish_trial()
+    assert console.loop.mode == "demonstration"  # it goes on
+    d.cancel_trial()
 
 
 def test_finish_before_the_handle_moved_stores_nothing(console):

@@ -33,9 +33,9 @@ CLOCK_PERIOD = 0.25  # the trial's time bar is redrawn four times a second (wall
 CONFIRM_WITHIN = 10.0  # a second click on Discard within this confirms it [s]
 LIMIT_RANGE = bounds(TrialConfig, "drag_time_limit")  # the time limit a therapist may set [s]
 HOW_TO_DRAG = (
-    "press on the blue square (your hand: the pink ball at its middle), move it to box B and "
-    "bring the coil into B: the token drops as soon as the coil is inside the drop zone drawn "
-    "in B (the white square)"
+    "press on the blue square (your hand: the pink ball at its middle) and bring the coil into "
+    "box B; the token drops as soon as the coil is inside the drop zone drawn in B (the white "
+    "square)"
 )
 
 
@@ -236,6 +236,13 @@ class DemonstratePanel:
                 client,
             )  # fmt: skip
             return
+        hand, world = self.hand, loop.world
+        over_b = hand is None or hand.rest.inside(*world.slave.position)
+        if world.placed_at is not None and not over_b:  # a stored success ends over B
+            raise ValueError(
+                "the token is in B but the coil is not over B's drop zone: bring the square "
+                "back over B (the trial then ends by itself), or press Cancel trial"
+            )
         loop.finish()
 
     @owned
