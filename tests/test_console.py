@@ -121,10 +121,8 @@ def test_finish_with_the_token_in_b_and_the_coil_off_b_is_refused(console):
     """A stored success ends with the slave over B: Finish is refused while the coil is off
     B's drop zone after the drop, and the trial goes on."""
     d = console.demonstrate
-    (ax, ay), (bx, by) = (
-        console.state.scenario.field.box_a.center,
-        console.state.scenario.field.box_b.center,
-    )
+    field = console.state.scenario.field
+    (ax, ay), (bx, by) = field.box_a.center, field.box_b.center
     d.start_trial()
     for u in np.linspace(0.05, 1.0, 20):  # A to B in ~1 s
         d.drag_to(ax + u * (bx - ax), ay + u * (by - ay))
