@@ -43,9 +43,9 @@ def press_point(page, console, client) -> tuple[float, float]:
 
     hand = np.asarray(console.scene.hand_control.position, float)
     x, y = pixel_of(page, client)(hand)
-    image = Image.open(io.BytesIO(page.screenshot())).convert("RGB")
-    scale = image.width / page.viewport_size["width"]
-    seen = image.getpixel((round(x * scale), round(y * scale)))
+    clip = {"x": round(x) - 1, "y": round(y) - 1, "width": 3, "height": 3}
+    image = Image.open(io.BytesIO(page.screenshot(clip=clip))).convert("RGB")
+    seen = image.getpixel((image.width // 2, image.height // 2))
     assert on_handle(seen), (seen, (x, y))
     return x, y
 
@@ -79,21 +79,27 @@ def drag(page, start, goal, seconds: float, bend: float = 0.0, every: float = 0.
 def demonstrate(page, console, client, seconds, bend=0.0, every=0.0, let_go=True) -> dict:
     """One trial as a therapist does it: Start trial, press on the square, drag it to B, hold
     until the token drops, then let go (or keep holding still until the trial ends)."""
+    began = time.monotonic()
     page.get_by_role("button", name="Start trial").click(timeout=20_000)
     wait_until(lambda: console.loop.mode == "demonstration", 10, "the trial to start")
-    page.wait_for_timeout(700)  # the square is drawn
+    page.wait_for_timeout(500)  # the square is drawn
     n = len(console.state.session.trials)
+    marks = [time.monotonic()]
     start = press_point(page, console, client)
+    marks.append(time.monotonic())
     drag(page, start, b_centre_px(page, console, client), seconds, bend, every)
+    marks.append(time.monotonic())
     world = console.loop.world
     end = time.monotonic() + 10.0
     while world.placed_at is None and time.monotonic() < end:
         page.wait_for_timeout(100)
+    marks.append(time.monotonic())
     if let_go:
         page.mouse.up()
     end = time.monotonic() + 10.0
     while console.loop.running and time.monotonic() < end:
         page.wait_for_timeout(100)
+    marks.append(time.monotonic())
     square = np.asarray(console.scene.hand_control.position[:2], float)
     if not let_go:
         page.mouse.up()
@@ -106,7 +112,8 @@ def demonstrate(page, console, client, seconds, bend=0.0, every=0.0, let_go=True
     slave = 1e3 * np.hypot(*(np.asarray(trial.slave_xy[-1]) - b))
     print(f"trial {trial.id}: placed {trial.metrics.success}, square "
           f"{1e3 * np.hypot(*(square - b)):.1f} mm from B, slave {slave:.1f} mm, "
-          f"{trial.t[-1]:.1f} s")  # fmt: skip
+          f"{trial.t[-1]:.1f} s long, {time.monotonic() - began:.1f} s of wall time "
+          f"(start, press, drag, drop, end: {np.round(np.diff([began, *marks]), 1)})")  # fmt: skip
     return {
         "placed": trial.metrics.success,
         "square_mm": 1e3 * float(np.hypot(*(square - b))),

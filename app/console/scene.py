@@ -223,7 +223,7 @@ class RobotScene:
         self._add_hand_control((*f.box_a.center, HAND_HEIGHT), visible=False)
         self.hand_knob = scene.add_icosphere(
             "/therapist/knob", radius=HAND_RADIUS, color=HAND, visible=False
-        )  # (see-through objects are drawn after the square, so the ball is drawn over it)
+        )
         self.coupling = scene.add_line_segments(
             "/therapist/coupling", polyline(np.zeros((2, 3))), HAND, thickness=0.002, visible=False
         )
@@ -236,8 +236,9 @@ class RobotScene:
         return ((-w / 2 - x, w / 2 - x), (-d / 2 - y, d / 2 - y), (0.0, 0.0))
 
     def _add_hand_control(self, position: tuple[float, float, float], visible: bool) -> None:
-        # the square alone (no arrows, no rings) in the table plane, drawn over the arms (no
-        # depth test) so that it is never hidden; its position is the hand's (see SQUARE_OFFSET)
+        # the square alone (no arrows, no rings) in the table plane, see-through; depth-tested, so
+        # that the pink hand ball at its middle is seen (the see-through arm does not hide it);
+        # its position is the hand's (see SQUARE_OFFSET)
         self.hand_control = self.server.scene.add_transform_controls(
             "/therapist/square/hand", scale=HANDLE_SCALE, fixed=False, line_width=3.0,
             active_axes=(True, True, False), disable_axes=True, disable_rotations=True,
