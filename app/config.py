@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import re
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Literal, get_args
 
@@ -145,17 +146,38 @@ class SlaveConfig(_Model):
     )
 
 
+class Side(StrEnum):
+    """A side of the play table as the child sits at it (X1 to the right)."""
+
+    LEFT = "left"
+    RIGHT = "right"
+
+    @property
+    def other(self) -> Side:
+        return Side.RIGHT if self is Side.LEFT else Side.LEFT
+
+
 class ChildConfig(_Model):
     """The simulated child: a two-spring array on the master handle (Fig. 6c), plus tremor; and,
-    beyond the paper, a voluntary effort and spasticity (both off by default)."""
+    beyond the paper, a voluntary effort and spasticity (both off by default).
+
+    Sides: spring i pulls towards ``anchors[i]``; the anchor with the smaller X1 is the left
+    one (with the default anchors spring 1, K1, pulls to the left and spring 2, K2, to the
+    right). The *stiff side* is the side whose spring pulls harder (the paper's child: the
+    right, 22 against 20 N/m); :meth:`with_pulls` sets K1 and K2 from the pulls towards the left
+    and the right, so a scenario's ``stiffness`` and the console's profile say the same.
+    """
 
     pseudonym: str = Field(
         default="child-1",
-        description="a code for the child (e.g. child-07, lion), never a real name: 1-40 "
-        "letters, digits, spaces, '_', '.' or '-' (no e-mail addresses, no markup)",
+        description="a code for the child (e.g. otter-07), never a real name: 1-40 "
+        "letters, digits, spaces, '_', '.' or '-' (no e-mail addresses, no markup); the "
+        "console gives a new child a generated code (app.pseudonyms)",
     )
     stiffness: Pair(ge=0.0, le=2000.0) = Field(
-        default=(20.0, 22.0), description="spring stiffnesses K1, K2 [N/m]"
+        default=(20.0, 22.0),
+        description="spring stiffnesses K1, K2 (spring i pulls towards anchors[i]; the stiff "
+        "side is the side of the larger) [N/m]",
     )
     anchors: tuple[Vec2, Vec2] = Field(
         default=((-0.21, 0.07), (0.24, 0.03)), description="fixed spring anchors [m]"
@@ -177,6 +199,35 @@ class ChildConfig(_Model):
     def active(self) -> bool:
         """The child moves on its own or resists motion (not the paper's passive child)."""
         return self.effort.strength > 0 or self.spasticity.damping > 0
+
+    @property
+    def anchor_sides(self) -> tuple[Side, Side]:
+        """The side each spring's anchor lies on (the one with the smaller X1 is the left)."""
+        left_first = self.anchors[0][0] <= self.anchors[1][0]
+        return (Side.LEFT, Side.RIGHT) if left_first else (Side.RIGHT, Side.LEFT)
+
+    def pull(self, side: Side) -> float:
+        """The stiffness of the spring that pulls towards ``side`` [N/m]."""
+        return self.stiffness[self.anchor_sides.index(Side(side))]
+
+    @property
+    def stiff_side(self) -> Side | None:
+        """The side whose spring pulls harder; None when both pull alike."""
+        left, right = self.pull(Side.LEFT), self.pull(Side.RIGHT)
+        return None if left == right else (Side.LEFT if left > right else Side.RIGHT)
+
+    def with_pulls(self, left: float, right: float) -> ChildConfig:
+        """This child with the pulls ``left`` and ``right`` [N/m] (K1 and K2 placed by their
+        anchors' sides), validated."""
+        pulls = {Side.LEFT: left, Side.RIGHT: right}
+        k = tuple(pulls[side] for side in self.anchor_sides)
+        return ChildConfig.model_validate({**self.model_dump(), "stiffness": k})
+
+    def same_child(self, other: ChildConfig) -> bool:
+        """The same profile, whatever effort the session has already asked of the child."""
+        return self.model_dump(exclude={"effort": {"prior_effort"}}) == other.model_dump(
+            exclude={"effort": {"prior_effort"}}
+        )
 
     @field_validator("pseudonym")
     @classmethod

@@ -9,6 +9,7 @@ ranges: docs/assistance.md.
 
 from __future__ import annotations
 
+import math
 from enum import StrEnum
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -23,7 +24,9 @@ class EffortConfig(_Model):
 
     The child intends a minimum-jerk reach from A's centre to B's centre (Flash and Hogan 1985)
     lasting ``pace`` and starting after the reaction ``delay``, and pushes the handle towards
-    the intended point with a saturated spring-damper. See :mod:`app.sim.active_child`.
+    the intended point with a saturated spring-damper. With ``fatigue`` its strength falls
+    with the time under effort, within a run and over the session's runs (``prior_effort``).
+    See :mod:`app.sim.active_child`.
     """
 
     strength: float = Field(
@@ -61,6 +64,28 @@ class EffortConfig(_Model):
         le=500.0,
         description="how strongly the child matches the intended speed [N s/m]",
     )
+    fatigue: float = Field(
+        default=0.0,
+        ge=0.0,
+        le=0.9,
+        description="share of its strength the child loses in each minute under effort "
+        "(an exponential decline, Ma et al. 2009; see app.sim.active_child); 0: does not tire "
+        "(the paper's child) [-]",
+    )
+    prior_effort: float = Field(
+        default=0.0,
+        ge=0.0,
+        le=1e7,
+        description="time the child has already spent under effort in this session before the "
+        "run: the sum of the durations of the session's recordings, set by the program "
+        "(app.pipeline.with_effort) when fatigue is on; 0 in a new session [s]",
+    )
+
+    @property
+    def fatigue_rate(self) -> float:
+        """lambda [1/s] of F_max(tau) = F_max(0) exp(-lambda tau): the share ``fatigue`` lost
+        per minute, exp(-60 lambda) = 1 - fatigue."""
+        return -math.log1p(-self.fatigue) / 60.0
 
 
 class SpasticityConfig(_Model):

@@ -16,6 +16,9 @@ not know (newer, or never written) is refused with a message that says what to d
   ``assistance`` law it ran under, and the scenario may hold ``assistance`` and the child's
   ``effort`` and ``spasticity``; older files have none of them, which means the paper's law and
   child: nothing to change.
+- 4 -> 5: a session may hold the therapist's ``notes`` and goals, and the child's effort may
+  tire (``effort.fatigue``, ``effort.prior_effort``); older files have none, which means no
+  notes and a child who does not tire: nothing to change.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from typing import Any
 
 from app.config import MAX_FORCE_LIMIT, PSEUDONYM
 
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 OLDEST_READABLE = 1
 
 
@@ -114,6 +117,10 @@ def _v3_to_v4(raw: dict[str, Any]) -> dict[str, Any]:
     return {**raw, "schema_version": 4}  # new fields only, whose absence is the paper's law
 
 
+def _v4_to_v5(raw: dict[str, Any]) -> dict[str, Any]:
+    return {**raw, "schema_version": 5}  # the therapist's notes: none in older files
+
+
 def _shown(value: Any) -> str:
     """repr(value), its middle cut out if long (a file may hold a number of 4000 digits)."""
     text = repr(value)
@@ -124,6 +131,7 @@ MIGRATIONS: dict[int, Callable[[dict[str, Any]], dict[str, Any]]] = {
     1: _v1_to_v2,
     2: _v2_to_v3,
     3: _v3_to_v4,
+    4: _v4_to_v5,
 }
 
 

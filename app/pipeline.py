@@ -17,7 +17,7 @@ from app.evaluate import learn, to_recording, with_model
 from app.kinds import RecordingKind
 from app.learn.dataset import LearningInputError
 from app.learn.trajectory import TrajectoryModel
-from app.session import Recording, Session, replace
+from app.session import NOTES_MAX_CHARS, Recording, Session, replace
 from app.sim.therapist import scripted_therapist
 from app.sim.world import SimRun, World
 from app.store import SessionStore
@@ -113,10 +113,45 @@ def starting_gains(session: Session) -> AssistGains:
     return session.runs[-1].gains if session.runs else table1("T<N", 2)
 
 
+def effort_so_far(session: Session) -> float:
+    """The child's time under effort in the session: the durations of its recordings [s]."""
+    return float(sum(rec.metrics.duration for _, rec in session.recordings()))
+
+
+def with_effort(session: Session) -> Session:
+    """The session whose scenario carries the child's effort so far (``prior_effort``), so that
+    the next recording's child starts as tired as the earlier ones left it (Ma et al. 2009,
+    :mod:`app.sim.active_child`). Without fatigue the session is returned as it is (the
+    paper's child never tires). Every function here that adds or removes a recording calls it:
+    the CLI, the console and the tests share the rule."""
+    effort = session.scenario.child.effort
+    if effort.fatigue <= 0.0:
+        return session
+    spent = effort_so_far(session)
+    if spent == effort.prior_effort:
+        return session
+    scenario = session.scenario.model_dump()
+    scenario["child"]["effort"]["prior_effort"] = spent
+    return replace(session, scenario=Scenario.model_validate(scenario))
+
+
+def set_notes(session: Session, notes: str) -> Session:
+    """The session with the therapist's ``notes`` and goals (free text, at most
+    ``NOTES_MAX_CHARS`` characters)."""
+    if not isinstance(notes, str):
+        raise ValueError(f"notes: must be text, got {type(notes).__name__}")
+    if len(notes) > NOTES_MAX_CHARS:
+        raise ValueError(
+            f"notes: {len(notes)} characters is more than the {NOTES_MAX_CHARS} a session keeps: "
+            "shorten them (nothing was saved)"
+        )
+    return session if notes == session.notes else replace(session, notes=notes)
+
+
 def set_baseline(session: Session, record: SimRun) -> Session:
     """The session with ``record`` as its unassisted baseline."""
     rec = to_recording(session.scenario, record, 1, model=current_model(session))
-    return replace(session, baseline=rec)
+    return with_effort(replace(session, baseline=rec))
 
 
 class TooShortError(ValueError):
@@ -139,7 +174,7 @@ def add_trial(session: Session, record: SimRun, seed: int | None = None) -> Sess
     rec = to_recording(
         session.scenario, record, next_id(session.trials), seed=seed, model=current_model(session)
     )
-    return replace(session, trials=[*session.trials, rec])
+    return with_effort(replace(session, trials=[*session.trials, rec]))
 
 
 def relearn(
@@ -183,8 +218,8 @@ def discard_trial(session: Session, trial_id: int) -> Session:
         raise ValueError(f"there is no trial with id {trial_id}")
     if session.model is not None and trial_id in session.model.trial_ids:
         keep = [i for i in session.model.trial_ids if i != trial_id]
-        return relearn(session, keep, trials)
-    return replace(session, trials=trials)
+        return with_effort(relearn(session, keep, trials))
+    return with_effort(replace(session, trials=trials))
 
 
 def add_run(
@@ -217,7 +252,7 @@ def add_run(
         model=model,
         model_version=model_version,
     )
-    return replace(session, runs=[*session.runs, rec])
+    return with_effort(replace(session, runs=[*session.runs, rec]))
 
 
 def record_series(
@@ -239,6 +274,8 @@ def record_series(
         if i and adapt.enabled:
             gains = next_gains(gains, session.runs[-1].metrics, model, adapt,
                                heading_speed=scenario.control.heading_speed)  # fmt: skip
+        if session.scenario is not scenario:  # a tiring child: this run starts more tired
+            scenario, world = session.scenario, World(session.scenario)
         session = add_run(session, record_assisted(scenario, model, gains, world), gains)
     return session
 
@@ -252,19 +289,26 @@ def run_demo(
 ) -> Session:
     """The whole method on one scenario; the session is saved after every completed step."""
     say = progress or (lambda _msg: None)
-    world = World(scenario)
     session = Session.new(name, scenario)
+    world = World(session.scenario)
 
     def save() -> None:
         if store is not None:
             store.save(session)
 
+    def now() -> tuple[Scenario, World]:  # a tiring child's world is renewed as it tires
+        nonlocal world
+        if world.scenario is not session.scenario:
+            world = World(session.scenario)
+        return session.scenario, world
+
     say("unassisted baseline")
-    session = set_baseline(session, record_baseline(scenario, world))
+    session = set_baseline(session, record_baseline(*now()))
     save()
     for i in range(scenario.n_demonstrations):
         say(f"demonstration {i + 1} of {scenario.n_demonstrations}")
-        session = add_trial(session, record_scripted_trial(scenario, seed, i, world), seed=seed)
+        sc, w = now()
+        session = add_trial(session, record_scripted_trial(sc, seed, i, w), seed=seed)
         save()
     say("learning")
     session = relearn(session)
@@ -272,6 +316,7 @@ def run_demo(
     model = current_model(session)
     for preset, gains in table1_presets().items():
         say(f"assisted run {preset}")
-        session = add_run(session, record_assisted(scenario, model, gains, world), gains)
+        sc, w = now()
+        session = add_run(session, record_assisted(sc, model, gains, w), gains)
         save()
     return session

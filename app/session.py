@@ -31,6 +31,7 @@ from app.metrics import Metrics
 from app.migrate import SCHEMA_VERSION
 
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+NOTES_MAX_CHARS = 20_000  # the therapist's notes: a few pages of text
 
 
 def _iso_time(v: str) -> str:
@@ -273,6 +274,12 @@ class Session(_Base):
     events: list[SessionEvent] = Field(
         default_factory=list, description="emergency stops and safety-limit changes, in order"
     )
+    notes: str = Field(
+        default="",
+        max_length=NOTES_MAX_CHARS,
+        description="the therapist's notes and goals for this session, as typed (none in "
+        "files before version 5)",
+    )
 
     @field_validator("schema_version")
     @classmethod
@@ -325,7 +332,11 @@ class Session(_Base):
 
     @classmethod
     def new(cls, name: str, scenario: Scenario) -> Session:
-        """An empty session."""
+        """An empty session; its child starts rested (``child.effort.prior_effort`` 0)."""
+        if scenario.child.effort.prior_effort:
+            data = scenario.model_dump()
+            data["child"]["effort"]["prior_effort"] = 0.0
+            scenario = Scenario.model_validate(data)
         return cls(schema_version=SCHEMA_VERSION, name=name, created=now_iso(), scenario=scenario)
 
 

@@ -253,12 +253,12 @@ def test_the_discard_button_asks_for_a_second_click(learnt):
 
 def test_child_profile_applies_to_an_empty_session_and_starts_a_new_one_otherwise(console):
     d = console.demonstrate.child
-    d.k1.value, d.k2.value, d.pseudonym.value = 35.0, 12.5, "lion"
+    d.left.value, d.right.value, d.pseudonym.value = 35.0, 12.5, "lion"
     d.apply()
     assert console.state.session.name == "therapy"
     assert saved(console).scenario.child.stiffness == (35.0, 12.5)
     console.demonstrate.scripted_demonstrations()
-    d.k1.value = 60.0
+    d.left.value = 60.0
     d.apply()
     new = console.state.session
     assert new.name != "therapy" and new.trials == [] and new.scenario.child.stiffness[0] == 60.0
@@ -617,7 +617,7 @@ def test_a_session_goes_on_with_its_last_runs_gains_and_a_new_child_with_the_def
     learnt.replay.play_assisted()
     assert learnt.loop.wait_idle(30)
     learnt.gains.set_gains(table1("T<N", 1))  # changed after the run, never played
-    learnt.demonstrate.child.k1.value = 30.0
+    learnt.demonstrate.child.left.value = 30.0
     learnt.demonstrate.child.apply()  # a new child: a new session, the paper's default
     assert learnt.state.gains == table1("T<N", 2)
     assert learnt.gains.sliders["tangential", "k"].value == table1("T<N", 2).tangential.k
@@ -628,7 +628,7 @@ def test_a_session_goes_on_with_its_last_runs_gains_and_a_new_child_with_the_def
 
 
 def test_a_new_child_profile_says_it_continues_in_a_new_session(learnt):
-    learnt.demonstrate.child.k1.value = 30.0
+    learnt.demonstrate.child.left.value = 30.0
     learnt.demonstrate.child.pseudonym.value = "lion"
     learnt.demonstrate.child.apply()
     new = learnt.state.session

@@ -70,11 +70,12 @@ def notes(client: RawClient, since: int = 0) -> list[str]:
 
 def barrier(client: RawClient, console) -> None:
     """Wait until the server has handled all ``client`` sent: messages are handled in order, and
-    viser sets a slider's value first, even for a client without camera (K1 has no callback)."""
-    k1 = console.demonstrate.child.k1
-    value = (k1.value + 1.0) % 200.0
-    gui(client, k1, value=value)
-    assert wait_until(lambda: k1.value == value)
+    viser sets a slider's value first, even for a client without camera (the tremor rate has
+    no callback)."""
+    rate = console.demonstrate.child.tremor_hz
+    value = (rate.value + 1.0) % 20.0
+    gui(client, rate, value=value)
+    assert wait_until(lambda: rate.value == value)
 
 
 def drag(client: RawClient, console, position, wxyz=(1.0, 0.0, 0.0, 0.0)) -> None:

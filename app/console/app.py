@@ -45,10 +45,10 @@ class Message:
 
     title: str
     body: str
-    kind: str  # "info", "success" or "error"
+    kind: str  # "info", "success", "warning" or "error"
 
 
-COLORS = {"info": "blue", "success": "green", "error": "red"}
+COLORS = {"info": "blue", "success": "green", "warning": "yellow", "error": "red"}
 
 
 class Console:
@@ -59,6 +59,7 @@ class Console:
         from app.console.panels.exports import ExportsPanel
         from app.console.panels.gains import GainsPanel
         from app.console.panels.learn import LearnPanel
+        from app.console.panels.notes import NotesPanel
         from app.console.panels.recover import RecoverPanel
         from app.console.panels.replay import ReplayPanel
         from app.console.panels.safety import SafetyPanel
@@ -93,6 +94,7 @@ class Console:
         self.learn = LearnPanel(self)
         self.gains = GainsPanel(self)
         self.replay = ReplayPanel(self)
+        self.notes = NotesPanel(self)
         self.exports = ExportsPanel(self)
         add_page_extras(server)  # bigger slider handles; number boxes keep their last number
         state.run_loaded = lambda: self.loop.running
@@ -201,7 +203,7 @@ class Console:
 
     def _panels(self) -> tuple:
         return (self.safety, self.recover, self.sessions, self.view, self.demonstrate,
-                self.learn, self.gains, self.replay, self.exports)  # fmt: skip
+                self.learn, self.gains, self.replay, self.notes, self.exports)  # fmt: skip
 
     @owned
     def start_run(self, request: RunRequest) -> int:

@@ -66,6 +66,9 @@ class ScriptedBatches:
                 self._halted(batch, "halted between trials" if batch.stored else "halted")
                 return
             index = next_id(self.session.trials)  # a trial of its own, also after discards
+            now = self.scenario  # the same child, more tired (pipeline.with_effort)
+            if now is not batch.scenario and now.child.same_child(batch.scenario.child):
+                batch.scenario, batch.world = now, World(now, self.latch)
             self.owner.job(
                 lambda: record_scripted_trial(batch.scenario, batch.seed, index, batch.world),
                 lambda done: self._scripted_done(batch, index, done),
@@ -80,7 +83,7 @@ class ScriptedBatches:
                 self._halted(batch, f"halted in trial {index}, which was not stored", record)
                 return
             now = self.session
-            if now.name != batch.name or now.scenario.child != batch.scenario.child:
+            if now.name != batch.name or not now.scenario.child.same_child(batch.scenario.child):
                 raise RuntimeError("the session changed while the scripted trials ran")
             self.apply(lambda s: add_trial(s, record, batch.seed), Changed.TRIALS)
             batch.stored += 1

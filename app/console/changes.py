@@ -20,3 +20,4 @@ class Changed(StrEnum):
     ASSISTANCE = "assistance"  # its assistance law (scenario.assistance)
     CONTROLS = "controls"  # what may be started now (a run, a batch or the E-stop changed)
     SAVED = "saved"  # the session reached the disk, or could not
+    NOTES = "notes"  # the therapist's notes and goals (Session.notes)

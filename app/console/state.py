@@ -23,6 +23,7 @@ from app.console.changes import Changed
 from app.console.owner import Lane, Owner, owned
 from app.kinds import RecordingKind
 from app.learn.trajectory import TrajectoryModel
+from app.pseudonyms import new_pseudonym
 from app.pipeline import (
     add_run,
     add_trial,
@@ -102,7 +103,8 @@ class ConsoleState(ScriptedBatches):
             name = default_session_name()
         if name in store.names():
             return store.load(name)
-        session = Session.new(name, Scenario())
+        child = {"pseudonym": new_pseudonym()}  # a new child: a generated code, never "child-1"
+        session = Session.new(name, Scenario.model_validate({"child": child}))
         store.save(session)
         return session
 

@@ -1,4 +1,6 @@
-"""One session as one self-contained HTML document: Figs. 7-11, the metrics and the model's fit.
+"""One session as one self-contained HTML document for the child's file: on the first page a
+plain summary, the child's profile and the therapist's notes (:mod:`app.report.record`), then
+the help of every run, then Figs. 7-11, the metrics and the model's fit.
 
 Figures are embedded as PNG data URIs (no external asset, no script); every text from the
 session (names, pseudonym, event details, preset names) goes through :func:`html.escape`. The
@@ -16,6 +18,7 @@ from html import escape
 from matplotlib.figure import Figure
 
 from app.report import figures as fg
+from app.report import record
 from app.session import Recording, Session, now_iso
 
 MULTIPLES_PER_FIGURE = 6  # rows of the small multiples of Fig. 11 per figure (fits one A4 page)
@@ -34,10 +37,12 @@ tr.stale td { background: #fff3cd; }
 p.missing { background: #f3f3f3; border-left: 4px solid #c33; padding: 0.4em 0.6em; }
 dl.facts { display: grid; grid-template-columns: max-content auto; gap: 0 1em; }
 dl.facts dt { font-weight: bold; } dl.facts dd { margin: 0; }
+div.notes { white-space: pre-wrap; border-left: 4px solid #369; padding: 0.4em 0.6em; }
 @page { size: A4; margin: 16mm; }
 @media print {
   body { max-width: none; margin: 0; padding: 0; }
   section { break-before: page; page-break-before: always; }
+  section#summary-page { break-before: auto; page-break-before: auto; }
   nav { display: none; }
 }
 """
@@ -160,6 +165,8 @@ def _header(session: Session) -> str:
     links = "".join(
         f'<li><a href="#{i}">{escape(t)}</a></li>'
         for i, t in (
+            ("summary-page", "Summary, the child, notes and goals"),
+            ("help", "The help of every run"),
             ("baseline", "Fig. 7 baseline"),
             ("demonstrations", "Fig. 8 demonstrations and model"),
             ("therapist-forces", "Fig. 9 therapist's force"),
@@ -364,6 +371,8 @@ def render_report(session: Session, trial_id: int | None = None, run_id: int | N
     """
     parts = [
         _header(session),
+        section("summary-page", "Summary", record.summary_section(session)),
+        section("help", "The help of every run", record.help_section(session)),
         section("baseline", "Unassisted baseline (Fig. 7)", _fig7(session)),
         section("demonstrations", "Demonstrations and the learnt model (Fig. 8)", _fig8(session)),
         section("therapist-forces", "The therapist's force (Fig. 9)", _fig9(session, trial_id)),

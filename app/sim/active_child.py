@@ -1,5 +1,6 @@
 """An active simulated child (beyond the paper): the spring array and tremor of
-:class:`~app.sim.child.SpringChild`, plus a voluntary effort towards B and spasticity.
+:class:`~app.sim.child.SpringChild`, plus a voluntary effort towards B (which may tire) and
+spasticity.
 
 The child's force on the handle at time t, with the handle at x moving at v:
 
@@ -13,6 +14,16 @@ The child's force on the handle at time t, with the handle at x moving at v:
       F_vol = sat( K_v (p(t) - x(t - delay)) + C_v (p'(t) - v(t - delay)),  (1 - w) F_max )
 
   where sat(f, S) shortens f to length S if it is longer, w is the weakness.
+- **Fatigue** (``child.effort.fatigue``, off by default): the maximal voluntary force falls
+  exponentially with the time under effort (Ma, Chablat, Bennis and Zhang 2009, "A new simple
+  dynamic muscle fatigue model and its validation", Int. J. Ind. Ergon. 39: their
+  ``dF_cem/dt = -k (F_cem / MVC) F_load`` for a load that is a constant share of the strength):
+
+      F_max(t) = (1 - w) F_max exp(-lambda (E + t)),   exp(-60 s lambda) = 1 - fatigue
+
+  where E (``effort.prior_effort``) is the time under effort of the session's earlier
+  recordings (set by :func:`app.pipeline.with_effort`) and t the time into this run; the child
+  is taken to work all through a recording and not to recover between them.
 - **Spasticity** (``child.spasticity``; "a velocity-dependent increase in tonic stretch
   reflexes", Lance 1980): ``F_sp = -B_sp (|v| - v_th) v / |v|`` for ``|v| > v_th``, else 0.
 """
@@ -43,9 +54,16 @@ class ActiveChild(SpringChild):
         e, sp = config.effort, config.spasticity
         self.a, self.b = field.box_a.center, field.box_b.center
         self.strength = (1.0 - e.weakness) * e.strength
+        self.fatigue_rate, self.prior_effort = e.fatigue_rate, e.prior_effort
         self.pace, self.delay = e.pace, e.delay
         self.k_v, self.c_v = e.stiffness, e.damping
         self.b_sp, self.v_th = sp.damping, sp.threshold
+
+    def max_force(self, t: float) -> float:
+        """F_max at time t of this run: (1 - w) F_max exp(-lambda (E + t)) [N] (Ma et al. 2009)."""
+        if self.fatigue_rate <= 0.0:
+            return self.strength
+        return self.strength * math.exp(-self.fatigue_rate * (self.prior_effort + t))
 
     def intended(self, t: float) -> tuple[float, float, float, float]:
         """The intended point p(t) and its velocity p'(t)."""
@@ -62,7 +80,7 @@ class ActiveChild(SpringChild):
         px, py, pvx, pvy = self.intended(t)
         fx = self.k_v * (px - x) + self.c_v * (pvx - vx)
         fy = self.k_v * (py - y) + self.c_v * (pvy - vy)
-        return saturate(fx, fy, self.strength)
+        return saturate(fx, fy, self.max_force(t))
 
     def spastic(self, vx: float, vy: float) -> tuple[float, float]:
         """F_sp: resistance to the handle's motion above the threshold speed (Lance 1980)."""

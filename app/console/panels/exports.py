@@ -1,5 +1,6 @@
-"""Reports and exports: the session report (HTML), the metrics table (CSV) and the session as a
-Motion-BIDS dataset (zip), each a download built from the open session.
+"""Reports and exports: the session report (HTML), the child's progress over their sessions
+(HTML), the metrics table (CSV) and the session as a Motion-BIDS dataset (zip), each a download
+built from the open session (and, for the progress, this child's other sessions in the store).
 
 They only read the session (an immutable snapshot), so they run in viser's thread, not on the
 owner thread: a report of a long session never holds up the real-time loop.
@@ -31,6 +32,11 @@ class ExportsPanel:
                 hint="the session's story in the paper's figures, the metrics and the fit: one "
                 "printable file",
             )
+            self.progress_button = gui.add_button(
+                "Progress of this child (HTML)",
+                hint="every session of this child (same pseudonym) by date: success, time to B, "
+                "how straight, and the help used",
+            )
             self.metrics_button = gui.add_button(
                 "Metrics table (CSV)", hint="one row per trial and run, every metric with its unit"
             )
@@ -39,6 +45,7 @@ class ExportsPanel:
                 hint="the recordings as a Motion-BIDS dataset, for tools that read BIDS",
             )
         self.report_button.on_click(cb(self.report, on_owner=False))
+        self.progress_button.on_click(cb(self.progress, on_owner=False))
         self.metrics_button.on_click(cb(self.metrics, on_owner=False))
         self.bids_button.on_click(cb(self.bids, on_owner=False))
 
@@ -53,6 +60,19 @@ class ExportsPanel:
 
         session = self.console.state.session
         return self._send(client, f"{session.name}-report.html", render_report(session).encode())
+
+    def progress(self, client: viser.ClientHandle | None = None) -> tuple[str, bytes]:
+        """The progress page of the open session's child over their sessions in the store (the
+        open one as it is now, saved or not), as ``python -m app report --child`` writes it."""
+        from app.report.progress import child_sessions, render_progress
+
+        state = self.console.state
+        session = state.session
+        pseudonym = session.scenario.child.pseudonym
+        stored, skipped = child_sessions(state.store.directory, pseudonym)
+        sessions = [s for s in stored if s.name != session.name] + [session]
+        page = render_progress(pseudonym, sessions, skipped).encode()
+        return self._send(client, f"{pseudonym}-progress.html", page)
 
     def metrics(self, client: viser.ClientHandle | None = None) -> tuple[str, bytes]:
         """Every metric of every recording, one row each."""
