@@ -23,7 +23,6 @@ from app.console.changes import Changed
 from app.console.owner import Lane, Owner, owned
 from app.kinds import RecordingKind
 from app.learn.trajectory import TrajectoryModel
-from app.pseudonyms import new_pseudonym
 from app.pipeline import (
     add_run,
     add_trial,
@@ -33,6 +32,7 @@ from app.pipeline import (
     starting_gains,
     with_k,
 )
+from app.pseudonyms import new_pseudonym
 from app.session import Session, SessionEvent, now_iso, replace
 from app.sim.world import SimRun
 from app.store import MAX_FILE_BYTES, SessionFileError, SessionStore, parse_session

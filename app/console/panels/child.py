@@ -183,17 +183,16 @@ class ChildBox:
             c.notify("Child profile", "unchanged: nothing to apply", client=client)
             return
         why = name_warning(child.pseudonym)
-        if why and child.pseudonym != c.state.scenario.child.pseudonym:
-            if self._confirmed != child.pseudonym:
-                self._confirmed = child.pseudonym
-                c.notify(
-                    "Pseudonym looks like a name",
-                    f"{why}. Nothing applied: press Apply again to use it anyway, or choose "
-                    "New code.",
-                    "warning",
-                    client,
-                )
-                return
+        new_name = child.pseudonym != c.state.scenario.child.pseudonym
+        if why and new_name and self._confirmed != child.pseudonym:
+            self._confirmed = child.pseudonym
+            c.notify(
+                "Pseudonym looks like a name",
+                f"{why}. Nothing applied: press Apply again to use it anyway, or choose New code.",
+                "warning",
+                client,
+            )
+            return
         self._confirmed = None
         if c.loop.running:
             raise RuntimeError("a run is in progress: finish or stop it first")
