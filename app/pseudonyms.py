@@ -43,11 +43,14 @@ def first_names() -> frozenset[str]:
 def new_pseudonym(taken: Collection[str] = (), rng: random.Random | None = None) -> str:
     """A code such as ``otter-42`` that is not in ``taken``."""
     rng = rng or random.SystemRandom()
-    for _ in range(1000):
+    for _ in range(100):
         code = f"{rng.choice(ANIMALS)}-{rng.randrange(10, 100)}"
         if code not in taken:
             return code
-    raise RuntimeError("no free pseudonym found: give one")
+    free = [f"{a}-{n}" for a in ANIMALS for n in range(10, 100) if f"{a}-{n}" not in taken]
+    if not free:
+        raise RuntimeError(f"all {len(ANIMALS) * 90} generated codes are taken: type one")
+    return rng.choice(free)
 
 
 def name_warning(pseudonym: str) -> str | None:

@@ -139,3 +139,66 @@ def test_default_session_is_bit_identical_to_the_paper_only_program(demo_session
         for name in new:
             del g["metrics"][name]
     assert got == want
+
+
+# --- the profile in a therapist's words: the stiffer side and fatigue --------------------------
+def _pull(anchor, rest, k, x, y):
+    """One spring's force on the handle at (x, y), computed here: K (d - L) towards the anchor."""
+    d = np.hypot(anchor[0] - x, anchor[1] - y)
+    return k * (d - rest) * (np.array(anchor) - (x, y)) / d
+
+
+def test_the_stiffer_side_puts_the_stronger_pull_on_that_side():
+    paper = ChildConfig()
+    assert paper.stiff_side == "right" and paper.pull("left") == 20.0  # K1 left, K2 right
+    left = paper.with_pulls(left=60.0, right=10.0)
+    right = paper.with_pulls(left=10.0, right=60.0)
+    assert (left.stiff_side, right.stiff_side) == ("left", "right")
+    assert left.stiffness == (60.0, 10.0) and right.stiffness == (10.0, 60.0)
+    (la, ra), (ll, rl) = paper.anchors, paper.rest_lengths
+    for x, y in ((0.0, -0.07), (-0.05, 0.02), (0.08, -0.1)):
+        for child, kl, kr in ((left, 60.0, 10.0), (right, 10.0, 60.0)):
+            want = _pull(la, ll, kl, x, y) + _pull(ra, rl, kr, x, y)
+            assert SpringChild(child).force(x, y, 0.0) == pytest.approx(want, abs=1e-12)
+    # where each child comes to rest: towards its stiffer side (the X1 of the left anchor is
+    # the smaller), so unassisted their hands drift apart
+    assert SpringChild(left).equilibrium()[0] < SpringChild(right).equilibrium()[0]
+    # anchors given in the other order: the sides follow the anchors, not their order
+    swapped = ChildConfig(anchors=(ra, la), rest_lengths=(rl, ll), stiffness=(10.0, 60.0))
+    assert swapped.stiff_side == "left" and swapped.pull("left") == 60.0
+
+
+def test_fatigue_lowers_the_strongest_push_as_its_closed_form_says():
+    share, strength, weakness = 0.3, 8.0, 0.25  # loses 30 % a minute
+    for prior in (0.0, 45.0, 300.0):
+        child, _ = _child(strength=strength, weakness=weakness, fatigue=share,
+                          prior_effort=prior)  # fmt: skip
+        for t in (0.0, 5.0, 12.0, 60.0):
+            # the model's closed form, written as "keeps 1 - share of it each minute"
+            want = (1 - weakness) * strength * (1 - share) ** ((prior + t) / 60.0)
+            assert child.max_force(t) == pytest.approx(want, rel=1e-12)
+            far = child.voluntary(t, 1.0, 1.0, 0.0, 0.0)  # far from the intended point
+            assert math.hypot(*far) == pytest.approx(want, rel=1e-12)  # saturated there
+    fresh, _ = _child(strength=strength, weakness=weakness)  # no fatigue: the same all along
+    assert fresh.max_force(0.0) == fresh.max_force(600.0) == (1 - weakness) * strength
+
+
+def test_fatigue_reaches_the_child_over_the_session_s_recordings():
+    from app.pipeline import add_trial, record_scripted_trial, set_baseline, with_effort
+    from app.session import Session
+
+    tired = {"child": {"effort": {"strength": 5.0, "fatigue": 0.4}}}
+    scenario = Scenario.model_validate(tired)
+    session = Session.new("s", scenario)
+    session = set_baseline(session, record_baseline(session.scenario))
+    spent = [session.baseline.metrics.duration]
+    for i in range(2):  # each recording starts as tired as the ones before left the child
+        child = make_child(session.scenario.child, scenario.field)
+        want = 5.0 * 0.6 ** (sum(spent) / 60.0)
+        assert session.scenario.child.effort.prior_effort == pytest.approx(sum(spent), abs=1e-9)
+        assert child.max_force(0.0) == pytest.approx(want, rel=1e-9)
+        session = add_trial(session, record_scripted_trial(session.scenario, 0, i), seed=0)
+        spent.append(session.trials[-1].metrics.duration)
+    assert Session.new("next", session.scenario).scenario.child.effort.prior_effort == 0.0
+    paper = Session.new("p", Scenario())  # no fatigue: the session is left as it is
+    assert with_effort(paper) is paper

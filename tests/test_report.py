@@ -130,7 +130,7 @@ def test_one_self_contained_file(demo_session, demo_html, demo_page):
 
 def test_figures_and_tables_present(demo_page):
     assert demo_page.sections == [
-        "baseline", "demonstrations", "therapist-forces", "assisted", "deviations", "metrics",
+        "summary-page", "help", "baseline", "demonstrations", "therapist-forces", "assisted", "deviations", "metrics",
         "fit",
     ]  # fmt: skip
     for n in (7, 8, 9, 10, 11):

@@ -136,8 +136,8 @@ def summary_section(session: Session) -> list[str]:
     if session.notes.strip():
         parts.append(f'<div id="notes" class="notes">{escape(session.notes)}</div>')
     else:
-        parts.append('<p id="notes" class="missing" data-missing="notes">No notes were written '
-                     "for this session (console: Notes and goals).</p>")  # fmt: skip
+        parts.append('<p id="notes">No notes were written for this session (console: Notes and '
+                     "goals).</p>")  # fmt: skip
     return parts
 
 
@@ -175,6 +175,6 @@ def help_table(session: Session) -> str:
 def help_section(session: Session) -> list[str]:
     """The help of every run, or what to do to get one."""
     if not session.runs:
-        return ['<p class="missing" data-missing="runs">No assisted run yet: learn a model, then '
-                "run the assistance (console: Assisted replay: Play assisted).</p>"]  # fmt: skip
+        return ['<p id="no-help">No assisted run yet: learn a model, then run the assistance '
+                "(console: Assisted replay: Play assisted).</p>"]  # fmt: skip
     return [help_table(session)]
