@@ -130,8 +130,8 @@ def test_one_self_contained_file(demo_session, demo_html, demo_page):
 
 def test_figures_and_tables_present(demo_page):
     assert demo_page.sections == [
-        "summary-page", "help", "baseline", "demonstrations", "therapist-forces", "assisted", "deviations", "metrics",
-        "fit",
+        "summary-page", "help", "baseline", "demonstrations", "therapist-forces", "assisted",
+        "deviations", "metrics", "fit",
     ]  # fmt: skip
     for n in (7, 8, 9, 10, 11):
         assert demo_page.figures[f"fig{n}"]["caption"].startswith(f"Fig. {n}.")
