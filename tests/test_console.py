@@ -282,10 +282,11 @@ def test_a_child_who_moves_on_their_own_is_set_in_the_profile(console):
 
 
 def test_a_bad_pseudonym_is_refused_and_nothing_changes(console):
+    before = console.state.scenario.child.pseudonym
     console.demonstrate.child.pseudonym.value = ""
     console.demonstrate.child.apply_button.value = True
     assert "pseudonym" in errors(console)[-1].body
-    assert console.state.scenario.child.pseudonym == "child-1"
+    assert console.state.scenario.child.pseudonym == before
 
 
 # --- learn -----------------------------------------------------------------------------------

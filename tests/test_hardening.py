@@ -75,12 +75,13 @@ def test_a_pseudonym_is_a_short_code(pseudonym):
 
 
 def test_a_refused_pseudonym_reads_as_one_line_in_the_console(console):
+    before = console.state.scenario.child.pseudonym
     console.demonstrate.child.pseudonym.value = "mail@example.org"
     console.callback(console.demonstrate.child.apply)(None)
     body = [m for m in console.messages if m.kind == "error"][-1].body
     assert_says(body, re.compile(r"^pseudonym: "), "'mail@example.org'", "not allowed")
     assert "\n" not in body
-    assert console.state.scenario.child.pseudonym == "child-1"
+    assert console.state.scenario.child.pseudonym == before
 
 
 def test_a_session_file_holds_no_identity_but_the_pseudonym(demo_session):
