@@ -36,7 +36,7 @@ def test_the_stiffer_side_and_fatigue_are_set_in_the_profile(console):
     child = console.state.scenario.child
     assert child.stiff_side == "right" and child.stiffness == (22.0, 40.0)  # K1 left, K2 right
     assert child.effort.fatigue == 0.25 and child.effort.strength == 6.0
-    assert "Tires: strength lost per minute [%]" == d.fatigue.label
+    assert d.fatigue.label == "Tires: strength lost per minute [%]"
     labels = [h.label for h in (d.left, d.right, d.tremor, d.tremor_hz, d.effort, d.pace,
                                 d.fatigue, d.spasticity)]  # fmt: skip
     assert all(label.endswith("]") and "child." not in label for label in labels), labels

@@ -108,9 +108,22 @@ def test_a_session_file_holds_no_identity_but_the_pseudonym(demo_session):
     for secret in {getpass.getuser(), socket.gethostname(), str(Path.home()), str(ROOT)}:
         assert not any(secret in text for _, text in texts), secret
     kinds = {path.split(".")[-1] for path, _ in texts}
-    assert kinds <= {"name", "created", "pseudonym", "kind", "elbow", "time_base", "preset",
-                     "covariance_rule", "time", "during", "detail", "target",
-                     "normal_stiffness"}, kinds  # fmt: skip
+    assert kinds <= {
+        "name",
+        "created",
+        "pseudonym",
+        "kind",
+        "elbow",
+        "time_base",
+        "preset",
+        "covariance_rule",
+        "time",
+        "during",
+        "detail",
+        "target",
+        "normal_stiffness",
+        "notes",
+    }, kinds  # fmt: skip (notes: the therapist's)
 
 
 def test_the_console_binds_loopback_and_hides_the_share_button(console):
