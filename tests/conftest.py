@@ -25,6 +25,8 @@ SLOW_MODULES = {
     "test_console_laws.py": "assisted runs and series in real time on a live console",
     "test_console_safety.py": "E-stops during real-time runs and scripted batches",
     "test_report.py": "renders the paper's figures of whole sessions",
+    "test_report_record.py": "renders whole sessions' reports and records a series",
+    "test_console_record.py": "a live console and the progress page of a whole session",
 }
 
 

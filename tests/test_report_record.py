@@ -118,3 +118,27 @@ def test_no_notes_and_no_runs_are_said(demo_session):
     assert "No notes were written" in page.text["summary-page"]
     assert "No assisted run yet" in page.text["summary-page"]
     assert "No assisted run yet" in page.text["help"]
+
+
+def test_older_files_load_with_no_notes_and_notes_round_trip(demo_session, tmp_path):
+    import json
+    from pathlib import Path
+
+    from app.session import SCHEMA_VERSION
+    from app.store import SessionStore, parse_session, read_session
+
+    assert SCHEMA_VERSION == 5
+    v2 = read_session(Path(__file__).parent / "data" / "session_v2.json")
+    assert v2.notes == "" and v2.scenario.child.effort.fatigue == 0.0
+    raw = json.loads(demo_session.model_dump_json())
+    del raw["notes"]
+    for name in ("fatigue", "prior_effort"):
+        del raw["scenario"]["child"]["effort"][name]
+    raw["schema_version"] = 4  # as the version-4 program wrote it
+    old = parse_session(json.dumps(raw))
+    assert old.notes == "" and old.schema_version == 5
+    store = SessionStore(tmp_path)
+    store.save(set_notes(old, NOTES))
+    assert store.load(old.name).notes == NOTES
+    with pytest.raises(ValueError, match="characters is more than"):
+        set_notes(old, "x" * 20_001)
