@@ -53,7 +53,7 @@ class ChildBox:
         gui, cb = console.server.gui, console.callback
         child = console.state.scenario.child
         self._confirmed: str | None = None  # a name-like pseudonym Apply was pressed for once
-        self._showing = False  # show() sets the controls: the side and the pulls not synced
+        self._showing = False  # the controls are being set: the side and the pulls not synced
         with gui.add_folder("Child profile", expand_by_default=False):
             self.side = gui.add_dropdown(
                 "Stiffer side", SIDES, initial_value=stiff_side_words(child),
@@ -128,7 +128,11 @@ class ChildBox:
         elif (self.side.value == Side.LEFT) != (left >= right):
             left, right = right, left
         if (left, right) != (self.left.value, self.right.value):
-            self.left.value, self.right.value = left, right
+            self._showing = True  # both pulls set before the side is read from them
+            try:
+                self.left.value, self.right.value = left, right
+            finally:
+                self._showing = False
 
     def pulls_changed(self, client: viser.ClientHandle | None = None) -> None:
         """A pull moved: the side shown is the side that now pulls harder."""
