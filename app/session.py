@@ -211,6 +211,8 @@ def check_small_fields(rec: Any) -> None:
     index, which holds only these fields)."""
     if rec.kind is RecordingKind.ASSISTED and rec.gains is None:
         raise ValueError(f"gains: required for a recording of kind '{rec.kind}'")
+    if rec.kind is not RecordingKind.ASSISTED and rec.assistance is not None:
+        raise ValueError(f"assistance: only an assisted run has one, not a '{rec.kind}'")
     m = rec.metrics
     if m.success and (rec.drop_time is None or abs(m.time_to_b - rec.drop_time) > 1e-9):
         raise ValueError("metrics.time_to_b: a success needs time_to_b equal to drop_time")
