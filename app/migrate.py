@@ -29,6 +29,9 @@ not know (newer, or never written) is refused with a message that says what to d
   ``waiting = "lead"``; a law given as input (a scenario file, the console) gets the defaults.
   Every file written since names both, so the presence of the field tells them apart in single
   files and in session folders alike (whose recordings are files of their own).
+- within 4 (no step): a session may hold the therapist's ``notes`` and goals, and the child's
+  effort may tire (``effort.fatigue``, ``effort.prior_effort``); older files have none, which
+  means no notes and a child who does not tire.
 """
 
 from __future__ import annotations

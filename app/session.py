@@ -31,6 +31,7 @@ from app.metrics import Metrics, drop_metrics
 from app.migrate import SCHEMA_VERSION
 
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+NOTES_MAX_CHARS = 20_000  # the therapist's notes: a few pages of text
 
 
 def _iso_time(v: str) -> str:
@@ -210,6 +211,8 @@ def check_small_fields(rec: Any) -> None:
     index, which holds only these fields)."""
     if rec.kind is RecordingKind.ASSISTED and rec.gains is None:
         raise ValueError(f"gains: required for a recording of kind '{rec.kind}'")
+    if rec.kind is not RecordingKind.ASSISTED and rec.assistance is not None:
+        raise ValueError(f"assistance: only an assisted run has one, not a '{rec.kind}'")
     m = rec.metrics
     if m.success and (rec.drop_time is None or abs(m.time_to_b - rec.drop_time) > 1e-9):
         raise ValueError("metrics.time_to_b: a success needs time_to_b equal to drop_time")
@@ -287,6 +290,12 @@ class Session(_Base):
     events: list[SessionEvent] = Field(
         default_factory=list, description="emergency stops and safety-limit changes, in order"
     )
+    notes: str = Field(
+        default="",
+        max_length=NOTES_MAX_CHARS,
+        description="the therapist's notes and goals for this session, as typed (none in "
+        "older files)",
+    )
 
     @field_validator("schema_version")
     @classmethod
@@ -340,7 +349,11 @@ class Session(_Base):
 
     @classmethod
     def new(cls, name: str, scenario: Scenario) -> Session:
-        """An empty session."""
+        """An empty session; its child starts rested (``child.effort.prior_effort`` 0)."""
+        if scenario.child.effort.prior_effort:
+            data = scenario.model_dump()
+            data["child"]["effort"]["prior_effort"] = 0.0
+            scenario = Scenario.model_validate(data)
         return cls(schema_version=SCHEMA_VERSION, name=name, created=now_iso(), scenario=scenario)
 
 

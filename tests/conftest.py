@@ -29,6 +29,8 @@ SLOW_MODULES = {
     "test_console_safety.py": "E-stops during real-time runs and scripted batches",
     "test_report.py": "renders the paper's figures of whole sessions",
     "test_console_close.py": "closes a console in the middle of an export and a fit",
+    "test_report_record.py": "renders whole sessions' reports and records a series",
+    "test_console_record.py": "a live console and the progress page of a whole session",
 }
 
 

@@ -75,12 +75,13 @@ def test_a_pseudonym_is_a_short_code(pseudonym):
 
 
 def test_a_refused_pseudonym_reads_as_one_line_in_the_console(console):
+    before = console.state.scenario.child.pseudonym
     console.demonstrate.child.pseudonym.value = "mail@example.org"
     console.callback(console.demonstrate.child.apply)(None)
     body = [m for m in console.messages if m.kind == "error"][-1].body
     assert_says(body, re.compile(r"^pseudonym: "), "'mail@example.org'", "not allowed")
     assert "\n" not in body
-    assert console.state.scenario.child.pseudonym == "child-1"
+    assert console.state.scenario.child.pseudonym == before
 
 
 def test_a_session_file_holds_no_identity_but_the_pseudonym(demo_session):
@@ -107,9 +108,22 @@ def test_a_session_file_holds_no_identity_but_the_pseudonym(demo_session):
     for secret in {getpass.getuser(), socket.gethostname(), str(Path.home()), str(ROOT)}:
         assert not any(secret in text for _, text in texts), secret
     kinds = {path.split(".")[-1] for path, _ in texts}
-    assert kinds <= {"name", "created", "pseudonym", "kind", "elbow", "time_base", "preset",
-                     "covariance_rule", "time", "during", "detail", "target",
-                     "normal_stiffness"}, kinds  # fmt: skip
+    assert kinds <= {
+        "name",
+        "created",
+        "pseudonym",
+        "kind",
+        "elbow",
+        "time_base",
+        "preset",
+        "covariance_rule",
+        "time",
+        "during",
+        "detail",
+        "target",
+        "normal_stiffness",
+        "notes",
+    }, kinds  # fmt: skip (notes: the therapist's)
 
 
 def test_the_console_binds_loopback_and_hides_the_share_button(console):

@@ -32,6 +32,7 @@ from app.pipeline import (
     starting_gains,
     with_k,
 )
+from app.pseudonyms import new_pseudonym
 from app.session import Session, SessionEvent, now_iso, replace
 from app.sim.world import SimRun
 from app.store import MAX_FILE_BYTES, SessionFileError, SessionStore, parse_session
@@ -102,7 +103,8 @@ class ConsoleState(ScriptedBatches):
             name = default_session_name()
         if name in store.names():
             return store.load(name)
-        session = Session.new(name, Scenario())
+        child = {"pseudonym": new_pseudonym()}  # a new child: a generated code, never "child-1"
+        session = Session.new(name, Scenario.model_validate({"child": child}))
         store.save(session)
         return session
 
