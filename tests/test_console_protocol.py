@@ -232,6 +232,9 @@ def test_every_client_sees_the_handle_where_the_console_has_it(console, connect)
         after_nan = hand.position.copy()
         drag(dragger, console, (0.0, 0.0, 5.0), wxyz=(0.0, 1.0, 0.0, 0.0))
         barrier(dragger, console)
+        # the correction is queued on the event loop after the drag's handler: the barrier's
+        # message may be handled first, so it is waited for (within a message window or two)
+        wait_until(lambda: hand.position[2] == pytest.approx(HAND_HEIGHT), timeout=1.0)
         checks = {
             "dragger corrected": corrected, "finite after NaN": np.isfinite(after_nan).all(),
             "watcher sent finite": np.isfinite(positions_seen(watcher, console)).all(),

@@ -122,8 +122,11 @@ def test_a_session_file_holds_no_identity_but_the_pseudonym(demo_session):
         "detail",
         "target",
         "normal_stiffness",
+        "rule",
+        "fade",
+        "waiting",
         "notes",
-    }, kinds  # fmt: skip (notes: the therapist's)
+    }, kinds  # fmt: skip (notes: the therapist's; the others: names of laws and choices)
 
 
 def test_the_console_binds_loopback_and_hides_the_share_button(console):
