@@ -70,8 +70,9 @@ def test_a_session_opens_lazily_and_reads_a_recording_when_needed(
     reads = []
     real = folder_mod.RecordingFile.load
 
-    def load(source):  # every thread's reads (a closed console leaves no reader behind)
-        reads.append(source.file)
+    def load(source):  # this store's reads (an earlier test may read the same files elsewhere)
+        if source.folder == store.folder("demo"):
+            reads.append(source.file)
         return real(source)
 
     monkeypatch.setattr(folder_mod.RecordingFile, "load", load)
