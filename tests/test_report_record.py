@@ -9,10 +9,10 @@ from html.parser import HTMLParser
 import pytest
 
 from app.assist.presets import law_words, table1_presets
+from app.assist.run_help import HELP_LEVELS, help_level
 from app.config import AssistanceConfig, Scenario
 from app.pipeline import record_series, set_notes
 from app.report.html import render_report
-from app.report.record import HELP_LEVELS, help_level
 from app.session import replace
 
 

@@ -2,61 +2,26 @@
 profile in words, the therapist's notes and goals, and the help of every assisted run (its
 gains, its law, and where it faded from).
 
-The help's level in words follows Table 1's three scales: a run's stiffer gain (the larger of
-k_T and k_N) is called *light*, *moderate* or *firm* after the Table 1 scale whose stiffer k
-(400, 800, 1200 N/m) is nearest on a logarithmic scale, i.e. below 566 N/m, below 980 N/m, or
-above; the numbers follow in brackets.
+The help's level in words (*light*, *moderate*, *firm*), the gains and where a fading help came
+from are :mod:`app.assist.run_help`'s, shared with the console and the CSV.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from html import escape
 
-from app.assist.presets import SCALES, law_words, table1
-from app.config import AssistanceConfig, AssistGains, ChildConfig, Side
+from app.assist.presets import law_words
+from app.assist.run_help import (
+    faded_from,
+    faded_words,
+    help_level,
+    help_words,
+    run_law,
+)
+from app.config import ChildConfig, Side
 from app.report import figures as fg
-from app.session import Recording, Session
-
-HELP_LEVELS = ("light", "moderate", "firm")  # Table 1's scales 1, 2, 3 in words
-_STIFF_K = [max(table1("T<N", s).tangential.k, table1("T<N", s).normal.k) for s in SCALES]
-# boundaries between the levels: the geometric means of neighbouring scales' stiffer k
-LEVEL_BOUNDS = [math.sqrt(a * b) for a, b in zip(_STIFF_K, _STIFF_K[1:], strict=False)]
-
-
-def help_level(gains: AssistGains) -> str:
-    """*light*, *moderate* or *firm*: the Table 1 scale nearest to the stiffer of k_T, k_N."""
-    k = max(gains.tangential.k, gains.normal.k)
-    return HELP_LEVELS[sum(k >= b for b in LEVEL_BOUNDS)]
-
-
-def gains_numbers(gains: AssistGains) -> str:
-    """'k_T 400, k_N 800 N/m'."""
-    return f"k_T {gains.tangential.k:.0f}, k_N {gains.normal.k:.0f} N/m"
-
-
-def help_words(gains: AssistGains) -> str:
-    """'moderate (k_T 400, k_N 800 N/m)'."""
-    return f"{help_level(gains)} ({gains_numbers(gains)})"
-
-
-def run_law(rec: Recording) -> AssistanceConfig:
-    """The law a run ran under (a file before version 4: the paper's)."""
-    return rec.assistance or AssistanceConfig()
-
-
-def faded_from(session: Session, rec: Recording) -> Recording | None:
-    """The run whose gains this run's fading help started from: the run before it in the
-    session, when this run's law faded the help and that run's did too (a series of fading
-    help: each run's gains are ``next_gains`` of the one before)."""
-    if not run_law(rec).adapt.enabled:
-        return None
-    runs = list(session.runs)
-    i = next((n for n, r in enumerate(runs) if r.id == rec.id), 0)
-    if i == 0 or not run_law(runs[i - 1]).adapt.enabled:
-        return None
-    return runs[i - 1]
+from app.session import Session
 
 
 def _mean(values: Sequence[float]) -> float:
@@ -147,8 +112,7 @@ def help_table(session: Session) -> str:
     for rec in session.runs:
         g, law = rec.gains, run_law(rec)
         before = faded_from(session, rec)
-        faded = (f"faded from {gains_numbers(before.gains)} (run {before.id})" if before
-                 else "")  # fmt: skip
+        faded = faded_words(before) if before else ""
         m = rec.metrics
         cells = [
             f'<td data-value="{rec.id}">{rec.id}</td>',
