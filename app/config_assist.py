@@ -150,6 +150,20 @@ class FadeSpeed(StrEnum):
     QUICKLY = "quickly"
 
 
+class AfterMiss(StrEnum):
+    """What the fading help does after a run that missed (the therapist's choice)."""
+
+    RAISE = "raise"  # the rule's own step: more help (the only choice before)
+    HOLD = "hold"  # the missed run's level is kept for the next run
+
+
+class SeriesEnd(StrEnum):
+    """Which gains stay in use when a series of fading help is over (the therapist's choice)."""
+
+    LAST = "last"  # the last run's, whether it worked or not (the only choice before)
+    LAST_SUCCESS = "last_success"  # those of the series' last run that worked
+
+
 # the share of the stiffness kept after a successful run, per speed [-]
 FADE_FACTORS: dict[FadeSpeed, float] = {
     FadeSpeed.SLOWLY: 0.85,
@@ -166,7 +180,9 @@ class AdaptConfig(_Model):
     the fading factor of ``fade`` (down to ``floor``); after a miss they rise by ``miss_factor``,
     never above the least help that has worked in the series. ``error`` (Emken et al. 2007,
     Wolbrecht et al. 2008): ``k_next = f k + g e`` from the run's errors. Either way m and c are
-    scaled with k, so (31) and (32) keep their values.
+    scaled with k, so (31) and (32) keep their values. ``after_miss = "hold"`` keeps the level
+    after a miss instead; ``after_series = "last_success"`` leaves the gains of the series' last
+    run that worked in use when the series is over (:func:`app.assist.adapt.series_end_gains`).
     """
 
     @model_validator(mode="before")
@@ -214,6 +230,16 @@ class AdaptConfig(_Model):
         gt=0.0,
         le=1e5,
         description="progressive rule: the stiffness is kept at most this [N/m]",
+    )
+    after_miss: AfterMiss = Field(
+        default=AfterMiss.RAISE,
+        description="after a run that missed: 'raise': the rule's step, more help; 'hold': the "
+        "next run keeps the missed run's gains",
+    )
+    after_series: SeriesEnd = Field(
+        default=SeriesEnd.LAST,
+        description="when a series is over, the gains in use: 'last': the last run's; "
+        "'last_success': those of the series' last run that worked (the last run's if none did)",
     )
     forgetting: float = Field(
         default=0.85,

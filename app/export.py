@@ -3,6 +3,13 @@
 Researchers open it in a spreadsheet or pandas. Columns carry their unit in the name; a signal a
 recording does not have (the therapist's force in an assisted run, T-N signals before any model)
 is an empty cell. Signals are stored as float32, so 7 significant digits hold all they have.
+
+After ``phase`` and ``id`` each row carries its recording's help (:data:`HELP_COLUMNS`, the
+same in every row of a run, empty for the baseline and the demonstrations): k along T and N
+and the law (target, normal stiffness, fading rule or ``off``), so ``pandas.read_csv`` gives
+every sample with the help it ran under; the damping, the mass and where a fading help came
+from are in the metrics table (:mod:`app.metrics_table`), one row per recording, joined on
+``phase`` and ``id``.
 """
 
 from __future__ import annotations
@@ -14,6 +21,7 @@ from typing import TextIO
 
 import numpy as np
 
+from app.metrics_table import GAIN_COLUMNS, LAW_COLUMNS, cell, gain_values, law_values
 from app.session import Recording, Session
 
 # (column stem, recording field, axes, unit): every planar signal gives two columns
@@ -31,7 +39,9 @@ _PLANAR = (
     ("f_child", "f_child_tn", ("t", "n"), "N"),
     ("f_therapist", "f_therapist_tn", ("t", "n"), "N"),
 )
-COLUMNS = ("phase", "id", "t_s") + tuple(
+# the recording's help, per row: k_T, k_N [N/m] and the law (app.metrics_table's names)
+HELP_COLUMNS = GAIN_COLUMNS[:2] + LAW_COLUMNS[:3]
+COLUMNS = ("phase", "id", *HELP_COLUMNS, "t_s") + tuple(
     f"{stem}_{axis}_{unit}" for stem, _, axes, unit in _PLANAR for axis in axes
 )
 
@@ -59,7 +69,8 @@ def write_session_csv(session: Session, out: TextIO) -> int:
         rec = lazy.read_once()  # one recording in memory at a time, the cache left as it is
         buf = io.StringIO()
         np.savetxt(buf, _rows(rec), fmt="%.7g", delimiter=",")
-        prefix = f"{rec.kind.phase},{rec.id},"
+        help_cells = [cell(v) for v in gain_values(rec)[:2] + law_values(rec)]  # k first
+        prefix = ",".join([rec.kind.phase, str(rec.id), *help_cells]) + ","
         body = buf.getvalue().replace("nan", "")
         lines = body.splitlines()
         out.write("".join(prefix + line + "\n" for line in lines))

@@ -7,9 +7,13 @@ A column is named after its field with the field's SI unit appended, as in the s
 unit is read from the field's description, so the table follows the schema. A metric a
 recording does not have (no model, no movement, a file older than schema version 3) is an empty
 cell. Numbers are written with all their digits (``repr``), so the table holds what the file
-holds. A last column, ``placement``, says in words how the token ended
-(:class:`~app.metrics.Placement`): ``placed``, ``flung`` (dropped in B while the slave moved
-faster than ``trial.placement_speed``), ``not placed``.
+holds. Then the help of a run (:data:`HELP_COLUMNS`, empty for the baseline and the
+demonstrations): its gains (m, c, k along T and N, as in (23)/(24)), its law (``target``,
+``normal_stiffness``, ``adapt``: the fading rule or ``off``) and ``faded_from``, the run whose
+gains its fading help started from (:func:`app.assist.run_help.faded_from`). A last column,
+``placement``, says in words how the token ended (:class:`~app.metrics.Placement`):
+``placed``, ``flung`` (dropped in B while the slave moved faster than
+``trial.placement_speed``), ``not placed``.
 """
 
 from __future__ import annotations
@@ -18,32 +22,46 @@ import csv
 import io
 import re
 
+from app.assist.run_help import adapt_value, faded_from, run_law
+from app.config import ImpedanceGains
 from app.kinds import RecordingKind
 from app.metrics import Metrics, flung_words, placement
 from app.session import Recording, Session
 
 _UNIT = re.compile(r"\[([^\]]+)\]\s*$")  # a description ends in its unit: "... [m/s]"
-# what a unit becomes in a column name; a dimensionless quantity ([-]) gets no suffix
-_SUFFIX = {"-": "", "m/s": "_m_per_s"}
 RECORDING_COLUMNS = ("phase", "id", "preset", "model_version")
 
 
-def unit(name: str) -> str | None:
-    """The SI unit of the Metrics field ``name`` as its description states it, or None (a
-    yes/no field)."""
-    found = _UNIT.search(Metrics.model_fields[name].description or "")
+def unit(name: str, model: type = Metrics) -> str | None:
+    """The SI unit of the field ``name`` of ``model`` as its description states it, or None
+    (a yes/no field)."""
+    found = _UNIT.search(model.model_fields[name].description or "")
     return found[1] if found else None
+
+
+def suffix(u: str | None) -> str:
+    """What a unit becomes in a column name: '' for none or a dimensionless '-', else '_N',
+    '_m_per_s', '_N_s_per_m'."""
+    return "" if u in (None, "-") else "_" + u.replace("/", "_per_").replace(" ", "_")
 
 
 def column(name: str) -> str:
     """The column of the Metrics field ``name``: the name with its unit (``duration_s``)."""
-    u = unit(name)
-    return name if u is None else name + _SUFFIX.get(u, f"_{u}")
+    return name + suffix(unit(name))
 
 
 METRIC_COLUMNS = tuple(column(name) for name in Metrics.model_fields)
+_AXES = (("tangential", "t"), ("normal", "n"))
+# a run's gains: m, c, k of each direction with their unit (k_t_N_per_m, c_n_N_s_per_m, m_t_kg)
+GAIN_COLUMNS = tuple(
+    f"{name}_{axis}{suffix(unit(name, ImpedanceGains))}"
+    for name in ("k", "c", "m")
+    for _, axis in _AXES
+)
+LAW_COLUMNS = ("target", "normal_stiffness", "adapt", "faded_from")
+HELP_COLUMNS = GAIN_COLUMNS + LAW_COLUMNS
 DERIVED_COLUMNS = ("placement",)
-COLUMNS = RECORDING_COLUMNS + METRIC_COLUMNS + DERIVED_COLUMNS
+COLUMNS = RECORDING_COLUMNS + METRIC_COLUMNS + HELP_COLUMNS + DERIVED_COLUMNS
 
 
 def cell(value: object) -> str:
@@ -60,14 +78,37 @@ def recordings(session: Session) -> list[Recording]:
     return ([session.baseline] if session.baseline else []) + session.trials + session.runs
 
 
+def gain_values(rec: Recording) -> list[float | None]:
+    """A run's k, c, m along T and N, in the order of :data:`GAIN_COLUMNS` (None: no run)."""
+    if rec.kind is not RecordingKind.ASSISTED or rec.gains is None:
+        return [None] * len(GAIN_COLUMNS)
+    return [
+        getattr(getattr(rec.gains, side), name) for name in ("k", "c", "m") for side, _ in _AXES
+    ]
+
+
+def law_values(rec: Recording) -> list[str | None]:
+    """A run's target, normal stiffness and fading rule ('off'), as stored (None: no run)."""
+    if rec.kind is not RecordingKind.ASSISTED:
+        return [None] * 3
+    law = run_law(rec)
+    return [law.target.value, law.normal_stiffness.value, adapt_value(law)]
+
+
+def help_values(session: Session, rec: Recording) -> list[object]:
+    """The cells of :data:`HELP_COLUMNS` of one recording (empty for a non-run)."""
+    before = faded_from(session, rec)
+    return [*gain_values(rec), *law_values(rec), before.id if before else None]
+
+
 def metrics_rows(session: Session) -> list[list[str]]:
     """One row of cells per recording, in the order of :data:`COLUMNS`."""
     rows = []
     for rec in recordings(session):
         preset = rec.gains.preset if rec.gains is not None else None
         head = [rec.kind.phase, rec.id, preset, rec.model_version]
-        values = head + list(rec.metrics.model_dump().values()) + [placement(rec.metrics)]
-        rows.append([cell(v) for v in values])
+        values = head + list(rec.metrics.model_dump().values()) + help_values(session, rec)
+        rows.append([cell(v) for v in [*values, placement(rec.metrics)]])
     return rows
 
 

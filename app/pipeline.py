@@ -8,11 +8,11 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
-from app.assist.adapt import next_gains
+from app.assist.adapt import next_gains, series_end_gains
 from app.assist.presets import table1, table1_presets
 from app.assist.reference import reference_for
 from app.assist.waiting import make_controller
-from app.config import AssistGains, Scenario
+from app.config import AdaptConfig, AssistGains, Scenario
 from app.evaluate import learn, to_recording, with_model
 from app.kinds import RecordingKind
 from app.learn.dataset import LearningInputError
@@ -109,9 +109,27 @@ def learn_placed(session: Session, n_components: int | None = None) -> Session:
 
 
 def starting_gains(session: Session) -> AssistGains:
-    """The gains to go on with in ``session``: those of its last assisted run, or the paper's
-    Fig. 11 setting (T<N ST=2) before any run: a new child does not inherit another child's."""
-    return session.runs[-1].gains if session.runs else table1("T<N", 2)
+    """The gains to go on with in ``session``: those of its last assisted run (after a series
+    of fading help whose law chose ``after_series = "last_success"``, those of the series' last
+    run that worked: :func:`~app.assist.adapt.series_end_gains`), or the paper's Fig. 11
+    setting (T<N ST=2) before any run: a new child does not inherit another child's."""
+    if not session.runs:
+        return table1("T<N", 2)
+    return series_end_gains(
+        [(r.gains, r.metrics) for r in closing_series(session)],
+        session.runs[-1].assistance.adapt if session.runs[-1].assistance else AdaptConfig(),
+        session.scenario.trial.time_limit,
+    )
+
+
+def closing_series(session: Session) -> list[Recording]:
+    """The session's last runs of fading help, one after the other (its last run alone when
+    that one's help did not fade)."""
+    runs = list(session.runs)
+    i = len(runs) - 1
+    while i > 0 and all(r.assistance and r.assistance.adapt.enabled for r in runs[i - 1 : i + 1]):
+        i -= 1
+    return runs[i:]
 
 
 def effort_so_far(session: Session) -> float:
@@ -261,8 +279,11 @@ def record_series(
 ) -> Session:
     """``n_runs`` assisted runs one after the other under the session's assistance law, from
     ``gains``; with ``scenario.assistance.adapt.enabled`` the gains of each run are those
-    :func:`~app.assist.adapt.next_gains` gives after the one before (help that fades). Each
-    run is stored with the gains it ran with, so the runs' gains are the level's trend."""
+    :func:`~app.assist.adapt.next_gains` gives after the one before (help that fades; held
+    after a miss with ``adapt.after_miss = "hold"``). Each run is stored with the gains it ran
+    with, so the runs' gains are the level's trend; the gains to go on with after the series
+    are :func:`starting_gains` of the session returned (with ``adapt.after_series =
+    "last_success"`` those of the series' last run that worked)."""
     if n_runs < 1:
         raise ValueError(f"n_runs: a series needs at least 1 run, got {n_runs}")
     scenario = session.scenario

@@ -39,6 +39,11 @@ who fails more (but the tangential error counts a slow child's lag behind the cl
 
 Either way the factor is limited where m, c or k would leave the bounds of
 :class:`ImpedanceGains`. The safety layer still caps whatever the gains command.
+
+The therapist's choices around either rule: ``after_miss = "hold"`` keeps the gains of a run
+that missed (k_D' = k_D) instead of the rule's step; ``after_series = "last_success"`` leaves
+the gains of the series' last run that worked in use once the series is over, instead of the
+last run's (:func:`series_end_gains`).
 """
 
 from __future__ import annotations
@@ -50,7 +55,7 @@ import numpy as np
 
 from app.assist.reference import reference_for
 from app.config import AdaptConfig, AssistGains, ImpedanceGains, bounds
-from app.config_assist import AdaptRule
+from app.config_assist import AdaptRule, AfterMiss, SeriesEnd
 from app.learn.trajectory import TrajectoryModel
 from app.metrics import Metrics
 
@@ -161,6 +166,8 @@ def next_gains(
     """The gains of the next run after a run with ``run_metrics`` under ``gains``; ``earlier``:
     the series' runs before it (gains, metrics), oldest first; ``time_limit``: the trial's, the
     default time allowance of the progressive rule [s]."""
+    if config.after_miss is AfterMiss.HOLD and not worked(run_metrics, config, time_limit):
+        return gains  # the therapist holds the level after a miss
     if config.rule is AdaptRule.PROGRESSIVE:
         return _progressive(gains, run_metrics, config, time_limit, earlier)
     d_t, d_n = demo_variability(model, heading_speed)
@@ -170,3 +177,25 @@ def next_gains(
         tangential=_level(gains.tangential, eps_t, config.gain_t, config),
         normal=_level(gains.normal, eps_n, config.gain_n, config),
     )
+
+
+def worked(metrics: Metrics, config: AdaptConfig, time_limit: float | None) -> bool:
+    """A run of a series worked: within the allowance (progressive rule), or in B (error)."""
+    if config.rule is AdaptRule.PROGRESSIVE:
+        return succeeded(metrics, config, time_limit)
+    return metrics.success
+
+
+def series_end_gains(
+    runs: Sequence[tuple[AssistGains, Metrics]], config: AdaptConfig, time_limit: float | None
+) -> AssistGains:
+    """The gains in use once a series of ``runs`` (gains, metrics; oldest first) is over: the
+    last run's, or with ``after_series = "last_success"`` those of the last run that worked
+    (the last run's if none did)."""
+    if not runs:
+        raise ValueError("a series without runs has no gains to end on")
+    if config.after_series is SeriesEnd.LAST_SUCCESS:
+        for gains, metrics in reversed(runs):
+            if worked(metrics, config, time_limit):
+                return gains
+    return runs[-1][0]

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import math
 
-from app.assist.presets import SCALES, table1
-from app.config import AssistanceConfig, AssistGains, NormalStiffness, TargetLaw
-from app.config_assist import AdaptRule
+from app.assist.presets import FADE_WORDS, RULE_WORDS, SCALES, table1
+from app.config import AdaptConfig, AssistanceConfig, AssistGains, NormalStiffness, TargetLaw
+from app.config_assist import AdaptRule, AfterMiss, SeriesEnd
 from app.kinds import RecordingKind
 from app.session import Recording, Session
 
@@ -31,6 +31,15 @@ STIFFNESS_SHORT = {
 }
 FADING_OFF = "off"  # no fading help: the word in the CSV's adapt column and in the legend
 FADING_SHORT = {AdaptRule.PROGRESSIVE: "progressive", AdaptRule.ERROR: "error rule"}
+# the therapist's choices around the fading help, in their words (the console's lists)
+AFTER_MISS_WORDS = {
+    AfterMiss.RAISE: "goes up again (never above what worked)",
+    AfterMiss.HOLD: "stays where it was",
+}
+SERIES_END_WORDS = {
+    SeriesEnd.LAST: "the last run's help",
+    SeriesEnd.LAST_SUCCESS: "the last help that worked",
+}
 
 
 def help_level(gains: AssistGains) -> str:
@@ -90,3 +99,16 @@ def law_short(law: AssistanceConfig) -> str:
 def adapt_value(law: AssistanceConfig) -> str:
     """The fading help as a CSV value: the rule's name ('progressive', 'error') or 'off'."""
     return law.adapt.rule.value if law.adapt.enabled else FADING_OFF
+
+
+def fading_words(adapt: AdaptConfig) -> str:
+    """The fading rule in the therapist's words (the console's *In use* line), with the
+    choices after a miss and after a series when they are not the rule's own."""
+    words = RULE_WORDS[adapt.rule]
+    if adapt.rule is AdaptRule.PROGRESSIVE:
+        words += f", {FADE_WORDS[adapt.fade]}"
+    if adapt.after_miss is AfterMiss.HOLD:
+        words += f"; after a miss the help {AFTER_MISS_WORDS[adapt.after_miss]}"
+    if adapt.after_series is SeriesEnd.LAST_SUCCESS:
+        words += f"; after a series it keeps {SERIES_END_WORDS[adapt.after_series]}"
+    return words

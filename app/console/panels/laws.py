@@ -25,9 +25,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 import viser
 
-from app.assist.adapt import next_gains
+from app.assist.adapt import next_gains, series_end_gains
 from app.assist.presets import FADE_WORDS, RULE_WORDS, STIFFNESS_WORDS, TARGET_WORDS
 from app.assist.reference import reference_for
+from app.assist.run_help import AFTER_MISS_WORDS, SERIES_END_WORDS, fading_words, help_words
 from app.assist.stiffness import normal_stiffness_profile
 from app.config import AssistanceConfig, NormalStiffness, TargetLaw, bounds
 from app.config_assist import AdaptConfig, AdaptRule
@@ -60,6 +61,8 @@ K_N_RANGE = (5.0, AdaptConfig.model_fields["k_max"].default)
 SERIES_MAX = 10
 RULES = {words: rule for rule, words in RULE_WORDS.items()}
 FADES = {words: speed for speed, words in FADE_WORDS.items()}
+AFTER_MISS = {words: choice for choice, words in AFTER_MISS_WORDS.items()}
+SERIES_END = {words: choice for choice, words in SERIES_END_WORDS.items()}
 ALLOWANCE_S = (1.0, 60.0)  # the slider's span of the time allowed to reach B [s]
 
 
@@ -88,6 +91,7 @@ class LawsBox:
         self.console = console
         self.owner = console.owner
         self._series_left = 0  # runs still to play in the series under way
+        self._in_series = False  # a series is under way (its last run too)
         gui, cb = console.server.gui, console.callback
         law = console.state.scenario.assistance
         with gui.add_folder("How the help works", expand_by_default=False):
@@ -147,6 +151,18 @@ class LawsBox:
                 "(default: the trial's time limit); the child's own pace within it is never "
                 "an error",
             )  # fmt: skip
+            self.after_miss = gui.add_dropdown(
+                "After a miss, the help", tuple(AFTER_MISS),
+                initial_value=AFTER_MISS_WORDS[law.adapt.after_miss],
+                hint="goes up again for the next run, or stays at the level of the run that "
+                "missed (your choice)",
+            )  # fmt: skip
+            self.series_end = gui.add_dropdown(
+                "When a series is over, keep", tuple(SERIES_END),
+                initial_value=SERIES_END_WORDS[law.adapt.after_series],
+                hint="the help of the series' last run, or that of its last run in which the "
+                "child reached B (in time), for the runs that follow",
+            )  # fmt: skip
             self.least_button = gui.add_button(
                 "Find the least help", hint="tries the gentle family (Guide along the path) at "
                 "scales from 1/16 to 4 and uses the gentlest that brings this child to B with "
@@ -203,12 +219,16 @@ class LawsBox:
         lag_free = min(law.lag_free, lead / 2)
         if self.rule.value not in RULES or self.fade.value not in FADES:
             raise ValueError("pick one of the listed rules and speeds of fading")
+        if self.after_miss.value not in AFTER_MISS or self.series_end.value not in SERIES_END:
+            raise ValueError("pick one of the listed choices after a miss and after a series")
         limit = self.console.state.scenario.trial.time_limit
         allowance = c(self.allowance, *ALLOWANCE_S, self._allowance(law))
         adapt = law.adapt.model_copy(update={
             "enabled": bool(self.fading.value), "rule": RULES[self.rule.value],
             "fade": FADES[self.fade.value],
             "time_allowance": None if abs(allowance - limit) < 1e-9 else allowance,
+            "after_miss": AFTER_MISS[self.after_miss.value],
+            "after_series": SERIES_END[self.series_end.value],
         })  # fmt: skip
         return law.model_copy(
             update={
@@ -236,27 +256,33 @@ class LawsBox:
         n = int(self.console.clamp_number(self.n_runs, 1, SERIES_MAX, 5, client))
         self._series_left = n - 1
         self._series_start = len(self.console.state.session.runs)
+        self._in_series = True
         try:
             self.console.replay.play_assisted(client)
         except Exception:
-            self._series_left = 0
+            self._series_left, self._in_series = 0, False
             raise
         self.console.notify("Series", f"run 1 of {n}", client=client)
 
     def run_over(self, request: RunRequest, stored: bool) -> None:
         """(Owner.) A run of the loop is over: the series goes on with the next run, with the
         gains the fading help gives after this one, unless it was not stored (stopped, E-stop)
-        or the session changed."""
-        if self._series_left <= 0 or request.kind is not RecordingKind.ASSISTED:
+        or the session changed. After its last run the gains its law chose to keep are in use
+        (:func:`app.assist.adapt.series_end_gains`)."""
+        if not self._in_series or request.kind is not RecordingKind.ASSISTED:
             return
         state = self.console.state
         if not stored or state.latch.is_set() or request.session_name != state.session.name:
-            self._series_left = 0
+            self._series_left, self._in_series = 0, False
             self.console.notify("Series ended", "the last run was not stored", "error")
             return
-        self._series_left -= 1
         law = state.scenario.assistance
         done = state.session.runs[self._series_start :]
+        if self._series_left <= 0:  # the series' last run
+            self._in_series = False
+            self._end_series(done)
+            return
+        self._series_left -= 1
         last = done[-1]
         if law.adapt.enabled and state.model is not None:
             earlier = [(r.gains, r.metrics) for r in done[:-1]]
@@ -300,11 +326,23 @@ class LawsBox:
 
         return self.owner.job(lambda: least_help(scenario, model), then)
 
+    def _end_series(self, done: Sequence[Recording]) -> None:
+        """The gains to go on with after the series ``done``, as its law chose."""
+        state = self.console.state
+        adapt = state.scenario.assistance.adapt
+        if not adapt.enabled or not done:
+            return
+        runs = [(r.gains, r.metrics) for r in done]
+        gains = series_end_gains(runs, adapt, state.scenario.trial.time_limit)
+        if gains != state.gains:
+            self.console.gains.set_gains(gains)
+        self.console.notify("Series over", f"in use now: {help_words(gains)}")
+
     def _next_run(self) -> None:
         try:
             self.console.replay.play_assisted()
         except Exception as e:
-            self._series_left = 0
+            self._series_left, self._in_series = 0, False
             self.console.report(e, None, "the series")
 
     # --- view ---------------------------------------------------------------------------------
@@ -329,6 +367,9 @@ class LawsBox:
         self.fading.value = law.adapt.enabled
         self.rule.value = RULE_WORDS[law.adapt.rule]
         self.fade.value = FADE_WORDS[law.adapt.fade]
+        self.after_miss.value = AFTER_MISS_WORDS[law.adapt.after_miss]
+        self.series_end.value = SERIES_END_WORDS[law.adapt.after_series]
+        self.after_miss.visible = self.series_end.visible = law.adapt.enabled
         self.allowance.value = self._allowance(law)
         progressive = law.adapt.rule is AdaptRule.PROGRESSIVE
         self.rule.visible = law.adapt.enabled
@@ -341,7 +382,7 @@ class LawsBox:
             "In use: **the paper's help**." if paper else
             f"In use: target **{TARGET_WORDS[law.target]}**, stiffness across the path "
             f"**{STIFFNESS_WORDS[law.normal_stiffness]}**"
-            + (f", **help fades**: {_fading_words(law.adapt)}." if law.adapt.enabled else ".")
+            + (f", **help fades**: {fading_words(law.adapt)}." if law.adapt.enabled else ".")
         )  # fmt: skip
 
     def _draw_profile(self) -> None:
@@ -369,10 +410,3 @@ class LawsBox:
             for r in runs[-10:]
         )
         self.trend_md.content = f"Reached B (✔, in seconds) or not (✘), the last runs: {marks}"
-
-
-def _fading_words(adapt: AdaptConfig) -> str:
-    """The fading rule in the therapist's words."""
-    if adapt.rule is AdaptRule.ERROR:
-        return RULE_WORDS[adapt.rule]
-    return f"{RULE_WORDS[adapt.rule]}, {FADE_WORDS[adapt.fade]}"

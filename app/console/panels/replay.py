@@ -11,6 +11,7 @@ import viser
 
 from app.assist.presets import preset_words
 from app.assist.reference import reference_for
+from app.assist.run_help import faded_from, faded_words, law_short, run_law
 from app.assist.waiting import make_controller
 from app.console.live import LivePlots, progress_words
 from app.console.loop import SPEEDS, RunRequest
@@ -20,7 +21,7 @@ from app.console.plots import DISTANCE, FORCE, TimePlot
 from app.console.state import BASELINE, MODEL, RUNS, SESSION, TRIALS
 from app.kinds import RecordingKind
 from app.metrics import flung_words
-from app.session import Recording
+from app.session import Recording, Session
 from app.sim.world import SimRun
 
 if TYPE_CHECKING:
@@ -34,32 +35,50 @@ OLDER = "*"  # marks a run of an older model in the run table
 NONE = "(none)"
 PLOT_RATE_HZ = 100.0  # samples drawn per second of a recording
 OWN_VALUES = "own values"
+LAW_KEYS = "abcdefghijklmnopqrstuvwxyz"  # the law column's keys, explained under the table
 # the run table's columns: the units in the headers once, numbers only in the cells
 TABLE_HEAD = (
-    "| run | to B<br>[s] | along<br>[mm] | across<br>[mm] | peak<br>[N] | smooth "
-    "| in tube<br>[%] |",
-    "|:--|--:|--:|--:|--:|--:|--:|",
+    "| run | k T/N<br>[N/m] | law | to B<br>[s] | along<br>[mm] | across<br>[mm] | peak<br>[N] "
+    "| smooth | in tube<br>[%] |",
+    "|:--|--:|:-:|--:|--:|--:|--:|--:|--:|",
 )
 TABLE_KEY = (
-    "_To B: when the token was dropped in B (no: never; flung: dropped while the robot moved "
-    "faster than a placement, at that speed). Along, across: how far the hand "
+    "_k T/N: the help's stiffness along the path (k_T) / across it (k_N). Law: how the help "
+    "worked, its key explained above (the moving target; the stiffness across the path; "
+    "fading help). To B: when the token was dropped in B (no: never; flung: dropped while "
+    "the robot moved faster than a placement, at that speed). Along, across: how far the hand "
     "stayed from the moving target, along and across the path (RMS). Peak: the largest force "
     "the robot pushed the child's hand with (as in Suggest gains). Smooth: closer to 0 is "
     "smoother (SPARC). In tube: share of the run inside the learnt band._"
 )
 
 
-def setting_words(rec: Recording) -> str:
-    """The gains of a run in words: a Table 1 setting, or the sliders' own values."""
+def setting_words(rec: Recording, session: Session | None = None) -> str:
+    """The gains of a run in words: a Table 1 setting, 'faded from k_T …, k_N … N/m (run n)'
+    for a run of fading help in ``session``, or the sliders' own values."""
     preset = rec.gains.preset if rec.gains is not None else None
+    before = faded_from(session, rec) if session is not None else None
+    if before is not None:
+        return faded_words(before)
     return OWN_VALUES if not preset else preset_words(preset)
 
 
-def run_label(rec: Recording) -> str:
+def run_label(rec: Recording, session: Session | None = None) -> str:
     """A run as the *Plot run* list names it."""
     if rec.kind is RecordingKind.UNASSISTED:
         return BASELINE_LABEL
-    return f"Run {rec.id}: {setting_words(rec)}"
+    return f"Run {rec.id}: {setting_words(rec, session)}"
+
+
+def law_keys(shown: list[Recording]) -> dict[str, str]:
+    """The law column's key of each law of the runs ``shown`` (short words -> 'a', 'b', …), in
+    the order the rows show them."""
+    keys: dict[str, str] = {}
+    for rec in shown:
+        if rec.kind is RecordingKind.ASSISTED:
+            words = law_short(run_law(rec))
+            keys.setdefault(words, LAW_KEYS[min(len(keys), len(LAW_KEYS) - 1)])
+    return keys
 
 
 def _page_label(first: int, n: int) -> str:
@@ -88,8 +107,9 @@ def _thin(rec: Recording, *signals: np.ndarray | None) -> tuple[np.ndarray, ...]
     return tuple(out)
 
 
-def table_row(rec: Recording, current_model: int | None) -> str:
-    """One run of the run table: a short name, then numbers in the headers' units."""
+def table_row(rec: Recording, current_model: int | None, keys: dict[str, str] | None = None) -> str:
+    """One run of the run table: a short name, its gains and the key of its law (in ``keys``,
+    :func:`law_keys` of the rows shown), then numbers in the headers' units."""
     m = rec.metrics
 
     def num(v: float | None, scale: float = 1.0, fmt: str = ".1f") -> str:
@@ -105,21 +125,31 @@ def table_row(rec: Recording, current_model: int | None) -> str:
     to_b += "" if flung is None else f" ({flung})"
     along, across = num(m.rms_dev_t, 1e3), num(m.rms_dev_n, 1e3)  # m -> mm
     tube = num(m.share_in_tube, 100.0, ".0f")
-    cells = (name, to_b, along, across, num(m.peak_f_master), num(m.sparc, fmt=".2f"), tube)
+    run = rec.kind is RecordingKind.ASSISTED
+    g = rec.gains if run else None
+    k = "–" if g is None else f"{g.tangential.k:.0f}/{g.normal.k:.0f}"
+    key = (keys or law_keys([rec])).get(law_short(run_law(rec)), "–") if run else "–"
+    cells = (name, k, key, to_b, along, across, num(m.peak_f_master),
+             num(m.sparc, fmt=".2f"), tube)  # fmt: skip
     return "| " + " | ".join(cells) + " |"
 
 
-def settings_legend(shown: list[Recording], current_model: int | None) -> str:
-    """The settings of the rows shown, in words, one line per setting: 'Runs 7, 5: …'."""
+def settings_legend(
+    shown: list[Recording], current_model: int | None, session: Session | None = None
+) -> str:
+    """The settings of the rows shown, in words, one line per setting ('Runs 7, 5: …'; a run
+    of fading help: 'Run 8: faded from … (run 7)'), then one line per law key ('a: target
+    the paper's, across the path fixed, fading off')."""
     by_setting: dict[str, list[str]] = {}
     lines = []
     for rec in shown:
         if rec.kind is RecordingKind.UNASSISTED:
             lines.append(f"{BASELINE_ROW}: {BASELINE_LABEL.lower()}, the child without help")
         else:
-            by_setting.setdefault(setting_words(rec), []).append(str(rec.id))
+            by_setting.setdefault(setting_words(rec, session), []).append(str(rec.id))
     for words, ids in by_setting.items():
         lines.append(f"{'Run' if len(ids) == 1 else 'Runs'} {', '.join(ids)}: {words}")
+    lines += [f"Law {key}: {words}" for words, key in law_keys(shown).items()]
     if any(r.kind is RecordingKind.ASSISTED and r.model_version != current_model for r in shown):
         lines.append(f"{OLDER} made with an older model")
     return "  \n".join(lines)
@@ -305,12 +335,20 @@ class ReplayPanel:
         if not shown:
             self.metrics.content = "_No runs yet._"
             return
-        rows = [*TABLE_HEAD, *(table_row(rec, current) for rec in shown)]
-        legend = settings_legend(shown, current)
+        keys = law_keys(shown)
+
+        def key(rec: Recording) -> str:
+            return (
+                keys.get(law_short(run_law(rec)), "") if rec.kind is RecordingKind.ASSISTED else ""
+            )
+
+        rows = [*TABLE_HEAD, *(table_row(rec, current, key(rec)) for rec in shown)]
+        legend = settings_legend(shown, current, session)
         self.metrics.content = "\n".join(rows) + f"\n\n{legend}\n\n{TABLE_KEY}"
 
     def _runs_list(self) -> None:
-        labels = tuple(run_label(r) for r in self._recordings()) or (NONE,)
+        session = self.console.state.session
+        labels = tuple(run_label(r, session) for r in self._recordings()) or (NONE,)
         self.pick.options = labels
         self.pick.value = labels[-1]  # the newest run
         self.plot_run()
@@ -327,7 +365,8 @@ class ReplayPanel:
         """Deviation and child force in T-N of the run picked (Fig. 11)."""
         if self.live.active(self.plot_dev):
             return  # the live run is drawn; the newest run is picked when it is stored
-        by_label = {run_label(r): r for r in self._recordings()}
+        session = self.console.state.session
+        by_label = {run_label(r, session): r for r in self._recordings()}
         rec = by_label.get(self.pick.value)
         if rec is None or rec.dev_tn is None:
             self.plot_dev.clear()
