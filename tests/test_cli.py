@@ -333,7 +333,7 @@ def test_table_shows_the_smoothness_and_the_share_in_the_tube(demo_session):
 
 def test_metrics_command_writes_every_metric_of_every_recording(demo_session, tmp_path, capsys):
     from app.metrics import Metrics
-    from app.metrics_table import COLUMNS, DERIVED_COLUMNS, RECORDING_COLUMNS
+    from app.metrics_table import COLUMNS, DERIVED_COLUMNS, HELP_COLUMNS, RECORDING_COLUMNS
 
     SessionStore(tmp_path).save(demo_session)
     out = tmp_path / "tables" / "metrics.csv"
@@ -342,7 +342,8 @@ def test_metrics_command_writes_every_metric_of_every_recording(demo_session, tm
     header, *rows = list(csv.reader(out.read_text().splitlines()))
     assert tuple(header) == COLUMNS and len(set(header)) == len(header)
     n_fields = len(Metrics.model_fields)
-    assert len(header) == len(RECORDING_COLUMNS) + n_fields + len(DERIVED_COLUMNS)
+    fixed = len(RECORDING_COLUMNS) + len(HELP_COLUMNS) + len(DERIVED_COLUMNS)
+    assert len(header) == fixed + n_fields
     # the SI unit of each field, as its description gives it, ends the column's name
     named = {"time_to_b_s", "rms_dev_n_m", "peak_f_child_N", "work_robot_J", "sparc",
              "peak_speed_m_per_s", "initial_direction_error_rad", "share_in_tube"}  # fmt: skip

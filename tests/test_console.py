@@ -478,14 +478,17 @@ def test_play_assisted_animates_and_stores_the_run_with_metrics(learnt):
     run = saved(learnt).runs[0]
     assert run.gains == table1("N<T", 3) and run.metrics.success
     assert run.model_version == saved(learnt).model.version
-    # a short row: the run's number, then numbers in the headers' units; the setting in words
-    m = run.metrics
+    # a short row: the run's number, its k T/N and law key, then numbers in the headers' units;
+    # the setting and the law in words under the table
+    m, g = run.metrics, run.gains
     row = (
-        f"| 1 | {m.time_to_b:.2f} | {m.rms_dev_t * 1e3:.1f} | {m.rms_dev_n * 1e3:.1f} "
+        f"| 1 | {g.tangential.k:.0f}/{g.normal.k:.0f} | a | {m.time_to_b:.2f} "
+        f"| {m.rms_dev_t * 1e3:.1f} | {m.rms_dev_n * 1e3:.1f} "
         f"| {m.peak_f_master:.1f} | {m.sparc:.2f} | {m.share_in_tube * 100:.0f} |"
     )
     assert row in r.metrics.content
     assert "Run 1: Lead along the path, firm (N<T\u00a0SN=3)" in r.metrics.content
+    assert "Law a: target the paper's, across the path fixed, fading off" in r.metrics.content
     assert "to B<br>[s]" in r.metrics.content and "peak<br>[N]" in r.metrics.content
     # the plots hold the run's T-N deviation (mm, to 0.1 mm) and child force at 100 Hz
     t, dev_t, dev_n = r.plot_dev.handle.data

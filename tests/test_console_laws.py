@@ -130,3 +130,31 @@ def test_the_least_help_is_found_and_used(learnt):
     adapt = learnt.state.scenario.assistance.adapt
     assert adapt.fade is FadeSpeed.QUICKLY and adapt.time_allowance == 8.0
     assert "×0.5 after each success" in laws.law_md.content
+
+
+def test_a_series_can_end_on_the_last_help_that_worked(learnt):
+    """*Play a series* with 'When a series is over, keep: the last help that worked': a series
+    whose last run misses leaves the gains of its last successful run in use."""
+    from app.assist.adapt import succeeded
+    from app.assist.run_help import SERIES_END_WORDS
+    from app.config_assist import SeriesEnd
+
+    laws, state = learnt.gains.laws, learnt.state
+    laws.fading.value = True
+    laws.fade.value = FADE_WORDS[FadeSpeed.QUICKLY]
+    laws.series_end.value = SERIES_END_WORDS[SeriesEnd.LAST_SUCCESS]
+    laws.apply()
+    adapt = state.scenario.assistance.adapt
+    assert adapt.after_series is SeriesEnd.LAST_SUCCESS and laws.series_end.visible
+    assert "the last help that worked" in laws.law_md.content
+    learnt.gains.set_gains(table1("T<N", 1))  # the gentle start misses; up, then down, …
+    laws.n_runs.value = 6
+    laws.play_series()
+    assert wait_until(lambda: len(state.session.runs) == 6, timeout=120)
+    assert learnt.loop.wait_idle(30)
+    runs, limit = state.session.runs, state.scenario.trial.time_limit
+    worked = [succeeded(r.metrics, adapt, limit) for r in runs]
+    assert any(worked) and not worked[-1]  # the scene: a success, and the last run missed
+    last_ok = runs[max(i for i, ok in enumerate(worked) if ok)]
+    assert wait_until(lambda: state.gains == last_ok.gains, timeout=5)
+    assert last_ok.gains != runs[-1].gains

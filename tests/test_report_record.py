@@ -110,7 +110,8 @@ def test_a_faded_run_says_where_its_help_came_from(demo_session):
         g = before.gains
         assert row[6] == (f"faded from k_T {g.tangential.k:.0f}, k_N {g.normal.k:.0f} N/m "
                           f"(run {before.id})")  # fmt: skip
-        assert row[5].endswith("help fades")
+        assert row[5] == law_words(session.runs[0].assistance)  # the series' law, in words
+        assert "help fades" in row[5]
 
 
 def test_no_notes_and_no_runs_are_said(demo_session):
