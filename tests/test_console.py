@@ -646,7 +646,7 @@ def test_baseline_replay_is_stored_as_the_baseline(console):
     baseline = saved(console).baseline
     assert baseline is not None and not baseline.metrics.success  # Fig. 7: the child misses B
     content = console.replay.metrics.content
-    assert "| alone | no |" in content and "alone: unassisted baseline" in content
+    assert "| alone | – | – | no |" in content and "alone: unassisted baseline" in content
 
 
 def test_therapist_force_plot_of_a_chosen_trial(learnt):

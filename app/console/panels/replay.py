@@ -336,13 +336,7 @@ class ReplayPanel:
             self.metrics.content = "_No runs yet._"
             return
         keys = law_keys(shown)
-
-        def key(rec: Recording) -> str:
-            return (
-                keys.get(law_short(run_law(rec)), "") if rec.kind is RecordingKind.ASSISTED else ""
-            )
-
-        rows = [*TABLE_HEAD, *(table_row(rec, current, key(rec)) for rec in shown)]
+        rows = [*TABLE_HEAD, *(table_row(rec, current, keys) for rec in shown)]
         legend = settings_legend(shown, current, session)
         self.metrics.content = "\n".join(rows) + f"\n\n{legend}\n\n{TABLE_KEY}"
 
