@@ -9,10 +9,10 @@ from html.parser import HTMLParser
 import pytest
 
 from app.assist.presets import law_words, table1_presets
+from app.assist.run_help import HELP_LEVELS, help_level
 from app.config import AssistanceConfig, Scenario
 from app.pipeline import record_series, set_notes
 from app.report.html import render_report
-from app.report.record import HELP_LEVELS, help_level
 from app.session import replace
 
 
@@ -110,9 +110,8 @@ def test_a_faded_run_says_where_its_help_came_from(demo_session):
         g = before.gains
         assert row[6] == (f"faded from k_T {g.tangential.k:.0f}, k_N {g.normal.k:.0f} N/m "
                           f"(run {before.id})")  # fmt: skip
-        assert (
-            "help fades" in row[5]
-        )  # the rule's words follow (e.g. "steadily after each success")
+        assert row[5] == law_words(session.runs[0].assistance)  # the series' law, in words
+        assert "help fades" in row[5]
 
 
 def test_no_notes_and_no_runs_are_said(demo_session):
