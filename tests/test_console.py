@@ -312,6 +312,9 @@ def test_a_child_who_moves_on_their_own_is_set_in_the_profile(console):
     assert (child.effort.strength, child.effort.pace, child.spasticity.damping) == (8.0, 9.0, 20.0)
     assert child.effort.weakness == 0.0 and child.stiffness == (20.0, 22.0)  # the rest kept
     console.sessions.new_session()  # the same child in a new session: the sliders show it
+    said = console.messages[-1]  # the therapist is told whose profile the new session keeps
+    assert said.title == "New session" and child.pseudonym in said.body
+    assert "another child" in said.body
     d.effort.value = 0.0
     console.sessions.picker.value = console.state.session.name
     console.sessions.open_picked()

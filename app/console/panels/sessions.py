@@ -86,7 +86,14 @@ class SessionsPanel:
     def new_session(self, client: viser.ClientHandle | None = None) -> None:
         self._idle()
         self.console.state.new_session()
-        self.console.notify("New session", self.console.state.session.name, "success", client)
+        session = self.console.state.session
+        self.console.notify(
+            "New session",
+            f"{session.name} for child {session.scenario.child.pseudonym} (the same child profile: "
+            "for another child, set the Child panel and press New code)",
+            "success",
+            client,
+        )
 
     def export_json(self, client: viser.ClientHandle | None = None) -> tuple[str, bytes]:
         """The open session as its JSON file, sent to the client as a download."""
