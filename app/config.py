@@ -414,6 +414,32 @@ class SafetyConfig(_Model):
     )
 
 
+class DeviceConfig(_Model):
+    """The link to the robots (app/device, docs/devices.md): the host's watchdog and the
+    emulator's. Not part of a scenario: it belongs to the machine, not to the child."""
+
+    host_watchdog: float = Field(
+        default=0.010,
+        ge=0.002,
+        le=1.0,
+        description="no state from the device for this long: the E-stop is set and the run "
+        "ends as a device fault [s]",
+    )
+    device_watchdog_periods: int = Field(
+        default=2,
+        ge=1,
+        le=100,
+        description="the device sets its forces to zero when no command came for this many "
+        "control periods [-]",
+    )
+    reply_timeout: float = Field(
+        default=1.0,
+        gt=0.0,
+        le=30.0,
+        description="how long the host waits for the device to answer a lifecycle request [s]",
+    )
+
+
 class LearnConfig(_Model):
     """GMM/GMR learning of the demonstrations, (5)-(16)."""
 

@@ -39,6 +39,26 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise UserError(str(e)) from None
 
 
+def cmd_emulator(args: argparse.Namespace) -> int:
+    """The simulated robots behind the UDP protocol, until killed (docs/devices.md)."""
+    from app.device.emulator import Faults, main
+
+    for name in ("delay", "jitter", "stall_ms"):
+        if getattr(args, name) < 0:
+            raise UserError(f"--{name.replace('_', '-')} must be 0 or more milliseconds")
+    if not 0.0 <= args.loss < 1.0:
+        raise UserError(f"--loss is a fraction of packets from 0 to below 1, got {args.loss}")
+    faults = Faults(
+        delay=args.delay / 1e3, jitter=args.jitter / 1e3, loss=args.loss,
+        stall_at=args.stall_at, stall=args.stall_ms / 1e3, disconnect_at=args.disconnect_at,
+        seed=args.seed,
+    )  # fmt: skip
+    try:
+        return main(args.port, args.host, faults, realtime=not args.no_realtime)
+    except OSError as e:
+        raise UserError(f"cannot listen on udp://{args.host}:{args.port}: {e.strerror}") from None
+
+
 def add(sub: argparse._SubParsersAction) -> None:
     """The long-running sub-commands."""
     serve = sub.add_parser("serve", help="start the therapist's console (viser, in the browser)")
@@ -52,6 +72,20 @@ def add(sub: argparse._SubParsersAction) -> None:
     serve.add_argument("--session", type=session_name_arg, help="session to open or create by name")
     add_sessions(serve)
     serve.set_defaults(func=cmd_serve)
+    emu = sub.add_parser("emulator", help="the simulated robots in a process of their own, over UDP")
+    emu.add_argument("--port", type=port_arg, required=True, help="UDP port (0 = any free)")
+    emu.add_argument("--host", default="127.0.0.1", help="address (default 127.0.0.1)")
+    emu.add_argument("--delay", type=float, default=0.0, help="one-way delay [ms]")
+    emu.add_argument("--jitter", type=float, default=0.0, help="+- jitter around it [ms]")
+    emu.add_argument("--loss", type=float, default=0.0, help="fraction of packets lost [0-1)")
+    emu.add_argument("--stall-at", type=float, help="stall at this many s after activation")
+    emu.add_argument("--stall-ms", type=float, default=0.0, help="how long the stall lasts [ms]")
+    emu.add_argument("--disconnect-at", type=float, help="go silent this many s after activation")
+    emu.add_argument("--seed", type=int, default=0, help="seed of the loss and jitter")
+    emu.add_argument(
+        "--no-realtime", action="store_true", help="do not ask for real-time scheduling"
+    )
+    emu.set_defaults(func=cmd_emulator)
     from app.sweep.engine import Backend
 
     sweep = sub.add_parser("sweep", help="run the method on a population of scenarios")

@@ -11,6 +11,11 @@ One :class:`World` runs one trial or run at a time in one of three modes:
 
 ``step()`` advances one control period; ``run()`` steps until the trial ends and returns its
 :class:`SimRun`. The world is deterministic: the same inputs give the same samples.
+
+The world is the host side: the controllers, the safety layer, the trial logic and the record.
+The robots, the child and the token are the plant behind a :class:`~app.device.types.Device`
+(default: the simulated robots in this process, :class:`~app.device.sim.SimDevice`): one
+command in, one state out per period (docs/devices.md).
 """
 
 from __future__ import annotations
@@ -18,15 +23,20 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal, Protocol
 
+import math
+import time
+
 import numpy as np
 
 from app.config import Scenario
+from app.device.plant import token_in_b
+from app.device.sim import SimDevice
+from app.device.types import Command, Device, DeviceFault, FaultCode, State
+from app.device.views import StateViews
 from app.kinds import RecordingKind
-from app.sim.active_child import make_child
-from app.sim.field import PlayField, TokenState
-from app.sim.master import PlanarArm
+from app.sim.field import TokenState
 from app.sim.safety import MasterSafety
-from app.sim.slave import SlaveRobot
+from app.sim.slave import phantom_joint_angles
 from app.sim.teleop import CartesianPID
 from app.sim.therapist import TherapistCoupling
 
@@ -112,7 +122,8 @@ class SimRun:
     pick_time: float | None
     drop_time: float | None
     token_in_b: bool
-    stopped: Literal["placed", "time_limit", "estop"]
+    stopped: Literal["placed", "time_limit", "estop", "fault"]
+    fault: str | None = None  # stopped == "fault": why the device faulted, for people
 
     @property
     def t(self) -> np.ndarray:
@@ -139,20 +150,23 @@ _PAIRS = {
 
 
 class World:
-    """Everything that moves, advanced at the control rate."""
+    """The host side of the robots, advanced at the control rate: controllers, safety, trial
+    logic, record. The plant is ``device`` (default: the simulated robots)."""
 
-    def __init__(self, scenario: Scenario, latch: Latch | None = None) -> None:
+    def __init__(
+        self, scenario: Scenario, latch: Latch | None = None, device: Device | None = None
+    ) -> None:
         """``latch`` is the emergency stop shared with whoever may press it (any thread): once
-        set, the world halts from its next step on (see :meth:`emergency_stop`)."""
+        set, the world halts from its next step on (see :meth:`emergency_stop`); a device fault
+        sets it (if it can be set). ``device`` is the plant (None: the simulated robots); the
+        world configures and activates it."""
         self.scenario = scenario
         self.latch = latch
         self.dt = scenario.control.dt
-        self.master = PlanarArm(scenario.master)
-        self.slave = SlaveRobot(scenario.slave)
-        self.field = PlayField(scenario.field, self.slave)
-        self.child = make_child(scenario.child, scenario.field)
-        self.coupling = TherapistCoupling(scenario.therapist)
+        self.device: Device = SimDevice() if device is None else device
+        self._views: StateViews | None = None
         ctl = scenario.control
+        self.coupling = TherapistCoupling(scenario.therapist)  # F_th of an emulated hand, (4)
         self.safety = MasterSafety(scenario.safety, scenario.field)
         self.master_pid = CartesianPID(ctl.master_pid, scenario.safety.master_force_limit)
         self.slave_pid = CartesianPID(ctl.slave_pid, ctl.slave_force_limit)
@@ -160,7 +174,35 @@ class World:
         self.mode: Mode = U
         self.hand_source: HandSource | None = None
         self.controller: AssistController | None = None
+        self.fault: str | None = None
+        self.device.configure(scenario)
+        self.device.activate()
         self.reset()
+
+    # --- the plant, seen from the host ------------------------------------------------------
+    def _plant(self):
+        plant = getattr(self.device, "plant", None)
+        if plant is not None:
+            return plant
+        if self._views is None:
+            self._views = StateViews(self.scenario)
+        self._views.update(self.state)
+        return self._views
+
+    @property
+    def master(self):
+        """The master arm (the simulated one; for another device, a view of its last state)."""
+        return self._plant().master
+
+    @property
+    def slave(self):
+        """The slave robot (simulated, or a view of the device's last state)."""
+        return self._plant().slave
+
+    @property
+    def field(self):
+        """The play field and token (simulated, or a view of the device's last state)."""
+        return self._plant().field
 
     # --- set-up -----------------------------------------------------------------------------
     def reset(
@@ -177,32 +219,33 @@ class World:
             raise ValueError("a demonstration needs the therapist's hand")
         if mode is A and controller is None:
             raise ValueError("an assisted run needs an assistance controller")
+        limit = self.scenario.trial.time_limit if time_limit is None else time_limit
+        if not limit > 0.0:
+            raise ValueError(f"time_limit must be a positive number of seconds, got {limit!r}")
         self.mode, self.hand_source, self.controller = mode, hand, controller
         ax, ay = self.scenario.field.box_a.center
-        self.master.reset_at(ax, ay)
-        self.slave.reset_at(ax, ay)
-        self.field.reset()
-        self.child.reset()
+        self.halted_at: float | None = None
+        self.fault = None
+        self._device_lost = False
+        self.k = 0
+        self.t = 0.0
+        try:
+            self.state: State = self.device.reset(ax, ay)
+        except DeviceFault as e:
+            self._fault(e)
         self.master_pid.reset()
         self.slave_pid.reset()
         if controller is not None:
             controller.reset(ax, ay)
         self.safety.reset(ax, ay)
-        self.halted_at: float | None = None
-        self.k = 0
-        self.t = 0.0
         self.hand = (ax, ay, 0.0, 0.0)
         self.f_child = self.f_master = self.f_therapist = (0.0, 0.0)
         self.target = self.x_des = (ax, ay)
         self.placed_at: float | None = None
-        limit = self.scenario.trial.time_limit if time_limit is None else time_limit
-        if not limit > 0.0:
-            raise ValueError(f"time_limit must be a positive number of seconds, got {limit!r}")
         self.time_limit = limit
         self._n_max = int(round(limit / self.dt))
         self._rows: list[float] = []
         self._columns = COMMON + EXTRA[mode]
-        self.field.update_coil(ax, ay, 0.0)
 
     # --- the control period -----------------------------------------------------------------
     def step(self) -> None:
@@ -212,23 +255,24 @@ class World:
         if self.halted_at is not None:
             self._step_halted()
             return
-        dt, t = self.dt, self.t
-        m, s = self.master, self.slave
-        mx, my, mvx, mvy = m.x, m.y, m.vx, m.vy
-        sx, sy, svx, svy = s.x, s.y, s.vx, s.vy
-        kx, ky = self.field.token_position
-        fcx, fcy = self.child.interact(mx, my, mvx, mvy, t)  # F_ch on the master, (3)
+        dt, t, st = self.dt, self.t, self.state
+        mx, my = st.master_xy
+        mvx, mvy = st.master_v
+        sx, sy = st.slave_xy
+        svx, svy = st.slave_v
+        kx, ky = _token_xy(st)
+        fcx, fcy = st.f_child  # F_ch on the master, (3), as the device senses it
         # Slave tracks the master in every mode: x_des,s = x_m (30)
         fsx, fsy = self.slave_pid.command(mx - sx, my - sy, mvx - svx, mvy - svy, dt)
-        mode = self.mode
+        mode, hand = self.mode, None
         if mode is D:
-            hx, hy, hvx, hvy = self.hand_source.hand(t, sx, sy, dt)
+            hx, hy, hvx, hvy = hand = self.hand_source.hand(t, sx, sy, dt)
+            # the emulated hand's force on the slave, (4): the device couples the same hand
             ftx, fty = self.coupling.force(hx, hy, hvx, hvy, sx, sy, svx, svy)
             fmx, fmy = self.reflection * ftx, self.reflection * fty  # DFR, Fig. 2
             fmx, fmy = self.safety.limit_force(fmx, fmy, mx, my, mvx, mvy)
-            fsx, fsy = fsx + ftx, fsy + fty  # F_ext,s = F_th (physical sign), (4)
             self._rows.extend((t, mx, my, sx, sy, kx, ky, fcx, fcy, fmx, fmy, hx, hy, ftx, fty))
-            self.hand, self.f_therapist = (hx, hy, hvx, hvy), (ftx, fty)
+            self.hand, self.f_therapist = hand, (ftx, fty)
         elif mode is A:
             ctl = self.controller
             dx, dy, dvx, dvy, tx, ty = ctl.step(self.k, fcx, fcy, mx, my)
@@ -243,16 +287,19 @@ class World:
             fmx = fmy = 0.0
             self._rows.extend((t, mx, my, sx, sy, kx, ky, fcx, fcy, fmx, fmy))
         self.f_child, self.f_master = (fcx, fcy), (fmx, fmy)
-        m.step(fmx + fcx, fmy + fcy, dt)  # (1) with F_ext,m = F_ch
-        s.step(fsx, fsy, dt)  # (2)
-        self.field.step(dt)  # the token, when it lies loose on the table
+        command = Command(self.k, time.monotonic(), (fmx, fmy), (fsx, fsy), False, hand)
         self.k += 1
         self.t = self.k * dt
-        self.field.update_coil(s.x, s.y, self.t)
-        if self.placed_at is None and self.field.state is TokenState.PLACED:
+        try:  # (1), (2) and the token over this period, in the device
+            self.state = self.device.exchange(command)
+        except DeviceFault as e:
+            self._fault(e)
+            return
+        token = self.state.token
+        if self.placed_at is None and token is not None and token.state is TokenState.PLACED:
             self.placed_at = self.t
 
-    # --- emergency stop ---------------------------------------------------------------------
+    # --- emergency stop and faults ----------------------------------------------------------
     def emergency_stop(self) -> None:
         """Halt both robots: from the next control step on (at the latest) the actuators
         command nothing and the brakes hold both robots where they are, whatever the child or
@@ -260,21 +307,33 @@ class World:
         steps the world; other threads set the world's ``latch`` instead."""
         if self.halted_at is None:
             self.halted_at = self.t
-        self._brake()
+        try:
+            self.state = self.device.halt()
+        except DeviceFault:  # a dead link: the device's own watchdog lets go of the robots
+            pass
 
-    def _brake(self) -> None:
-        m, s = self.master, self.slave
-        m.dq1 = m.dq2 = 0.0
-        m.vx = m.vy = 0.0
-        s.vx = s.vy = 0.0
+    def _fault(self, error: DeviceFault) -> None:
+        """The device faulted (or the host's watchdog found it silent): the E-stop latch is
+        set, the robots halted, and the run ends as ``stopped == "fault"``."""
+        if self.halted_at is None:
+            self.fault = error.reason
+        set_latch = getattr(self.latch, "set", None)
+        if callable(set_latch):
+            set_latch()
+        self.emergency_stop()
+
+    @property
+    def fault_code(self) -> FaultCode | None:
+        """Why the run ended in fault (None: it did not)."""
+        return self.state.fault if self.fault is not None else None
 
     def _step_halted(self) -> None:
         """One control period with the robots braked: no command, no motion, sample recorded."""
-        self._brake()
-        m, s = self.master, self.slave
-        mx, my, sx, sy = m.x, m.y, s.x, s.y
-        kx, ky = self.field.token_position
-        fcx, fcy = self.child.interact(mx, my, 0.0, 0.0, self.t)  # felt by the braked handle
+        st = self.state
+        mx, my = st.master_xy
+        sx, sy = st.slave_xy
+        kx, ky = _token_xy(st)
+        fcx, fcy = st.f_child  # felt by the braked handle
         row = [self.t, mx, my, sx, sy, kx, ky, fcx, fcy, 0.0, 0.0]
         if self.mode is D:
             row += [*self.hand[:2], 0.0, 0.0]
@@ -284,27 +343,38 @@ class World:
             self.x_des = (mx, my)
         self._rows.extend(row)
         self.f_child, self.f_master = (fcx, fcy), (0.0, 0.0)
+        command = Command(self.k, time.monotonic(), (0.0, 0.0), (0.0, 0.0), True, None)
         self.k += 1
         self.t = self.k * self.dt
+        if self.fault is None and not self._device_lost:  # braked periods go on
+            try:
+                self.state = self.device.exchange(command)
+            except DeviceFault:  # after the E-stop: it stays the cause; the link is let be
+                self._device_lost = True
 
     @property
     def halted(self) -> bool:
-        """The emergency stop was pressed in this run."""
+        """The emergency stop was pressed (or the device faulted) in this run."""
         return self.halted_at is not None
 
     def pose(self) -> Pose:
         """The current state for drawing both robots, the token and the forces."""
-        sx, sy = self.slave.position
+        st = self.state
+        q1, q2 = st.master_joints
+        l1 = self.scenario.master.link_lengths[0]
+        bx, by = self.scenario.master.base
+        token = st.token
+        slave_joints = st.slave_joints or phantom_joint_angles(self.scenario.slave, *st.slave_xy)
         return Pose(
             t=self.t,
             mode=self.mode,
-            master_joints=(self.master.q1, self.master.q2),
-            master_elbow=self.master.elbow_position(),
-            handle=(self.master.x, self.master.y),
-            slave_joints=self.slave.joint_angles(),
-            slave=(sx, sy),
-            token=self.field.token_position,
-            token_state=self.field.state,
+            master_joints=(q1, q2),
+            master_elbow=(bx + l1 * math.cos(q1), by + l1 * math.sin(q1)),  # PlanarArm's
+            handle=st.master_xy,
+            slave_joints=slave_joints,
+            slave=st.slave_xy,
+            token=_token_xy(st),
+            token_state=token.state if token is not None else TokenState.READY,
             hand=self.hand[:2],
             target=self.target,
             heading=self.controller.heading if self.controller is not None else 0.0,
@@ -329,7 +399,8 @@ class World:
 
     @property
     def done(self) -> bool:
-        """True once the token is placed and settled, at the time limit, or after an E-stop."""
+        """True once the token is placed and settled, at the time limit, or after an E-stop or
+        a device fault."""
         return self.halted_at is not None or self.k >= self._n_max or self._ready_to_stop()
 
     def run(self) -> SimRun:
@@ -367,13 +438,23 @@ class World:
     def record(self) -> SimRun:
         """The samples so far as a :class:`SimRun`."""
         signals = self.samples()
-        placed = self.field.state is TokenState.PLACED and self.field.token_in_box_b()
+        token = self.state.token
+        if self.fault is not None:
+            stopped = "fault"
+        else:
+            stopped = "estop" if self.halted else "placed" if self._ready_to_stop() else "time_limit"
         return SimRun(
             mode=self.mode,
             dt=self.dt,
             signals=signals,
-            pick_time=self.field.pick_time,
-            drop_time=self.field.drop_time,
-            token_in_b=placed,
-            stopped="estop" if self.halted else "placed" if self._ready_to_stop() else "time_limit",
+            pick_time=token.pick_time if token is not None else None,
+            drop_time=token.drop_time if token is not None else None,
+            token_in_b=token_in_b(self.scenario, token),
+            stopped=stopped,
+            fault=self.fault,
         )
+
+
+def _token_xy(state: State) -> tuple[float, float]:
+    """The token's centre, or NaN where the device knows no token."""
+    return state.token.xy if state.token is not None else (math.nan, math.nan)
