@@ -114,6 +114,11 @@ def to_recording(
             "a run halted by the emergency stop is not stored as a trial or run (its stop is "
             "recorded in the session's events)"
         )
+    if record.stopped == "fault":
+        raise ValueError(
+            f"a run ended by a device fault ({record.fault}) is not stored as a trial or run "
+            "(the fault is recorded in the session's events: app.device.events)"
+        )
     phase = record.signals.get("phase")
     if phase is not None and np.array_equal(phase, record.signals["t"]):
         phase = None  # the target ran with time: nothing to store

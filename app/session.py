@@ -230,7 +230,8 @@ def check_sample_times(label: str, rec: Recording, dt: float) -> None:
 class SessionEvent(_Base):
     """Something the session must remember that is not a recording: an emergency stop, its
     release, a change of the safety limits or of the assistance law, a console that stopped
-    during a run."""
+    during a run, a device fault that ended one (``device_fault``: an addition within schema
+    version 4, files without it load as they are)."""
 
     time: IsoTime = Field(description="ISO 8601 time of the event")
     kind: Literal[
@@ -240,6 +241,7 @@ class SessionEvent(_Base):
         "assistance_changed",
         "interrupted",
         "migrated",
+        "device_fault",
     ]
     during: RecordingKind | None = Field(
         default=None, description="the kind of run in progress, if any"

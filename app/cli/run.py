@@ -72,7 +72,7 @@ def add(sub: argparse._SubParsersAction) -> None:
     serve.add_argument("--session", type=session_name_arg, help="session to open or create by name")
     add_sessions(serve)
     serve.set_defaults(func=cmd_serve)
-    emu = sub.add_parser("emulator", help="the simulated robots in a process of their own, over UDP")
+    emu = sub.add_parser("emulator", help="the simulated robots in their own process, over UDP")
     emu.add_argument("--port", type=port_arg, required=True, help="UDP port (0 = any free)")
     emu.add_argument("--host", default="127.0.0.1", help="address (default 127.0.0.1)")
     emu.add_argument("--delay", type=float, default=0.0, help="one-way delay [ms]")

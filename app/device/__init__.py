@@ -11,7 +11,7 @@ from app.device.types import (  # noqa: F401 - the interface, imported from here
     Capabilities,
     Command,
     Device,
-    DeviceFault,
+    DeviceFaultError,
     FaultCode,
     Lifecycle,
     RobotCapabilities,

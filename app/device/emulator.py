@@ -13,6 +13,7 @@ are seconds after the first ACTIVATE.
 
 from __future__ import annotations
 
+import contextlib
 import heapq
 import json
 import os
@@ -82,10 +83,8 @@ class Emulator:
 
     def _send(self, data: bytes) -> None:
         if self.peer is not None:
-            try:
+            with contextlib.suppress(OSError):  # the host went away: its watchdog notices
                 self.sock.sendto(data, self.peer)
-            except OSError:
-                pass  # the host went away: its watchdog notices
 
     def _reply(self, kind: p.Kind, seq: int, ok: bool, body: dict) -> None:
         self._send(p.pack_reply(kind, seq, self.run, ok, body, time.monotonic()))
@@ -132,7 +131,10 @@ class Emulator:
                 self._reply(kind, seq, False, {"error": f"configuration refused: {e}"})
                 return
             caps = sim_capabilities(scenario)
-            self.plant, self.guard = SimPlant(scenario), Guard(caps)
+            old, self.guard = self.guard, Guard(caps)
+            if old is not None and old.reason is not None:  # a fault outlives a new host
+                self.guard.trip(old.fault, old.reason)
+            self.plant = SimPlant(scenario)
             self.next_tick = None  # the clock starts at the first reset
             self._reply(kind, seq, True, {"capabilities": caps.model_dump(mode="json")})
             return
@@ -264,8 +266,6 @@ def main(port: int, host: str, faults: Faults, realtime: bool = True) -> int:
     sock.setblocking(False)
     how = realtime_priority() if realtime else "normal scheduling"
     print(f"emulator listening on udp://{host}:{sock.getsockname()[1]}, {how}", flush=True)
-    try:
+    with contextlib.suppress(KeyboardInterrupt):
         Emulator(sock, faults).serve()
-    except KeyboardInterrupt:
-        pass
     return 0

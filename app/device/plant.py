@@ -16,7 +16,7 @@ from app.config import ControlConfig, SafetyConfig, Scenario, bounds
 from app.device.types import (
     Capabilities,
     Command,
-    DeviceFault,
+    DeviceFaultError,
     FaultCode,
     Lifecycle,
     RobotCapabilities,
@@ -78,7 +78,7 @@ class Guard:
     def activate(self) -> None:
         """inactive -> active; refused in fault (a person clears it first)."""
         if self.lifecycle is Lifecycle.FAULT:
-            raise DeviceFault(self.fault, f"cannot activate in fault: {self.reason}")
+            raise DeviceFaultError(self.fault, f"cannot activate in fault: {self.reason}")
         self.lifecycle = Lifecycle.ACTIVE
 
     def deactivate(self) -> None:
@@ -96,9 +96,7 @@ class Guard:
         if self.lifecycle is Lifecycle.FAULT:
             self.lifecycle, self.fault, self.reason = Lifecycle.INACTIVE, FaultCode.NONE, None
 
-    def admit(
-        self, command: Command
-    ) -> tuple[tuple[float, float], tuple[float, float], bool]:
+    def admit(self, command: Command) -> tuple[tuple[float, float], tuple[float, float], bool]:
         """The actuator forces (master, slave) this command is allowed, and whether they were
         clamped: zero unless active; beyond a robot's max_force clamped in magnitude (direction
         kept); a non-finite force is refused and trips the fault. A brake command latches the

@@ -7,7 +7,7 @@ import time
 
 from app.config import Scenario
 from app.device.plant import Guard, SimPlant, sim_capabilities
-from app.device.types import Capabilities, Command, DeviceFault, FaultCode, Lifecycle, State
+from app.device.types import Capabilities, Command, DeviceFaultError, FaultCode, Lifecycle, State
 
 
 class SimDevice:
@@ -79,7 +79,7 @@ class SimDevice:
         fm, fs, self._clamped = guard.admit(command)
         if guard.lifecycle is Lifecycle.FAULT:
             plant.apply(fm, fs, None, True)
-            raise DeviceFault(guard.fault, guard.reason or "fault")
+            raise DeviceFaultError(guard.fault, guard.reason or "fault")
         plant.apply(fm, fs, command.hand, guard.braked)
         self._command_seq = command.seq
         return self._state()

@@ -40,7 +40,7 @@ class FaultCode(IntEnum):
     DEVICE = 4  # the device reported a fault of its own
 
 
-class DeviceFault(RuntimeError):
+class DeviceFaultError(RuntimeError):
     """The device is in fault: no command is applied until a person clears it."""
 
     def __init__(self, code: FaultCode, reason: str) -> None:
@@ -170,7 +170,7 @@ class Device(Protocol):
 
     def exchange(self, command: Command) -> State:
         """Apply ``command`` over one period; return the next period's state. Raises
-        :class:`DeviceFault` if the device is or goes in fault."""
+        :class:`DeviceFaultError` if the device is or goes in fault."""
         ...
 
     def halt(self) -> State:

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import select
 import socket
@@ -14,7 +15,7 @@ from app.device import protocol as p
 from app.device.types import (
     Capabilities,
     Command,
-    DeviceFault,
+    DeviceFaultError,
     FaultCode,
     Lifecycle,
     State,
@@ -32,11 +33,11 @@ class LinkStats:
     """What the link did since the last reset (bench/devices.py prints them)."""
 
     states: int = 0  # states received in order
-    lost: int = 0  # state seqs never seen (gaps)
+    skipped: int = 0  # state seqs jumped over (lost, or come later: then also late)
     late: int = 0  # states that came after a newer one (reordered): dropped
     behind: int = 0  # exchanges answered by a state beyond the next period (host behind)
     bad: int = 0  # packets that failed the magic, version, length or CRC check
-    max_silence: float = 0.0  # the longest wait for a state in exchange() [s]
+    max_silence: float = 0.0  # the longest time between two states received [s]
     rtt_sum: float = 0.0  # sum of command-to-echo round trips [s]
     rtt_n: int = 0
 
@@ -73,10 +74,10 @@ class UdpDevice:
         """Why it is in fault, or None."""
         return self._reason
 
-    def _trip(self, code: FaultCode, reason: str) -> DeviceFault:
+    def _trip(self, code: FaultCode, reason: str) -> DeviceFaultError:
         if self._lifecycle is not Lifecycle.FAULT or self._reason is None:
             self._lifecycle, self._code, self._reason = Lifecycle.FAULT, code, reason
-        return DeviceFault(self._code, self._reason)
+        return DeviceFaultError(self._code, self._reason)
 
     # --- the link -------------------------------------------------------------------------
     def _recv(self, timeout: float) -> bool:
@@ -115,13 +116,15 @@ class UdpDevice:
 
     def _take(self, state: State, now: float) -> None:
         newest = self.newest
+        self.stats.max_silence = max(self.stats.max_silence, now - self._last_rx)
+        self._last_rx = now  # any state of this run is a sign of life (the watchdog)
         if newest is not None and state.seq <= newest.seq:
             self.stats.late += 1
             return
         if newest is not None:
-            self.stats.lost += state.seq - newest.seq - 1
+            self.stats.skipped += state.seq - newest.seq - 1
         self.stats.states += 1
-        self.newest, self._last_rx = state, now
+        self.newest = state
         sent = self._sent.pop(state.command_seq, None)
         if sent is not None:
             self.stats.rtt_sum += now - sent
@@ -153,7 +156,7 @@ class UdpDevice:
                         continue
                     if request is kind and rseq == seq:
                         if not ok:
-                            raise DeviceFault(FaultCode.DEVICE, answer.get("error", "refused"))
+                            raise DeviceFaultError(FaultCode.DEVICE, answer.get("error", "refused"))
                         if kind is p.Kind.RESET:
                             self.run = run
                         return answer
@@ -182,7 +185,7 @@ class UdpDevice:
     def activate(self) -> None:
         """inactive -> active (refused in fault)."""
         if self._lifecycle is Lifecycle.FAULT:
-            raise DeviceFault(self._code, f"cannot activate in fault: {self._reason}")
+            raise DeviceFaultError(self._code, f"cannot activate in fault: {self._reason}")
         self._request(p.Kind.ACTIVATE)
         self._lifecycle = Lifecycle.ACTIVE
 
@@ -210,12 +213,10 @@ class UdpDevice:
         """The newest state once its seq reaches ``expected``; the host's watchdog meanwhile
         (``limit``, default DeviceConfig.host_watchdog)."""
         limit = self.config.host_watchdog if limit is None else limit
-        start = time.monotonic()
         while self.newest is None or self.newest.seq < expected:
             now = time.monotonic()
             silent = now - self._last_rx
-            if silent >= limit:
-                self.stats.max_silence = max(self.stats.max_silence, now - start)
+            if silent >= limit and not self._recv(0.0):  # (what came while this was held)
                 raise self._trip(
                     FaultCode.HOST_WATCHDOG,
                     f"no state from {self._where()} for {silent * 1e3:.1f} ms (the host's "
@@ -223,18 +224,15 @@ class UdpDevice:
                     "and its process",
                 )
             self._recv(limit - silent)
-        self.stats.max_silence = max(self.stats.max_silence, time.monotonic() - start)
         return self.newest
 
     def exchange(self, command: Command) -> State:
         """Send ``command``; the device's state of the next period (the newest, if the host is
-        behind). Raises :class:`DeviceFault` in fault or when the watchdog fires."""
+        behind). Raises :class:`DeviceFaultError` in fault or when the watchdog fires."""
         if self._lifecycle is Lifecycle.FAULT:
-            raise DeviceFault(self._code, self._reason or "fault")
-        try:
+            raise DeviceFaultError(self._code, self._reason or "fault")
+        with contextlib.suppress(OSError):  # e.g. refused (ICMP): the watchdog below decides
             self.sock.send(p.pack_command(command, self.run))
-        except OSError:
-            pass  # e.g. refused (ICMP): the watchdog below decides
         self._sent[command.seq] = time.monotonic()
         if len(self._sent) > 1000:
             self._sent.clear()
@@ -244,23 +242,19 @@ class UdpDevice:
         state = self._wait(self._expected)
         self._expected += 1
         if self._lifecycle is Lifecycle.FAULT:
-            raise DeviceFault(self._code, self._reason or "fault")
+            raise DeviceFaultError(self._code, self._reason or "fault")
         return state
 
     def halt(self) -> State:
         """Brake now (HALT, one try: the watchdog handles a dead link); the last state."""
-        try:
+        with contextlib.suppress(OSError):
             self.sock.send(p.pack(p.Kind.HALT, self.run, self._seq + 1, time.monotonic()))
-        except OSError:
-            pass
         if self.newest is None:
-            raise DeviceFault(self._code, "no state from the device")
+            raise DeviceFaultError(self._code, "no state from the device")
         return self.newest
 
     def close(self) -> None:
         """Tell the device the host leaves (forces zero), close the socket."""
-        try:
+        with contextlib.suppress(OSError):
             self.sock.send(p.pack(p.Kind.CLOSE, self.run, self._seq + 1, time.monotonic()))
-        except OSError:
-            pass
         self.sock.close()

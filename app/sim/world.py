@@ -20,18 +20,18 @@ command in, one state out per period (docs/devices.md).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal, Protocol
-
+import contextlib
 import math
 import time
+from dataclasses import dataclass
+from typing import Literal, Protocol
 
 import numpy as np
 
 from app.config import Scenario
 from app.device.plant import token_in_b
 from app.device.sim import SimDevice
-from app.device.types import Command, Device, DeviceFault, FaultCode, State
+from app.device.types import Command, Device, DeviceFaultError, FaultCode, State
 from app.device.views import StateViews
 from app.kinds import RecordingKind
 from app.sim.field import TokenState
@@ -226,12 +226,13 @@ class World:
         ax, ay = self.scenario.field.box_a.center
         self.halted_at: float | None = None
         self.fault = None
+        self._fault_code: FaultCode | None = None
         self._device_lost = False
         self.k = 0
         self.t = 0.0
         try:
             self.state: State = self.device.reset(ax, ay)
-        except DeviceFault as e:
+        except DeviceFaultError as e:
             self._fault(e)
         self.master_pid.reset()
         self.slave_pid.reset()
@@ -292,7 +293,7 @@ class World:
         self.t = self.k * dt
         try:  # (1), (2) and the token over this period, in the device
             self.state = self.device.exchange(command)
-        except DeviceFault as e:
+        except DeviceFaultError as e:
             self._fault(e)
             return
         token = self.state.token
@@ -307,16 +308,14 @@ class World:
         steps the world; other threads set the world's ``latch`` instead."""
         if self.halted_at is None:
             self.halted_at = self.t
-        try:
+        with contextlib.suppress(DeviceFaultError):  # a dead link: the device's watchdog acts
             self.state = self.device.halt()
-        except DeviceFault:  # a dead link: the device's own watchdog lets go of the robots
-            pass
 
-    def _fault(self, error: DeviceFault) -> None:
+    def _fault(self, error: DeviceFaultError) -> None:
         """The device faulted (or the host's watchdog found it silent): the E-stop latch is
         set, the robots halted, and the run ends as ``stopped == "fault"``."""
         if self.halted_at is None:
-            self.fault = error.reason
+            self.fault, self._fault_code = error.reason, error.code
         set_latch = getattr(self.latch, "set", None)
         if callable(set_latch):
             set_latch()
@@ -325,7 +324,7 @@ class World:
     @property
     def fault_code(self) -> FaultCode | None:
         """Why the run ended in fault (None: it did not)."""
-        return self.state.fault if self.fault is not None else None
+        return self._fault_code if self.fault is not None else None
 
     def _step_halted(self) -> None:
         """One control period with the robots braked: no command, no motion, sample recorded."""
@@ -349,7 +348,7 @@ class World:
         if self.fault is None and not self._device_lost:  # braked periods go on
             try:
                 self.state = self.device.exchange(command)
-            except DeviceFault:  # after the E-stop: it stays the cause; the link is let be
+            except DeviceFaultError:  # after the E-stop: it stays the cause; the link is let be
                 self._device_lost = True
 
     @property
@@ -442,7 +441,8 @@ class World:
         if self.fault is not None:
             stopped = "fault"
         else:
-            stopped = "estop" if self.halted else "placed" if self._ready_to_stop() else "time_limit"
+            stopped = "placed" if self._ready_to_stop() else "time_limit"
+            stopped = "estop" if self.halted else stopped
         return SimRun(
             mode=self.mode,
             dt=self.dt,

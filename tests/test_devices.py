@@ -1,0 +1,332 @@
+"""The device suite: every backend (the simulated robots in-process, the emulator in a real
+subprocess over UDP) against the same contract: lifecycle, limits, watchdogs, fault latch,
+sequence gaps (docs/devices.md). The emulator's tests run in real time at 1 kHz."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from app.cli import main as cli_main
+from app.config import DeviceConfig, Scenario
+from app.device import DeviceSpecError, make_device
+from app.device import protocol as p
+from app.device.events import fault_event
+from app.device.sim import SimDevice
+from app.device.types import Command, DeviceFaultError, FaultCode, Lifecycle
+from app.evaluate import to_recording
+from app.kinds import RecordingKind
+from app.pipeline import record_assisted, record_scripted_trial
+from app.session import Session
+from app.sim.world import World
+
+BACKENDS = ["sim", "emulator"]
+SC = Scenario()
+A = SC.field.box_a.center
+
+
+class Emulators:
+    """Emulator processes started by a test, killed (by their pid) at its end."""
+
+    def __init__(self) -> None:
+        self.procs: list[subprocess.Popen] = []
+
+    def start(self, *args: str) -> tuple[subprocess.Popen, int]:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "app", "emulator", "--port", "0", *args],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        self.procs.append(proc)
+        line = proc.stdout.readline()
+        found = re.search(r"udp://[\d.]+:(\d+),", line)
+        assert found, f"the emulator did not start: {line!r}"
+        return proc, int(found.group(1))
+
+    def stop(self) -> None:
+        for proc in self.procs:
+            proc.kill()
+            proc.wait(5)
+
+
+@pytest.fixture
+def emulators():
+    e = Emulators()
+    yield e
+    e.stop()
+
+
+@pytest.fixture(params=BACKENDS)
+def backend(request, emulators):
+    """A factory of unconfigured devices of one backend (fault-injection arguments are for the
+    emulator)."""
+
+    def build(*args: str, config: DeviceConfig | None = None):
+        if request.param == "sim":
+            return SimDevice()
+        _, port = emulators.start(*args)
+        return make_device(f"emulator:127.0.0.1:{port}", config)
+
+    build.kind = request.param
+    return build
+
+
+def push(device, force, n: int, start: int, slave=(0.0, 0.0)):
+    """``n`` commands of master force ``force`` from seq ``start``; the states they got."""
+    states = []
+    for k in range(start, start + n):
+        states.append(device.exchange(Command(k, time.monotonic(), force, slave)))
+    return states
+
+
+def applied(states, since: int):
+    """The states that show a command from seq ``since`` on applied (not the watchdog's)."""
+    return [s for s in states if s.command_seq >= since and not s.watchdog]
+
+
+def test_lifecycle_inactive_gives_states_only_active_takes_commands(backend):
+    dev = backend()
+    dev.configure(SC)
+    assert dev.lifecycle is Lifecycle.INACTIVE
+    s0 = dev.reset(*A)
+    assert s0.lifecycle is Lifecycle.INACTIVE
+    # the run's first state (the emulator's clock may have ticked once: the child pulls)
+    assert s0.t < 0.01 and s0.master_xy == pytest.approx(A, abs=1e-3)
+    states = push(dev, (3.0, -1.0), 40, 0)
+    assert all(s.f_master_applied == (0.0, 0.0) for s in states)  # inactive: no force
+    assert states[-1].seq > s0.seq  # but states come
+    dev.activate()
+    assert dev.lifecycle is Lifecycle.ACTIVE
+    got = applied(push(dev, (3.0, -1.0), 40, 40), 40)
+    assert got and all(s.f_master_applied == (3.0, -1.0) for s in got)
+    assert all(s.lifecycle is Lifecycle.ACTIVE for s in got)
+    dev.deactivate()
+    late = push(dev, (3.0, -1.0), 40, 80)[-10:]
+    assert all(s.f_master_applied == (0.0, 0.0) for s in late)
+    dev.close()
+
+
+def test_commands_beyond_the_capabilities_are_clamped_a_non_finite_one_is_refused(backend):
+    dev = backend()
+    dev.configure(SC)
+    dev.reset(*A)
+    dev.activate()
+    cap = dev.capabilities
+    assert cap.master.max_force >= SC.safety.master_force_limit  # never clamps the default
+    f = cap.master.max_force
+    got = applied(push(dev, (3 * f, 4 * f), 40, 0, slave=(0.0, 2 * cap.slave.max_force)), 0)
+    assert got
+    for s in got:
+        assert s.clamped
+        assert math.hypot(*s.f_master_applied) <= f
+        assert math.hypot(*s.f_master_applied) == pytest.approx(f, rel=1e-12)
+        assert s.f_master_applied[1] / s.f_master_applied[0] == pytest.approx(4 / 3)
+        assert s.f_slave_applied == pytest.approx((0.0, cap.slave.max_force), rel=1e-12)
+    with pytest.raises(DeviceFaultError) as e:
+        push(dev, (math.nan, 0.0), 200, 40)
+    assert e.value.code is FaultCode.REFUSED_COMMAND
+    assert dev.lifecycle is Lifecycle.FAULT and "refused" in dev.fault_reason
+    dev.close()
+
+
+def test_a_fault_is_latched_until_a_person_clears_it(backend):
+    dev = backend()
+    dev.configure(SC)
+    dev.reset(*A)
+    dev.activate()
+    with pytest.raises(DeviceFaultError):
+        push(dev, (math.inf, 0.0), 200, 0)
+    reason = dev.fault_reason
+    for k in range(300, 305):  # later good commands do not end it
+        with pytest.raises(DeviceFaultError):
+            dev.exchange(Command(k, time.monotonic(), (1.0, 0.0), (0.0, 0.0)))
+    assert dev.fault_reason == reason
+    with pytest.raises(DeviceFaultError):
+        dev.activate()
+    dev.clear_fault()
+    assert dev.lifecycle is Lifecycle.INACTIVE and dev.fault_reason is None
+    dev.reset(*A)
+    dev.activate()
+    got = applied(push(dev, (2.0, 0.0), 40, 400), 400)
+    assert got and got[-1].f_master_applied == (2.0, 0.0)
+    dev.close()
+
+
+def test_sequence_numbers_never_go_back_and_gaps_are_counted(backend):
+    dev = backend("--loss", "0.2", "--jitter", "2", "--delay", "2", "--seed", "3")
+    dev.configure(SC)
+    s0 = dev.reset(*A)
+    dev.activate()
+    seqs = [s.seq for s in push(dev, (0.0, 0.0), 600, 0)]
+    assert all(b >= a for a, b in zip([s0.seq, *seqs], seqs, strict=False))
+    if backend.kind == "sim":  # lock step: one state per command, none lost
+        assert seqs == list(range(1, 601))
+    else:  # 20 % lost each way and reordered by the jitter: skipped over, late ones dropped
+        assert dev.stats.skipped > 50 and dev.stats.late > 10
+        assert seqs[-1] - s0.seq >= 600  # the host stepped once per device period (or more)
+    dev.close()
+
+
+def test_the_device_watchdog_zeroes_forces_two_periods_after_the_last_command(backend):
+    if backend.kind == "sim":
+        pytest.skip("the in-process simulation has no clock: no period passes without a command")
+    dev = backend()
+    dev.configure(SC)
+    dev.reset(*A)
+    dev.activate()
+    states = push(dev, (4.0, 0.0), 100, 0)
+    last = 99  # then silence: the device's own states, read without commanding
+    deadline = time.monotonic() + 0.2
+    while time.monotonic() < deadline:
+        dev._recv(0.01)
+        if dev.newest is not None and (not states or dev.newest.seq > states[-1].seq):
+            states.append(dev.newest)
+    first = min((s for s in states if s.command_seq == last), key=lambda s: s.seq)
+    after = (s for s in states if s.seq > first.seq and s.f_master_applied == (0.0, 0.0))
+    zero = min(after, key=lambda s: s.seq)  # (a busy host may have tripped it before too)
+    assert zero.watchdog and zero.command_seq == last
+    periods = DeviceConfig().device_watchdog_periods
+    assert zero.seq - first.seq == periods  # held one period, zero at the second missed one
+    assert zero.t - first.t == pytest.approx(periods * SC.control.dt, abs=1e-9)
+    dev.close()
+
+
+class CutSim(SimDevice):
+    """The simulated robots whose link is cut after ``n`` periods (as the host's watchdog
+    reports a silent device)."""
+
+    def __init__(self, n: int) -> None:
+        super().__init__()
+        self.n = n
+
+    def exchange(self, command: Command):
+        if command.seq >= self.n:
+            self.trip(FaultCode.HOST_WATCHDOG, "no state from the device for 10.0 ms (cut)")
+        return super().exchange(command)
+
+
+def test_a_silent_device_sets_the_estop_ends_the_run_as_a_fault_and_is_an_event(backend, emulators):
+    latch = threading.Event()
+    if backend.kind == "sim":
+        world = World(SC, latch, CutSim(1500))
+        cut_at = None
+    else:
+        proc, port = emulators.start()
+        world = World(SC, latch, make_device(f"emulator:127.0.0.1:{port}"))
+        cut_at = []
+        threading.Timer(1.5, lambda: (cut_at.append(time.monotonic()), proc.kill())).start()
+    rec = record_scripted_trial(SC, 0, 0, world)
+    assert latch.is_set() and rec.stopped == "fault" and world.halted
+    assert world.fault_code is FaultCode.HOST_WATCHDOG and "no state" in rec.fault
+    assert 1.0 < rec.duration < 3.0  # ended at the cut, not at the trial's end
+    if cut_at:  # killed with SIGKILL: nothing more came; the watchdog's silence in the reason
+        assert proc.wait(5) == -signal.SIGKILL
+        silence = float(re.search(r"for ([\d.]+) ms", rec.fault).group(1))
+        assert silence >= DeviceConfig().host_watchdog * 1e3
+    with pytest.raises(ValueError, match="device fault"):
+        to_recording(SC, rec, 0)
+    event = fault_event(world)
+    assert event.kind == "device_fault" and event.during is RecordingKind.DEMONSTRATION
+    assert event.sim_time == pytest.approx(rec.duration, abs=2 * SC.control.dt)
+    session = Session.new("s", SC).model_copy(update={"events": [event]})
+    back = Session.model_validate_json(session.model_dump_json())
+    assert back.events[0].kind == "device_fault" and rec.fault in back.events[0].detail
+
+
+@pytest.mark.slow
+def test_a_stalled_emulator_trips_the_host_watchdog(emulators):
+    _, port = emulators.start("--stall-at", "1.0", "--stall-ms", "100")
+    world = World(SC, threading.Event(), make_device(f"emulator:127.0.0.1:{port}"))
+    rec = record_scripted_trial(SC, 0, 0, world)
+    assert rec.stopped == "fault" and world.fault_code is FaultCode.HOST_WATCHDOG
+    assert 0.9 < rec.duration < 2.0
+
+
+@contextlib.contextmanager
+def realtime_host():
+    """This thread on the FIFO real-time scheduler while a run goes over the emulator (a busy
+    shared machine holds a normal process for tens of ms: its commands stop, the device's
+    watchdog lets go); skipped where the OS refuses."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(5))
+    except (AttributeError, OSError) as e:
+        pytest.skip(f"real-time scheduling refused: {e}")
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
+@pytest.mark.slow
+def test_with_loss_and_jitter_a_demonstration_and_an_assisted_run_complete(emulators, demo_session):
+    """10 % of the packets lost each way, each delayed 0-10 ms (5 +- 5 ms) at 1 kHz. The host's
+    watchdog is 20 ms here: at 10 ms such a link leaves no state for 10 ms in about one run in
+    six (bench/devices.py measures it; docs/devices.md)."""
+    _, port = emulators.start("--delay", "5", "--jitter", "5", "--loss", "0.1", "--seed", "1")
+    dev = make_device(f"emulator:127.0.0.1:{port}", DeviceConfig(host_watchdog=0.02))
+    latch = threading.Event()
+    world = World(SC, latch, dev)
+    model = demo_session.model
+    gains = next(r.gains for r in demo_session.runs if r.metrics.success)
+    with realtime_host():
+        demo = record_scripted_trial(SC, 0, 0, world)
+        demo_stats = dev.stats
+        run = record_assisted(SC, model, gains, world)
+    assert not latch.is_set(), world.fault
+    for rec, stats in ((demo, demo_stats), (run, dev.stats)):
+        assert rec.stopped == "placed" and rec.token_in_b
+        f = np.linalg.norm(rec.signals["f_master_xy"], axis=1)  # (its rounding: 1e-15)
+        assert f.max() <= SC.safety.master_force_limit * (1 + 1e-12)
+        assert stats.skipped > 0.05 * len(rec.t)  # the loss was there
+    # the same trial in-process: the slave's path differs by the link's delay (up to 10 ms
+    # at the slave's ~0.3 m/s, plus the PID's answer to it), within 3 cm
+    ref = record_scripted_trial(SC, 0, 0)
+    n = min(len(ref.t), len(demo.t))
+    assert np.abs(ref.signals["slave_xy"][:n] - demo.signals["slave_xy"][:n]).max() < 0.03
+
+
+def test_protocol_round_trip_and_damaged_packets():
+    cmd = Command(7, 12.5, (1.0, -2.0), (0.5, 0.25), True, (0.1, 0.2, 0.3, 0.4))
+    kind, run, seq, stamp, payload = p.unpack(p.pack_command(cmd, 3))
+    assert (kind, run) == (p.Kind.COMMAND, 3)
+    assert p.unpack_command(seq, stamp, payload) == cmd
+    dev = SimDevice()
+    dev.configure(SC)
+    state = dev.reset(*A)
+    data = p.pack_state(state, 9)
+    kind, run, seq, stamp, payload = p.unpack(data)
+    back = p.unpack_state(seq, stamp, payload, received=1.0)
+    assert back.master_xy == state.master_xy and back.token == state.token
+    assert back.f_child == state.f_child and back.lifecycle is state.lifecycle
+    damaged = bytearray(data)
+    damaged[30] ^= 0x01
+    with pytest.raises(p.PacketError, match="CRC"):
+        p.unpack(bytes(damaged))
+    with pytest.raises(p.PacketError, match="length"):
+        p.unpack(data[:-1] + b"")
+    other = bytearray(data)
+    other[2] = 2  # another version
+    with pytest.raises(p.PacketError, match="version"):
+        p.unpack(bytes(other))
+
+
+def test_device_specs_and_the_emulator_command_line_say_what_is_wrong(capsys):
+    assert isinstance(make_device("sim"), SimDevice)
+    for spec in ("emulator:localhost", "emulator::80", "usb", "emulator:h:99999"):
+        with pytest.raises(DeviceSpecError, match="emulator:HOST:PORT|unknown"):
+            make_device(spec)
+    assert cli_main(["emulator", "--port", "0", "--loss", "1.5"]) == 1
+    assert "--loss" in capsys.readouterr().err
+    dev = make_device("emulator:127.0.0.1:9", DeviceConfig(reply_timeout=0.2))
+    with pytest.raises(DeviceFaultError, match="no answer"):
+        dev.configure(SC)  # nothing listens there
