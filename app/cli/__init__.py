@@ -1,5 +1,5 @@
 """Command line: ``python -m app serve | demo | check | learn | scenario | export | report |
-metrics``.
+metrics | split | sweep | emulator``.
 
 - ``serve [--host 127.0.0.1] [--port 8080] [--no-browser] [--session NAME] [--sessions DIR]``:
   the therapist's console in the browser.
@@ -28,6 +28,9 @@ metrics``.
   to one file under the limit (or MB); each keeps the baseline, the model and its trials.
 - ``sweep SPEC.json --out DIR [--workers N] [--backend loky|dask] [--scheduler ADDRESS]
   [--resume]``: the method on a population of scenarios (docs/sweeps.md).
+- ``emulator --port P [--delay MS --jitter MS --loss F --stall-at S --stall-ms MS
+  --disconnect-at S --seed N --no-realtime]``: the simulated robots in their own process behind
+  the UDP protocol (docs/devices.md), until killed.
 
 User errors end with a one-paragraph message and a non-zero exit, never a traceback.
 """

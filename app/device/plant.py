@@ -74,6 +74,8 @@ class Guard:
         self.fault = FaultCode.NONE
         self.reason: str | None = None
         self.braked = False  # the E-stop's brakes hold, latched until the next run's reset
+        self._max_m = capabilities.master.max_force
+        self._max_s = capabilities.slave.max_force
 
     def activate(self) -> None:
         """inactive -> active; refused in fault (a person clears it first)."""
@@ -104,10 +106,12 @@ class Guard:
         self.braked = self.braked or command.brake
         if self.lifecycle is not Lifecycle.ACTIVE or self.braked:
             return ZERO, ZERO, False
-        cap = self.capabilities
+        fm, fs = command.f_master, command.f_slave
+        if math.hypot(*fm) <= self._max_m and math.hypot(*fs) <= self._max_s:
+            return fm, fs, False  # the usual case (NaN compares false: below)
         try:
-            fm, cm = clamp(command.f_master, cap.master.max_force)
-            fs, cs = clamp(command.f_slave, cap.slave.max_force)
+            fm, cm = clamp(fm, self._max_m)
+            fs, cs = clamp(fs, self._max_s)
         except ValueError as e:
             self.trip(FaultCode.REFUSED_COMMAND, f"refused command {command.seq}: {e}")
             return ZERO, ZERO, False

@@ -75,14 +75,16 @@ class SimDevice:
 
     def exchange(self, command: Command) -> State:
         """One period under ``command`` (clamped to the capabilities; zero unless active)."""
-        plant, guard = self._need()
+        plant, guard = self.plant, self.guard
+        if plant is None or guard is None:
+            self._need()
         fm, fs, self._clamped = guard.admit(command)
         if guard.lifecycle is Lifecycle.FAULT:
             plant.apply(fm, fs, None, True)
             raise DeviceFaultError(guard.fault, guard.reason or "fault")
         plant.apply(fm, fs, command.hand, guard.braked)
         self._command_seq = command.seq
-        return self._state()
+        return plant.state(guard, time.monotonic(), command.seq, False, self._clamped)
 
     def halt(self) -> State:
         """The brakes now: both robots still, the child's force as felt by the held handle."""
