@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed
 LOCK   := requirements/test.lock
 UV     := uv==0.13.8
 
-.PHONY: run test test-fast lint format demo bench bench-sweep bench-storage bench-suggest lock \
+.PHONY: run test test-fast lint format demo bench bench-sweep bench-storage bench-suggest bench-devices lock \
 	reference clean
 
 # --no-build-isolation: the editable install builds with the lock's setuptools, nothing unhashed
@@ -75,6 +75,10 @@ bench-storage: $(STAMP)
 ## bench-suggest: Suggest gains latency (7 settings previewed, the pick), median and max of 10
 bench-suggest: $(STAMP)
 	OPENBLAS_NUM_THREADS=1 $(PY) bench/suggest_bench.py
+
+## bench-devices: the watchdogs' reaction times and the link's latency over the emulator (docs/devices.md)
+bench-devices: $(STAMP)
+	OPENBLAS_NUM_THREADS=1 $(PY) bench/devices.py
 
 lint: $(STAMP)
 	$(PY) -m ruff check app tests bench

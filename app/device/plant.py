@@ -183,10 +183,10 @@ class SimPlant:
             self.field.step(dt)  # the token, when it lies loose on the table
             self.f_therapist, self.f_master, self.f_slave = ft, fm, fs
         self.k += 1
-        self.t = self.k * dt
+        self.t = t = self.k * dt
         if not braked:
-            self.field.update_coil(s.x, s.y, self.t)
-        self._sense()
+            self.field.update_coil(s.x, s.y, t)
+        self.f_child = self.child.interact(m.x, m.y, m.vx, m.vy, t)  # F_ch, (3) (as _sense)
 
     def token(self) -> TokenReading:
         """The token as the field knows it."""
@@ -198,12 +198,17 @@ class SimPlant:
     ) -> State:
         """The measurement of this period."""
         m, s, f = self.master, self.slave, self.field
+        if f._carried:  # (PlayField.token_position, without the property's call)
+            xy = (s.x, s.y)
+        else:
+            p = f.token.position
+            xy = (p.x, p.y)
         return State(  # positional: this runs every period
             self.k, self.t, t_device, guard.lifecycle, guard.fault, command_seq, watchdog,
             clamped, (m.q1, m.q2), (m.x, m.y), (m.vx, m.vy),
             None,  # the display arm's slave joints: from slave_xy on demand
             (s.x, s.y), (s.vx, s.vy), self.f_child, self.f_therapist, self.f_master,
-            self.f_slave, TokenReading(f.state, f.token_position, f.pick_time, f.drop_time),
+            self.f_slave, TokenReading(f.state, xy, f.pick_time, f.drop_time),
         )  # fmt: skip
 
 

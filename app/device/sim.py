@@ -3,6 +3,7 @@ host (no clock of its own, no link: the headless pipeline runs as fast as it com
 
 from __future__ import annotations
 
+import math
 import time
 
 from app.config import Scenario
@@ -78,7 +79,17 @@ class SimDevice:
         plant, guard = self.plant, self.guard
         if plant is None or guard is None:
             self._need()
-        fm, fs, self._clamped = guard.admit(command)
+        fm, fs = command.f_master, command.f_slave
+        if (  # the usual case inline (Guard.admit's first test); anything else: admit
+            guard.lifecycle is Lifecycle.ACTIVE
+            and not guard.braked
+            and not command.brake
+            and math.hypot(fm[0], fm[1]) <= guard._max_m
+            and math.hypot(fs[0], fs[1]) <= guard._max_s
+        ):
+            self._clamped = False
+        else:
+            fm, fs, self._clamped = guard.admit(command)
         if guard.lifecycle is Lifecycle.FAULT:
             plant.apply(fm, fs, None, True)
             raise DeviceFaultError(guard.fault, guard.reason or "fault")
