@@ -70,18 +70,20 @@ def device_watchdog(n: int) -> None:
         dev = make_device(f"emulator:127.0.0.1:{port}")
         dev.configure(SC)
         periods, ms = [], []
+        seen: list = []  # every state that arrives (one drain of the socket may hold several)
+        take = dev._take
+        dev._take = lambda state, now: (seen.append(state), take(state, now))
         for _ in range(n):
             dev.reset(*A)
             dev.activate()
-            states = []
+            seen.clear()
             for k in range(200):
                 sent = time.monotonic()
-                states.append(dev.exchange(Command(k, sent, (3.0, 0.0), (0.0, 0.0))))
+                dev.exchange(Command(k, sent, (3.0, 0.0), (0.0, 0.0)))
             deadline = time.monotonic() + 0.05
             while time.monotonic() < deadline:
                 dev._recv(0.005)
-                if dev.newest.seq > states[-1].seq:
-                    states.append(dev.newest)
+            states = sorted({s.seq: s for s in seen}.values(), key=lambda s: s.seq)
             first = min((s for s in states if s.command_seq == 199), key=lambda s: s.seq)
             zero = min(
                 (s for s in states if s.seq > first.seq and s.f_master_applied == (0.0, 0.0)),

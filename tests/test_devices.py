@@ -184,13 +184,16 @@ def test_the_device_watchdog_zeroes_forces_two_periods_after_the_last_command(ba
     dev.configure(SC)
     dev.reset(*A)
     dev.activate()
-    states = push(dev, (4.0, 0.0), 100, 0)
+    seen = []  # every state that arrives (a drain of the socket may hold several)
+    take = dev._take
+    dev._take = lambda state, now: (seen.append(state), take(state, now))
+    push(dev, (4.0, 0.0), 100, 0)
     last = 99  # then silence: the device's own states, read without commanding
     deadline = time.monotonic() + 0.2
     while time.monotonic() < deadline:
         dev._recv(0.01)
-        if dev.newest is not None and (not states or dev.newest.seq > states[-1].seq):
-            states.append(dev.newest)
+    states = sorted({s.seq: s for s in seen}.values(), key=lambda s: s.seq)
+    assert [s.seq for s in states] == list(range(states[0].seq, states[-1].seq + 1))
     first = min((s for s in states if s.command_seq == last), key=lambda s: s.seq)
     after = (s for s in states if s.seq > first.seq and s.f_master_applied == (0.0, 0.0))
     zero = min(after, key=lambda s: s.seq)  # (a busy host may have tripped it before too)

@@ -116,7 +116,8 @@ class UdpDevice:
 
     def _take(self, state: State, now: float) -> None:
         newest = self.newest
-        self.stats.max_silence = max(self.stats.max_silence, now - self._last_rx)
+        if newest is not None:  # (not the wait for a run's first state)
+            self.stats.max_silence = max(self.stats.max_silence, now - self._last_rx)
         self._last_rx = now  # any state of this run is a sign of life (the watchdog)
         if newest is not None and state.seq <= newest.seq:
             self.stats.late += 1
