@@ -1,0 +1,124 @@
+"""Per-run constants of a batch of assisted runs, as rows of one array (names × runs).
+
+Every number is taken from the same config fields, through the same expressions, as the
+reference classes take it (``PlanarArm``, ``SlaveRobot``, ``PlayField``, ``SpringChild`` /
+``ActiveChild``, ``CartesianPID``, ``MasterSafety``, ``TNImpedance``), so both engines step with
+bit-identical constants.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.assist.impedance import zoh_transition
+from app.assist.reference import TargetTable
+from app.config import AssistGains, ImpedanceGains, Scenario
+from app.sim.field import GRAVITY
+
+NAMES = (
+    # master arm (1): base, links, constant parts of M(q), joint friction
+    "bx", "by", "l1", "l2", "ma", "mb", "md", "b1", "b2",
+    # slave (2) and token
+    "s_mass", "s_fric", "tok_mass", "tok_r", "slide_decel",
+    "a_cx", "a_cy", "a_h", "b_cx", "b_cy", "b_h", "bb_h",
+    # PIDs (30): master tracks x_des, slave tracks the master
+    "m_kp", "m_ki", "m_kd", "m_lim", "s_kp", "s_ki", "s_kd", "s_lim",
+    # safety layer
+    "w_x0", "w_x1", "w_y0", "w_y1", "v_lim", "wall_k", "wall_c", "brake_c", "f_lim",
+    # spring child (3) and tremor
+    "p1x", "p1y", "p2x", "p2y", "k1", "k2", "r1", "r2", "tr_w", "tr_x", "tr_y",
+    # active child: voluntary effort, fatigue, spasticity
+    "vol_on", "ca_x", "ca_y", "cb_x", "cb_y", "strength", "fat_rate", "prior", "pace",
+    "delay", "k_v", "c_v", "sp_on", "b_sp", "v_th",
+    # T-N impedance (23)-(24): exact zero-order-hold transitions of T and N
+    "t11", "t12", "t21", "t22", "tg1", "tg2", "n11", "n12", "n21", "n22", "ng1", "ng2",
+    # target table and trial
+    "offset", "n_rows", "n_max", "settle", "hold",
+)  # fmt: skip
+INDEX = {name: i for i, name in enumerate(NAMES)}
+
+
+@dataclass(frozen=True)
+class Tables:
+    """Every run's target rows (mu, mu', cos, sin) one after the other, each table followed by
+    its held end row; a run's row k is ``rows[offset + min(k, n_rows)]``."""
+
+    rows: np.ndarray  # (total, 6)
+
+
+def _zoh(gains: ImpedanceGains, dt: float, cache: dict) -> tuple[float, ...]:
+    key = (gains.m, gains.c, gains.k, dt)
+    if key not in cache:
+        cache[key] = zoh_transition(gains, dt)
+    return cache[key]
+
+
+def run_constants(
+    scenario: Scenario, gains: AssistGains, offset: int, n_rows: int, duration: float, zoh: dict
+) -> list[float]:
+    """One run's column of :data:`NAMES`."""
+    mc, sc, fc, ch, ctl, sf = (
+        scenario.master, scenario.slave, scenario.field, scenario.child, scenario.control,
+        scenario.safety,
+    )  # fmt: skip
+    dt = ctl.dt
+    l1, l2 = mc.link_lengths
+    m1, m2 = mc.link_masses
+    lc1, lc2 = l1 / 2, l2 / 2
+    i1, i2 = m1 * l1**2 / 12, m2 * l2**2 / 12
+    ma = i1 + i2 + m1 * lc1**2 + m2 * (l1**2 + lc2**2)  # as PlanarArm
+    mb = m2 * l1 * lc2
+    md = i2 + m2 * lc2**2
+    r = fc.token_radius
+    w, d = fc.table_size
+    mg = sf.workspace_margin
+    (p1x, p1y), (p2x, p2y) = ch.anchors
+    k1, k2 = ch.stiffness
+    r1, r2 = ch.rest_lengths
+    e, sp = ch.effort, ch.spasticity
+    active = ch.active
+    strength = (1.0 - e.weakness) * e.strength
+    n_max = int(round(scenario.trial.time_limit / dt))
+    return [
+        *mc.base, l1, l2, ma, mb, md, *mc.joint_friction,
+        sc.mass, sc.friction, fc.token_mass, r, fc.token_floor_friction * GRAVITY,
+        *fc.box_a.center, fc.box_a.half_size - r, *fc.box_b.center, fc.box_b.half_size - r,
+        fc.box_b.half_size,
+        ctl.master_pid.kp, ctl.master_pid.ki, ctl.master_pid.kd, sf.master_force_limit,
+        ctl.slave_pid.kp, ctl.slave_pid.ki, ctl.slave_pid.kd, ctl.slave_force_limit,
+        -w / 2 - mg, w / 2 + mg, -d / 2 - mg, d / 2 + mg, sf.master_speed_limit,
+        sf.wall_stiffness, sf.wall_damping, sf.brake_damping, sf.master_force_limit,
+        p1x, p1y, p2x, p2y, k1, k2, r1, r2, 2.0 * math.pi * ch.tremor_hz,
+        ch.tremor_amplitude * math.cos(ch.tremor_direction),
+        ch.tremor_amplitude * math.sin(ch.tremor_direction),
+        float(active and strength > 0.0), *fc.box_a.center, *fc.box_b.center, strength,
+        e.fatigue_rate, e.prior_effort, e.pace, e.delay, e.stiffness, e.damping,
+        float(active and sp.damping > 0.0), sp.damping, sp.threshold,
+        *_zoh(gains.tangential, dt, zoh), *_zoh(gains.normal, dt, zoh),
+        offset, n_rows, n_max, duration, scenario.trial.hold_time,
+    ]  # fmt: skip
+
+
+def build(
+    runs: list[tuple[Scenario, TargetTable, AssistGains]],
+) -> tuple[np.ndarray, Tables]:
+    """The (len(NAMES), R) constants and the stacked target tables of ``runs``; a table shared
+    by several runs (the same object) is stored once."""
+    offsets: dict[int, int] = {}
+    blocks: list[np.ndarray] = []
+    total = 0
+    cols, zoh = [], {}
+    for scenario, table, gains in runs:
+        key = id(table)
+        if key not in offsets:
+            rows = np.asarray(table.rows + [table.hold], dtype=float)
+            offsets[key] = total
+            blocks.append(rows)
+            total += len(rows)
+        cols.append(
+            run_constants(scenario, gains, offsets[key], len(table.rows), table.duration, zoh)
+        )
+    return np.array(cols, dtype=float).T.copy(), Tables(np.concatenate(blocks))

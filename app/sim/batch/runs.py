@@ -1,0 +1,123 @@
+"""Assisted runs on the batch engine, with the reference engine for what the batch does not do.
+
+:func:`assisted_runs` takes (scenario, model, gains) triples and returns, for each, what
+:func:`app.pipeline.record_assisted` returns (a :class:`~app.sim.world.SimRun`) or, without
+``record``, just the run's events and peak force. A run the batch does not cover runs on the
+reference :class:`~app.sim.world.World` instead, and says why (``BatchRun.reason``):
+
+- a law other than the paper's (a waiting target, a variance normal stiffness): the batch
+  steps the paper's time target with fixed gains only (:data:`LAW_REASON`);
+- a loose token that touched a wall moving towards it: pymunk's contact impulses are not
+  reproduced by the batch (:data:`CONTACT_REASON`); the batch finds the contact, the reference
+  runs the whole run again.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+
+from app.assist.reference import TargetTable, reference_for
+from app.config import AssistGains, Scenario
+from app.kinds import RecordingKind
+from app.learn.trajectory import TrajectoryModel
+from app.pipeline import record_assisted
+from app.sim.batch.assisted import COLUMNS, AssistedBatch, RunResult
+from app.sim.world import _PAIRS, SimRun, World
+
+LAW_REASON = "the assistance law is not the paper's (the batch steps the paper's law only)"
+CONTACT_REASON = "the loose token touched a wall moving towards it (pymunk's contact)"
+
+
+class Engine(StrEnum):
+    """Which simulator steps the assisted runs (``--engine``)."""
+
+    BATCH = "batch"
+    REFERENCE = "reference"
+
+
+@dataclass
+class BatchRun:
+    """One assisted run: its events, peak force, the record if asked, and which engine ran it
+    (with the reason when the reference ran it instead of the batch)."""
+
+    token_in_b: bool
+    pick_time: float | None
+    drop_time: float | None
+    peak_force: float  # peak |F_master| [N]
+    engine: Engine
+    reason: str | None = None
+    record: SimRun | None = None
+
+
+def fallback_reason(scenario: Scenario) -> str | None:
+    """Why an assisted run of ``scenario`` needs the reference engine, or None."""
+    if not scenario.assistance.is_paper:
+        return LAW_REASON
+    return None
+
+
+def simrun(result: RunResult, dt: float) -> SimRun:
+    """The batch's samples of one run as the reference's record (World.samples/record)."""
+    data = result.samples
+    col = {name: data[:, i] for i, name in enumerate(COLUMNS)}
+    signals = {"t": col["t"]}
+    for name, (a, b) in _PAIRS.items():
+        if a in col:
+            signals[name] = np.column_stack([col[a], col[b]])
+    signals["phase"] = col["ph"]
+    return SimRun(
+        mode=RecordingKind.ASSISTED, dt=dt, signals=signals, pick_time=result.pick_time,
+        drop_time=result.drop_time, token_in_b=result.token_in_b,
+        stopped="placed" if result.placed else "time_limit",
+    )  # fmt: skip
+
+
+def _reference(scenario: Scenario, model: TrajectoryModel, gains: AssistGains, reason: str,
+               world: World | None) -> BatchRun:  # fmt: skip
+    rec = record_assisted(scenario, model, gains, world)
+    peak = float(np.max(np.hypot(*rec.signals["f_master_xy"].T)))
+    return BatchRun(rec.token_in_b, rec.pick_time, rec.drop_time, peak, Engine.REFERENCE,
+                    reason, rec)  # fmt: skip
+
+
+def target_table(scenario: Scenario, model: TrajectoryModel) -> TargetTable:
+    """The per-step target of ``model`` for ``scenario``'s control loop (as record_assisted)."""
+    reference = reference_for(model, scenario.control.heading_speed)
+    return model.derived(("table", scenario.control.heading_speed, scenario.control.dt),
+                         lambda: reference.table(scenario.control.dt))  # fmt: skip
+
+
+def assisted_runs(
+    runs: Sequence[tuple[Scenario, TrajectoryModel, AssistGains]],
+    *,
+    record: bool = True,
+    engine: Engine = Engine.BATCH,
+    world: World | None = None,
+) -> list[BatchRun]:
+    """Every run of ``runs`` (in order): those the batch covers stepped together, the others on
+    the reference engine (``world``, if given, is reused for them)."""
+    out: list[BatchRun | None] = [None] * len(runs)
+    todo: dict[float, list[int]] = {}  # by control period: a batch steps one period
+    for i, (scenario, _model, _gains) in enumerate(runs):
+        reason = "the reference engine was asked for" if engine is Engine.REFERENCE else None
+        reason = reason or fallback_reason(scenario)
+        if reason is not None:
+            out[i] = _reference(*runs[i], reason, world)
+        else:
+            todo.setdefault(scenario.control.dt, []).append(i)
+    for idx in todo.values():
+        items = [(runs[i][0], target_table(runs[i][0], runs[i][1]), runs[i][2]) for i in idx]
+        results = AssistedBatch(items).run(record=record)
+        for i, res in zip(idx, results, strict=True):
+            scenario, model, gains = runs[i]
+            if res.contact_at is not None:
+                out[i] = _reference(scenario, model, gains, CONTACT_REASON, world)
+                continue
+            rec = simrun(res, scenario.control.dt) if record else None
+            out[i] = BatchRun(res.token_in_b, res.pick_time, res.drop_time, res.peak_force,
+                              Engine.BATCH, None, rec)  # fmt: skip
+    return out  # type: ignore[return-value]

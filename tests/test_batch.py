@@ -1,0 +1,123 @@
+"""The batch simulator (app/sim/batch) against the reference World, run for run.
+
+Tolerances (docs/sweeps.md): positions within 1e-9 m and forces within 1e-6 N over every sample
+of the whole run, the same success, pick and drop times within one control period. The two
+engines do the same operations in the same order, so they differ only where numpy's sin, cos or
+hypot round differently from the C library's (an ulp, ~1e-17 m): the bounds leave 8 orders of
+magnitude for that, while any change to a rule moves a run by micrometres at least.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.assist.presets import design, table1_presets
+from app.config import AssistanceConfig, AssistGains, Scenario
+from app.config_assist import TargetLaw
+from app.pipeline import record_assisted
+from app.sim.batch.runs import CONTACT_REASON, LAW_REASON, Engine, assisted_runs
+
+POS_TOL = 1e-9  # [m]
+FORCE_TOL = 1e-6  # [N]
+POSITIONS = ("master_xy", "slave_xy", "token_xy", "target_xy", "x_des_xy")
+FORCES = ("f_child_xy", "f_master_xy")
+
+
+def _scenario(base: Scenario, rng: np.random.Generator, active: bool) -> Scenario:
+    """A random child (spring or active, with tremor, effort, fatigue, spasticity) and random
+    safety limits around the default scenario."""
+    d = base.model_dump()
+    child = d["child"]
+    child["stiffness"] = [float(rng.uniform(5.0, 40.0)), float(rng.uniform(5.0, 40.0))]
+    if rng.random() < 0.5:
+        child |= {"tremor_hz": float(rng.uniform(2.0, 8.0)),
+                  "tremor_amplitude": float(rng.uniform(0.0, 1.5)),
+                  "tremor_direction": float(rng.uniform(-3.0, 3.0))}  # fmt: skip
+    if active:
+        child["effort"] |= {
+            "strength": float(rng.uniform(1.0, 8.0)),
+            "weakness": float(rng.uniform(0.0, 0.5)),
+            "pace": float(rng.uniform(2.0, 6.0)),
+            "fatigue": float(rng.choice([0.0, rng.uniform(0.0, 0.6)])),
+        }
+        child["spasticity"] |= {"damping": float(rng.choice([0.0, rng.uniform(5.0, 40.0)]))}
+    d["safety"] |= {"master_force_limit": float(rng.uniform(8.0, 30.0)),
+                    "master_speed_limit": float(rng.uniform(0.1, 0.4))}  # fmt: skip
+    return Scenario.model_validate(d)
+
+
+def _gains(rng: np.random.Generator, i: int) -> AssistGains:
+    """Each Table 1 row in turn, every seventh a random k_T, k_N on the xi/omega_n rule."""
+    presets = list(table1_presets().values())
+    if i % 7 < 6:
+        return presets[i % 7]
+    kt, kn = rng.uniform(50.0, 3000.0, 2)
+    return AssistGains(tangential=design(0.7, 2.0, kt / 4.0), normal=design(0.7, 2.0, kn / 4.0))
+
+
+def _compare(batch, ref, dt: float) -> None:
+    assert batch.token_in_b == ref.token_in_b
+    assert batch.stopped == ref.stopped
+    assert len(batch.t) == len(ref.t)
+    for a, b in ((batch.pick_time, ref.pick_time), (batch.drop_time, ref.drop_time)):
+        assert (a is None) == (b is None)
+        if a is not None:
+            assert abs(a - b) <= dt
+    for name in POSITIONS:
+        np.testing.assert_allclose(batch.signals[name], ref.signals[name], rtol=0, atol=POS_TOL)
+    for name in FORCES:
+        np.testing.assert_allclose(batch.signals[name], ref.signals[name], rtol=0, atol=FORCE_TOL)
+    np.testing.assert_allclose(batch.signals["phase"], ref.signals["phase"], rtol=0, atol=1e-12)
+
+
+def test_batch_matches_the_reference_on_random_scenarios(demo_session) -> None:
+    """56 runs, half spring children, half active, each Table 1 row and random gains, stepped
+    together in one batch: every sample as the reference's."""
+    model, base = demo_session.model, demo_session.scenario
+    rng = np.random.default_rng(23)
+    runs = [(_scenario(base, rng, active=i % 2 == 1), model, _gains(rng, i)) for i in range(56)]
+    out = assisted_runs(runs)
+    batch_ran = [o for o in out if o.engine is Engine.BATCH]
+    assert len(batch_ran) >= 50, [o.reason for o in out if o.engine is not Engine.BATCH]
+    assert {o.reason for o in out} <= {None, CONTACT_REASON}
+    outcomes = set()
+    for (scenario, _, gains), got in zip(runs, out, strict=True):
+        ref = record_assisted(scenario, model, gains)
+        _compare(got.record, ref, scenario.control.dt)
+        peak = float(np.max(np.hypot(*ref.signals["f_master_xy"].T)))
+        assert abs(got.peak_force - peak) <= FORCE_TOL
+        outcomes.add(ref.token_in_b)
+    assert outcomes == {True, False}  # the scenarios are varied enough to fail some runs
+
+
+def test_batch_without_record_gives_the_same_events(demo_session) -> None:
+    """Without samples (what Suggest gains uses): the same success, drop and peak force."""
+    model, scenario = demo_session.model, demo_session.scenario
+    runs = [(scenario, model, g) for g in table1_presets().values()]
+    full = assisted_runs(runs)
+    lean = assisted_runs(runs, record=False)
+    for a, b in zip(full, lean, strict=True):
+        assert b.record is None
+        assert (a.token_in_b, a.drop_time, a.peak_force) == (b.token_in_b, b.drop_time,
+                                                             b.peak_force)  # fmt: skip
+
+
+def test_laws_the_batch_does_not_step_run_on_the_reference(demo_session) -> None:
+    """A waiting target falls back to the reference engine, with the reason."""
+    model, scenario = demo_session.model, demo_session.scenario
+    law = AssistanceConfig(target=TargetLaw.PROGRESS)
+    waiting = scenario.model_copy(update={"assistance": law})
+    gains = table1_presets()["T<N ST=2"]
+    out = assisted_runs([(waiting, model, gains), (scenario, model, gains)])
+    assert out[0].engine is Engine.REFERENCE and out[0].reason == LAW_REASON
+    assert out[1].engine is Engine.BATCH and out[1].reason is None
+    ref = record_assisted(waiting, model, gains)
+    np.testing.assert_array_equal(out[0].record.signals["master_xy"], ref.signals["master_xy"])
+
+
+def test_a_batch_needs_one_control_period() -> None:
+    from app.sim.batch.assisted import AssistedBatch
+
+    with pytest.raises(ValueError, match="at least one run"):
+        AssistedBatch([])
