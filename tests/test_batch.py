@@ -116,6 +116,22 @@ def test_laws_the_batch_does_not_step_run_on_the_reference(demo_session) -> None
     np.testing.assert_array_equal(out[0].record.signals["master_xy"], ref.signals["master_xy"])
 
 
+def test_the_numpy_and_the_compiled_engines_agree(demo_session) -> None:
+    """The numpy arrays and the numba kernel do the same operations: the same samples."""
+    from app.sim.batch.assisted import AssistedBatch
+    from app.sim.batch.runs import target_table
+
+    model = demo_session.model
+    rng = np.random.default_rng(5)
+    scenarios = [_scenario(demo_session.scenario, rng, active=i % 2 == 1) for i in range(6)]
+    runs = [(s, target_table(s, model), _gains(rng, i)) for i, s in enumerate(scenarios)]
+    batch = AssistedBatch(runs)
+    fast, slow = batch.run(record=True, compiled=True), batch.run(record=True, compiled=False)
+    for a, b in zip(fast, slow, strict=True):
+        assert (a.n_samples, a.token_in_b, a.drop_time) == (b.n_samples, b.token_in_b, b.drop_time)
+        np.testing.assert_allclose(a.samples, b.samples, rtol=0, atol=1e-12)
+
+
 def test_a_batch_needs_one_control_period() -> None:
     from app.sim.batch.assisted import AssistedBatch
 

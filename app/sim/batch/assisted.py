@@ -24,6 +24,7 @@ import numpy as np
 
 from app.assist.reference import TargetTable
 from app.config import AssistGains, Scenario
+from app.sim.batch import compiled as kc
 from app.sim.batch import kernels as kn
 from app.sim.batch.params import INDEX, build
 from app.sim.field import _WALL_THICKNESS
@@ -126,8 +127,13 @@ class AssistedBatch:
               "contact": math.nan}  # fmt: skip
         return s
 
-    def run(self, record: bool = False) -> list[RunResult]:
-        """Step every run to its end; with ``record`` keep every sample."""
+    def run(self, record: bool = False, compiled: bool | None = None) -> list[RunResult]:
+        """Step every run to its end; with ``record`` keep every sample. ``compiled``: the
+        numba kernel (default: when numba is installed) or the numpy arrays."""
+        if compiled is None:
+            compiled = kc.AVAILABLE
+        if compiled:
+            return self._run_compiled(record)
         dt, tables = self.dt, self.tables.rows
         S = {name: np.array([s[name] for s in self._start], dtype=float) for name in STATE}
         S["ids"] = np.arange(self.n)
@@ -164,6 +170,26 @@ class AssistedBatch:
         if record:
             self._samples(out, epochs)
         return out  # type: ignore[return-value]
+
+    def _run_compiled(self, record: bool) -> list[RunResult]:
+        """The whole batch in :func:`app.sim.batch.compiled.run_all`."""
+        s0 = np.array([[s[name] for s in self._start] for name in kc.START], dtype=float)
+        n_max = self.params[INDEX["n_max"]].astype(np.int64)
+        rec_off = np.concatenate([[0], np.cumsum(n_max)[:-1]]).astype(np.int64)
+        rec = np.empty((int(n_max.sum()) if record else 0, kc.N_SAMPLE))
+        res = np.empty((self.n, len(kc.RESULT)))
+        kc.run_all(self.params, self.tables.rows, self.walls, self.reach, self.damp, s0,
+                   self.dt, record, rec, rec_off, res)  # fmt: skip
+        out = []
+        for r in range(self.n):
+            n = int(res[r, 0])
+            out.append(RunResult(
+                n_samples=n, pick_time=_optional(res[r, 1]), drop_time=_optional(res[r, 2]),
+                token_in_b=bool(res[r, 3]), placed=bool(res[r, 4]), peak_force=float(res[r, 5]),
+                contact_at=_optional(res[r, 6]),
+                samples=rec[rec_off[r] : rec_off[r] + n].copy() if record else None,
+            ))  # fmt: skip
+        return out
 
     @staticmethod
     def _rows(params: np.ndarray) -> dict:
