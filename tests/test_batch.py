@@ -16,7 +16,7 @@ from app.assist.presets import design, table1_presets
 from app.config import AssistanceConfig, AssistGains, Scenario
 from app.config_assist import TargetLaw
 from app.pipeline import record_assisted
-from app.sim.batch.runs import CONTACT_REASON, LAW_REASON, Engine, assisted_runs
+from app.sim.batch.runs import LAW_REASON, Engine, assisted_runs
 
 POS_TOL = 1e-9  # [m]
 FORCE_TOL = 1e-6  # [N]
@@ -71,16 +71,26 @@ def _compare(batch, ref, dt: float) -> None:
     np.testing.assert_allclose(batch.signals["phase"], ref.signals["phase"], rtol=0, atol=1e-12)
 
 
+def _bouncing(base: Scenario, model) -> list:
+    """Settings whose token, dropped in B, slides into B's far wall (found on a k_T x k_N
+    grid): pymunk's contact takes the token over."""
+    ks = np.geomspace(50.0, 3000.0, 32)
+    tangential = design(0.7, 2.0, ks[12] / 4)
+    return [(base, model, AssistGains(tangential=tangential, normal=design(0.7, 2.0, kn / 4)))
+            for kn in ks[:3]]  # fmt: skip
+
+
 def test_batch_matches_the_reference_on_random_scenarios(demo_session) -> None:
-    """56 runs, half spring children, half active, each Table 1 row and random gains, stepped
-    together in one batch: every sample as the reference's."""
+    """56 runs, half spring children, half active, each Table 1 row and random gains, and three
+    runs whose token bounces off B's wall, stepped together in one batch: every sample as the
+    reference's."""
     model, base = demo_session.model, demo_session.scenario
     rng = np.random.default_rng(23)
     runs = [(_scenario(base, rng, active=i % 2 == 1), model, _gains(rng, i)) for i in range(56)]
+    runs += _bouncing(base, model)
     out = assisted_runs(runs)
-    batch_ran = [o for o in out if o.engine is Engine.BATCH]
-    assert len(batch_ran) >= 50, [o.reason for o in out if o.engine is not Engine.BATCH]
-    assert {o.reason for o in out} <= {None, CONTACT_REASON}
+    assert all(o.engine is Engine.BATCH and o.reason is None for o in out)
+    assert any(o.pymunk_from is not None for o in out[-3:])  # the wall contact was found
     outcomes = set()
     for (scenario, _, gains), got in zip(runs, out, strict=True):
         ref = record_assisted(scenario, model, gains)

@@ -434,24 +434,30 @@ def test_hostile_gain_values_are_clamped_or_refused(learnt):
     assert isinstance(learnt.state.gains.normal, ImpedanceGains)
 
 
-def test_suggest_gains_shows_seven_settings_and_applies_the_gentlest_reaching_b(learnt):
+def test_suggest_gains_shows_the_settings_and_the_map_and_applies_the_gentlest_reaching_b(learnt):
     learnt.gains.preset.value = "T<N ST=1"  # this child does not reach B with it
     suggestion = learnt.gains.suggest.suggest()
     box = learnt.gains.suggest
-    assert box.last is suggestion and len(suggestion.candidates) == 7
+    assert box.last is suggestion and len(suggestion.candidates) in (7, 8)  # + the map's pick
+    assert suggestion.map is not None and suggestion.map.size >= 400
+    assert box.image.visible and box.image.image.shape[1] > 400  # the map's picture, shown
     table = box.table.content
-    assert table.count("\n| ") == 7 and "✔ pick" in table and "Guide along the path" in table
+    n = len(suggestion.candidates)
+    assert table.count("\n| ") == n and "✔ pick" in table and "Guide along the path" in table
     pick = suggestion.pick
     assert pick is not None and pick.reaches_b
     assert min(c.peak_force for c in suggestion.candidates if c.reaches_b) == pytest.approx(
         pick.peak_force, abs=0.005
     )
     assert learnt.state.gains == pick.gains  # applied: the sliders and preview follow
-    assert learnt.gains.preset.value == preset_words(pick.gains.preset)
+    from app.console.panels.gains import CUSTOM
+
+    words = preset_words(pick.gains.preset) if pick.gains.preset else CUSTOM  # a map setting
+    assert learnt.gains.preset.value == words
     assert learnt.preview.wait_idle(10)
     assert "**reaches B**" in learnt.gains.preview_md.content
     learnt.sessions.new_session()  # another session: the table no longer applies
-    assert box.table.content == "" and box.button.disabled
+    assert box.table.content == "" and box.button.disabled and not box.image.visible
 
 
 def test_suggest_gains_without_a_model_says_what_to_do(console):

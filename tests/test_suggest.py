@@ -3,8 +3,6 @@
 
 from __future__ import annotations
 
-import math
-
 import pytest
 
 from app.assist.presets import preset_words, table1, table1_presets
@@ -131,7 +129,7 @@ def test_the_least_help_reaches_b_and_the_next_gentler_scale_does_not(demo_sessi
     scenario, model = demo_session.scenario, demo_session.model
     found = least_help(scenario, model)
     assert found.pick is not None and found.scale in SCALE_GRID
-    assert len(found.tried) <= 2 + math.ceil(math.log2(len(SCALE_GRID)))  # a bisection
+    assert [s for s, _ in found.tried] == list(SCALE_GRID)  # the batch previews every scale
     i = SCALE_GRID.index(found.scale)
     assert i > 0  # the default child misses B with T<N ST=1 (scale 1): not the grid's first
     base = table1("T<N", 1)

@@ -35,7 +35,8 @@ COLUMNS = ("t", "mx", "my", "sx", "sy", "kx", "ky", "fcx", "fcy", "fmx", "fmy",
            "tx", "ty", "dx", "dy", "ph")  # fmt: skip  # World's assisted sample, in its order
 STATE = ("q1", "q2", "dq1", "dq2", "mx", "my", "mvx", "mvy", "sx", "sy", "svx", "svy", "smass",
          "mix", "miy", "six", "siy", "ex", "ey", "evx", "evy", "lx", "ly", "ts", "kx", "ky",
-         "kvx", "kvy", "pick", "drop", "placed", "peak", "contact", "ids")  # fmt: skip
+         "kvx", "kvy", "pick", "drop", "placed", "peak", "contact", "ckx", "cky", "ckvx", "ckvy",
+         "ck", "ids")  # fmt: skip
 
 
 @dataclass
@@ -49,6 +50,8 @@ class RunResult:
     placed: bool  # ended placed and settled (World's ``stopped == "placed"``)
     peak_force: float  # peak |F_master| [N]
     contact_at: float | None  # the loose token touched a wall moving towards it [s]
+    contact_state: tuple[float, float, float, float, int] | None = None  # token x, y, vx, vy
+    # before the step of that contact, and the step's index: where pymunk takes over
     samples: np.ndarray | None = field(default=None, repr=False)  # (n_samples, len(COLUMNS))
 
 
@@ -177,7 +180,7 @@ class AssistedBatch:
         n_max = self.params[INDEX["n_max"]].astype(np.int64)
         rec_off = np.concatenate([[0], np.cumsum(n_max)[:-1]]).astype(np.int64)
         rec = np.empty((int(n_max.sum()) if record else 0, kc.N_SAMPLE))
-        res = np.empty((self.n, len(kc.RESULT)))
+        res = np.full((self.n, len(kc.RESULT)), np.nan)
         kc.run_all(self.params, self.tables.rows, self.walls, self.reach, self.damp, s0,
                    self.dt, record, rec, rec_off, res)  # fmt: skip
         out = []
@@ -187,6 +190,8 @@ class AssistedBatch:
                 n_samples=n, pick_time=_optional(res[r, 1]), drop_time=_optional(res[r, 2]),
                 token_in_b=bool(res[r, 3]), placed=bool(res[r, 4]), peak_force=float(res[r, 5]),
                 contact_at=_optional(res[r, 6]),
+                contact_state=None if math.isnan(res[r, 6]) else (*res[r, 7:11].tolist(),
+                                                                   int(res[r, 11])),
                 samples=rec[rec_off[r] : rec_off[r] + n].copy() if record else None,
             ))  # fmt: skip
         return out
@@ -238,7 +243,7 @@ class AssistedBatch:
         svy = svy + (fsy - P["s_fric"] * svy) * inv_m
         S["svx"], S["svy"] = svx, svy
         S["sx"], S["sy"] = sx + svx * dt, sy + svy * dt
-        self._token(P, S, carried, walls, reach, damp, t + dt)
+        self._token(P, S, carried, walls, reach, damp, t + dt, k)
         return slab
 
     @staticmethod
@@ -259,7 +264,7 @@ class AssistedBatch:
         S["ex"], S["ey"] = c * et - s * en, s * et + c * en
         S["evx"], S["evy"] = c * vt - s * vn, s * vt + c * vn
 
-    def _token(self, P, S, carried, walls, reach, damp, t1) -> None:
+    def _token(self, P, S, carried, walls, reach, damp, t1, k) -> None:
         """PlayField.step for a loose token: the floor's Coulomb friction, then pymunk's step
         without contacts (position with the velocity, then the space's damping)."""
         dt = self.dt
@@ -276,6 +281,9 @@ class AssistedBatch:
         hit = moving & np.isnan(S["contact"]) & _approaching_wall(walls, reach, kx, ky, vx, vy)
         if hit.any():
             S["contact"] = np.where(hit, t1, S["contact"])
+            for a, b in (("ckx", "kx"), ("cky", "ky"), ("ckvx", "kvx"), ("ckvy", "kvy")):
+                S[a] = np.where(hit, S[b], S[a])
+            S["ck"] = np.where(hit, k, S["ck"])
         S["kx"], S["ky"] = kx, ky
         S["kvx"], S["kvy"] = np.where(moving, vx * damp, vx), np.where(moving, vy * damp, vy)
 
@@ -315,10 +323,13 @@ class AssistedBatch:
         )
         for j in np.flatnonzero(done):
             opt = {name: _optional(S[name][j]) for name in ("pick", "drop", "contact")}
+            state = None
+            if opt["contact"] is not None:
+                state = (*(float(S[n][j]) for n in ("ckx", "cky", "ckvx", "ckvy")), int(S["ck"][j]))
             out[int(S["ids"][j])] = RunResult(
                 n_samples=k, pick_time=opt["pick"], drop_time=opt["drop"],
                 token_in_b=bool(in_b[j]), placed=bool(ready[j]),
-                peak_force=float(S["peak"][j]), contact_at=opt["contact"],
+                peak_force=float(S["peak"][j]), contact_at=opt["contact"], contact_state=state,
             )  # fmt: skip
 
     @staticmethod

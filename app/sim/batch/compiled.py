@@ -30,7 +30,8 @@ READY, CARRIED, PLACED = 0, 1, 2
 N_SAMPLE = 16  # World's assisted sample: t, m, s, k, f_ch, f_m, target, x_des, phase
 START = ("q1", "q2", "mx", "my", "mvx", "mvy", "sx", "sy", "smass", "ex", "ey", "lx", "ly",
          "kx", "ky")  # fmt: skip  # a run's start state (AssistedBatch._reset), s0's rows
-RESULT = ("n", "pick", "drop", "in_b", "placed", "peak", "contact")
+RESULT = ("n", "pick", "drop", "in_b", "placed", "peak", "contact", "ckx", "cky", "ckvx", "ckvy",
+          "ck")  # fmt: skip  # c*: the loose token before the step of its first wall contact
 
 
 @njit(cache=True)
@@ -249,12 +250,15 @@ def run_all(p, tables, walls, reach, damp, s0, dt, record, rec, rec_off, res):  
             t = k * dt
             # the loose token: floor friction, then pymunk's free step
             if ts != CARRIED and (kvx != 0.0 or kvy != 0.0):
+                kx0, ky0, kvx0, kvy0 = kx, ky, kvx, kvy
                 speed, dv = math.hypot(kvx, kvy), slide_decel * dt
                 scale = 0.0 if speed <= dv else (speed - dv) / speed
                 kvx, kvy = kvx * scale, kvy * scale
                 kx, ky = kx + kvx * dt, ky + kvy * dt
                 if math.isnan(contact) and _near_wall(walls, r, reach[r], kx, ky, kvx, kvy):
-                    contact = t
+                    contact = t  # pymunk takes the token over from its state before this step
+                    res[r, 7], res[r, 8], res[r, 9], res[r, 10] = kx0, ky0, kvx0, kvy0
+                    res[r, 11] = k - 1
                 kvx, kvy = kvx * damp[r], kvy * damp[r]
             # the coil: pick over A near the token, drop over B
             if ts == READY:

@@ -7,9 +7,13 @@ reference :class:`~app.sim.world.World` instead, and says why (``BatchRun.reason
 
 - a law other than the paper's (a waiting target, a variance normal stiffness): the batch
   steps the paper's time target with fixed gains only (:data:`LAW_REASON`);
-- a loose token that touched a wall moving towards it: pymunk's contact impulses are not
-  reproduced by the batch (:data:`CONTACT_REASON`); the batch finds the contact, the reference
-  runs the whole run again.
+
+A loose token that touches a wall while moving towards it gets pymunk's contact impulses, which
+the batch does not reproduce (up to ~2 µm of the token's position in the runs measured): from
+the step of that contact on, :func:`finish_token` moves the token in the reference's own
+:class:`~app.sim.field.PlayField` (pymunk), from the batch's state of the token just before.
+Nothing else depends on a loose token (the slave lost its mass at the drop), so the run's other
+samples, its end and its peak force stay the batch's; its success and token signal are pymunk's.
 """
 
 from __future__ import annotations
@@ -26,10 +30,11 @@ from app.kinds import RecordingKind
 from app.learn.trajectory import TrajectoryModel
 from app.pipeline import record_assisted
 from app.sim.batch.assisted import COLUMNS, AssistedBatch, RunResult
+from app.sim.field import PlayField, TokenState
+from app.sim.slave import SlaveRobot
 from app.sim.world import _PAIRS, SimRun, World
 
 LAW_REASON = "the assistance law is not the paper's (the batch steps the paper's law only)"
-CONTACT_REASON = "the loose token touched a wall moving towards it (pymunk's contact)"
 
 
 class Engine(StrEnum):
@@ -51,6 +56,7 @@ class BatchRun:
     engine: Engine
     reason: str | None = None
     record: SimRun | None = None
+    pymunk_from: float | None = None  # the token's loose motion is pymunk's from here [s]
 
 
 def fallback_reason(scenario: Scenario) -> str | None:
@@ -74,6 +80,23 @@ def simrun(result: RunResult, dt: float) -> SimRun:
         drop_time=result.drop_time, token_in_b=result.token_in_b,
         stopped="placed" if result.placed else "time_limit",
     )  # fmt: skip
+
+
+def finish_token(scenario: Scenario, result: RunResult) -> None:
+    """The loose token from its first wall contact to the run's end in pymunk
+    (:class:`PlayField`, as the reference steps it): the run's success and, if recorded, its
+    token samples from then on."""
+    x, y, vx, vy, k0 = result.contact_state
+    field = PlayField(scenario.field, SlaveRobot(scenario.slave))
+    field.token.position, field.token.velocity = (x, y), (vx, vy)
+    field.token.angular_velocity = 0.0
+    field.state = TokenState.PLACED
+    dt, n = scenario.control.dt, result.n_samples
+    for k in range(k0, n):  # the field's step of step k gives sample k + 1's token
+        field.step(dt)
+        if result.samples is not None and k + 1 < n:
+            result.samples[k + 1, 5:7] = field.token_position
+    result.token_in_b = field.token_in_box_b()
 
 
 def _reference(scenario: Scenario, model: TrajectoryModel, gains: AssistGains, reason: str,
@@ -115,9 +138,8 @@ def assisted_runs(
         for i, res in zip(idx, results, strict=True):
             scenario, model, gains = runs[i]
             if res.contact_at is not None:
-                out[i] = _reference(scenario, model, gains, CONTACT_REASON, world)
-                continue
+                finish_token(scenario, res)
             rec = simrun(res, scenario.control.dt) if record else None
             out[i] = BatchRun(res.token_in_b, res.pick_time, res.drop_time, res.peak_force,
-                              Engine.BATCH, None, rec)  # fmt: skip
+                              Engine.BATCH, None, rec, res.contact_at)  # fmt: skip
     return out  # type: ignore[return-value]
