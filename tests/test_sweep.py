@@ -18,6 +18,7 @@ from app.__main__ import main
 from app.config import Scenario
 from app.metrics import Metrics
 from app.pipeline import run_demo
+from app.sim.batch import Engine
 from app.sweep import run as sweep_run
 from app.sweep.case import METRIC_COLUMNS, run_case, therapist_seed
 from app.sweep.engine import Backend, EngineError, run_cases
@@ -410,3 +411,40 @@ def test_a_bad_law_is_reported_with_its_place():
         cases_of(LAWS | {"laws": {"y": {"assistance": {"adapt": {"k_min": -1}}}}})
     with pytest.raises(SpecError, match=r"laws\.z\.runs"):
         cases_of(LAWS | {"laws": {"z": {"runs": 0}}})
+
+
+# --- engines -------------------------------------------------------------------------------
+
+
+def test_the_batch_and_the_reference_engines_give_the_same_rows(small, tmp_path):
+    """SMALL on the reference World: every row as on the batch engine (the default), within
+    the metrics' tolerance."""
+    out, _ = small
+    spec, base = parse_spec(SMALL)
+    run_sweep(spec, base, make_cases(spec, base), tmp_path, engine=Engine.REFERENCE)
+    assert_same_rows(tmp_path / "runs.csv", out / "runs.csv")
+
+
+def test_a_block_mixes_batched_runs_with_laws_the_batch_does_not_step():
+    """The paper's law on the batch, a waiting target and a series on the reference, in one
+    block of two cases: the same rows as each case alone on the reference engine."""
+    from app.sweep.case import run_block
+
+    laws = {"paper": {}, "waiting": {"assistance": {"target": "progress"}},
+            "series": {"runs": 2, "assistance": {"adapt": {"enabled": True}}}}  # fmt: skip
+    spec = {"grid": {"child.stiffness": [[20, 22], [25, 27]], "n_demonstrations": [2]},
+            "gains": ["T<N ST=2"], "demo_seeds": [1], "laws": laws}  # fmt: skip
+    cases = cases_of(spec)
+    batch = run_block(cases, Engine.BATCH)
+    for (index, rows), case in zip(batch, cases, strict=True):
+        assert index == case.index
+        want = run_case(case, Engine.REFERENCE)
+        assert len(rows) == len(want)
+        for a, b in zip(rows, want, strict=True):
+            assert a.keys() == b.keys()
+            for key in a:
+                if isinstance(a[key], float) and isinstance(b[key], float):
+                    assert a[key] == pytest.approx(b[key], rel=METRIC_REL, abs=METRIC_ABS), key
+                else:
+                    assert a[key] == b[key], key
+    assert any(r["success"] for _, rows in batch for r in rows if r["phase"] == "assisted")

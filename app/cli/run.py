@@ -33,7 +33,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     try:
         return sweep_command(
             args.spec, args.out, workers=args.workers, backend=args.backend,
-            scheduler=args.scheduler, resume=args.resume,
+            scheduler=args.scheduler, resume=args.resume, engine=args.engine,
         )  # fmt: skip
     except SweepInputError as e:
         raise UserError(str(e)) from None
@@ -63,4 +63,11 @@ def add(sub: argparse._SubParsersAction) -> None:
     sweep.add_argument("--backend", type=Backend, choices=list(Backend), default=Backend.LOKY)
     sweep.add_argument("--scheduler", help="address of a Dask scheduler (with --backend dask)")
     sweep.add_argument("--resume", action="store_true", help="skip the cases already in --out")
+    from app.sim.batch import Engine
+
+    sweep.add_argument(
+        "--engine", type=Engine, choices=list(Engine), default=Engine.BATCH,
+        help="simulator of the assisted runs: batch (default; the reference World for what it "
+        "does not step) or reference",
+    )  # fmt: skip
     sweep.set_defaults(func=cmd_sweep)

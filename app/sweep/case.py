@@ -1,19 +1,26 @@
 """One case of a sweep, headless: baseline, scripted demonstrations, learning, assisted runs.
 
 ``run_case`` is pure and seeded: its rows depend on the case only (not on the process, the
-backend or the order in which cases run).
+backend, the engine within the batch's tolerances, or the order in which cases run).
+:func:`run_block` runs several cases; on the batch engine (:mod:`app.sim.batch`) the paper's
+single assisted runs of every case of the block are stepped together in one batch (a law the
+batch does not step, and a series of runs, run on the reference World as before).
 """
 
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from app.assist.presets import table1_presets
+from app.config import AssistGains, Scenario
 from app.kinds import RecordingKind
 from app.learn.dataset import LearningInputError
+from app.learn.trajectory import TrajectoryModel
 from app.metrics import Metrics
 from app.pipeline import (
     NothingToLearnError,
@@ -28,6 +35,7 @@ from app.pipeline import (
     set_baseline,
 )
 from app.session import Session, replace
+from app.sim.batch.runs import Engine, assisted_runs, fallback_reason
 from app.sim.world import World
 from app.suggest import least_help
 from app.sweep.spec import SEED_BOUND, Case, SeriesStart
@@ -116,8 +124,53 @@ def _error(e: Exception) -> str:
     return f"{type(e).__name__}: {text[:300]}"
 
 
-def run_case(case: Case) -> list[dict[str, Any]]:
+@dataclass
+class Pending:
+    """An assisted run of the paper's law left for the block's batch; its row is filled then."""
+
+    row: dict[str, Any]
+    session: Session
+    scenario: Scenario
+    model: TrajectoryModel
+    gains: AssistGains
+
+
+def run_case(case: Case, engine: Engine = Engine.REFERENCE) -> list[dict[str, Any]]:
     """The rows of one case: per demo seed its baseline, demonstrations and assisted runs."""
+    return run_block([case], engine)[0][1]
+
+
+def run_block(
+    cases: Sequence[Case], engine: Engine = Engine.BATCH
+) -> list[tuple[int, list[dict[str, Any]]]]:
+    """``(case index, rows)`` of every case of ``cases``; on the batch engine their paper's
+    single runs stepped together."""
+    pending: list[Pending] | None = [] if engine is Engine.BATCH else None
+    out = [(case.index, _case_rows(case, pending)) for case in cases]
+    if pending:
+        _run_pending(pending)
+    return out
+
+
+def _run_pending(pending: list[Pending]) -> None:
+    """The batch's runs, stored and evaluated as the reference's are (``add_run``)."""
+    try:
+        runs = assisted_runs([(p.scenario, p.model, p.gains) for p in pending])
+    except CASE_ERRORS:  # one bad run: each on its own, so only its row says so
+        runs = None
+    for i, p in enumerate(pending):
+        try:
+            one = [(p.scenario, p.model, p.gains)]
+            run = runs[i] if runs is not None else assisted_runs(one)[0]
+            rec = add_run(p.session, run.record, p.gains).runs[-1]
+        except CASE_ERRORS as e:
+            p.row["note"] = _error(e)
+            continue
+        p.row |= _metric_cells(rec.metrics)
+        p.row |= {"k_t_n_per_m": rec.gains.tangential.k, "k_n_n_per_m": rec.gains.normal.k}
+
+
+def _case_rows(case: Case, pending: list[Pending] | None) -> list[dict[str, Any]]:
     scenario = case.scenario
     world = World(scenario)
     try:
@@ -160,7 +213,7 @@ def run_case(case: Case) -> list[dict[str, Any]]:
             rows[-1]["trial"] = rec and rec.id  # the stored id (none for a trial that raised)
         for name in case.gains:
             for law in case.laws:
-                rows += _series(case, ids, session, world, name, law, learn_note)
+                rows += _series(case, ids, session, world, name, law, learn_note, pending)
     return rows
 
 
@@ -172,10 +225,12 @@ def _series(
     gains_name: str,
     law: str,
     note: str | None,
+    pending: list[Pending] | None = None,
 ) -> list[dict[str, Any]]:
     """The rows of one series of assisted runs from Table 1 setting ``gains_name`` (or the
     least help found, for a law that starts there) under ``law`` (one run for a series of 1:
-    the paper's single run)."""
+    the paper's single run; with ``pending``, left for the block's batch when the batch steps
+    its law)."""
     gains = table1_presets()[gains_name]
     n_runs = case.laws[law].runs
     model = current_model(session)
@@ -186,7 +241,14 @@ def _series(
             if case.laws[law].start is SeriesStart.LEAST:
                 found = least_help(scenario, model, world=world).pick
                 gains = found.gains if found is not None else gains
-            if n_runs == 1 and scenario == session.scenario:  # the paper's one run, as before
+            single = n_runs == 1 and scenario == session.scenario  # the paper's one run
+            if single and pending is not None and fallback_reason(scenario) is None:
+                row = _row(case, ids, RecordingKind.ASSISTED, None, run_note)
+                row |= {"gains": gains_name, "law": law, "run": 1,
+                        "n_learnt": len(model.trial_ids)}  # fmt: skip
+                pending.append(Pending(row, session, scenario, model, gains))
+                return [row]
+            if single:
                 runs = [add_run(session, record_assisted(scenario, model, gains, world),
                                 gains).runs[-1]]  # fmt: skip
             else:

@@ -1,7 +1,9 @@
 """Scheduling of sweep cases: in this process, on joblib's loky processes, or on Dask.
 
-Only where a case runs changes with the backend: each case's rows come from ``run_case`` alone,
-so they are the same whatever the backend and the number of workers.
+Only where a case runs changes with the backend: each case's rows come from ``run_block``
+alone, so they are the same whatever the backend and the number of workers. A worker takes a
+block of cases at a time (:data:`BLOCK_CASES` on the batch engine, whose assisted runs of the
+block are stepped together; one on the reference engine).
 """
 
 from __future__ import annotations
@@ -16,10 +18,12 @@ from typing import Any
 
 from threadpoolctl import threadpool_limits
 
+from app.sim.batch import Engine
 from app.sweep.spec import Case
 
 Rows = list[dict[str, Any]]
 CLUSTER_HINT = "pip install -e '.[cluster]'"
+BLOCK_CASES = 8  # cases a worker takes at a time on the batch engine (48 Table 1 runs)
 
 
 class Backend(StrEnum):
@@ -33,27 +37,39 @@ class EngineError(ValueError):
     """The backend cannot start (missing package, unreachable scheduler)."""
 
 
-def run_one(case: Case) -> tuple[int, Rows]:
-    """One case with BLAS limited to one thread, so that N workers use N cores (and a
+def run_one(case: Case, engine: Engine = Engine.REFERENCE) -> tuple[int, Rows]:
+    """One case (see :func:`run_some`)."""
+    return run_some([case], engine)[0]
+
+
+def run_some(cases: Sequence[Case], engine: Engine) -> list[tuple[int, Rows]]:
+    """A block of cases with BLAS limited to one thread, so that N workers use N cores (and a
     reduction's order, hence its last bits, never depends on the thread count)."""
-    from app.sweep.case import run_case  # here: the CLI's parser imports Backend only
+    from app.sweep.case import run_block  # here: the CLI's parser imports Backend only
 
     with threadpool_limits(limits=1):
-        return case.index, run_case(case)
+        return run_block(cases, engine)
 
 
-def _serial(cases: Sequence[Case]) -> Iterator[tuple[int, Rows]]:
-    for case in cases:
-        yield run_one(case)
+def blocks(cases: Sequence[Case], engine: Engine) -> list[list[Case]]:
+    """The cases in the blocks the workers take, in order."""
+    size = BLOCK_CASES if engine is Engine.BATCH else 1
+    return [list(cases[i : i + size]) for i in range(0, len(cases), size)]
 
 
-def _loky(cases: Sequence[Case], workers: int) -> Iterator[tuple[int, Rows]]:
+def _serial(cases: Sequence[Case], engine: Engine) -> Iterator[tuple[int, Rows]]:
+    for block in blocks(cases, engine):
+        yield from run_some(block, engine)
+
+
+def _loky(cases: Sequence[Case], workers: int, engine: Engine) -> Iterator[tuple[int, Rows]]:
     from joblib import Parallel, delayed
 
     parallel = Parallel(
         n_jobs=workers, backend="loky", return_as="generator_unordered", batch_size=1
     )
-    yield from parallel(delayed(run_one)(c) for c in cases)
+    for done in parallel(delayed(run_some)(b, engine) for b in blocks(cases, engine)):
+        yield from done
 
 
 @contextmanager
@@ -70,7 +86,9 @@ def _sigint_ignored() -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
-def _dask(cases: Sequence[Case], workers: int, scheduler: str | None) -> Iterator[tuple[int, Rows]]:
+def _dask(
+    cases: Sequence[Case], workers: int, scheduler: str | None, engine: Engine
+) -> Iterator[tuple[int, Rows]]:
     from dask.distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -91,10 +109,13 @@ def _dask(cases: Sequence[Case], workers: int, scheduler: str | None) -> Iterato
         if cluster is not None:
             cluster.close()
         raise EngineError(f"cannot reach the Dask scheduler {scheduler}: {e}") from None
-    futures = [client.submit(run_one, c, key=f"sweep-case-{c.index}", pure=False) for c in cases]
+    futures = [
+        client.submit(run_some, b, engine, key=f"sweep-cases-{b[0].index}-{len(b)}", pure=False)
+        for b in blocks(cases, engine)
+    ]
     try:
         for _future, result in as_completed(futures, with_results=True):
-            yield result
+            yield from result
     finally:
         client.cancel(futures)
         client.close()
@@ -107,8 +128,10 @@ def run_cases(
     workers: int = 1,
     backend: Backend = Backend.LOKY,
     scheduler: str | None = None,
+    engine: Engine = Engine.BATCH,
 ) -> Iterator[tuple[int, Rows]]:
-    """``(case index, rows)`` of every case, in the order they finish.
+    """``(case index, rows)`` of every case, in the order they finish (blocks of cases on the
+    batch ``engine``).
 
     loky with one worker runs the cases in this process; Dask starts a LocalCluster of
     ``workers`` single-threaded processes, or connects to ``scheduler`` (its workers then run
@@ -116,8 +139,8 @@ def run_cases(
     """
     check_backend(workers, backend, scheduler)
     if backend is Backend.DASK:
-        return _dask(cases, workers, scheduler)
-    return _serial(cases) if workers == 1 else _loky(cases, workers)
+        return _dask(cases, workers, scheduler, engine)
+    return _serial(cases, engine) if workers == 1 else _loky(cases, workers, engine)
 
 
 def check_backend(workers: int, backend: Backend, scheduler: str | None) -> None:

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from app.config import Scenario
+from app.sim.batch import Engine
 from app.sweep.engine import Backend, EngineError, check_backend, run_cases
 from app.sweep.output import RUNS, OutputError, SweepFolder, summary_table, write_plots
 from app.sweep.spec import (
@@ -92,6 +93,7 @@ def run_sweep(
     scheduler: str | None = None,
     resume: bool = False,
     stderr: TextIO | None = None,
+    engine: Engine = Engine.BATCH,
 ) -> SweepResult:
     """Run the cases not yet in ``out`` and write the sweep's outputs there.
 
@@ -107,7 +109,7 @@ def run_sweep(
     result = SweepResult(rows=[], summary="", n_cases=len(cases), skipped=len(done))
     progress = Progress(len(cases), len(done), stderr)
     if todo:
-        results = run_cases(todo, workers, backend, scheduler)
+        results = run_cases(todo, workers, backend, scheduler, engine)
         try:
             for index, rows in results:
                 folder.append(rows)
@@ -136,6 +138,7 @@ def sweep_command(
     backend: Backend = Backend.LOKY,
     scheduler: str | None = None,
     resume: bool = False,
+    engine: Engine = Engine.BATCH,
 ) -> int:
     """``python -m app sweep``: validate, warn, run, print the summary; the exit code."""
     try:
@@ -147,7 +150,7 @@ def sweep_command(
         print(f"warning: {warning}", file=sys.stderr)
     result = run_sweep(
         spec, base, cases, out, workers=workers, backend=Backend(backend),
-        scheduler=scheduler, resume=resume,
+        scheduler=scheduler, resume=resume, engine=Engine(engine),
     )  # fmt: skip
     runs = Path(out) / RUNS
     print(result.summary)

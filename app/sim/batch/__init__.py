@@ -9,3 +9,12 @@ they stop costing.
 What the batch covers, and what falls back to the reference engine per run with a named reason,
 is in :mod:`app.sim.batch.runs` (``fallback_reason``) and docs/sweeps.md.
 """
+
+from enum import StrEnum
+
+
+class Engine(StrEnum):
+    """Which simulator steps the assisted runs (``--engine``)."""
+
+    BATCH = "batch"
+    REFERENCE = "reference"

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from enum import StrEnum
 
 import numpy as np
 
@@ -29,19 +28,13 @@ from app.config import AssistGains, Scenario
 from app.kinds import RecordingKind
 from app.learn.trajectory import TrajectoryModel
 from app.pipeline import record_assisted
+from app.sim.batch import Engine
 from app.sim.batch.assisted import COLUMNS, AssistedBatch, RunResult
 from app.sim.field import PlayField, TokenState
 from app.sim.slave import SlaveRobot
 from app.sim.world import _PAIRS, SimRun, World
 
 LAW_REASON = "the assistance law is not the paper's (the batch steps the paper's law only)"
-
-
-class Engine(StrEnum):
-    """Which simulator steps the assisted runs (``--engine``)."""
-
-    BATCH = "batch"
-    REFERENCE = "reference"
 
 
 @dataclass
