@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed
 LOCK   := requirements/test.lock
 UV     := uv==0.13.8
 
-.PHONY: run test test-fast lint format demo bench bench-sweep bench-storage bench-suggest lock \
+.PHONY: run test test-fast lint format demo bench bench-batch bench-sweep bench-storage bench-suggest lock \
 	reference clean
 
 # --no-build-isolation: the editable install builds with the lock's setuptools, nothing unhashed
@@ -61,6 +61,7 @@ bench: $(STAMP)
 		$(PY) -m pip install --quiet --no-build-isolation -e '.[bench]'  # adds gmr, keeps the lock's
 	$(PY) bench/bench.py
 	$(PY) bench/sweep_bench.py
+	OPENBLAS_NUM_THREADS=1 $(PY) bench/batch_bench.py
 
 ## bench-sweep: sweep cases per second on 1 and 2 workers, and its overhead over a bare loop
 bench-sweep: $(STAMP)
@@ -71,6 +72,10 @@ bench-sweep: $(STAMP)
 bench-storage: $(STAMP)
 	OPENBLAS_NUM_THREADS=1 $(PY) bench/storage_bench.py
 	OPENBLAS_NUM_THREADS=1 $(PY) bench/console_storage_bench.py
+
+## bench-batch: the batch simulator's step, Suggest's 441-setting map, the sweep on either engine
+bench-batch: $(STAMP)
+	OPENBLAS_NUM_THREADS=1 $(PY) bench/batch_bench.py
 
 ## bench-suggest: Suggest gains latency (7 settings previewed, the pick), median and max of 10
 bench-suggest: $(STAMP)
