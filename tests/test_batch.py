@@ -147,3 +147,38 @@ def test_a_batch_needs_one_control_period() -> None:
 
     with pytest.raises(ValueError, match="at least one run"):
         AssistedBatch([])
+
+
+def test_baselines_and_scripted_demonstrations_match_the_reference(demo_session) -> None:
+    """Unassisted runs and scripted demonstrations (the therapist's hand, the coupling, direct
+    force reflection) of random children in one batch with an assisted run: every sample as
+    record_baseline's and record_scripted_trial's."""
+    from app.kinds import RecordingKind
+    from app.pipeline import record_baseline, record_scripted_trial
+    from app.sim.batch.params import RunSpec
+    from app.sim.batch.runs import recorded_runs, target_table
+    from app.sim.therapist import scripted_therapist
+
+    rng = np.random.default_rng(11)
+    base, model = demo_session.scenario, demo_session.model
+    specs, refs = [], []
+    for i in range(8):
+        scenario = _scenario(base, rng, active=i % 2 == 1)
+        specs.append(RunSpec(scenario, RecordingKind.UNASSISTED))
+        refs.append(record_baseline(scenario))
+        specs.append(RunSpec(scenario, RecordingKind.DEMONSTRATION,
+                             script=scripted_therapist(scenario, i, i % 5)))  # fmt: skip
+        refs.append(record_scripted_trial(scenario, i, i % 5))
+    gains = table1_presets()["T<N ST=2"]
+    specs.append(RunSpec(base, table=target_table(base, model), gains=gains))
+    refs.append(record_assisted(base, model, gains))
+    for got, ref in zip(recorded_runs(specs), refs, strict=True):
+        assert got.mode is ref.mode and sorted(got.signals) == sorted(ref.signals)
+        assert (got.token_in_b, got.stopped, len(got.t)) == (ref.token_in_b, ref.stopped,
+                                                             len(ref.t))  # fmt: skip
+        for a, b in ((got.pick_time, ref.pick_time), (got.drop_time, ref.drop_time)):
+            assert (a is None) == (b is None) and (a is None or abs(a - b) <= ref.dt)
+        for name, want in ref.signals.items():
+            tol = FORCE_TOL if name.startswith("f_") else POS_TOL
+            np.testing.assert_allclose(got.signals[name], want, rtol=0, atol=tol, err_msg=name)
+    assert any(r.mode is RecordingKind.DEMONSTRATION and r.token_in_b for r in refs)

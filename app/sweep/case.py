@@ -2,9 +2,10 @@
 
 ``run_case`` is pure and seeded: its rows depend on the case only (not on the process, the
 backend, the engine within the batch's tolerances, or the order in which cases run).
-:func:`run_block` runs several cases; on the batch engine (:mod:`app.sim.batch`) the paper's
-single assisted runs of every case of the block are stepped together in one batch (a law the
-batch does not step, and a series of runs, run on the reference World as before).
+:func:`run_block` runs several cases; on the batch engine (:mod:`app.sim.batch`) the
+baselines and scripted demonstrations of every case of the block are stepped together in one
+batch, and then their paper's single assisted runs in another (a law the batch does not step,
+and a series of runs, run on the reference World as before). Learning stays per case.
 """
 
 from __future__ import annotations
@@ -35,8 +36,10 @@ from app.pipeline import (
     set_baseline,
 )
 from app.session import Session, replace
-from app.sim.batch.runs import Engine, assisted_runs, fallback_reason
-from app.sim.world import World
+from app.sim.batch.params import RunSpec
+from app.sim.batch.runs import Engine, assisted_runs, fallback_reason, recorded_runs
+from app.sim.therapist import scripted_therapist
+from app.sim.world import SimRun, World
 from app.suggest import least_help
 from app.sweep.spec import SEED_BOUND, Case, SeriesStart
 
@@ -146,7 +149,8 @@ def run_block(
     """``(case index, rows)`` of every case of ``cases``; on the batch engine their paper's
     single runs stepped together."""
     pending: list[Pending] | None = [] if engine is Engine.BATCH else None
-    out = [(case.index, _case_rows(case, pending)) for case in cases]
+    pre = _prerecord(cases) if engine is Engine.BATCH else {}
+    out = [(case.index, _case_rows(case, pending, pre)) for case in cases]
     if pending:
         _run_pending(pending)
     return out
@@ -170,11 +174,38 @@ def _run_pending(pending: list[Pending]) -> None:
         p.row |= {"k_t_n_per_m": rec.gains.tangential.k, "k_n_n_per_m": rec.gains.normal.k}
 
 
-def _case_rows(case: Case, pending: list[Pending] | None) -> list[dict[str, Any]]:
+def _prerecord(cases: Sequence[Case]) -> dict[tuple, SimRun]:
+    """The baselines and scripted demonstrations of ``cases`` stepped together on the batch
+    engine, by (case index, therapist seed, trial) ((index, None, None): the baseline). What
+    raises here is left out: the case's own step raises it again, into its row."""
+    specs, keys = [], []
+    for case in cases:
+        scenario = case.scenario
+        specs.append(RunSpec(scenario, RecordingKind.UNASSISTED))
+        keys.append((case.index, None, None))
+        for demo_seed in case.demo_seeds:
+            seed = therapist_seed(case.entropy, case.index, demo_seed)
+            for i in range(scenario.n_demonstrations):
+                try:
+                    script = scripted_therapist(scenario, seed, i)
+                except CASE_ERRORS:
+                    continue
+                specs.append(RunSpec(scenario, RecordingKind.DEMONSTRATION, script=script))
+                keys.append((case.index, seed, i))
+    try:
+        return dict(zip(keys, recorded_runs(specs), strict=True))
+    except CASE_ERRORS:
+        return {}
+
+
+def _case_rows(
+    case: Case, pending: list[Pending] | None, pre: dict[tuple, SimRun]
+) -> list[dict[str, Any]]:
     scenario = case.scenario
     world = World(scenario)
     try:
-        baseline, baseline_error = record_baseline(scenario, world), None
+        baseline = pre.get((case.index, None, None)) or record_baseline(scenario, world)
+        baseline_error = None
     except CASE_ERRORS as e:
         baseline, baseline_error = None, _error(e)
     rows: list[dict[str, Any]] = []
@@ -188,9 +219,10 @@ def _case_rows(case: Case, pending: list[Pending] | None) -> list[dict[str, Any]
         trial_errors: dict[int, str] = {}
         for i in range(scenario.n_demonstrations):
             try:
-                session = add_trial(
-                    session, record_scripted_trial(scenario, seed, i, world), seed=seed
-                )
+                trial = pre.get((case.index, seed, i))
+                if trial is None:
+                    trial = record_scripted_trial(scenario, seed, i, world)
+                session = add_trial(session, trial, seed=seed)
             except CASE_ERRORS as e:
                 trial_errors[i] = _error(e)
         learn_note = None

@@ -24,9 +24,10 @@ import numpy as np
 
 from app.assist.reference import TargetTable
 from app.config import AssistGains, Scenario
+from app.kinds import RecordingKind
 from app.sim.batch import compiled as kc
 from app.sim.batch import kernels as kn
-from app.sim.batch.params import INDEX, build
+from app.sim.batch.params import INDEX, RunSpec, build
 from app.sim.field import _WALL_THICKNESS
 from app.sim.master import PlanarArm
 
@@ -94,29 +95,32 @@ class AssistedBatch:
     All runs share the control period (they step together); every other number may differ.
     """
 
-    def __init__(self, runs: list[tuple[Scenario, TargetTable, AssistGains]]) -> None:
+    def __init__(self, runs: list[RunSpec | tuple[Scenario, TargetTable, AssistGains]]) -> None:
         if not runs:
             raise ValueError("an assisted batch needs at least one run")
-        dts = {s.control.dt for s, _, _ in runs}
+        specs = [RunSpec.of(r) for r in runs]
+        dts = {r.scenario.control.dt for r in specs}
         if len(dts) != 1:
             raise ValueError(f"the runs of a batch must share the control period, got {dts}")
         self.dt = dts.pop()
-        self.params, self.tables = build(runs)
-        self.n = len(runs)
-        self.walls = np.array([_walls(s) for s, _, _ in runs], dtype=float)
-        self.reach = np.array([s.field.token_radius + _WALL_THICKNESS for s, _, _ in runs])
+        self.params, self.tables = build(specs)
+        self.n = len(specs)
+        self.assisted_only = all(r.mode is RecordingKind.ASSISTED for r in specs)
+        scenarios = [r.scenario for r in specs]
+        self.walls = np.array([_walls(s) for s in scenarios], dtype=float)
+        self.reach = np.array([s.field.token_radius + _WALL_THICKNESS for s in scenarios])
         self.damp = np.array(  # pymunk's space damping over one step, damping ** dt
-            [math.exp(-s.field.token_friction / s.field.token_mass) ** self.dt for s, _, _ in runs]
+            [math.exp(-s.field.token_friction / s.field.token_mass) ** self.dt for s in scenarios]
         )
-        self._start = [self._reset(s, t) for s, t, _ in runs]
+        self._start = [self._reset(r.scenario, r.table) for r in specs]
 
-    def _reset(self, scenario: Scenario, table: TargetTable) -> dict[str, float]:
+    def _reset(self, scenario: Scenario, table: TargetTable | None) -> dict[str, float]:
         """World.reset for an assisted run: everything at A at rest, then the coil's first
         look (the token under the coil at A is picked at t = 0)."""
         ax, ay = scenario.field.box_a.center
         arm = PlanarArm(scenario.master)
         arm.reset_at(ax, ay)
-        mx0, my0 = table.rows[0][:2]
+        mx0, my0 = table.rows[0][:2] if table is not None else (ax, ay)
         sf = scenario.safety
         w, d = scenario.field.table_size
         m = sf.workspace_margin
@@ -137,6 +141,8 @@ class AssistedBatch:
             compiled = kc.AVAILABLE
         if compiled:
             return self._run_compiled(record)
+        if not self.assisted_only:
+            raise ValueError("the numpy engine steps assisted runs only: install numba")
         dt, tables = self.dt, self.tables.rows
         S = {name: np.array([s[name] for s in self._start], dtype=float) for name in STATE}
         S["ids"] = np.arange(self.n)

@@ -69,19 +69,43 @@ def _near_wall(walls, r, reach, x, y, vx, vy):
 
 
 @njit(cache=True)
+def _limit_force(fmx, fmy, mx, my, mvx, mvy, w_x0, w_x1, w_y0, w_y1, wall_k, wall_c, v_lim,
+                 brake_c, f_lim):  # fmt: skip
+    """MasterSafety.limit_force: the workspace wall, the speed limit's brake, the force
+    limit."""
+    depth = mx - w_x1 if mx > w_x1 else mx - w_x0 if mx < w_x0 else 0.0
+    if depth != 0.0:
+        f = 0.0 if fmx * depth > 0.0 else fmx
+        fmx = f - (wall_k * depth + wall_c * (mvx if mvx * depth > 0.0 else 0.0))
+    depth = my - w_y1 if my > w_y1 else my - w_y0 if my < w_y0 else 0.0
+    if depth != 0.0:
+        f = 0.0 if fmy * depth > 0.0 else fmy
+        fmy = f - (wall_k * depth + wall_c * (mvy if mvy * depth > 0.0 else 0.0))
+    speed = math.hypot(mvx, mvy)
+    if speed > v_lim:
+        ux, uy = mvx / speed, mvy / speed
+        along = fmx * ux + fmy * uy
+        if along > 0.0:
+            fmx, fmy = fmx - along * ux, fmy - along * uy
+        brake = brake_c * (speed - v_lim)
+        fmx, fmy = fmx - brake * ux, fmy - brake * uy
+    n = math.hypot(fmx, fmy)
+    if not math.isfinite(n):
+        fmx = fmy = 0.0
+    elif n > f_lim:
+        fmx, fmy = _scaled(fmx, fmy, n, f_lim)
+    return fmx, fmy
+
+
+@njit(cache=True)
 def run_all(p, tables, walls, reach, damp, s0, dt, record, rec, rec_off, res):  # noqa: C901
     """Every run r of the batch from its start state ``s0[:, r]`` to its end; events into
     ``res[r]`` (:data:`RESULT`), samples into ``rec[rec_off[r]:]`` if ``record``."""
     for r in range(p.shape[1]):
         bx, by, l1, l2, ma = p[0, r], p[1, r], p[2, r], p[3, r], p[4, r]
         mb, md, b1, b2, s_mass = p[5, r], p[6, r], p[7, r], p[8, r], p[9, r]
-        s_fric, tok_mass, tok_r, slide_decel, a_cx = (
-            p[10, r],
-            p[11, r],
-            p[12, r],
-            p[13, r],
-            p[14, r],
-        )
+        s_fric, tok_mass, tok_r, slide_decel = p[10, r], p[11, r], p[12, r], p[13, r]
+        a_cx = p[14, r]
         a_cy, a_h, b_cx, b_cy, b_h = p[15, r], p[16, r], p[17, r], p[18, r], p[19, r]
         bb_h, m_kp, m_ki, m_kd, m_lim = p[20, r], p[21, r], p[22, r], p[23, r], p[24, r]
         s_kp, s_ki, s_kd, s_lim, w_x0 = p[25, r], p[26, r], p[27, r], p[28, r], p[29, r]
@@ -95,11 +119,15 @@ def run_all(p, tables, walls, reach, damp, s0, dt, record, rec, rec_off, res):  
         t12, t21, t22, tg1, tg2 = p[65, r], p[66, r], p[67, r], p[68, r], p[69, r]
         n11, n12, n21, n22, ng1 = p[70, r], p[71, r], p[72, r], p[73, r], p[74, r]
         ng2, offset, n_rows, n_max, settle = p[75, r], p[76, r], p[77, r], p[78, r], p[79, r]
-        hold = p[80, r]
+        hold, mode, h_ax, h_ay, h_cx = p[80, r], p[81, r], p[82, r], p[83, r], p[84, r]
+        h_cy, h_bx, h_by, h_dur, h_ct = p[85, r], p[86, r], p[87, r], p[88, r], p[89, r]
+        h_cl, c_k, c_c, c_lim, reflect = p[90, r], p[91, r], p[92, r], p[93, r], p[94, r]
         q1, q2, mx, my, mvx, mvy = s0[0, r], s0[1, r], s0[2, r], s0[3, r], s0[4, r], s0[5, r]
         sx, sy, smass, ex, ey = s0[6, r], s0[7, r], s0[8, r], s0[9, r], s0[10, r]
         lx, ly, kx, ky = s0[11, r], s0[12, r], s0[13, r], s0[14, r]
         dq1 = dq2 = svx = svy = evx = evy = kvx = kvy = mix = miy = six = siy = peak = 0.0
+        cex = cey = 0.0  # the scripted hand's lag correction
+        mode = int(mode)
         pick = drop = placed = contact = np.nan
         ts = READY
         off, nrows, nmax, base = int(offset), int(n_rows), int(n_max), rec_off[r]
@@ -153,70 +181,80 @@ def run_all(p, tables, walls, reach, damp, s0, dt, record, rec, rec_off, res):  
                 six, siy = nix, niy
             if n > s_lim:
                 fsx, fsy = fsx * s_lim / n, fsy * s_lim / n
-            # x_des = mu_t + x~ (29), then the deviation advances (23)-(24) in R_t (19)
-            i = off + (k if k < nrows else nrows)
-            tmx, tmy, c, s = tables[i, 0], tables[i, 1], tables[i, 4], tables[i, 5]
-            dx, dy, dvx, dvy = tmx + ex, tmy + ey, tables[i, 2] + evx, tables[i, 3] + evy
-            et, en = c * ex + s * ey, -s * ex + c * ey
-            vt, vn = c * evx + s * evy, -s * evx + c * evy
-            ft, fn = c * fcx + s * fcy, (-s * fcx + c * fcy) * 1.0
-            et, vt = t11 * et + t12 * vt + tg1 * ft, t21 * et + t22 * vt + tg2 * ft
-            en, vn = n11 * en + n12 * vn + ng1 * fn, n21 * en + n22 * vn + ng2 * fn
-            ex, ey = c * et - s * en, s * et + c * en
-            evx, evy = c * vt - s * vn, s * vt + c * vn
-            # safety: x_des in the workspace, at most the speed limit from the last
-            if not (math.isfinite(dx) and math.isfinite(dy) and math.isfinite(dvx)
-                    and math.isfinite(dvy)):  # fmt: skip
-                dx, dy, dvx, dvy = lx, ly, 0.0, 0.0
-            else:
-                cx, cy = min(max(dx, w_x0), w_x1), min(max(dy, w_y0), w_y1)
-                if cx != dx:
-                    dvx = 0.0
-                if cy != dy:
-                    dvy = 0.0
-                qx, qy = cx - lx, cy - ly
-                step = math.hypot(qx, qy)
-                if step > v_lim * dt:
-                    ddx, ddy = _scaled(qx, qy, step, v_lim * dt)
-                    cx, cy = lx + ddx, ly + ddy
-                    dvx, dvy = _scaled(qx, qy, step, v_lim)
-                speed = math.hypot(dvx, dvy)
-                if speed > v_lim:
-                    dvx, dvy = _scaled(dvx, dvy, speed, v_lim)
-                dx, dy = cx, cy
-            lx, ly = dx, dy
-            # the master tracks x_des (Fig. 5)
-            e1, e2, de1, de2 = dx - mx, dy - my, dvx - mvx, dvy - mvy
-            nix, niy = mix + e1 * dt, miy + e2 * dt
-            fmx = m_kp * e1 + m_ki * nix + m_kd * de1
-            fmy = m_kp * e2 + m_ki * niy + m_kd * de2
-            n = math.hypot(fmx, fmy)
-            if not n > m_lim or e1 * fmx + e2 * fmy <= 0.0:
-                mix, miy = nix, niy
-            if n > m_lim:
-                fmx, fmy = fmx * m_lim / n, fmy * m_lim / n
-            # safety on the force: wall, speed limit's brake, force limit
-            depth = mx - w_x1 if mx > w_x1 else mx - w_x0 if mx < w_x0 else 0.0
-            if depth != 0.0:
-                f = 0.0 if fmx * depth > 0.0 else fmx
-                fmx = f - (wall_k * depth + wall_c * (mvx if mvx * depth > 0.0 else 0.0))
-            depth = my - w_y1 if my > w_y1 else my - w_y0 if my < w_y0 else 0.0
-            if depth != 0.0:
-                f = 0.0 if fmy * depth > 0.0 else fmy
-                fmy = f - (wall_k * depth + wall_c * (mvy if mvy * depth > 0.0 else 0.0))
-            speed = math.hypot(mvx, mvy)
-            if speed > v_lim:
-                ux, uy = mvx / speed, mvy / speed
-                along = fmx * ux + fmy * uy
-                if along > 0.0:
-                    fmx, fmy = fmx - along * ux, fmy - along * uy
-                brake = brake_c * (speed - v_lim)
-                fmx, fmy = fmx - brake * ux, fmy - brake * uy
-            n = math.hypot(fmx, fmy)
-            if not math.isfinite(n):
+            if mode == 0:  # assisted (Fig. 5)
+                # x_des = mu_t + x~ (29), then the deviation advances (23)-(24) in R_t (19)
+                i = off + (k if k < nrows else nrows)
+                tmx, tmy, c, s = tables[i, 0], tables[i, 1], tables[i, 4], tables[i, 5]
+                dx, dy, dvx, dvy = tmx + ex, tmy + ey, tables[i, 2] + evx, tables[i, 3] + evy
+                et, en = c * ex + s * ey, -s * ex + c * ey
+                vt, vn = c * evx + s * evy, -s * evx + c * evy
+                ft, fn = c * fcx + s * fcy, (-s * fcx + c * fcy) * 1.0
+                et, vt = t11 * et + t12 * vt + tg1 * ft, t21 * et + t22 * vt + tg2 * ft
+                en, vn = n11 * en + n12 * vn + ng1 * fn, n21 * en + n22 * vn + ng2 * fn
+                ex, ey = c * et - s * en, s * et + c * en
+                evx, evy = c * vt - s * vn, s * vt + c * vn
+                # safety: x_des in the workspace, at most the speed limit from the last
+                if not (math.isfinite(dx) and math.isfinite(dy) and math.isfinite(dvx)
+                        and math.isfinite(dvy)):  # fmt: skip
+                    dx, dy, dvx, dvy = lx, ly, 0.0, 0.0
+                else:
+                    cx, cy = min(max(dx, w_x0), w_x1), min(max(dy, w_y0), w_y1)
+                    if cx != dx:
+                        dvx = 0.0
+                    if cy != dy:
+                        dvy = 0.0
+                    qx, qy = cx - lx, cy - ly
+                    step = math.hypot(qx, qy)
+                    if step > v_lim * dt:
+                        ddx, ddy = _scaled(qx, qy, step, v_lim * dt)
+                        cx, cy = lx + ddx, ly + ddy
+                        dvx, dvy = _scaled(qx, qy, step, v_lim)
+                    speed = math.hypot(dvx, dvy)
+                    if speed > v_lim:
+                        dvx, dvy = _scaled(dvx, dvy, speed, v_lim)
+                    dx, dy = cx, cy
+                lx, ly = dx, dy
+                # the master tracks x_des (Fig. 5)
+                e1, e2, de1, de2 = dx - mx, dy - my, dvx - mvx, dvy - mvy
+                nix, niy = mix + e1 * dt, miy + e2 * dt
+                fmx = m_kp * e1 + m_ki * nix + m_kd * de1
+                fmy = m_kp * e2 + m_ki * niy + m_kd * de2
+                n = math.hypot(fmx, fmy)
+                if not n > m_lim or e1 * fmx + e2 * fmy <= 0.0:
+                    mix, miy = nix, niy
+                if n > m_lim:
+                    fmx, fmy = fmx * m_lim / n, fmy * m_lim / n
+                fmx, fmy = _limit_force(fmx, fmy, mx, my, mvx, mvy, w_x0, w_x1, w_y0, w_y1, wall_k,
+                                        wall_c, v_lim, brake_c, f_lim)  # fmt: skip
+            elif mode == 1:  # demonstration: the scripted hand, direct force reflection (Fig. 2)
+                sj, dsj = _mj(t / h_dur)  # ScriptedTherapist.plan: minimum jerk on a Bezier
+                dsj /= h_dur
+                u = 1.0 - sj
+                px = u * u * h_ax + 2 * u * sj * h_cx + sj * sj * h_bx
+                py = u * u * h_ay + 2 * u * sj * h_cy + sj * sj * h_by
+                pvx = (2 * u * (h_cx - h_ax) + 2 * sj * (h_bx - h_cx)) * dsj
+                pvy = (2 * u * (h_cy - h_ay) + 2 * sj * (h_by - h_cy)) * dsj
+                dex, dey = (px - sx) / h_ct, (py - sy) / h_ct  # LagCorrection.apply
+                cex += dex * dt
+                cey += dey * dt
+                n = math.hypot(cex, cey)
+                if n > h_cl:
+                    cex, cey = cex * h_cl / n, cey * h_cl / n
+                    dex = dey = 0.0
+                hx, hy, hvx, hvy = px + cex, py + cey, pvx + dex, pvy + dey
+                ftx = c_k * (hx - sx) + c_c * (hvx - svx)  # TherapistCoupling.force
+                fty = c_k * (hy - sy) + c_c * (hvy - svy)
+                n = math.hypot(ftx, fty)
+                if n > c_lim:
+                    ftx, fty = ftx * c_lim / n, fty * c_lim / n
+                fmx, fmy = _limit_force(reflect * ftx, reflect * fty, mx, my, mvx, mvy, w_x0,
+                                        w_x1, w_y0, w_y1, wall_k, wall_c, v_lim, brake_c,
+                                        f_lim)  # fmt: skip
+                fsx, fsy = fsx + ftx, fsy + fty  # F_ext,s = F_th (4)
+                tmx, tmy, dx, dy = hx, hy, ftx, fty  # the sample's hand and F_th columns
+            else:  # unassisted: the master's actuators off
                 fmx = fmy = 0.0
-            elif n > f_lim:
-                fmx, fmy = _scaled(fmx, fmy, n, f_lim)
+                tmx = tmy = dx = dy = 0.0
             peak = max(peak, math.hypot(fmx, fmy))
             if record:
                 row = rec[base + k]

@@ -16,7 +16,9 @@ import numpy as np
 from app.assist.impedance import zoh_transition
 from app.assist.reference import TargetTable
 from app.config import AssistGains, ImpedanceGains, Scenario
+from app.kinds import RecordingKind
 from app.sim.field import GRAVITY
+from app.sim.therapist import ScriptedTherapist
 
 NAMES = (
     # master arm (1): base, links, constant parts of M(q), joint friction
@@ -37,7 +39,31 @@ NAMES = (
     "t11", "t12", "t21", "t22", "tg1", "tg2", "n11", "n12", "n21", "n22", "ng1", "ng2",
     # target table and trial
     "offset", "n_rows", "n_max", "settle", "hold",
+    # the mode (0 assisted, 1 demonstration, 2 unassisted); the scripted hand's Bezier path,
+    # duration and lag correction; the hand-slave coupling; the force reflection (Fig. 2)
+    "mode", "h_ax", "h_ay", "h_cx", "h_cy", "h_bx", "h_by", "h_dur", "h_ct", "h_cl",
+    "c_k", "c_c", "c_lim", "reflect",
 )  # fmt: skip
+MODES = {RecordingKind.ASSISTED: 0, RecordingKind.DEMONSTRATION: 1, RecordingKind.UNASSISTED: 2}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a batch: an assisted run (a target table and gains), a scripted
+    demonstration (the therapist's script) or an unassisted run."""
+
+    scenario: Scenario
+    mode: RecordingKind = RecordingKind.ASSISTED
+    table: TargetTable | None = None
+    gains: AssistGains | None = None
+    script: ScriptedTherapist | None = None
+
+    @classmethod
+    def of(cls, run: RunSpec | tuple) -> RunSpec:
+        """A RunSpec, or one from an assisted (scenario, table, gains)."""
+        return run if isinstance(run, RunSpec) else cls(run[0], table=run[1], gains=run[2])
+
+
 INDEX = {name: i for i, name in enumerate(NAMES)}
 
 
@@ -56,10 +82,25 @@ def _zoh(gains: ImpedanceGains, dt: float, cache: dict) -> tuple[float, ...]:
     return cache[key]
 
 
-def run_constants(
-    scenario: Scenario, gains: AssistGains, offset: int, n_rows: int, duration: float, zoh: dict
-) -> list[float]:
+def run_constants(run: RunSpec, offset: int, n_rows: int, zoh: dict) -> list[float]:
     """One run's column of :data:`NAMES`."""
+    scenario, gains, script = run.scenario, run.gains, run.script
+    mode = RecordingKind(run.mode)
+    if mode is RecordingKind.ASSISTED:
+        settle = run.table.duration  # World: the controller's duration
+    elif mode is RecordingKind.DEMONSTRATION:
+        settle = script.duration  # World: the hand's finished_at
+    else:
+        settle = 0.0  # World: the placing alone
+    th = scenario.therapist
+    hand = [0.0] * 9 if script is None else [
+        *script.start, *script.control, *script.end, script.duration, script.correction_time,
+        script.correction_limit,
+    ]  # fmt: skip
+    dt = scenario.control.dt
+    zohs = [0.0] * 12
+    if gains is not None:
+        zohs = [*_zoh(gains.tangential, dt, zoh), *_zoh(gains.normal, dt, zoh)]
     mc, sc, fc, ch, ctl, sf = (
         scenario.master, scenario.slave, scenario.field, scenario.child, scenario.control,
         scenario.safety,
@@ -97,28 +138,30 @@ def run_constants(
         float(active and strength > 0.0), *fc.box_a.center, *fc.box_b.center, strength,
         e.fatigue_rate, e.prior_effort, e.pace, e.delay, e.stiffness, e.damping,
         float(active and sp.damping > 0.0), sp.damping, sp.threshold,
-        *_zoh(gains.tangential, dt, zoh), *_zoh(gains.normal, dt, zoh),
-        offset, n_rows, n_max, duration, scenario.trial.hold_time,
+        *zohs, offset, n_rows, n_max, settle, scenario.trial.hold_time,
+        MODES[mode], *hand, th.coupling_stiffness, th.coupling_damping, th.force_limit,
+        ctl.force_reflection,
     ]  # fmt: skip
 
 
-def build(
-    runs: list[tuple[Scenario, TargetTable, AssistGains]],
-) -> tuple[np.ndarray, Tables]:
+def build(runs: list[RunSpec]) -> tuple[np.ndarray, Tables]:
     """The (len(NAMES), R) constants and the stacked target tables of ``runs``; a table shared
-    by several runs (the same object) is stored once."""
+    by several runs (the same object) is stored once, after one row of zeros (the row of runs
+    without a table)."""
     offsets: dict[int, int] = {}
-    blocks: list[np.ndarray] = []
-    total = 0
+    blocks: list[np.ndarray] = [np.zeros((1, 6))]
+    total = 1
     cols, zoh = [], {}
-    for scenario, table, gains in runs:
+    for run in runs:
+        table = run.table
+        if table is None:
+            cols.append(run_constants(run, 0, 0, zoh))
+            continue
         key = id(table)
         if key not in offsets:
             rows = np.asarray(table.rows + [table.hold], dtype=float)
             offsets[key] = total
             blocks.append(rows)
             total += len(rows)
-        cols.append(
-            run_constants(scenario, gains, offsets[key], len(table.rows), table.duration, zoh)
-        )
+        cols.append(run_constants(run, offsets[key], len(table.rows), zoh))
     return np.array(cols, dtype=float).T.copy(), Tables(np.concatenate(blocks))

@@ -30,6 +30,8 @@ from app.learn.trajectory import TrajectoryModel
 from app.pipeline import record_assisted
 from app.sim.batch import Engine
 from app.sim.batch.assisted import COLUMNS, AssistedBatch, RunResult
+from app.sim.batch.compiled import AVAILABLE
+from app.sim.batch.params import RunSpec
 from app.sim.field import PlayField, TokenState
 from app.sim.slave import SlaveRobot
 from app.sim.world import _PAIRS, SimRun, World
@@ -52,6 +54,11 @@ class BatchRun:
     pymunk_from: float | None = None  # the token's loose motion is pymunk's from here [s]
 
 
+def compiled_available() -> bool:
+    """numba is installed: the compiled kernel steps every mode."""
+    return AVAILABLE
+
+
 def fallback_reason(scenario: Scenario) -> str | None:
     """Why an assisted run of ``scenario`` needs the reference engine, or None."""
     if not scenario.assistance.is_paper:
@@ -59,20 +66,60 @@ def fallback_reason(scenario: Scenario) -> str | None:
     return None
 
 
-def simrun(result: RunResult, dt: float) -> SimRun:
+_MODE_COLUMNS = {  # the sample's columns 11.. of each mode (World's EXTRA), in the batch's slots
+    RecordingKind.ASSISTED: ("tx", "ty", "dx", "dy", "ph"),
+    RecordingKind.DEMONSTRATION: ("hx", "hy", "ftx", "fty"),
+    RecordingKind.UNASSISTED: (),
+}
+
+
+def simrun(result: RunResult, dt: float, mode: RecordingKind = RecordingKind.ASSISTED) -> SimRun:
     """The batch's samples of one run as the reference's record (World.samples/record)."""
     data = result.samples
-    col = {name: data[:, i] for i, name in enumerate(COLUMNS)}
+    names = COLUMNS[:11] + _MODE_COLUMNS[RecordingKind(mode)]
+    col = {name: data[:, i] for i, name in enumerate(names)}
     signals = {"t": col["t"]}
     for name, (a, b) in _PAIRS.items():
         if a in col:
             signals[name] = np.column_stack([col[a], col[b]])
-    signals["phase"] = col["ph"]
+    if "ph" in col:
+        signals["phase"] = col["ph"]
     return SimRun(
-        mode=RecordingKind.ASSISTED, dt=dt, signals=signals, pick_time=result.pick_time,
+        mode=RecordingKind(mode), dt=dt, signals=signals, pick_time=result.pick_time,
         drop_time=result.drop_time, token_in_b=result.token_in_b,
         stopped="placed" if result.placed else "time_limit",
     )  # fmt: skip
+
+
+def recorded_runs(specs: Sequence[RunSpec]) -> list[SimRun]:
+    """The records of baselines and scripted demonstrations (and assisted runs of the paper's
+    law) stepped together, as ``record_baseline`` / ``record_scripted_trial`` give them; on the
+    reference World when numba is not installed (the numpy engine steps assisted runs only)."""
+    if not specs:
+        return []
+    if not compiled_available():
+        return [_reference_record(s) for s in specs]
+    results = AssistedBatch(list(specs)).run(record=True)
+    out = []
+    for spec, res in zip(specs, results, strict=True):
+        if res.contact_at is not None:
+            finish_token(spec.scenario, res)
+        out.append(simrun(res, spec.scenario.control.dt, spec.mode))
+    return out
+
+
+def _reference_record(spec: RunSpec) -> SimRun:
+    world = World(spec.scenario)
+    mode = RecordingKind(spec.mode)
+    if mode is RecordingKind.DEMONSTRATION:
+        world.reset(mode, hand=spec.script.new_hand())
+    elif mode is RecordingKind.UNASSISTED:
+        world.reset(mode)
+    else:
+        from app.assist.controller import TNAssistController
+
+        world.reset(mode, controller=TNAssistController(spec.table, spec.gains))
+    return world.run()
 
 
 def finish_token(scenario: Scenario, result: RunResult) -> None:
