@@ -1,5 +1,6 @@
-"""A batch of assisted runs of the paper's law (Fig. 5) stepped together: the
-:meth:`app.sim.world.World.step` of an assisted run over arrays of runs.
+"""A batch of runs stepped together: the :meth:`app.sim.world.World.step` over arrays of runs.
+The numpy engine here steps assisted runs of the paper's law (Fig. 5); the compiled one
+(:mod:`app.sim.batch.compiled`) also baselines and scripted demonstrations.
 
 Per control period, for every active run, in the reference's order: the child's force (3), the
 slave's PID on the master (30), x_des = mu_t + x~ (29) from the target table and the T-N

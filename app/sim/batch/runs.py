@@ -1,4 +1,7 @@
-"""Assisted runs on the batch engine, with the reference engine for what the batch does not do.
+"""Runs on the batch engine, with the reference engine for what the batch does not do.
+
+:func:`recorded_runs` records baselines and scripted demonstrations (and assisted runs) as
+``record_baseline`` and ``record_scripted_trial`` do.
 
 :func:`assisted_runs` takes (scenario, model, gains) triples and returns, for each, what
 :func:`app.pipeline.record_assisted` returns (a :class:`~app.sim.world.SimRun`) or, without
