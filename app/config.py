@@ -564,3 +564,26 @@ def load_scenario(path: str | Path) -> Scenario:
         return Scenario.model_validate_json(text)
     except ValidationError as e:
         raise ScenarioFileError(f"{path}: invalid scenario\n{format_validation_error(e)}") from None
+
+
+class LoginConfig(_Model):
+    """Remote sessions (``serve --remote``): how logins are checked and how long they last."""
+
+    max_failed: int = Field(
+        default=5, ge=1, le=20,
+        description="wrong passwords in a row (per account, and per address) before logins from "
+        "it are refused for ``lockout_s``",
+    )  # fmt: skip
+    lockout_s: float = Field(
+        default=300.0, ge=1.0, le=86_400.0,
+        description="how long an account or an address is refused after too many wrong "
+        "passwords [s]",
+    )  # fmt: skip
+    session_s: float = Field(
+        default=4 * 3600.0, ge=60.0, le=86_400.0,
+        description="how long a login lasts, from the moment it was given: then the page asks "
+        "for the password again and the open page is disconnected [s]",
+    )  # fmt: skip
+    password_min_chars: int = Field(
+        default=10, ge=8, le=128, description="the shortest password an account may have"
+    )

@@ -252,6 +252,11 @@ class SessionEvent(_Base):
         default=None, description="slave end-effector where it was halted [m]"
     )
     detail: str = Field(default="", max_length=500, description="what happened, for people")
+    by: str | None = Field(
+        default=None, max_length=40,
+        description="who caused it: the account of a remote session, or 'local' (the console "
+        "on this machine, a script); none in files from before accounts (unknown)",
+    )  # fmt: skip
 
 
 def _fill_drop_metrics(rec: Recording, placement_speed: float) -> None:

@@ -120,6 +120,7 @@ def test_a_session_file_holds_no_identity_but_the_pseudonym(demo_session):
         "time",
         "during",
         "detail",
+        "by",
         "target",
         "normal_stiffness",
         "rule",
@@ -145,11 +146,32 @@ def test_the_console_binds_loopback_and_hides_the_share_button(console):
         client.close()
 
 
-def test_serve_warns_when_another_host_exposes_the_console(tmp_path):
+def test_serve_to_another_host_needs_tls_and_a_login_and_then_speaks_https_only(tmp_path):
+    """``serve --host 0.0.0.0`` without a login and a certificate does not start; ``serve
+    --remote --self-signed`` with an account starts on https:// and prints the certificate's
+    fingerprint, and its port answers no plain http."""
+    import os
+    import ssl
+    import urllib.error
+    import urllib.request
+
+    env = {**os.environ, "CP_PLAY_ACCOUNTS": str(tmp_path / "cfg" / "accounts.json")}
+    base = [sys.executable, "-m", "app", "serve", "--no-browser", "--port", "0",
+            "--sessions", str(tmp_path / "s")]  # fmt: skip
+    done = subprocess.run([*base, "--host", "0.0.0.0"], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=60)  # fmt: skip
+    assert done.returncode == 1
+    assert_says(done.stderr, "remote console needs a login", "users add NAME --role therapist")
+    subprocess.run([sys.executable, "-m", "app", "users", "add", "anna", "--role", "therapist",
+                    "--password-stdin"], cwd=ROOT, env=env, input="a-long-secret-1\n",
+                   check=True, capture_output=True, text=True, timeout=60)  # fmt: skip
+    done = subprocess.run([*base, "--host", "0.0.0.0"], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=60)  # fmt: skip
+    assert done.returncode == 1
+    assert_says(done.stderr, "over TLS only", "--cert FILE --key FILE", "--self-signed")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "app", "serve", "--no-browser", "--host", "0.0.0.0",
-         "--port", "0", "--sessions", str(tmp_path / "s")],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [*base, "--remote", "--self-signed"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
     try:
         lines = []
@@ -158,7 +180,13 @@ def test_serve_warns_when_another_host_exposes_the_console(tmp_path):
             if line.startswith("console: "):
                 break
         text = "".join(lines)
-        assert_says(text, "warning:", "--host 0.0.0.0", "exposes", "no login")
+        assert_says(text, "remote console over TLS", "SHA-256 fingerprint")
+        url = re.search(r"console: (https://127\.0\.0\.1:\d+/)", text).group(1)
+        trust = ssl.create_default_context(cafile=str(tmp_path / "cfg" / "console-cert.pem"))
+        with urllib.request.urlopen(url, context=trust, timeout=20) as reply:  # on to /login
+            assert reply.url.endswith("/login") and 'type="password"' in reply.read().decode()
+        with pytest.raises((urllib.error.URLError, ConnectionError, OSError)):
+            urllib.request.urlopen(url.replace("https", "http"), timeout=20).read()
     finally:
         proc.terminate()
         proc.wait(10)

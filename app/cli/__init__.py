@@ -26,6 +26,10 @@ metrics``.
 - ``split SESSION [--sessions DIR] [--max-mb MB]``: cut a session (a file of any size, a
   folder, or a name in DIR) into sessions ``NAME-part1``, ``-part2``... in DIR that each export
   to one file under the limit (or MB); each keeps the baseline, the model and its trials.
+- ``serve --remote [--cert FILE --key FILE | --self-signed] [--accounts FILE]``: the console
+  for other machines, over TLS and behind a login (implied by a ``--host`` beyond this machine).
+- ``users add NAME --role therapist|observer [--password-stdin] | list | remove NAME
+  [--accounts FILE]``: the accounts of remote sessions.
 - ``sweep SPEC.json --out DIR [--workers N] [--backend loky|dask] [--scheduler ADDRESS]
   [--resume]``: the method on a population of scenarios (docs/sweeps.md).
 
@@ -40,7 +44,7 @@ import sys
 
 from pydantic import ValidationError
 
-from app.cli import data, method, run
+from app.cli import data, method, run, users
 from app.cli.common import UserError
 from app.config import format_validation_error
 from app.learn.dataset import LearningInputError
@@ -54,7 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Robot-assisted play learnt from a therapist's demonstration.",
     )
     sub = parser.add_subparsers(dest="command", required=True)
-    for commands in (run, method, data):
+    for commands in (run, method, data, users):
         commands.add(sub)
     return parser
 

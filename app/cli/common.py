@@ -111,6 +111,16 @@ def session_name_arg(text: str) -> str:
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
+def add_accounts(parser) -> None:
+    """The ``--accounts FILE`` option: the accounts of remote sessions."""
+    from app.accounts import ENV_FILE, default_path
+
+    parser.add_argument(
+        "--accounts", default=str(default_path()),
+        help=f"accounts file of remote sessions (default ${ENV_FILE}, else {default_path()})",
+    )  # fmt: skip
+
+
 def add_sessions(parser: argparse.ArgumentParser) -> None:
     """The ``--sessions DIR`` option: the store's folder."""
     parser.add_argument(

@@ -3,27 +3,75 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
-from app.cli.common import UserError, add_sessions, port_arg, session_name_arg, workers_arg
+from app.cli.common import (
+    UserError,
+    add_accounts,
+    add_sessions,
+    port_arg,
+    session_name_arg,
+    workers_arg,
+)
 from app.store import SessionStore
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
     """Start the console and block until Ctrl-C."""
-    from app.console.server import check_host, serve  # viser is imported only for the console
+    from app.console.server import check_host, is_loopback, serve  # viser: the console only
 
     try:
         check_host(args.host)
     except OSError as e:
         raise UserError(str(e)) from None
+    remote = None
+    if args.remote or args.cert or args.self_signed or not is_loopback(args.host):
+        remote = remote_setup(args)
     serve(
         SessionStore(args.sessions, release=True),  # recordings leave memory once saved
         session=args.session,
         host=args.host,
         port=args.port,
         open_browser=not args.no_browser,
+        remote=remote,
     )
     return 0
+
+
+def remote_setup(args: argparse.Namespace):
+    """What ``serve --remote`` needs, or a UserError saying what is missing."""
+    from app.accounts import AccountsError, Role, read_accounts
+    from app.console.login import RemoteSetup, tls_context
+    from app.console.tls import self_signed
+
+    path = Path(args.accounts)
+    try:
+        accounts = read_accounts(path)
+    except AccountsError as e:
+        raise UserError(str(e)) from None
+    if not any(a.role is Role.THERAPIST for a in accounts.accounts):
+        raise UserError(
+            f"a remote console needs a login, and {path} has no therapist account yet: "
+            "python -m app users add NAME --role therapist"
+        )
+    if args.self_signed:
+        if args.cert or args.key:
+            raise UserError("give either --cert and --key, or --self-signed, not both")
+        cert, key = self_signed(path.parent, args.host)
+    elif args.cert and args.key:
+        cert, key = Path(args.cert), Path(args.key)
+    else:
+        raise UserError(
+            f"--host {args.host} or --remote serves the console to other machines, which is "
+            "done over TLS only (never plain http): give --cert FILE --key FILE (a certificate "
+            "of this machine's name, e.g. from the clinic's IT), or --self-signed to make one "
+            "(docs/therapist-guide.md: opening a session to a colleague or a parent)"
+        )
+    try:
+        tls_context(cert, key)
+    except OSError as e:
+        raise UserError(str(e)) from None
+    return RemoteSetup(accounts=path, cert=cert, key=key)
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -51,6 +99,17 @@ def add(sub: argparse._SubParsersAction) -> None:
     serve.add_argument("--no-browser", action="store_true", help="do not open a browser")
     serve.add_argument("--session", type=session_name_arg, help="session to open or create by name")
     add_sessions(serve)
+    remote = serve.add_argument_group(
+        "remote sessions", "over TLS, with a login (implied by a --host beyond this machine)"
+    )
+    remote.add_argument("--remote", action="store_true", help="require TLS and a login")
+    remote.add_argument("--cert", help="the TLS certificate (PEM) of this machine's name")
+    remote.add_argument("--key", help="the certificate's private key (PEM)")
+    remote.add_argument(
+        "--self-signed", action="store_true",
+        help="make (once) and use a self-signed certificate beside the accounts file",
+    )  # fmt: skip
+    add_accounts(remote)
     serve.set_defaults(func=cmd_serve)
     from app.sweep.engine import Backend
 

@@ -230,9 +230,10 @@ ONWARD = """<!doctype html><html lang="en"><head><meta charset="utf-8">
 <body><p>Opening the console&hellip; <a href="{url}">continue</a></p></body></html>"""
 
 
-def _response(
+def http_response(
     status: http.HTTPStatus, body: bytes, kind: str, extra: dict[str, str] | None = None
 ) -> Response:
+    """An HTTP response with the console's common headers."""
     headers = Headers(COMMON_HEADERS)
     headers["Content-Type"] = kind
     headers["Content-Length"] = str(len(body))
@@ -244,7 +245,7 @@ def _response(
 def refusal(why: Refused) -> Response:
     """HTTP 403 with a page saying which address to use."""
     body = REFUSAL.format(why=html.escape(f"Refused: {why.value}")).encode()
-    return _response(
+    return http_response(
         http.HTTPStatus.FORBIDDEN, body, "text/html; charset=utf-8",
         {"Content-Security-Policy": "default-src 'none'; style-src 'unsafe-inline'; "
                                     "frame-ancestors 'none'"},
@@ -326,29 +327,35 @@ class Gate:
             morsel["path"] = "/"
             # a page that sends the browser on (not a 303: a redirect from a link on another
             # site would be cross-site, and the browser would not send the new cookie with it)
-            return _response(
+            return http_response(
                 http.HTTPStatus.OK, ONWARD.format(url=html.escape(rest)).encode(),
                 "text/html; charset=utf-8",
                 {"Set-Cookie": morsel.OutputString(),
                  "Content-Security-Policy": "default-src 'none'; frame-ancestors 'none'"},
             )  # fmt: skip
-        path = urlsplit(request.path).path
-        if path in ("/", "/index.html"):
-            page = page_policy()
-            zipped = "gzip" in request.headers.get("Accept-Encoding", "")
-            return _response(
-                http.HTTPStatus.OK, page.gzipped if zipped else page.body,
-                "text/html; charset=utf-8",
-                {"Content-Security-Policy": page.policy,
-                 "Content-Encoding": "gzip" if zipped else "identity"},
-            )  # fmt: skip
-        if path == SCRIPT_PATH:
-            return _response(http.HTTPStatus.OK, SCRIPT.encode(), "text/javascript; charset=utf-8")
-        response = viser_handler(connection, request) if viser_handler else None
-        if response is not None:
-            for key, value in COMMON_HEADERS.items():
-                response.headers[key] = value
-        return response
+        return console_files(connection, request, viser_handler)
+
+
+def console_files(connection: ServerConnection, request: Request, viser_handler) -> Response | None:
+    """An accepted HTTP request for the console's files: viser's page with its policy, the
+    console's script, else viser's own files (with the common headers)."""
+    path = urlsplit(request.path).path
+    if path in ("/", "/index.html"):
+        page = page_policy()
+        zipped = "gzip" in request.headers.get("Accept-Encoding", "")
+        return http_response(
+            http.HTTPStatus.OK, page.gzipped if zipped else page.body,
+            "text/html; charset=utf-8",
+            {"Content-Security-Policy": page.policy,
+             "Content-Encoding": "gzip" if zipped else "identity"},
+        )  # fmt: skip
+    if path == SCRIPT_PATH:
+        return http_response(http.HTTPStatus.OK, SCRIPT.encode(), "text/javascript; charset=utf-8")
+    response = viser_handler(connection, request) if viser_handler else None
+    if response is not None:
+        for key, value in COMMON_HEADERS.items():
+            response.headers[key] = value
+    return response
 
 
 _SERVE_LOCK = threading.Lock()

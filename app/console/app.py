@@ -21,6 +21,7 @@ from typing import Any
 import viser
 from pydantic import ValidationError
 
+from app.accounts import LOCAL
 from app.assist.reference import ReferenceTrajectory, reference_for
 from app.config import format_validation_error
 from app.console.changes import Changed
@@ -68,6 +69,8 @@ class Console:
 
         self.server = server
         self.state = state
+        # a client's account (set by server.build_console for a remote console; None: no login)
+        self.account_of: Callable[[int], str | None] = lambda _client_id: LOCAL
         self.owner = state.owner
         self.messages: deque[Message] = deque(maxlen=500)  # the latest, for tests and logs
         server.gui.configure_theme(
@@ -139,13 +142,29 @@ class Console:
             client = getattr(event, "client", None)
             try:
                 if on_owner:
-                    self.owner.call(fn, client)
+                    self.owner.call(self._acting(fn, self.who(client)), client)
                 else:
                     self.owner.export(fn, client)
             except Exception as e:
                 self.report(e, client, getattr(fn, "__name__", "action"))
 
         return handler
+
+    def who(self, client: viser.ClientHandle | None) -> str:
+        """The account a client logged in with (a remote console), else 'local'."""
+        return (self.account_of(client.client_id) if client is not None else None) or LOCAL
+
+    def _acting(self, fn: Callable[..., Any], who: str) -> Callable[..., Any]:
+        """``fn`` run as a command for ``who``: the events it records name them."""
+
+        def acting(*args: Any) -> Any:
+            self.state.actor = who
+            try:
+                return fn(*args)
+            finally:
+                self.state.actor = LOCAL
+
+        return acting
 
     def upload_refused(self, client_id: int, reason: str) -> None:
         """An upload stopped before it was buffered."""
@@ -222,10 +241,12 @@ class Console:
         self.refresh_controls()
         return run_id
 
-    def halt_now(self) -> bool:
+    def halt_now(self, by: str = LOCAL) -> bool:
         """The E-stop's first act, from any thread and holding nothing: the latch is set, so
         the live run and any scripted trial halt from their next control step on. True if
-        something was moving."""
+        something was moving. ``by``: who pressed (the first press not yet recorded names
+        the stop's event)."""
+        self.state.stop_by = self.state.stop_by or by
         self.state.presses += 1  # before the latch: whatever ends halted covers this press
         self.state.latch.set()
         return self.loop.running or self.state.recording_scripted
@@ -239,13 +260,15 @@ class Console:
         a halted run's or batch's event is recorded when it has ended, a stop with nothing
         running here."""
         if halted is None:
-            self.halt_now()
-        self.owner.call(self.stop_pressed, self.state.presses)
+            self.halt_now(self.who(client))
+        self.owner.call(self.stop_pressed, self.state.presses, self.who(client))
 
-    def stop_pressed(self, press: int) -> None:
-        """(Owner.) Press number ``press`` of the E-stop: recorded here if nothing was moving
-        (a halted run or batch records it as it ends), controls refreshed, everyone told."""
+    def stop_pressed(self, press: int, by: str = LOCAL) -> None:
+        """(Owner.) Press number ``press`` of the E-stop, by ``by``: recorded here if nothing
+        was moving (a halted run or batch records it as it ends, with who pressed first),
+        controls refreshed, everyone told."""
         state = self.state
+        state.stop_by = state.stop_by or by  # (set by halt_now already, unless a test calls)
         moving = self.loop.running or state.recording_scripted
         if not moving and press > state.presses_recorded:
             state.record_stop(detail="pressed with no run in progress")
@@ -271,7 +294,7 @@ class Console:
             raise RuntimeError("the halted run is still being ended: try again in a moment")
         self.state.latch.clear()
         self.loop.state = LoopState.IDLE
-        self.state.record_event("estop_released")
+        self.state.record_event("estop_released", by=self.who(client))
         self.refresh_controls()
         self.notify("Emergency stop released", "runs may start again", "success", client)
 

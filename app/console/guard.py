@@ -205,3 +205,44 @@ def limit_uploads(
 
     interface.register_handler(_messages.FileTransferStartUpload, checked_start)
     interface.register_handler(_messages.FileTransferPart, checked_part)
+
+
+def restrict_roles(
+    server: viser.ViserServer,
+    may_control: Callable[[int], bool],
+    stop_uuids: Callable[[], set[str]],
+) -> None:
+    """Drop every message of a client that may not control (an observer, or a client whose
+    login is unknown) except a press of an emergency stop (a button in ``stop_uuids()``).
+
+    viser dispatches each client message to the server's handlers (GUI values, button
+    presses, drags of the transform controls, uploads, scene clicks) and to the client's own
+    (its camera, which an observer keeps). The filter is put in front of the first: nothing an
+    observer sends reaches a console callback but the stop. A dropped value is sent back to
+    that client alone, so that its page shows the server's value again.
+    """
+    interface = server._websock_server  # viser 1.1.1's WebsockServer
+    original = interface._handle_incoming_message
+    gui = server.gui
+
+    async def by_role(client_id: int, message: _messages.Message) -> None:
+        if may_control(client_id):
+            await original(client_id, message)
+            return
+        if (
+            isinstance(message, _messages.GuiUpdateMessage)
+            and message.uuid in stop_uuids()
+            and set(message.updates) == {"value"}
+        ):
+            await original(client_id, message)  # the E-stop: on through guard_gui_updates
+            return
+        log.warning("%s from client %s (an observer) dropped", type(message).__name__, client_id)
+        if isinstance(message, _messages.GuiUpdateMessage):
+            handle = gui._gui_input_handle_from_uuid.get(message.uuid)
+            client = server.get_clients().get(client_id)
+            if handle is not None and client is not None and not handle._impl.is_button:
+                client._websock_connection.queue_message(
+                    _messages.GuiUpdateMessage(message.uuid, {"value": handle.value})
+                )
+
+    interface._handle_incoming_message = by_role  # looked up at each message (ws_handler)

@@ -11,9 +11,11 @@ import socket
 import threading
 import time
 import webbrowser
+from collections.abc import Callable
 
 import viser
 
+from app.accounts import Login
 from app.console.access import (
     Gate,
     disable_share_tunnel,
@@ -23,8 +25,10 @@ from app.console.access import (
     page_policy,
 )
 from app.console.app import Console
-from app.console.guard import guard_gui_updates, limit_uploads
+from app.console.guard import guard_gui_updates, limit_uploads, restrict_roles
+from app.console.login import LoginGate, RemoteSetup, tls_context, tls_start
 from app.console.state import IMPORT_LIMIT_BYTES, ConsoleState
+from app.console.tls import fingerprint
 from app.store import SessionStore
 
 log = logging.getLogger(__name__)
@@ -64,15 +68,29 @@ def build_console(
     host: str = "127.0.0.1",
     port: int = 8080,
     secret: str | None = None,
+    remote: RemoteSetup | None = None,
 ) -> Console:
     """A viser server (share tunnel removed, only its own page with ``secret`` let in:
     app/console/access.py) with the console on the session ``session`` (default: the most
     recent one in the store, or a new one). ``console.url`` is the address to open, with the
-    secret (default: a new one)."""
+    secret (default: a new one).
+
+    ``remote``: a remote console instead, over TLS and behind a login with accounts and roles
+    (app/console/login.py); ``console.url`` is then its ``https://`` address, without a secret.
+    """
     check_host(host)
-    gate = Gate(new_secret() if secret is None else secret, host_names(host))
+    gate: Gate | LoginGate
+    if remote is None:
+        gate, tls = Gate(new_secret() if secret is None else secret, host_names(host)), None
+    else:
+        gate = LoginGate(remote.accounts, host_names(host), remote.config)
+        tls = tls_start(tls_context(remote.cert, remote.key))
     # viser prints its address (without the secret, so refused) even when not verbose: not shown
-    with gated_start(gate), contextlib.redirect_stdout(io.StringIO()):
+    with (
+        gated_start(gate),
+        tls or contextlib.nullcontext(),
+        contextlib.redirect_stdout(io.StringIO()),
+    ):
         server = viser.ViserServer(host=host, port=port, verbose=False)
     try:
         gate.require_installed()
@@ -82,11 +100,44 @@ def build_console(
         state = ConsoleState.open(store, session)
         console = Console(server, state)
         limit_uploads(server, IMPORT_LIMIT_BYTES, console.upload_refused)
-        console.url = f"{url_of(host, server.get_port())}/?token={gate.secret}"
+        address = url_of(host, server.get_port())
+        console.gate = gate
+        if isinstance(gate, LoginGate):
+            console.account_of = _accounts_of(server, gate)
+            restrict_roles(server, _controls(server, gate),
+                           lambda: {b._impl.uuid for b in console.safety.stop_buttons})  # fmt: skip
+            console.url = "https" + address.removeprefix("http") + "/"
+        else:
+            console.url = f"{address}/?token={gate.secret}"
         return console
     except BaseException:
         server.stop()
         raise
+
+
+def _login(server: viser.ViserServer, gate: LoginGate, client_id: int) -> Login | None:
+    connection = server._websock_server._live_connections.get(client_id)  # viser 1.1.1
+    return gate.login_of(connection)
+
+
+def _accounts_of(server: viser.ViserServer, gate: LoginGate) -> Callable[[int], str | None]:
+    """A client's account name (None: not logged in, which cannot be once connected)."""
+
+    def account_of(client_id: int) -> str | None:
+        login = _login(server, gate, client_id)
+        return login.name if login is not None else None
+
+    return account_of
+
+
+def _controls(server: viser.ViserServer, gate: LoginGate) -> Callable[[int], bool]:
+    """True if a client's login is a therapist's that has not ended."""
+
+    def controls(client_id: int) -> bool:
+        login = _login(server, gate, client_id)
+        return login is not None and login.role.controls and gate.logins.valid(login)
+
+    return controls
 
 
 def freeze_startup_objects() -> None:
@@ -111,17 +162,21 @@ def serve(
     port: int = 8080,
     open_browser: bool = True,
     say=print,
+    remote: RemoteSetup | None = None,
 ) -> None:
-    """Run the console until interrupted (Ctrl-C)."""
-    if not is_loopback(host):
-        say(
-            f"warning: --host {host} exposes the console (and the session files it opens) to "
-            "other machines on the network; there is no login yet (only the secret in the "
-            "address below, sent unencrypted)"
-        )
-    console = build_console(store, session, host, port)
+    """Run the console until interrupted (Ctrl-C); ``remote``: over TLS, behind a login."""
+    if remote is None and not is_loopback(host):
+        raise OSError(f"--host {host}: a console for other machines needs TLS and a login "
+                      "(serve --remote)")  # fmt: skip
+    console = build_console(store, session, host, port, remote=remote)
     freeze_startup_objects()
     url = console.url
+    if remote is not None:
+        say(f"remote console over TLS, logins from {remote.accounts}; certificate "
+            f"{remote.cert}, SHA-256 fingerprint {fingerprint(remote.cert)}")  # fmt: skip
+        if host in ("0.0.0.0", "::", ""):
+            say("  from another machine: https://<this machine's name or address>:"
+                f"{console.server.get_port()}/")  # fmt: skip
     for item in console.state.interrupted:
         say(f"{item.describe()} The console offers to continue it.")
     say(f"console: {url}  (session {console.state.session.name!r}, files in {store.directory})")

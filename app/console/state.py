@@ -15,6 +15,7 @@ import threading
 from collections.abc import Callable
 from concurrent.futures import Future
 
+from app.accounts import LOCAL
 from app.assist.presets import law_words
 from app.config import AssistanceConfig, AssistGains, ChildConfig, SafetyConfig, Scenario
 from app.console import recovery
@@ -76,6 +77,8 @@ class ConsoleState(ScriptedBatches):
         self._next_token = 0
         self.presses = 0  # E-stop presses so far (counted where pressed)
         self.presses_recorded = 0  # presses covered by an event in the session
+        self.actor = LOCAL  # who the command running on the owner is for (Console.callback)
+        self.stop_by: str | None = None  # who made the first press not yet recorded
 
     @classmethod
     def open(cls, store: SessionStore, name: str | None = None) -> ConsoleState:
@@ -290,14 +293,17 @@ class ConsoleState(ScriptedBatches):
 
     # --- safety -------------------------------------------------------------------------------
     @owned
-    def record_event(self, kind: str, **fields) -> None:
-        """Append an event (emergency stop, release, limits changed, interrupted) and save."""
-        self._append_event(SessionEvent(time=now_iso(), kind=kind, **fields))
+    def record_event(self, kind: str, by: str | None = None, **fields) -> None:
+        """Append an event (emergency stop, release, limits changed, interrupted) and save;
+        ``by``: who caused it (default: who the current command is for, ``actor``)."""
+        event = SessionEvent(time=now_iso(), kind=kind, by=by or self.actor, **fields)
+        self._append_event(event)
 
     def record_stop(self, **fields) -> None:
-        """An emergency stop's event: it covers every press so far."""
+        """An emergency stop's event: it covers every press so far (by who pressed first)."""
         self.presses_recorded = self.presses
-        self.record_event("estop", **fields)
+        by, self.stop_by = self.stop_by, None
+        self.record_event("estop", by=by, **fields)
 
     def _append_event(self, event: SessionEvent) -> None:
         self.apply(lambda s: replace(s, events=[*s.events, event]), EVENTS)
@@ -357,7 +363,7 @@ class ConsoleState(ScriptedBatches):
         self.flush()  # its file is current before it is read and written here
         self.interrupted.remove(item)
         event = SessionEvent(time=now_iso(), kind="interrupted", during=_as_run(item.mode),
-                             detail=item.describe())  # fmt: skip
+                             detail=item.describe(), by=self.actor)  # fmt: skip
         if item.session == self.session.name:
             self._append_event(event)
             self.flush()  # the note is on disk before the marker goes

@@ -354,13 +354,16 @@ def _fit(session: Session) -> list[str]:
     return parts
 
 
+UNKNOWN_ACTOR = "unknown (recorded before accounts)"  # an event of a file without ``by``
+
+
 def _events(session: Session) -> list[str]:
     rows = [
         f"<tr>{text_cell(e.time)}{text_cell(e.kind)}{text_cell(e.during or '')}"
-        f"{text_cell(e.detail)}</tr>"
+        f"{text_cell(e.detail)}{text_cell(e.by or UNKNOWN_ACTOR)}</tr>"
         for e in session.events
     ]
-    return [table("events-table", ["time", "event", "during", "detail"], rows, "Events")]
+    return [table("events-table", ["time", "event", "during", "detail", "by"], rows, "Events")]
 
 
 def render_report(session: Session, trial_id: int | None = None, run_id: int | None = None) -> str:

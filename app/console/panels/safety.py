@@ -72,8 +72,10 @@ class SafetyPanel:
 
     async def _stop_clicked(self, event: viser.GuiEvent) -> None:
         console = self.console
-        console.halt_now()
-        done = console.owner.submit(console.stop_pressed, console.state.presses)
+        console.halt_now(console.who(event.client))
+        done = console.owner.submit(
+            console.stop_pressed, console.state.presses, console.who(event.client)
+        )
         done.add_done_callback(
             lambda d: d.exception() and console.report(d.exception(), event.client, "E-stop")
         )
