@@ -22,6 +22,8 @@ SLOW_MODULES = {
     "test_browser_plots.py": "drives Chromium through runs in real time",
     "test_browser_drag.py": "drags demonstrations with the mouse in Chromium",
     "test_access.py": "pages of another origin in Chromium",
+    "test_remote.py": "remote consoles over TLS, Argon2 hashes of 64 MiB each",
+    "test_browser_remote.py": "logins and a demonstration through a lossy proxy in Chromium",
     "test_fuzz_sessions.py": "fuzzes the session reader with hypothesis",
     "test_properties.py": "hypothesis property tests",
     "test_console.py": "replays and drags in real time on a live console",

@@ -6,6 +6,7 @@ The page in Chromium: tests/test_browser_remote.py."""
 from __future__ import annotations
 
 import base64
+import contextlib
 import http.client
 import io
 import json
@@ -43,20 +44,29 @@ THERAPIST, OBSERVER = ("anna", "a-long-secret-1"), ("dad", "another-secret-2")
 LOCKOUT_S = 2.0  # LoginConfig.lockout_s of these tests (the default is 300 s)
 
 
-@pytest.fixture
-def remote(tmp_path):
-    """A remote console on 127.0.0.1 (any port) with a therapist and an observer account and a
-    self-signed certificate; yields (console, TLS context that trusts exactly that certificate)."""
+@contextlib.contextmanager
+def remote_console(tmp_path, host: str = "127.0.0.1", port: int = 0):
+    """A remote console on ``host`` with a therapist and an observer account and a self-signed
+    certificate; yields (console, TLS context that trusts exactly that certificate)."""
     accounts = tmp_path / "accounts.json"
     add_account(accounts, *THERAPIST[:1], Role.THERAPIST, THERAPIST[1])
     add_account(accounts, *OBSERVER[:1], Role.OBSERVER, OBSERVER[1])
-    cert, key = self_signed(tmp_path / "tls", "127.0.0.1")
+    cert, key = self_signed(tmp_path / "tls", host)
     setup = RemoteSetup(accounts, cert, key, LoginConfig(lockout_s=LOCKOUT_S))
-    console = build_console(SessionStore(tmp_path / "sessions"), "therapy", port=0, remote=setup)
+    store = SessionStore(tmp_path / "sessions", release=True)
+    console = build_console(store, "therapy", host=host, port=port, remote=setup)
     trust = ssl.create_default_context(cafile=str(cert))  # checks the name (127.0.0.1) too
-    yield console, trust
-    console.close()
-    console.server.stop()
+    try:
+        yield console, trust
+    finally:
+        console.close()
+        console.server.stop()
+
+
+@pytest.fixture
+def remote(tmp_path):
+    with remote_console(tmp_path) as made:
+        yield made
 
 
 def port(console) -> int:

@@ -226,8 +226,8 @@ def restrict_roles(
     gui = server.gui
 
     async def by_role(client_id: int, message: _messages.Message) -> None:
-        if may_control(client_id):
-            await original(client_id, message)
+        if may_control(client_id) or isinstance(message, _messages.ViewerCameraMessage):
+            await original(client_id, message)  # (an observer's own view is its own)
             return
         if (
             isinstance(message, _messages.GuiUpdateMessage)

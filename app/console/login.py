@@ -273,7 +273,7 @@ class LoginGate:
             self._by_connection[connection] = login
             if not self._watching:
                 self._watching = True
-                asyncio.get_running_loop().create_task(self._watch())
+                asyncio.get_running_loop().call_later(CHECK_S, self._watch)
             return None
         return console_files(connection, request, viser_handler)
 
@@ -315,22 +315,22 @@ class LoginGate:
         return _json(http.HTTPStatus.OK, {"role": str(account.role)},
                      {"Set-Cookie": morsel.OutputString()})  # fmt: skip
 
-    async def _watch(self) -> None:
-        """Close websockets whose login has expired or whose account is gone (every CHECK_S)."""
-        while True:
-            await asyncio.sleep(CHECK_S)
-            try:
-                names = {a.name for a in read_accounts(self.accounts).accounts}
-            except AccountsError:
-                names = None  # a file being edited: checked again next time
-            for connection, login in list(self._by_connection.items()):
-                if names is not None and login.name not in names:
-                    self.logins.end(name=login.name)
-                if not self.logins.valid(login):
-                    self._by_connection.pop(connection, None)
-                    log.info("console: the login of %s ended: disconnected", login.name)
-                    with contextlib.suppress(Exception):
-                        await connection.close(CLOSE_EXPIRED, "login ended")
+    def _watch(self) -> None:
+        """Close websockets whose login has expired or whose account is gone; again in CHECK_S
+        (a timer on viser's event loop, not a task: nothing is left pending when it stops)."""
+        loop = asyncio.get_running_loop()
+        try:
+            names = {a.name for a in read_accounts(self.accounts).accounts}
+        except AccountsError:
+            names = None  # a file being edited: checked again next time
+        for connection, login in list(self._by_connection.items()):
+            if names is not None and login.name not in names:
+                self.logins.end(name=login.name)
+            if not self.logins.valid(login):
+                self._by_connection.pop(connection, None)
+                log.info("console: the login of %s ended: disconnected", login.name)
+                loop.create_task(connection.close(CLOSE_EXPIRED, "login ended"))
+        loop.call_later(CHECK_S, self._watch)
 
 
 def _refused(why: str) -> Response:
