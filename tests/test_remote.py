@@ -244,6 +244,7 @@ def test_an_observer_changes_nothing_but_the_emergency_stop_which_works(remote):
     _, _, anna = log_in(console, trust, *THERAPIST)
     watcher = client_for(console, trust, dad)
     assert wait_until(lambda: len(console.server.get_clients()) == 1, 10)
+    assert wait_until(lambda: [m.title for m in console.messages] == ["Watching"], 5)
     safety = console.safety
     force = safety.force.value
     before = console.state.session
@@ -269,6 +270,7 @@ def test_an_observer_changes_nothing_but_the_emergency_stop_which_works(remote):
     assert console.state.latch.is_set()
     therapist = client_for(console, trust, anna)
     assert wait_until(lambda: len(console.server.get_clients()) == 2, 10)
+    assert [m.title for m in console.messages].count("Watching") == 1  # she is not told
     _press(therapist, release, True)
     assert wait_until(lambda: not console.state.latch.is_set(), 5)
     _press(therapist, safety.force, force / 2)

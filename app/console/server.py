@@ -104,8 +104,11 @@ def build_console(
         console.gate = gate
         if isinstance(gate, LoginGate):
             console.account_of = _accounts_of(server, gate)
-            restrict_roles(server, _controls(server, gate),
+            controls = _controls(server, gate)
+            restrict_roles(server, controls,
                            lambda: {b._impl.uuid for b in console.safety.stop_buttons})  # fmt: skip
+            server.on_client_connect(lambda client: controls(client.client_id) or console.notify(
+                "Watching", OBSERVER_NOTICE, "info", client))  # fmt: skip
             console.url = "https" + address.removeprefix("http") + "/"
         else:
             console.url = f"{address}/?token={gate.secret}"
@@ -113,6 +116,12 @@ def build_console(
     except BaseException:
         server.stop()
         raise
+
+
+OBSERVER_NOTICE = (
+    "You are logged in as an observer: you see the session as it goes, and only the "
+    "emergency stop works here."
+)
 
 
 def _login(server: viser.ViserServer, gate: LoginGate, client_id: int) -> Login | None:
