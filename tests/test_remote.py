@@ -96,7 +96,10 @@ def log_in(console, trust, name: str, password: str):
 def client_for(console, trust, cookie: str | None, origin: str | None = None) -> RawClient:
     origin = origin or f"https://127.0.0.1:{port(console)}"
     extra = {"Cookie": cookie} if cookie else None
-    return RawClient(console.url, ssl=trust, origin=origin, additional_headers=extra)
+    # 20 s to open: a TLS handshake on a loaded 2-core machine once took over 5 s
+    return RawClient(
+        console.url, ssl=trust, origin=origin, additional_headers=extra, open_timeout=20
+    )
 
 
 # --- accounts ---------------------------------------------------------------------------------

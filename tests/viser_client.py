@@ -31,11 +31,11 @@ class RawClient:
     """Decodes every message the server sends into ``received``; ``frames`` keeps, per websocket
     message, its arrival time and its messages."""
 
-    def __init__(self, url: str, camera: bool = True, **options) -> None:
+    def __init__(self, url: str, camera: bool = True, open_timeout: float = 5.0, **options) -> None:
         self.ws = ws_connect(  # the console's URL, with its secret (console.url)
             url.replace("http://", "ws://", 1).replace("https://", "wss://", 1),
             subprotocols=[Subprotocol(f"viser-v{viser.__version__}")],
-            max_size=None, open_timeout=5, close_timeout=1, **options,
+            max_size=None, open_timeout=open_timeout, close_timeout=1, **options,
         )  # fmt: skip
         self.received: list[dict] = []
         self.frames: list[tuple[float, list[dict]]] = []
