@@ -129,12 +129,13 @@ def _login(server: viser.ViserServer, gate: LoginGate, client_id: int) -> Login 
     return gate.login_of(connection)
 
 
-def _accounts_of(server: viser.ViserServer, gate: LoginGate) -> Callable[[int], str | None]:
-    """A client's account name (None: not logged in, which cannot be once connected)."""
+def _accounts_of(server: viser.ViserServer, gate: LoginGate) -> Callable[[int], str]:
+    """A client's account name ("unknown" for a client this gate did not let in, which
+    cannot happen to a connected one)."""
 
-    def account_of(client_id: int) -> str | None:
+    def account_of(client_id: int) -> str:
         login = _login(server, gate, client_id)
-        return login.name if login is not None else None
+        return login.name if login is not None else "unknown"
 
     return account_of
 
