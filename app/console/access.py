@@ -230,10 +230,9 @@ ONWARD = """<!doctype html><html lang="en"><head><meta charset="utf-8">
 <body><p>Opening the console&hellip; <a href="{url}">continue</a></p></body></html>"""
 
 
-def http_response(
+def _response(
     status: http.HTTPStatus, body: bytes, kind: str, extra: dict[str, str] | None = None
 ) -> Response:
-    """An HTTP response with the console's common headers."""
     headers = Headers(COMMON_HEADERS)
     headers["Content-Type"] = kind
     headers["Content-Length"] = str(len(body))
@@ -242,10 +241,13 @@ def http_response(
     return Response(status.value, status.phrase, headers, body)
 
 
+http_response = _response  # an HTTP response with the console's common headers (login.py)
+
+
 def refusal(why: Refused) -> Response:
     """HTTP 403 with a page saying which address to use."""
     body = REFUSAL.format(why=html.escape(f"Refused: {why.value}")).encode()
-    return http_response(
+    return _response(
         http.HTTPStatus.FORBIDDEN, body, "text/html; charset=utf-8",
         {"Content-Security-Policy": "default-src 'none'; style-src 'unsafe-inline'; "
                                     "frame-ancestors 'none'"},
@@ -327,7 +329,7 @@ class Gate:
             morsel["path"] = "/"
             # a page that sends the browser on (not a 303: a redirect from a link on another
             # site would be cross-site, and the browser would not send the new cookie with it)
-            return http_response(
+            return _response(
                 http.HTTPStatus.OK, ONWARD.format(url=html.escape(rest)).encode(),
                 "text/html; charset=utf-8",
                 {"Set-Cookie": morsel.OutputString(),
@@ -343,14 +345,14 @@ def console_files(connection: ServerConnection, request: Request, viser_handler)
     if path in ("/", "/index.html"):
         page = page_policy()
         zipped = "gzip" in request.headers.get("Accept-Encoding", "")
-        return http_response(
+        return _response(
             http.HTTPStatus.OK, page.gzipped if zipped else page.body,
             "text/html; charset=utf-8",
             {"Content-Security-Policy": page.policy,
              "Content-Encoding": "gzip" if zipped else "identity"},
         )  # fmt: skip
     if path == SCRIPT_PATH:
-        return http_response(http.HTTPStatus.OK, SCRIPT.encode(), "text/javascript; charset=utf-8")
+        return _response(http.HTTPStatus.OK, SCRIPT.encode(), "text/javascript; charset=utf-8")
     response = viser_handler(connection, request) if viser_handler else None
     if response is not None:
         for key, value in COMMON_HEADERS.items():
