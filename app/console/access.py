@@ -241,6 +241,9 @@ def _response(
     return Response(status.value, status.phrase, headers, body)
 
 
+http_response = _response  # an HTTP response with the console's common headers (login.py)
+
+
 def refusal(why: Refused) -> Response:
     """HTTP 403 with a page saying which address to use."""
     body = REFUSAL.format(why=html.escape(f"Refused: {why.value}")).encode()
@@ -332,23 +335,29 @@ class Gate:
                 {"Set-Cookie": morsel.OutputString(),
                  "Content-Security-Policy": "default-src 'none'; frame-ancestors 'none'"},
             )  # fmt: skip
-        path = urlsplit(request.path).path
-        if path in ("/", "/index.html"):
-            page = page_policy()
-            zipped = "gzip" in request.headers.get("Accept-Encoding", "")
-            return _response(
-                http.HTTPStatus.OK, page.gzipped if zipped else page.body,
-                "text/html; charset=utf-8",
-                {"Content-Security-Policy": page.policy,
-                 "Content-Encoding": "gzip" if zipped else "identity"},
-            )  # fmt: skip
-        if path == SCRIPT_PATH:
-            return _response(http.HTTPStatus.OK, SCRIPT.encode(), "text/javascript; charset=utf-8")
-        response = viser_handler(connection, request) if viser_handler else None
-        if response is not None:
-            for key, value in COMMON_HEADERS.items():
-                response.headers[key] = value
-        return response
+        return console_files(connection, request, viser_handler)
+
+
+def console_files(connection: ServerConnection, request: Request, viser_handler) -> Response | None:
+    """An accepted HTTP request for the console's files: viser's page with its policy, the
+    console's script, else viser's own files (with the common headers)."""
+    path = urlsplit(request.path).path
+    if path in ("/", "/index.html"):
+        page = page_policy()
+        zipped = "gzip" in request.headers.get("Accept-Encoding", "")
+        return _response(
+            http.HTTPStatus.OK, page.gzipped if zipped else page.body,
+            "text/html; charset=utf-8",
+            {"Content-Security-Policy": page.policy,
+             "Content-Encoding": "gzip" if zipped else "identity"},
+        )  # fmt: skip
+    if path == SCRIPT_PATH:
+        return _response(http.HTTPStatus.OK, SCRIPT.encode(), "text/javascript; charset=utf-8")
+    response = viser_handler(connection, request) if viser_handler else None
+    if response is not None:
+        for key, value in COMMON_HEADERS.items():
+            response.headers[key] = value
+    return response
 
 
 _SERVE_LOCK = threading.Lock()
