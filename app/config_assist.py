@@ -131,6 +131,7 @@ class NormalStiffness(StrEnum):
 class WaitingLaw(StrEnum):
     """How the target that waits for the child (``target = "progress"``) sets its pace."""
 
+    CARRY = "carry"  # as FOLLOW, and a child who pushes back is carried at the demos' pace
     FOLLOW = "follow"  # it follows a child who moves towards B on their own (lead shrinks)
     LEAD = "lead"  # the only pace before (stored laws without one): from the lag alone
 
@@ -157,6 +158,13 @@ class AfterMiss(StrEnum):
     HOLD = "hold"  # the missed run's level is kept for the next run
 
 
+class FadeTurns(StrEnum):
+    """How the progressive rule fades k_T and k_N once the child has missed after a success."""
+
+    IN_TURN = "in_turn"  # one direction at a time, in turn: the one the child held best first
+    TOGETHER = "together"  # both at once, always (the only way before; stored laws without one)
+
+
 class SeriesEnd(StrEnum):
     """Which gains stay in use when a series of fading help is over (the therapist's choice)."""
 
@@ -178,7 +186,8 @@ class AdaptConfig(_Model):
     ``progressive`` (the default; performance-based progressive therapy, Krebs et al. 2003):
     after a run that placed the token within the time allowance k_T and k_N are multiplied by
     the fading factor of ``fade`` (down to ``floor``); after a miss they rise by ``miss_factor``,
-    never above the least help that has worked in the series. ``error`` (Emken et al. 2007,
+    never above the least help that has worked in the series; once the child has missed after
+    a success they fade one direction at a time (``turns``). ``error`` (Emken et al. 2007,
     Wolbrecht et al. 2008): ``k_next = f k + g e`` from the run's errors. Either way m and c are
     scaled with k, so (31) and (32) keep their values. ``after_miss = "hold"`` keeps the level
     after a miss instead; ``after_series = "last_success"`` leaves the gains of the series' last
@@ -188,9 +197,12 @@ class AdaptConfig(_Model):
     @model_validator(mode="before")
     @classmethod
     def _stored_before_the_rules(cls, data: object, info: ValidationInfo) -> object:
-        """A stored fading help without ``rule`` ran the error rule, the only one before."""
+        """A stored fading help without ``rule`` ran the error rule, the only one before; one
+        without ``turns`` faded both directions together, the only way before."""
         if isinstance(data, dict) and _stored(info) and "rule" not in data:
-            return {**data, "rule": AdaptRule.ERROR.value}
+            data = {**data, "rule": AdaptRule.ERROR.value}
+        if isinstance(data, dict) and _stored(info) and "turns" not in data:
+            data = {**data, "turns": FadeTurns.TOGETHER.value}  # the only way before
         return data
 
     enabled: bool = Field(default=False, description="update the gains after every run")
@@ -203,6 +215,12 @@ class AdaptConfig(_Model):
         default=FadeSpeed.STEADILY,
         description="progressive rule: how fast the help fades after a success ('slowly', "
         "'steadily', 'quickly': x0.85, x0.7, x0.5)",
+    )
+    turns: FadeTurns = Field(
+        default=FadeTurns.IN_TURN,
+        description="progressive rule, once the child has missed after a success: 'in_turn': "
+        "the help along and across the path fade one at a time, in turn, the one the child "
+        "held best first; 'together': both at once",
     )
     time_allowance: float | None = Field(
         default=None,
@@ -328,9 +346,11 @@ class AssistanceConfig(_Model):
         "the path [m]",
     )
     waiting: WaitingLaw = Field(
-        default=WaitingLaw.FOLLOW,
-        description="progress target: 'follow': it follows a child who moves towards B on "
-        "their own, its lead shrinking; 'lead': its pace from the lag alone",
+        default=WaitingLaw.CARRY,
+        description="progress target: 'carry': as 'follow', and a child who pushes back "
+        "against the path is carried at the demonstrated pace (leading by at most max_lead), "
+        "not waited for; 'follow': it follows a child who moves towards B on their own, its "
+        "lead shrinking; 'lead': its pace from the lag alone",
     )
     stall_speed: float = Field(
         default=0.005,

@@ -11,7 +11,15 @@ from app.assist.adapt import demo_variability, next_gains, normalised_error, run
 from app.assist.presets import table1
 from app.assist.reference import reference_for
 from app.config import AdaptConfig, AssistGains, ImpedanceGains, Scenario, bounds
-from app.config_assist import FADE_FACTORS, AdaptRule, AssistanceConfig, FadeSpeed, WaitingLaw
+from app.config_assist import (
+    FADE_FACTORS,
+    STORED,
+    AdaptRule,
+    AssistanceConfig,
+    FadeSpeed,
+    FadeTurns,
+    WaitingLaw,
+)
 from app.pipeline import record_series
 from app.session import replace
 
@@ -191,18 +199,57 @@ def test_a_miss_after_a_success_goes_back_to_what_worked_then_fades_by_half_step
     demo_session,
 ):
     model = demo_session.model
+    together = PROGRESSIVE.model_copy(update={"turns": FadeTurns.TOGETHER})
     hit, miss = demo_session.runs[1].metrics, demo_session.runs[0].metrics
     worked = table1("T<N", 2)  # k_T 400 worked ...
-    tried = _next(worked, hit, model)  # ... 280 was tried and missed
-    back = _next(tried, miss, model, earlier=[(worked, hit)])
+    tried = _next(worked, hit, model, together)  # ... 280 was tried and missed
+    back = _next(tried, miss, model, together, earlier=[(worked, hit)])
     assert back.tangential.k == pytest.approx(400.0) and back.normal.k == pytest.approx(800.0)
     _kept_design(tried.normal, back.normal)
     history = [(worked, hit), (tried, miss)]
-    finer = _next(back, hit, model, earlier=history)  # one miss after a success: sqrt(0.7)
+    finer = _next(back, hit, model, together, earlier=history)  # one miss: sqrt(0.7), both
     assert finer.tangential.k == pytest.approx(400.0 * math.sqrt(0.7))
+    assert finer.normal.k == pytest.approx(800.0 * math.sqrt(0.7))
     history += [(back, hit), (finer, miss)]
-    again = _next(back, hit, model, earlier=history)  # two: 0.7^(1/4)
+    again = _next(back, hit, model, together, earlier=history)  # two: 0.7^(1/4)
     assert again.tangential.k == pytest.approx(400.0 * 0.7**0.25)
+
+
+def test_after_a_miss_that_followed_a_success_one_direction_fades_at_a_time(demo_session, spreads):
+    """In turn (the default): the direction the child strayed less from (in the demos' sd)
+    fades first, alone; then the other; a miss goes back to the last help that worked."""
+    model = demo_session.model
+    hit, miss = demo_session.runs[1].metrics, demo_session.runs[0].metrics
+    assert PROGRESSIVE.turns is FadeTurns.IN_TURN
+    worked = table1("T<N", 2)
+    tried = _next(worked, hit, model)  # both faded, x0.7: before any miss, as together
+    assert (tried.tangential.k, tried.normal.k) == pytest.approx((280.0, 560.0))
+    back = _next(tried, miss, model, earlier=[(worked, hit)])
+    assert (back.tangential.k, back.normal.k) == pytest.approx((400.0, 800.0))
+    history = [(worked, hit), (tried, miss)]
+    first = _next(back, hit, model, earlier=history)
+    held_t = hit.rms_dev_t / spreads[0] <= hit.rms_dev_n / spreads[1]  # strayed less along T
+    faded, kept = ("tangential", "normal") if held_t else ("normal", "tangential")
+    k0 = {"tangential": 400.0, "normal": 800.0}
+    assert getattr(first, faded).k == pytest.approx(k0[faded] * math.sqrt(0.7))  # one miss
+    assert getattr(first, kept).k == k0[kept]
+    _kept_design(getattr(back, faded), getattr(first, faded))
+    history.append((back, hit))
+    second = _next(first, hit, model, earlier=history)  # it worked: now the other one
+    assert getattr(second, faded).k == pytest.approx(getattr(first, faded).k)
+    assert getattr(second, kept).k == pytest.approx(k0[kept] * math.sqrt(0.7))
+    history.append((first, hit))
+    again = _next(second, miss, model, earlier=history)  # missed: back to the last that worked
+    assert (again.tangential.k, again.normal.k) == (first.tangential.k, first.normal.k)
+    history.append((second, miss))  # run 5 missed; run 6, back at run 4's, worked
+    third = _next(again, hit, model, earlier=history)  # the other than the one faded last
+    assert getattr(third, faded).k == pytest.approx(getattr(first, faded).k * math.sqrt(0.7))
+    assert getattr(third, kept).k == k0[kept]
+    history.append((again, hit))
+    fourth = _next(third, hit, model, earlier=history)  # kept's 2nd miss: 0.7^(1/4)
+    assert getattr(fourth, kept).k == pytest.approx(k0[kept] * 0.7**0.25)
+    same = _next(back, miss, model, earlier=[(worked, hit), (tried, miss)])  # nothing faded
+    assert same.tangential.k == pytest.approx(min(3 * 400.0, 5000.0))  # raised, as together
 
 
 def test_a_child_who_succeeds_gets_less_help_run_after_run(demo_session):
@@ -245,7 +292,7 @@ def _old_law(law: dict) -> dict:
     law = {k: v for k, v in law.items() if k != "waiting"}
     law["adapt"] = {k: v for k, v in law["adapt"].items()
                     if k not in ("rule", "fade", "time_allowance", "miss_factor", "floor",
-                                 "ceiling")}  # fmt: skip
+                                 "ceiling", "turns")}  # fmt: skip
     return law
 
 
@@ -284,7 +331,21 @@ def test_a_stored_law_from_before_the_new_rules_keeps_its_meaning(demo_session, 
         laws = [session.scenario.assistance, *(r.assistance for r in session.runs)]
         for got in laws:
             assert got.adapt.rule is AdaptRule.ERROR and got.waiting is WaitingLaw.LEAD
+            assert got.adapt.turns is FadeTurns.TOGETHER
             assert got.adapt.forgetting == CONFIG.forgetting and got.adapt.gain_t == CONFIG.gain_t
         assert session.runs[-1].master_xy is not None  # a run's own file read, and it agrees
     given = AssistanceConfig.model_validate(_old_law(law))  # input, not a stored file
-    assert given.adapt.rule is AdaptRule.PROGRESSIVE and given.waiting is WaitingLaw.FOLLOW
+    assert given.adapt.rule is AdaptRule.PROGRESSIVE and given.waiting is WaitingLaw.CARRY
+    assert given.adapt.turns is FadeTurns.IN_TURN
+
+
+def test_a_stored_progressive_law_and_following_target_keep_their_meaning():
+    """Stored before ``turns`` and ``"carry"`` existed: a progressive law faded both directions
+    together, and a stored ``"follow"`` is still the following target; as input, the new
+    defaults."""
+    law = {"target": "progress", "waiting": "follow", "adapt": {"enabled": True,
+                                                                "rule": "progressive"}}  # fmt: skip
+    stored = AssistanceConfig.model_validate(law, context={STORED: True})
+    assert stored.adapt.turns is FadeTurns.TOGETHER and stored.waiting is WaitingLaw.FOLLOW
+    given = AssistanceConfig.model_validate({"target": "progress", "adapt": {"enabled": True}})
+    assert given.adapt.turns is FadeTurns.IN_TURN and given.waiting is WaitingLaw.CARRY

@@ -14,7 +14,13 @@ from app.assist.impedance import TNImpedance
 from app.assist.presets import table1
 from app.assist.reference import reference_for
 from app.assist.stiffness import normal_stiffness_profile, normal_variance
-from app.assist.waiting import PhaseController, follow_rate, make_controller, progress_rate
+from app.assist.waiting import (
+    PhaseController,
+    carry_rate,
+    follow_rate,
+    make_controller,
+    progress_rate,
+)
 from app.config import AssistanceConfig, ImpedanceGains, Scenario
 from app.pipeline import add_run, record_assisted
 from app.session import replace
@@ -68,6 +74,45 @@ def test_follow_rate_closed_form():
     assert follow_rate(-0.005, 0.01) == pytest.approx(0.5)
     assert follow_rate(-0.02, 0.01) == 1.0  # the child is l_free ahead: the demonstrated pace
     assert follow_rate(0.001, 0.0) == 0.0 and follow_rate(-0.001, 0.0) == 1.0
+
+
+def test_carry_rate_closed_form():
+    assert carry_rate(0.0, 0.03) == 1.0 and carry_rate(0.029, 0.03) == 1.0
+    assert carry_rate(0.03, 0.03) == 0.0 and carry_rate(0.2, 0.03) == 0.0
+
+
+def _phases_behind_a_resisting_child(reference, law, steps=3000):
+    """The handle moved along 2 cm behind the target, the child pushing back (2 N against the
+    path): the phase after each step [s]."""
+    table = reference.table(0.001)
+    ctl = PhaseController(table, table1("T<N", 1), law)
+    ctl.reset(*table.rows[0][:2])
+    phases = []
+    for k in range(steps):
+        mx, my, _, _, c, s = ctl._at(ctl._u)[:6]
+        ctl.step(k, -2.0 * c, -2.0 * s, mx - 0.02 * c, my - 0.02 * s)
+        phases.append(ctl.phase)
+    return np.array(phases)
+
+
+def test_the_carrying_target_does_not_wait_for_a_child_who_pushes_back(reference):
+    """The hand carried 2 cm behind (between l_free 1 cm and max_lead 3 cm), the child pushing
+    back: the lag law and the following target slow the phase to r = (3 - 2) / (3 - 1) = 0.5;
+    the carrying one keeps the demonstrated pace (r = 1); a hand that does not move, past
+    max_lead behind, it waits for."""
+    carry = _phases_behind_a_resisting_child(reference, PROGRESS)
+    follow = PROGRESS.model_copy(update={"waiting": "follow"})
+    slow = _phases_behind_a_resisting_child(reference, follow)
+    # once the hand moves faster than stall_speed (near A the demonstrated speed is lower)
+    assert np.diff(carry)[-500:] == pytest.approx(0.001)  # a phase step per control period
+    assert np.diff(slow)[-500:] == pytest.approx(0.0005)
+    table = reference.table(0.001)
+    ctl = PhaseController(table, table1("T<N", 1), PROGRESS)
+    ctl.reset(*table.rows[0][:2])
+    for k in range(100):
+        mx, my, _, _, c, s = ctl._at(ctl._u)[:6]
+        ctl.step(k, -2.0 * c, -2.0 * s, mx - 0.031 * c, my - 0.031 * s)  # past max_lead
+    assert ctl.phase == 0.0
 
 
 def _lead_behind_a_pushing_child(reference, law):

@@ -19,6 +19,19 @@ as an adaptive staircase does. After a child's first success every later run's h
 stays at or below it, and the series closes in on the least help with which the child
 succeeds, without leaving the child to fail run after run.
 
+**In turn** (``turns = "in_turn"``, the default; ``"together"``: the above throughout, the only
+way before). A miss after a success says the child needs some of the help, not which: from
+the run at which the child first missed after a success on, one direction fades at a time,
+so that the help the child does not need goes while the help they need stays:
+
+    miss:     k' = k of the last run that worked (both directions)
+    success:  k_D' = phi^(2^-n_D) k_D for one D only; the other is kept
+              D: the other direction than the one faded last; the first time, the direction
+                 the child strayed less from in the run, e_D / d_D (d_D as below)
+
+n_D counts the misses in which D had been faded. A miss at the level that last worked (nothing
+faded) raises both as above.
+
 **Error-based** (``rule = "error"``, the only rule before schema 5), with a forgetting factor
 (Emken et al. 2007: ``u_{i+1} = f u_i + g e_i``; Wolbrecht et al. 2008). Per direction D in
 {T, N}, with the demonstrations' own standard deviation d_D along D (the RMS
@@ -49,13 +62,13 @@ last run's (:func:`series_end_gains`).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from app.assist.reference import reference_for
 from app.config import AdaptConfig, AssistGains, ImpedanceGains, bounds
-from app.config_assist import AdaptRule, AfterMiss, SeriesEnd
+from app.config_assist import AdaptRule, AfterMiss, FadeTurns, SeriesEnd
 from app.learn.trajectory import TrajectoryModel
 from app.metrics import Metrics
 
@@ -132,20 +145,79 @@ def progressive_k(
     return min(max(new, config.floor), config.ceiling)
 
 
+def _ratio(metrics: Metrics, spread: tuple[float, float]) -> tuple[float, float]:
+    """(e_T / d_T, e_N / d_N): how far the child strayed along T and N, in the demonstrations'
+    own standard deviations (inf where the run has no T-N deviation)."""
+    if metrics.rms_dev_t is None or metrics.rms_dev_n is None:
+        return math.inf, math.inf
+    return metrics.rms_dev_t / spread[0], metrics.rms_dev_n / spread[1]
+
+
+SIDES = ("tangential", "normal")
+
+
+def _lowered(gains: AssistGains, than: AssistGains) -> list[str]:
+    """The directions in which ``gains`` has a lower stiffness than ``than``."""
+    return [side for side in SIDES if getattr(gains, side).k < getattr(than, side).k]
+
+
+def _in_turn(
+    runs: list[tuple[AssistGains, Metrics, bool]],
+    split: int,
+    config: AdaptConfig,
+    spread: tuple[float, float],
+) -> AssistGains | None:
+    """The next gains when the directions fade in turn, once the run at index ``split``
+    missed after a success (module doc); None where the rule is the together one's (a miss
+    at the level that last worked)."""
+    gains, metrics, ok = runs[-1]
+    last_ok = next(g for g, _, worked in reversed(runs) if worked)
+    if not ok:  # back to the last help that worked, unless nothing had been taken away
+        if not _lowered(gains, last_ok):
+            return None
+        return AssistGains(tangential=last_ok.tangential, normal=last_ok.normal)
+    misses = {side: 0 for side in SIDES}  # the misses in which each direction had faded
+    tried: str | None = None  # the direction faded last since the split
+    for i in range(split, len(runs)):
+        before = next(g for g, _, worked in reversed(runs[:i]) if worked)
+        lowered = _lowered(runs[i][0], before)
+        if i > split and len(lowered) == 1:
+            tried = lowered[0]
+        if not runs[i][2]:
+            for side in lowered:
+                misses[side] += 1
+    if tried is None:  # the first turn: the direction the child held best, in the demos' sd
+        r_t, r_n = _ratio(metrics, spread)
+        side = "normal" if r_n < r_t else "tangential"
+    else:
+        side = "normal" if tried == "tangential" else "tangential"
+    imp: ImpedanceGains = getattr(gains, side)
+    k = imp.k * config.fade_factor ** (0.5 ** misses[side])  # each of its misses halves it
+    k = min(max(k, config.floor), config.ceiling)
+    out = {s: getattr(gains, s) for s in SIDES} | {side: scaled_gains(imp, k / imp.k)}
+    return AssistGains(**out)
+
+
 def _progressive(
     gains: AssistGains,
     run_metrics: Metrics,
     config: AdaptConfig,
     time_limit: float | None,
     earlier: Sequence[tuple[AssistGains, Metrics]],
+    spread: Callable[[], tuple[float, float]],
 ) -> AssistGains:
-    runs = [(g, succeeded(m, config, time_limit)) for g, m in (*earlier, (gains, run_metrics))]
-    success = runs[-1][1]
-    worked = [g for g, ok in runs if ok]
-    first = next((i for i, (_, ok) in enumerate(runs) if ok), len(runs))
-    reversals = sum(not ok for _, ok in runs[first:])  # misses after the first success
+    runs = [(g, m, succeeded(m, config, time_limit)) for g, m in (*earlier, (gains, run_metrics))]
+    success = runs[-1][2]
+    first = next((i for i, (_, _, ok) in enumerate(runs) if ok), len(runs))
+    split = next((i for i in range(first + 1, len(runs)) if not runs[i][2]), None)
+    if config.turns is FadeTurns.IN_TURN and split is not None:
+        turned = _in_turn(runs, split, config, spread())
+        if turned is not None:
+            return turned
+    worked = [g for g, _, ok in runs if ok]
+    reversals = sum(not ok for _, _, ok in runs[first:])  # misses after the first success
     out = {}
-    for side in ("tangential", "normal"):
+    for side in SIDES:
         imp: ImpedanceGains = getattr(gains, side)
         k_ok = min((getattr(g, side).k for g in worked), default=None)
         k = progressive_k(imp.k, success, k_ok, reversals, config)
@@ -169,7 +241,8 @@ def next_gains(
     if config.after_miss is AfterMiss.HOLD and not worked(run_metrics, config, time_limit):
         return gains  # the therapist holds the level after a miss
     if config.rule is AdaptRule.PROGRESSIVE:
-        return _progressive(gains, run_metrics, config, time_limit, earlier)
+        spread = lambda: demo_variability(model, heading_speed)  # noqa: E731 - only if needed
+        return _progressive(gains, run_metrics, config, time_limit, earlier, spread)
     d_t, d_n = demo_variability(model, heading_speed)
     e_t, e_n = run_errors(run_metrics)
     eps_t, eps_n = normalised_error(e_t, d_t, config), normalised_error(e_n, d_n, config)

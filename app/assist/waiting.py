@@ -11,7 +11,7 @@ so the phase runs at the demonstrated pace (r = 1) while the child is at most ``
 behind, slows linearly beyond, stops when the target leads by ``max_lead``, never runs
 backwards (r >= 0) and ends at the model's duration D.
 
-With ``waiting = "follow"`` (the default since schema 5) the target also follows a child who
+With ``waiting = "follow"`` (the default before ``"carry"``) the target also follows a child who
 moves towards B on their own: while the child's speed along the path, low-passed
 (``v_T``, time constant ``SPEED_TAU``), exceeds ``stall_speed`` and the child's force pushes
 towards B (``F_ch . T(s) > 0``),
@@ -19,8 +19,19 @@ towards B (``F_ch . T(s) > 0``),
     r_k = min( r_k, clip(-l_k / l_free, 0, 1) )
 
 the target stops at the child (it never leads, so it never pulls) and keeps the demonstrated
-pace only once the child is ``lag_free`` ahead of it. When the child stops or resists, the
-lag law above takes over: the help comes back only when it is needed. The target's velocity is
+pace only once the child is ``lag_free`` ahead of it. When the child stops, the lag law above
+takes over: the help comes back only when it is needed.
+
+With ``waiting = "carry"`` (the default) the same, and while the hand moves towards B
+(``v_T > stall_speed``) but the child's force pushes back against the path
+(``F_ch . T(s) < 0``: their springs and spasticity stronger than their own effort) the target
+does not wait for them, which would only carry them more slowly against the same resistance,
+for longer:
+
+    r_k = 1  if l_k < l_max,  else 0        while v_T,k > v_stall and F_ch,k . T(s_k) < 0
+
+(the demonstrated pace, leading by at most ``max_lead``). A child who has stopped is waited for
+by the lag law, as before. The target's velocity is
 ``mu'(s) r``. Mean, velocity and frame are interpolated linearly between the
 :class:`~app.assist.reference.TargetTable` rows around s / dt (the heading is renormalised).
 
@@ -55,6 +66,12 @@ def follow_rate(lag: float, lag_free: float) -> float:
     return min(1.0, max(0.0, -lag / lag_free)) if lag_free > 0 else float(lag <= 0.0)
 
 
+def carry_rate(lag: float, max_lead: float) -> float:
+    """The carrying target's rate while the child pushes back: the demonstrated pace until it
+    leads by ``max_lead``, then it stops."""
+    return 1.0 if lag < max_lead else 0.0
+
+
 class PhaseController:
     """Implements the world's ``AssistController`` protocol with a progress target and/or a
     variance normal stiffness. ``phase`` is the model time of the target in the last step."""
@@ -71,7 +88,8 @@ class PhaseController:
         self.impedance = TNImpedance(gains.tangential, gains.normal, table.dt)
         self.dt = table.dt
         self.progress = config.target is TargetLaw.PROGRESS
-        self.follow = self.progress and config.waiting is WaitingLaw.FOLLOW
+        self.follow = self.progress and config.waiting in (WaitingLaw.FOLLOW, WaitingLaw.CARRY)
+        self.carry = self.progress and config.waiting is WaitingLaw.CARRY
         self._alpha = 1.0 - math.exp(-table.dt / SPEED_TAU)  # the speed's low-pass
         self._rows = table.rows + [table.hold]  # row n + 1: the held end, for interpolation
         self._last = len(table.rows) - 1
@@ -138,10 +156,14 @@ class PhaseController:
                 v_t = ((x - px) * c + (y - py) * s) / self.dt  # handle's speed along T(s)
                 self._v_t += self._alpha * (v_t - self._v_t)
                 self._handle = (x, y)
-                own = self._v_t > self.config.stall_speed and fx * c + fy * s > 0.0
+                push = fx * c + fy * s  # F_ch . T(s)
+                moving = self._v_t > self.config.stall_speed  # towards B
+                own = moving and push > 0.0
                 self.following = own
                 if own:  # moving towards B on their own: the target does not lead
                     rate = min(rate, follow_rate(lag, self.config.lag_free))
+                elif self.carry and moving and push < 0.0:  # carried against their pull
+                    rate = carry_rate(lag, self.config.max_lead)  # not waited for
             if u >= self._last:
                 rate = 0.0  # at the end of the path the target rests
             mvx, mvy = mvx * rate, mvy * rate  # d mu / dt = mu'(s) ds/dt
