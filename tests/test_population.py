@@ -8,6 +8,7 @@ import pytest
 from app.sweep.population import (
     compare,
     goal_lines,
+    help_lower_when_it_worked,
     help_never_above_first,
     kept_pace,
     paired,
@@ -128,3 +129,22 @@ def test_the_goals_of_help_as_needed_are_counted_per_child():
     assert help_never_above_first([{"k_t_n_per_m": 2, "k_n_n_per_m": 2}] * 2)
     fast = [{"success": True, "time_to_b_s": 10.0}, {"success": True, "time_to_b_s": 7.9}]
     assert not kept_pace(fast) and kept_pace([fast[0], fast[0] | {"time_to_b_s": 8.0}])
+
+
+def test_less_help_in_the_last_run_that_worked_and_the_cost_of_reaching_b():
+    """In turn: run 3 works with k_N lower than run 1's, k_T as run 1's; the peak force is
+    also set against the paper's for the children it left short of B, and against the child's
+    own demonstrations."""
+    chain = [{"success": True, "k_t_n_per_m": 200, "k_n_n_per_m": 400},
+             {"success": False, "k_t_n_per_m": 140, "k_n_n_per_m": 280},
+             {"success": True, "k_t_n_per_m": 200, "k_n_n_per_m": 280}]  # fmt: skip
+    assert help_lower_when_it_worked(chain, both=False)
+    assert not help_lower_when_it_worked(chain, both=True)
+    assert not help_lower_when_it_worked(chain[:2], both=False)  # nothing worked after run 1
+    rows = [r | {"peak_f_child_n": 12.0} if r["case"] == 2 and r["phase"] == "demonstration"
+            else r for r in _goal_rows()]  # fmt: skip
+    text = "\n".join(goal_lines(rows, ["paper", "fading"]))
+    assert "law left short of B: 0.0 % (0 of 1)" in text  # case 2: 12 N against 10 N
+    # cases 0 and 1: 9 N against their demonstrations' 3 and 4 N; case 2: 12 N against 12 N
+    assert "what reaching B cost under the therapist's hands): 33.3 % (1 of 3)" in text
+    assert "in k_T or k_N, neither higher: 50.0 % (1 of 2)" in text  # case 0 (98 < 200)

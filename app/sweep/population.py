@@ -207,6 +207,28 @@ def help_lower_at_end(chain: list[Row]) -> bool:
     return chain[-1][K_T] < chain[0][K_T] and chain[-1][K_N] < chain[0][K_N]
 
 
+def help_lower_when_it_worked(chain: list[Row], both: bool) -> bool:
+    """The series' last run that placed the token had less help than run 1: k_T and k_N at
+    most run 1's and below it in both (``both``) or in at least one."""
+    worked = [r for r in chain[1:] if r[SUCCESS]]
+    if not worked:
+        return False
+    last, first = worked[-1], chain[0]
+    lower = [last[K] < first[K] for K in (K_T, K_N)]
+    return help_never_above_first([first, last]) and (all(lower) if both else any(lower))
+
+
+def demo_peak(rows: Iterable[Row]) -> dict[tuple, float]:
+    """The largest peak child force of the demonstrations that placed the token, by (case,
+    demo seed): what bringing this child to B cost under the therapist's hands [N]."""
+    peaks: dict[tuple, list[float]] = defaultdict(list)
+    force = METRIC_COLUMNS["peak_f_child"]
+    for r in rows:
+        if r["phase"] == "demonstration" and r[SUCCESS] and r[force] is not None:
+            peaks[r["case"], r["demo_seed"]].append(r[force])
+    return {k: max(v) for k, v in peaks.items()}
+
+
 def kept_pace(chain: list[Row]) -> bool:
     """The last run's time to B at least KEEP_PACE of run 1's (run 1 succeeded); a last run
     that missed B is not a child pushed faster."""
@@ -226,6 +248,9 @@ def goal_lines(rows: list[Row], laws: list[str], fading: str = FADING) -> list[s
                + _share([help_never_above_first(c) for c in first]) + " (goal 100 %)")  # fmt: skip
     out.append("- placed the token in run 1, help lower by the last run: "
                + _share([help_lower_at_end(c) for c in first]) + " (goal >= 90 %)")  # fmt: skip
+    for both, words in ((True, "in both k_T and k_N"), (False, "in k_T or k_N, neither higher")):
+        out.append(f"  - the last run that placed the token with less help than run 1, {words}: "
+                   + _share([help_lower_when_it_worked(c, both) for c in first]))  # fmt: skip
     paper = _by_child(rows, PAPER)
     force = METRIC_COLUMNS["peak_f_child"]
     pairs = [(chains[k][-1][force], paper[k][-1][force]) for k in chains if k in paper]
@@ -235,6 +260,16 @@ def goal_lines(rows: list[Row], laws: list[str], fading: str = FADING) -> list[s
               if k in paper and paper[k][-1][SUCCESS]]  # fmt: skip
     out.append(f"  - of the children the `{PAPER}` law brought to B: "
                + _share([a <= b for a, b in placed]))  # fmt: skip
+    short = [(chains[k][-1][force], paper[k][-1][force]) for k in chains
+             if k in paper and not paper[k][-1][SUCCESS]]  # fmt: skip
+    out.append(f"  - of the children the `{PAPER}` law left short of B: "
+               + _share([a <= b for a, b in short]))  # fmt: skip
+    demo = demo_peak(rows)
+    costs = [(c[-1][force], demo[k[:2]]) for k, c in chains.items() if k[:2] in demo
+             and c[-1][force] is not None]  # fmt: skip
+    out.append("  - at most the child's largest peak force in the demonstrations that placed "
+               "the token (what reaching B cost under the therapist's hands): "
+               + _share([a <= b for a, b in costs]))  # fmt: skip
     work = METRIC_COLUMNS["robot_work_share"]
     if FADING_ERROR in laws:
         table = compare(rows, [fading, FADING_ERROR])
