@@ -287,6 +287,20 @@ def test_a_slow_childs_own_pace_is_not_an_error(demo_session):
     assert on_clock[1].gains.tangential.k > start.tangential.k  # the clock's lag raised it
 
 
+def test_in_turn_a_direction_at_the_floor_leaves_its_turn_to_the_other(demo_session):
+    model = demo_session.model
+    hit, miss = demo_session.runs[1].metrics, demo_session.runs[0].metrics
+    floored = PROGRESSIVE.model_copy(update={"floor": 200.0})  # k_T of T<N ST=1: at the floor
+    worked = table1("T<N", 1)
+    tried = _next(worked, hit, model, floored)
+    assert (tried.tangential.k, tried.normal.k) == pytest.approx((200.0, 280.0))
+    history = [(worked, hit), (tried, miss)]
+    back = _next(tried, miss, model, floored, earlier=history[:1])
+    turned = _next(back, hit, model, floored, earlier=history)
+    assert turned.tangential.k == 200.0  # whichever it held best, k_T can go no lower
+    assert turned.normal.k == pytest.approx(400.0 * math.sqrt(0.7))
+
+
 def _old_law(law: dict) -> dict:
     """A law as a file written before adapt.rule and waiting existed holds it."""
     law = {k: v for k, v in law.items() if k != "waiting"}

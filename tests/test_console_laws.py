@@ -137,9 +137,12 @@ def test_a_series_can_end_on_the_last_help_that_worked(learnt):
     whose last run misses leaves the gains of its last successful run in use."""
     from app.assist.adapt import succeeded
     from app.assist.run_help import SERIES_END_WORDS
-    from app.config_assist import SeriesEnd
+    from app.config_assist import FadeTurns, SeriesEnd
 
     laws, state = learnt.gains.laws, learnt.state
+    law = state.scenario.assistance  # both directions fading together: the last run misses
+    together = law.adapt.model_copy(update={"turns": FadeTurns.TOGETHER})
+    state.set_assistance(law.model_copy(update={"adapt": together}))
     laws.fading.value = True
     laws.fade.value = FADE_WORDS[FadeSpeed.QUICKLY]
     laws.series_end.value = SERIES_END_WORDS[SeriesEnd.LAST_SUCCESS]

@@ -14,7 +14,7 @@ from app.assist.adapt import succeeded
 from app.assist.presets import table1
 from app.assist.run_help import faded_from, law_short
 from app.config import Scenario
-from app.config_assist import AfterMiss, SeriesEnd
+from app.config_assist import AfterMiss, FadeTurns, SeriesEnd
 from app.console.panels.replay import TABLE_HEAD, law_keys, settings_legend, table_row
 from app.export import COLUMNS as SAMPLE_COLUMNS
 from app.export import session_csv
@@ -34,9 +34,11 @@ def _fading(session, runs=(), **adapt):
 @pytest.fixture(scope="module")
 def series(demo_session):
     """The paper's Table 1 runs, then six runs of fading help from T<N ST=1 that choose to end
-    on the last help that worked: the gentle start misses, the help rises, fades, misses…"""
+    on the last help that worked: the gentle start misses, the help rises, fades, misses…
+    (both directions fading together, so that the sixth run misses)"""
     end = SeriesEnd.LAST_SUCCESS.value
-    return record_series(_fading(demo_session, demo_session.runs, after_series=end),
+    return record_series(_fading(demo_session, demo_session.runs, after_series=end,
+                                 turns=FadeTurns.TOGETHER.value),
                          table1("T<N", 1), 6)  # fmt: skip
 
 

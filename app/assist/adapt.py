@@ -191,10 +191,14 @@ def _in_turn(
         side = "normal" if r_n < r_t else "tangential"
     else:
         side = "normal" if tried == "tangential" else "tangential"
-    imp: ImpedanceGains = getattr(gains, side)
-    k = imp.k * config.fade_factor ** (0.5 ** misses[side])  # each of its misses halves it
-    k = min(max(k, config.floor), config.ceiling)
-    out = {s: getattr(gains, s) for s in SIDES} | {side: scaled_gains(imp, k / imp.k)}
+    out = {s: getattr(gains, s) for s in SIDES}
+    for turn in (side, *(s for s in SIDES if s != side)):  # the other one if it is at the floor
+        imp: ImpedanceGains = getattr(gains, turn)
+        k = imp.k * config.fade_factor ** (0.5 ** misses[turn])  # halved per miss (Levitt 1971)
+        k = min(max(k, config.floor), config.ceiling)
+        if k < imp.k:
+            out[turn] = scaled_gains(imp, k / imp.k)
+            break
     return AssistGains(**out)
 
 

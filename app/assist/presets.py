@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import math
 
-from app.config import AssistanceConfig, AssistGains, ImpedanceGains, NormalStiffness, TargetLaw
-from app.config_assist import FADE_FACTORS, AdaptRule, FadeSpeed
+from app.assist import words
+from app.assist.words import long_words
+from app.config import AssistGains, ImpedanceGains
 
 # Table 1 base rows (m, c, k) before scaling by ST or SN.
 _SOFT = (50.0, 140.0, 200.0)
@@ -60,35 +61,13 @@ def preset_words(name: str) -> str:
     raise ValueError(f"{name!r} is not a Table 1 preset; they are {', '.join(table1_presets())}")
 
 
-TARGET_WORDS = {
-    TargetLaw.TIME: "runs on with time (the paper)",
-    TargetLaw.PROGRESS: "waits for the child",
-}
-STIFFNESS_WORDS = {
-    NormalStiffness.FIXED: "the same all along (the paper)",
-    NormalStiffness.VARIANCE: "from your demonstrations: firm where they agreed",
-}
-
-RULE_WORDS = {
-    AdaptRule.PROGRESSIVE: "less after each success, more after a miss",
-    AdaptRule.ERROR: "from how far the child strayed (the earlier rule)",
-}
-FADE_WORDS = {
-    speed: f"{speed.value} (×{FADE_FACTORS[speed]:g} after each success)" for speed in FadeSpeed
-}
-
-
-def law_words(law: AssistanceConfig) -> str:
-    """An assistance law in plain words: 'target waits for the child, stiffness across the path
-    the same all along (the paper), help fades steadily after each success'."""
-    words = f"target {TARGET_WORDS[law.target]}, stiffness across the path "
-    words += STIFFNESS_WORDS[law.normal_stiffness]
-    adapt = law.adapt
-    if not adapt.enabled:
-        return words
-    if adapt.rule is AdaptRule.PROGRESSIVE:
-        return words + f", help fades {adapt.fade.value} after each success"
-    return words + ", help fades with the errors"
+# the laws' choices in the therapist's long words (the console's lists, the report): one
+# vocabulary with the run table's short words, in app.assist.words
+TARGET_WORDS = long_words(words.TARGET)
+STIFFNESS_WORDS = long_words(words.STIFFNESS)
+RULE_WORDS = long_words(words.RULE)
+FADE_WORDS = long_words(words.FADE)
+law_words = words.law_words
 
 
 def design(damping_ratio: float, natural_frequency: float, mass: float) -> ImpedanceGains:

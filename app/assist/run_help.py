@@ -12,9 +12,17 @@ from __future__ import annotations
 
 import math
 
-from app.assist.presets import FADE_WORDS, RULE_WORDS, SCALES, table1
-from app.config import AdaptConfig, AssistanceConfig, AssistGains, NormalStiffness, TargetLaw
-from app.config_assist import AdaptRule, AfterMiss, SeriesEnd
+from app.assist import words
+from app.assist.presets import SCALES, table1
+from app.assist.words import (  # noqa: F401 - the law's words, for the run table and the CSV
+    FADING_OFF,
+    fading_short,
+    fading_words,
+    law_short,
+    long_words,
+    short_words,
+)
+from app.config import AssistanceConfig, AssistGains
 from app.kinds import RecordingKind
 from app.session import Recording, Session
 
@@ -23,23 +31,14 @@ _STIFF_K = [max(table1("T<N", s).tangential.k, table1("T<N", s).normal.k) for s 
 # boundaries between the levels: the geometric means of neighbouring scales' stiffer k
 LEVEL_BOUNDS = [math.sqrt(a * b) for a, b in zip(_STIFF_K, _STIFF_K[1:], strict=False)]
 
-# the law in short words (the run table's legend); the long words: app.assist.presets.law_words
-TARGET_SHORT = {TargetLaw.TIME: "the paper's", TargetLaw.PROGRESS: "waiting"}
-STIFFNESS_SHORT = {
-    NormalStiffness.FIXED: "fixed",
-    NormalStiffness.VARIANCE: "from the demonstrations",
-}
-FADING_OFF = "off"  # no fading help: the word in the CSV's adapt column and in the legend
-FADING_SHORT = {AdaptRule.PROGRESSIVE: "progressive", AdaptRule.ERROR: "error rule"}
+# the law in short words (the run table's legend): the same vocabulary as the long words of
+# the console's lists, app.assist.words
+TARGET_SHORT = short_words(words.TARGET)
+STIFFNESS_SHORT = short_words(words.STIFFNESS)
+FADING_SHORT = short_words(words.RULE)
 # the therapist's choices around the fading help, in their words (the console's lists)
-AFTER_MISS_WORDS = {
-    AfterMiss.RAISE: "goes up again (never above what worked)",
-    AfterMiss.HOLD: "stays where it was",
-}
-SERIES_END_WORDS = {
-    SeriesEnd.LAST: "the last run's help",
-    SeriesEnd.LAST_SUCCESS: "the last help that worked",
-}
+AFTER_MISS_WORDS = long_words(words.AFTER_MISS)
+SERIES_END_WORDS = long_words(words.SERIES_END)
 
 
 def help_level(gains: AssistGains) -> str:
@@ -81,34 +80,6 @@ def faded_words(before: Recording) -> str:
     return f"faded from {gains_numbers(before.gains)} (run {before.id})"
 
 
-def fading_short(law: AssistanceConfig) -> str:
-    """'off', 'progressive (steadily)' or 'error rule'."""
-    adapt = law.adapt
-    if not adapt.enabled:
-        return FADING_OFF
-    rule = FADING_SHORT[adapt.rule]
-    return f"{rule} ({adapt.fade.value})" if adapt.rule is AdaptRule.PROGRESSIVE else rule
-
-
-def law_short(law: AssistanceConfig) -> str:
-    """'target the paper's, across the path fixed, fading off'."""
-    return (f"target {TARGET_SHORT[law.target]}, across the path "
-            f"{STIFFNESS_SHORT[law.normal_stiffness]}, fading {fading_short(law)}")  # fmt: skip
-
-
 def adapt_value(law: AssistanceConfig) -> str:
     """The fading help as a CSV value: the rule's name ('progressive', 'error') or 'off'."""
     return law.adapt.rule.value if law.adapt.enabled else FADING_OFF
-
-
-def fading_words(adapt: AdaptConfig) -> str:
-    """The fading rule in the therapist's words (the console's *In use* line), with the
-    choices after a miss and after a series when they are not the rule's own."""
-    words = RULE_WORDS[adapt.rule]
-    if adapt.rule is AdaptRule.PROGRESSIVE:
-        words += f", {FADE_WORDS[adapt.fade]}"
-    if adapt.after_miss is AfterMiss.HOLD:
-        words += f"; after a miss the help {AFTER_MISS_WORDS[adapt.after_miss]}"
-    if adapt.after_series is SeriesEnd.LAST_SUCCESS:
-        words += f"; after a series it keeps {SERIES_END_WORDS[adapt.after_series]}"
-    return words
