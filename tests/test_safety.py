@@ -28,6 +28,7 @@ from app.config import (
     TargetLaw,
     bounds,
 )
+from app.config_assist import WaitingLaw
 from app.console.panels.gains import RANGES
 from app.evaluate import learn
 from app.pipeline import record_scripted_trial
@@ -186,8 +187,9 @@ active_child = st.builds(
     st.floats(0.0, 1.0),
 )
 law = st.builds(
-    lambda target, stiffness, lag_free, lead, k_lo, k_span: AssistanceConfig(
+    lambda target, waiting, stiffness, lag_free, lead, k_lo, k_span: AssistanceConfig(
         target=target,
+        waiting=waiting,
         normal_stiffness=stiffness,
         lag_free=lag_free,
         max_lead=lag_free + lead,
@@ -195,6 +197,7 @@ law = st.builds(
         k_normal_max=k_lo + k_span,
     ),
     st.sampled_from(list(TargetLaw)),
+    st.sampled_from(list(WaitingLaw)),
     st.sampled_from(list(NormalStiffness)),
     st.floats(0.0, 0.1),
     st.floats(1e-3, 0.2),
