@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import threading
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -218,6 +219,12 @@ class DraggedHand:
     at every control step (:class:`RestRule`), not from the drag messages: a slow browser's
     gaps between messages are shorter than the rule's window. Once the mouse button is released
     (``release``) no message can move the hand any more, and rest counts at once.
+
+    When the tab that drags it vanishes, the hand *lets go* (``let_go``): ``holding`` is False
+    and the loop applies no coupling force until a drag takes hold again (``set``). ``forward``,
+    if set, is told of every accepted position, release and let-go (the console hands them on
+    to the loop's process, which steps its own copy: a pickled hand has a fresh lock and no
+    ``forward``).
     """
 
     MOVE_THRESHOLD = 0.001  # a drag further than this from the start starts the trial [m]
@@ -247,6 +254,19 @@ class DraggedHand:
         # (control loop only) the slave's last position, and since when hand and slave rest
         self._slave: tuple[float, float] | None = None
         self._rest_since: float | None = None
+        self.holding = True  # False once let go, until the next drag
+        self.forward: Callable[[str, float, float], None] | None = None
+
+    def __getstate__(self) -> dict:
+        state = {k: v for k, v in self.__dict__.items() if k not in ("_lock", "forward")}
+        with self._lock:
+            state["_samples"] = deque(self._samples, maxlen=self._samples.maxlen)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
+        self.forward = None
 
     @classmethod
     def over_table(
@@ -294,8 +314,11 @@ class DraggedHand:
                 return x, y  # stale: a newer position is already known
             samples.append((float(t), x, y))
             self._released = False  # a drag moves it: the button is down
+            self.holding = True  # a drag takes hold again after a let-go
             while len(samples) > 2 and samples[1][0] <= t - 2.0 * self.delay:
                 samples.popleft()  # keep what a query up to a delay late may still need
+        if self.forward is not None:
+            self.forward("set", x, y)
         return x, y
 
     def release(self) -> None:
@@ -303,6 +326,17 @@ class DraggedHand:
         drag, so its rest counts without the window (see :class:`RestRule`)."""
         with self._lock:
             self._released = True
+        if self.forward is not None:
+            self.forward("release", 0.0, 0.0)
+
+    def let_go(self) -> None:
+        """The dragging tab vanished: no force on the slave until a drag takes hold again; the
+        button counts as up (rest counts at once)."""
+        with self._lock:
+            self._released = True
+            self.holding = False
+        if self.forward is not None:
+            self.forward("let_go", 0.0, 0.0)
 
     @property
     def finished_at(self) -> float:

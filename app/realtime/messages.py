@@ -1,0 +1,152 @@
+"""What crosses between the console (or a script) and the loop's process: typed and immutable.
+
+Commands go in, in order, on one pipe; snapshots, the end of a run and faults come out on
+another. Everything here is picklable (the process is started with the *spawn* method).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+from app.config import AssistGains, Scenario
+from app.kinds import RecordingKind
+from app.learn.trajectory import TrajectoryModel
+from app.realtime.timing import LoopTiming
+from app.sim.field import TokenState
+from app.sim.world import AssistController, HandSource, Pose, SimRun
+
+SPEEDS = (0.5, 1.0, 2.0, 4.0)  # replay speeds a run may play at
+
+
+class LoopState(Enum):
+    """What the real-time loop is doing."""
+
+    IDLE = "idle"  # no run loaded
+    RUNNING = "running"
+    PAUSED = "paused"  # loaded, simulated time standing still
+    STORING = "storing"  # ended; its record is being stored
+    HALTED = "halted"  # the emergency stop is engaged: nothing starts until it is released
+
+
+@dataclass(frozen=True)
+class RunRequest:
+    """One run of the loop: what to simulate, and what its record is stored as."""
+
+    kind: RecordingKind
+    session_name: str  # the session it belongs to (stored there only)
+    scenario: Scenario
+    speed: float = 1.0
+    hand: HandSource | None = None  # demonstrations: the therapist's hand
+    controller: AssistController | None = None  # assisted runs: the T-N impedance
+    gains: AssistGains | None = None  # assisted runs: the gains it uses
+    model: TrajectoryModel | None = None  # assisted runs: the model it follows
+    time_limit: float | None = None  # the run's own limit [s] (default: the scenario's)
+    start_on_move: bool = False  # the clock waits until the hand has ``moved`` (a drag)
+
+
+# --- commands (in) ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Start:
+    """Reset the world for ``request`` and run it as run number ``run_id``, its samples into
+    the shared ring named ``ring`` (made by the console for this run)."""
+
+    run_id: int
+    request: RunRequest
+    ring: str
+
+
+@dataclass(frozen=True)
+class SetPaused:
+    paused: bool
+
+
+@dataclass(frozen=True)
+class SetSpeed:
+    speed: float
+
+
+@dataclass(frozen=True)
+class Finish:
+    """End the run now; its record is sent back."""
+
+
+@dataclass(frozen=True)
+class Cancel:
+    """Drop the run (a halted run is sent back all the same)."""
+
+
+@dataclass(frozen=True)
+class HandAt:
+    """A drag position of the therapist's hand [m], stamped with the loop's time on arrival."""
+
+    x: float
+    y: float
+
+
+@dataclass(frozen=True)
+class HandReleased:
+    """The mouse button is up (the drag's end)."""
+
+
+@dataclass(frozen=True)
+class HandLetGo:
+    """The dragging tab vanished: the hand lets go (no force on the slave) until the next drag."""
+
+
+@dataclass(frozen=True)
+class Shutdown:
+    """Stop the process (a run still loaded is dropped; a halted one is sent back)."""
+
+
+Command = (
+    Start | SetPaused | SetSpeed | Finish | Cancel | HandAt | HandReleased | HandLetGo | Shutdown
+)
+
+
+# --- what comes out --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Snapshot:
+    """The loop at one instant of a run (sent at the frame rate, and at every change of state)."""
+
+    run_id: int
+    state: LoopState
+    pose: Pose
+    k: int  # samples recorded so far
+    t: float  # simulated time [s]
+    time_limit: float  # the run's limit [s]
+    placed_at: float | None  # when the token was placed in B [s]
+    halted_at: float | None  # when the E-stop halted the run [s]
+    token_state: TokenState
+    master_velocity: tuple[float, float]  # [m/s]
+    slave_velocity: tuple[float, float]  # [m/s]
+    waiting: bool  # a dragged trial whose clock waits for the hand's first move
+    let_go: bool  # the dragged hand holds no force (its tab vanished)
+    speed: float
+    worst_lateness: float  # the run's largest lateness so far [s]
+
+
+@dataclass(frozen=True)
+class Ended:
+    """A run is over: its record (None when cancelled and not halted) and its deadline figures."""
+
+    run_id: int
+    record: SimRun | None
+    timing: LoopTiming
+
+
+@dataclass(frozen=True)
+class Fault:
+    """The simulation raised: both robots were braked and the run was dropped."""
+
+    run_id: int
+    message: str
+    timing: LoopTiming
+
+
+@dataclass(frozen=True)
+class Refused:
+    """A command the loop would not carry out (e.g. a start while the E-stop is engaged)."""
+
+    run_id: int
+    message: str
