@@ -29,6 +29,7 @@ from app.kinds import RecordingKind
 from app.learn.trajectory import TrajectoryModel
 from app.metrics import Metrics, drop_metrics
 from app.migrate import SCHEMA_VERSION
+from app.realtime.timing import LoopTiming
 
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 NOTES_MAX_CHARS = 20_000  # the therapist's notes: a few pages of text
@@ -109,6 +110,11 @@ class Recording(_Base):
         description="version of the model an assisted run followed",
     )
     metrics: Metrics
+    timing: LoopTiming | None = Field(
+        default=None,
+        description="how well the real-time loop kept its deadlines while it stepped this "
+        "recording (none for a scripted or headless one, and in older files)",
+    )
     _source: SignalSource | None = PrivateAttr(default=None)
 
     # A lazy recording has no arrays in its __dict__: reading one asks its source (the file,
@@ -364,6 +370,20 @@ def replace(record: _Base, /, **changes) -> _Base:
     rounded to their stored precision (the file then round-trips exactly).
     """
     return type(record).model_validate({**dict(record), **changes})
+
+
+def with_timing(session: Session, where: str, timing: LoopTiming | None) -> Session:
+    """``session`` with the loop's deadline figures ``timing`` on its newest recording of
+    ``where`` ("baseline", "trials" or "runs"); itself when ``timing`` is None."""
+    if timing is None:
+        return session
+    if where == "baseline":
+        return session.model_copy(
+            update={"baseline": session.baseline.model_copy(update={"timing": timing})}
+        )
+    items = getattr(session, where)
+    newest = items[-1].model_copy(update={"timing": timing})
+    return session.model_copy(update={where: [*items[:-1], newest]})
 
 
 def now_iso() -> str:

@@ -225,13 +225,15 @@ def test_a_marker_of_a_live_console_is_no_interruption(tmp_path):
 
 def test_the_stop_button_halts_even_when_every_worker_is_busy(console):
     """A click halts the run from viser's event loop while the owner thread is held (as by a
-    save) and every thread-pool worker waits: not one control step runs after the press; the
-    event is recorded once the owner is free."""
+    save) and every thread-pool worker waits: the loop's process goes on stepping meanwhile (it
+    does not wait for the owner), and halts at its first step after the press, before the owner
+    is free; the event is recorded once the owner is free."""
     from viser_client import RawClient
 
     console.demonstrate.start_trial()
     console.demonstrate.drag_to(-0.098, -0.07)  # the clock starts on a move
     assert wait_until(lambda: console.loop.sim_time() > 0.2)
+    process = console.loop.process
     busy, holding = threading.Event(), threading.Event()
     pool = console.server.gui._thread_executor
     blockers = [pool.submit(busy.wait, 20) for _ in range(64)]
@@ -240,14 +242,23 @@ def test_the_stop_button_halts_even_when_every_worker_is_busy(console):
         assert wait_until(lambda: len(console.server.get_clients()) == 1)
         console.owner.submit(lambda: (holding.set(), busy.wait(20)))  # the owner is held
         assert holding.wait(5)
-        held_at = console.loop.sim_time()
+        held_at = process.latest.t
+        assert wait_until(lambda: process.latest.t > held_at + 0.1)  # steps without the owner
+        before = process.latest.t
         uuid = console.safety.stop_buttons[-1]._impl.uuid  # the one in Assisted replay
         client.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": True}})
         assert wait_until(lambda: console.state.latch.is_set(), timeout=2.0)
+        seen = process.latest.t  # a snapshot (1/50 s) old at most
+        # halted at the process's first step after the press, the owner still held
+        assert wait_until(lambda: process.latest.halted_at is not None, timeout=1.0)
+        assert not busy.is_set()
+        halted_at = process.latest.halted_at
+        frame = 1.0 / 50.0  # the snapshot's age: the latch was set before `seen` + a frame
+        assert before <= halted_at <= seen + frame + console.state.scenario.control.dt
         assert console.loop.stopped and events(console, "estop") == []
         busy.set()
         assert wait_until(lambda: len(events(console, "estop")) == 1, timeout=10)
-        assert console.loop.world.halted_at == held_at  # halted at the first step after it
+        assert console.loop.world.halted_at == halted_at
         assert events(console, "estop")[0].during == "demonstration"
     finally:
         busy.set()
@@ -538,20 +549,35 @@ def test_nothing_changes_the_session_settings_while_a_batch_records(console, mon
     assert console.state.session.scenario.safety.master_force_limit == 25.0
 
 
-def test_a_fault_in_the_simulation_ends_the_run_braked_and_says_so(console, monkeypatch):
-    console.demonstrate.start_trial()
-    console.demonstrate.drag_to(-0.098, -0.07)  # the clock starts on a move
-    assert wait_until(lambda: console.loop.sim_time() > 0.1)
+class BrokenController:
+    """An assistance controller that fails after 0.1 s (picklable: it runs in the loop's
+    process)."""
+
+    duration, heading, phase = 1.0, 0.0, 0.0
+
+    def reset(self, x: float, y: float) -> None:
+        self.x, self.y = x, y
+
+    def step(self, k, fx, fy, x, y):
+        if k >= 100:
+            raise ArithmeticError("a simulated fault")
+        return self.x, self.y, 0.0, 0.0, self.x, self.y
+
+
+def test_a_fault_in_the_simulation_ends_the_run_braked_and_says_so(console):
+    from app.console.loop import RunRequest
+    from app.kinds import RecordingKind
+
+    state = console.state
+    console.start_run(RunRequest(
+        RecordingKind.ASSISTED, state.session.name, state.scenario,
+        controller=BrokenController(), gains=state.gains,
+    ))  # fmt: skip
+    assert console.loop.wait_idle(5), "the run ended instead of failing at every step"
     world = console.loop.world
-
-    def broken():
-        raise ArithmeticError("a simulated fault")
-
-    monkeypatch.setattr(world, "step", broken)
-    assert console.loop.wait_idle(5), "the run ended instead of failing at every tick"
-    assert world.halted and console.state.session.trials == []
+    assert world.halted and 0.1 <= world.t < 0.2 and state.session.runs == []
+    assert world.master.vx == world.master.vy == world.slave.vx == world.slave.vy == 0.0
     assert any("a simulated fault" in m.body for m in console.messages if m.kind == "error")
-    monkeypatch.undo()
     console.demonstrate.start_trial()  # the next run starts as usual
     console.demonstrate.cancel_trial()
 

@@ -25,7 +25,7 @@ from app.assist.reference import ReferenceTrajectory, reference_for
 from app.config import format_validation_error
 from app.console.changes import Changed
 from app.console.layers import ModelLayers
-from app.console.loop import LoopState, RealTimeLoop, RunRequest
+from app.console.loop import LoopKind, LoopState, RealTimeLoop, RunRequest
 from app.console.numbers import checked_number
 from app.console.owner import owned
 from app.console.preview import Preview, PreviewResult
@@ -34,6 +34,7 @@ from app.console.state import CONTROLS, MODEL, SESSION, TRIALS, ConsoleState
 from app.console.style import add_page_extras
 from app.kinds import RecordingKind
 from app.pipeline import TooShortError
+from app.realtime.timing import LoopTiming
 from app.sim.world import Pose, SimRun, World
 
 log = logging.getLogger(__name__)
@@ -54,7 +55,9 @@ COLORS = {"info": "blue", "success": "green", "warning": "yellow", "error": "red
 class Console:
     """The console on a viser server around one :class:`ConsoleState`."""
 
-    def __init__(self, server: viser.ViserServer, state: ConsoleState) -> None:
+    def __init__(
+        self, server: viser.ViserServer, state: ConsoleState, loop: LoopKind = LoopKind.PROCESS
+    ) -> None:
         from app.console.panels.demonstrate import DemonstratePanel
         from app.console.panels.exports import ExportsPanel
         from app.console.panels.gains import GainsPanel
@@ -77,8 +80,13 @@ class Console:
         server.gui.set_panel_label("Robot-assisted play")
         self.scene = RobotScene(server, state.scenario)
         self.layers = ModelLayers(server)
-        self.loop = RealTimeLoop(
-            self.owner, World(state.scenario, state.latch), state.latch, self._draw_frame,
+        loop_class: type = RealTimeLoop
+        if LoopKind(loop) is LoopKind.THREAD:  # the old in-thread loop (a bench's baseline)
+            from app.console.thread_loop import ThreadLoop
+
+            loop_class = ThreadLoop
+        self.loop = loop_class(
+            self.owner, state.scenario, state.latch, self._draw_frame,
             self._run_finished, self._run_idle,
             on_fault=lambda e: self.report(e, None, "the real-time run"),
         )  # fmt: skip
@@ -319,6 +327,8 @@ class Console:
 
     def _run_finished(self, record: SimRun, request: RunRequest) -> None:
         """A run of the real-time loop ended: store it (or its E-stop)."""
+        timing = self.loop.last_timing  # the run's deadline figures, stored with it
+        self.safety.show_timing(timing)
         try:
             if record.stopped == "estop":
                 self._store_estop(record)
@@ -329,13 +339,15 @@ class Console:
                     "open: it was not stored"
                 )
             if request.kind is RecordingKind.DEMONSTRATION:
-                self._store_trial(record)
+                self._store_trial(record, timing)
             elif request.kind is RecordingKind.ASSISTED:
-                self.state.add_run(record, request.gains, request.model, request.scenario)
+                self.state.add_run(
+                    record, request.gains, request.model, request.scenario, timing=timing
+                )
                 self._stored = True
                 self.notify("Assisted run stored", self.replay.summary(record), "success")
             else:
-                self.state.set_baseline(record)
+                self.state.set_baseline(record, timing=timing)
                 self.notify("Baseline stored", self.replay.summary(record), "success")
         except Exception as e:
             self.report(e, None, "storing the run")
@@ -361,12 +373,12 @@ class Console:
         stored, self._stored = self._stored, False
         self.gains.laws.run_over(request, stored)  # a series goes on
 
-    def _store_trial(self, record: SimRun) -> None:
+    def _store_trial(self, record: SimRun, timing: LoopTiming | None = None) -> None:
         """A dragged demonstration ended: stored, and learnt from if it placed the token (a
         failed trial is kept, and said once not to be learnt from)."""
         auto = self.learn.auto_learn and record.token_in_b
         try:
-            learning = self.state.add_trial(record, learn=auto)
+            learning = self.state.add_trial(record, learn=auto, timing=timing)
         except TooShortError as e:
             self.notify("Trial not stored", str(e), "error")
             return

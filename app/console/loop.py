@@ -1,63 +1,64 @@
-"""The real-time run: a :class:`World` stepped at its control rate, paced to the wall clock (times a
-replay speed), with a :class:`Pose` for the scene 50 times a second.
+"""The real-time run, seen from the console: a thin client of the loop's process.
 
-It has no thread of its own: the console's owner thread (:mod:`app.console.owner`) calls
-:meth:`RealTimeLoop.advance` every 2 ms while a run is loaded, between its commands, and every
-control method runs on that thread too (callers elsewhere wait for it). Its state is one
-:class:`LoopState`. When the world is done (token placed and settled, time limit, E-stop) or
-:meth:`finish` is called, ``on_finished`` gets the run's record and its :class:`RunRequest`;
-:meth:`cancel` drops the run. After every run ``on_idle`` gets its request. While a run plays,
-``on_live`` (if set) gets the world and the request ``LIVE_RATE_HZ`` times a second of wall clock
-(the live plots: it reads the samples so far; its cost is counted in :class:`LoopStats`).
+The loop itself runs in a process of its own (:mod:`app.realtime`): it steps the ``World`` at
+the control rate against the monotonic clock and reads the E-stop latch at every step, so
+learning, saving, exporting, drawing and any number of tabs cannot delay it. This class keeps the
+console's side: the run's :class:`LoopState`, the callbacks, and a :class:`WorldView` of the
+newest snapshot for the panels. Its control methods run on the owner thread
+(:mod:`app.console.owner`) and send typed commands; :meth:`RealTimeLoop.advance`, which the owner
+calls every 2 ms while a run is loaded, takes what the process sent: the newest pose to
+``on_frame``, ``on_live`` (if set) ``LIVE_RATE_HZ`` times a second of wall clock (its cost is
+counted in :class:`LoopStats`), and the run's end: ``on_finished`` gets the record (its samples
+read from the shared ring) and its :class:`RunRequest`, with the run's deadline figures in
+``last_timing``; ``on_idle`` follows after every run. :meth:`finish` and :meth:`cancel` wait
+(on the owner, a millisecond or two) for the process to end the run.
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
+from types import SimpleNamespace
 
-from app.config import AssistGains, Scenario
+import numpy as np
+
+from app.config import Scenario
 from app.console.owner import Owner, owned
 from app.console.state import CONTROLS
 from app.kinds import RecordingKind
-from app.learn.trajectory import TrajectoryModel
-from app.sim.world import AssistController, HandSource, Latch, Pose, SimRun, World
+from app.realtime import messages as m
+from app.realtime.client import LoopProcess
+from app.realtime.messages import SPEEDS, LoopState, RunRequest
+from app.realtime.process import Options
+from app.realtime.timing import LoopTiming
+from app.sim.field import TokenState
+from app.sim.world import Latch, Pose, SimRun, World
 
 log = logging.getLogger(__name__)
 
-SPEEDS = (0.5, 1.0, 2.0, 4.0)
+__all__ = [
+    "SPEEDS",
+    "LoopKind",
+    "LoopState",
+    "LoopStats",
+    "RealTimeLoop",
+    "RunRequest",
+    "WorldView",
+]
+
 FRAME_RATE_HZ = 50.0
 LIVE_RATE_HZ = 10.0  # live plot updates per second of wall clock
-MAX_CATCH_UP_S = 0.25  # after a stall longer than this the run is slowed instead of jumping
 
 
-class LoopState(Enum):
-    """What the real-time loop is doing."""
+class LoopKind(StrEnum):
+    """Which loop steps the console's runs."""
 
-    IDLE = "idle"  # no run loaded
-    RUNNING = "running"
-    PAUSED = "paused"  # loaded, simulated time standing still
-    STORING = "storing"  # ended; its record is being stored
-    HALTED = "halted"  # the emergency stop is engaged: nothing starts until it is released
-
-
-@dataclass(frozen=True)
-class RunRequest:
-    """One run of the loop: what to simulate, and what its record is stored as."""
-
-    kind: RecordingKind
-    session_name: str  # the session it belongs to (stored there only)
-    scenario: Scenario
-    speed: float = 1.0
-    hand: HandSource | None = None  # demonstrations: the therapist's hand
-    controller: AssistController | None = None  # assisted runs: the T-N impedance
-    gains: AssistGains | None = None  # assisted runs: the gains it uses
-    model: TrajectoryModel | None = None  # assisted runs: the model it follows
-    time_limit: float | None = None  # the run's own limit [s] (default: the scenario's)
-    start_on_move: bool = False  # the clock waits until the hand has ``moved`` (a drag)
+    PROCESS = "process"  # the loop's own process (app.realtime): the console's
+    THREAD = "thread"  # the owner thread, between commands (the old loop: a bench's baseline)
 
 
 @dataclass
@@ -66,42 +67,126 @@ class LoopStats:
 
     steps: int = 0
     frames: int = 0
-    max_lag_s: float = 0.0  # largest (wall-clock target - simulated time), scaled to sim time
-    stalls: int = 0  # times the loop was more than MAX_CATCH_UP_S behind and gave the time up
+    max_lag_s: float = 0.0  # the process's largest lateness of a period so far [s]
+    stalls: int = 0  # (the in-thread loop's count; the process slows a stalled run the same way)
     started_wall: float = field(default_factory=time.perf_counter)
     live_updates: int = 0  # calls of on_live
     live_s: float = 0.0  # wall-clock time spent in them [s]
 
 
+class WorldView:
+    """The loop's world as the panels read it: the newest snapshot of the process's world (a
+    frame old at most), the run's request, and its samples from the shared ring (or, once the
+    run has ended, from its record)."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self.dt = scenario.control.dt
+        self.hand_source = None
+        self.controller = None
+        self.mode = RecordingKind.UNASSISTED
+        self.time_limit = scenario.trial.time_limit
+        self._samples: Callable[[int], dict[str, np.ndarray]] = lambda start: {}
+        self.show(None, World(scenario).pose())
+
+    def load(self, request: RunRequest, samples: Callable[[int], dict]) -> None:
+        """A run starts: its scenario, hand and limit; its samples from ``samples``."""
+        self.scenario, self.dt = request.scenario, request.scenario.control.dt
+        self.hand_source, self.controller = request.hand, request.controller
+        self.mode = RecordingKind(request.kind)
+        self.time_limit = request.time_limit or request.scenario.trial.time_limit
+        self._samples = samples
+        self.show(None, World(request.scenario).pose())
+
+    def show(self, snap: m.Snapshot | None, pose: Pose | None = None) -> None:
+        """The state of ``snap`` (or, before one, the rest pose ``pose``)."""
+        pose = snap.pose if snap is not None else pose
+        self.pose_now = pose
+        self.t = pose.t
+        self.k = snap.k if snap is not None else 0
+        self.placed_at = snap.placed_at if snap is not None else None
+        self.halted_at = snap.halted_at if snap is not None else None
+        self.let_go = snap.let_go if snap is not None else False
+        mv = snap.master_velocity if snap is not None else (0.0, 0.0)
+        sv = snap.slave_velocity if snap is not None else (0.0, 0.0)
+        self.master = SimpleNamespace(position=pose.handle, vx=mv[0], vy=mv[1])
+        self.slave = SimpleNamespace(position=pose.slave, vx=sv[0], vy=sv[1])
+        self.field = SimpleNamespace(
+            state=snap.token_state if snap is not None else TokenState.READY
+        )
+        s = self.scenario.safety
+        self.safety = SimpleNamespace(force_limit=s.master_force_limit,
+                                      speed_limit=s.master_speed_limit)  # fmt: skip
+
+    def ended(self, record: SimRun | None) -> None:
+        """The run is over: its samples are the record's from now on."""
+        signals = record.signals if record is not None else self._samples(0)
+        self._samples = lambda start: {k: v[start:] for k, v in signals.items()}
+
+    @property
+    def halted(self) -> bool:
+        return self.halted_at is not None
+
+    @property
+    def n_samples(self) -> int:
+        return self.k
+
+    def pose(self) -> Pose:
+        return self.pose_now
+
+    def samples(self, start: int = 0) -> dict[str, np.ndarray]:
+        """Signals from sample ``start`` on, by their session names (as ``World.samples``)."""
+        return self._samples(start)
+
+
 class RealTimeLoop:
-    """One world, one run at a time, stepped by the owner thread."""
+    """One run at a time in the loop's process, driven from the owner thread."""
 
     def __init__(
         self,
         owner: Owner,
-        world: World,
+        scenario: Scenario,
         latch: Latch,
         on_frame: Callable[[Pose], None],
         on_finished: Callable[[SimRun, RunRequest], None],
         on_idle: Callable[[RunRequest], None],
         frame_rate_hz: float = FRAME_RATE_HZ,
         on_fault: Callable[[Exception], None] | None = None,
+        options: Options | None = None,
     ) -> None:
         self.owner = owner
-        self.world = world
         self.latch = latch
         self.on_frame, self.on_finished, self.on_idle = on_frame, on_finished, on_idle
         self.on_fault = on_fault or (lambda e: None)
-        self.frame_period = 1.0 / frame_rate_hz
+        self.world = WorldView(scenario)
         self.stats = LoopStats()
         self.state = LoopState.IDLE
         self.request: RunRequest | None = None
+        self.last_timing: LoopTiming | None = None  # the deadline figures of the last run
+        self.on_live: Callable[[WorldView, RunRequest], None] | None = None
         self._speed = 1.0
-        self._run_id = 0
-        self._anchor = (0.0, 0.0)  # (wall clock, simulated time) the pacing counts from
-        self._next_frame = 0.0
-        self.on_live: Callable[[World, RunRequest], None] | None = None
+        self._run_id: int | None = None
+        self._snap: m.Snapshot | None = None
         self._next_live = 0.0
+        self._options = options or Options(frame_rate_hz=frame_rate_hz)
+        self._process: LoopProcess | None = None
+        self._starting = threading.Thread(target=self._spawn, name="realtime-start", daemon=True)
+        self._starting.start()  # the process is up while the console builds its panels
+        owner.on_close.append(self.close)
+
+    def _spawn(self) -> None:
+        try:
+            self._process = LoopProcess(self._options, self.latch)
+        except Exception:
+            log.exception("the real-time loop's process did not start")
+
+    @property
+    def process(self) -> LoopProcess:
+        """The loop's process (waited for the first time)."""
+        self._starting.join()
+        if self._process is None:
+            raise RuntimeError("the real-time loop's process did not start: see the log")
+        return self._process
 
     # --- reading (any thread: plain attributes) ----------------------------------------------
     @property
@@ -130,7 +215,10 @@ class RealTimeLoop:
         return self.latch.is_set()
 
     def sim_time(self) -> float:
-        """Simulated time of the current run [s]."""
+        """Simulated time of the current run [s] (its newest snapshot's)."""
+        snap = self.process.latest
+        if snap is not None and snap.run_id == self._run_id:
+            return snap.t
         return self.world.t
 
     @property
@@ -147,7 +235,7 @@ class RealTimeLoop:
     # --- control (on the owner thread; callers elsewhere wait) -------------------------------
     @owned
     def start(self, request: RunRequest) -> int:
-        """Reset the world for ``request`` and run it; returns the run's id. Refused while the
+        """Load ``request`` in the process and run it; returns the run's id. Refused while the
         emergency stop is engaged or a run is loaded."""
         if request.speed not in SPEEDS:
             raise ValueError(f"speed must be one of {SPEEDS}, got {request.speed!r}")
@@ -155,30 +243,25 @@ class RealTimeLoop:
             raise RuntimeError("the emergency stop is engaged: release it first")
         if self.running:
             raise RuntimeError("a run is in progress: finish or cancel it first")
-        if request.scenario is not self.world.scenario:
-            self.world = World(request.scenario, self.latch)
-        if request.start_on_move and not hasattr(request.hand, "moved"):
-            raise ValueError("a run that starts on the hand's first move needs a dragged hand")
-        self.world.reset(
-            request.kind, hand=request.hand, controller=request.controller,
-            time_limit=request.time_limit,
-        )  # fmt: skip
+        process = self.process
+        run_id = process.start(request)
+        self.world.load(request, lambda start: process.samples(run_id, start))
+        self._run_id, self._snap = run_id, None
         self.request, self._speed = request, request.speed
         self.stats = LoopStats()
-        self._anchor = (time.perf_counter(), 0.0)
-        self._next_frame = self._next_live = self._anchor[0]
+        self._next_live = time.perf_counter()
         self.state = LoopState.RUNNING
-        self._run_id += 1
         self.owner.changed.add(CONTROLS)
-        return self._run_id
+        return run_id
 
     @owned
     def set_speed(self, speed: float) -> None:
         """Replay speed (x0.5 to x4), applied from the current instant."""
         if speed not in SPEEDS:
             raise ValueError(f"speed must be one of {SPEEDS}, got {speed!r}")
-        self._reanchor()
         self._speed = speed
+        if self.state in (LoopState.RUNNING, LoopState.PAUSED):
+            self.process.send(m.SetSpeed(speed))
 
     @owned
     def set_paused(self, paused: bool) -> None:
@@ -186,7 +269,7 @@ class RealTimeLoop:
         ends: it cannot be held."""
         if self.state not in (LoopState.RUNNING, LoopState.PAUSED) or self.latch.is_set():
             return
-        self._reanchor()
+        self.process.send(m.SetPaused(paused))
         self.state = LoopState.PAUSED if paused else LoopState.RUNNING
         self.owner.changed.add(CONTROLS)
 
@@ -194,93 +277,96 @@ class RealTimeLoop:
     def finish(self) -> None:
         """End the run now and hand its record to ``on_finished``."""
         if self.state in (LoopState.RUNNING, LoopState.PAUSED):
-            self._end(store=True)
+            self._end_with(m.Finish())
 
     @owned
     def cancel(self) -> None:
         """Drop the run without a record (a run the E-stop halted is recorded all the same)."""
         if self.state in (LoopState.RUNNING, LoopState.PAUSED):
-            self._end(store=False)
+            self._end_with(m.Cancel())
 
     def wait_idle(self, timeout: float = 30.0) -> bool:
         """Block until no run is loaded and nothing is pending (for scripts and tests)."""
         return self.owner.wait_idle(lambda: not self.running, timeout)
 
+    def close(self) -> None:
+        """Stop the loop's process (the console closes)."""
+        self._starting.join()
+        if self._process is not None:
+            self._process.close()
+
     # --- the owner's tick ---------------------------------------------------------------------
     def advance(self) -> None:
-        """Step the world up to the wall clock (x speed); a frame when one is due; the end.
-
-        A fault in the simulation brakes both robots and ends the run unstored (it is
-        reported), rather than being met again at every tick."""
-        try:
-            self._advance()
-        except Exception as e:
-            log.exception("the real-time run failed")
-            self.world.emergency_stop()  # the robots are held; the run is not stored
-            self._end(store=False)
-            self.on_fault(e)
-
-    def _advance(self) -> None:
-        if self.state is not LoopState.RUNNING:
-            if self.state is LoopState.PAUSED and self.latch.is_set():
-                self._end(store=True)  # a paused run must reach its end too
+        """Take what the process sent: the newest pose, live plots when due, the run's end."""
+        process = self.process
+        for event in process.events():
+            if getattr(event, "run_id", None) == self._run_id:
+                self._event(event)
+        snap = process.latest
+        if snap is None or snap.run_id != self._run_id or snap is self._snap:
             return
-        world, dt = self.world, self.world.dt
-        now = time.perf_counter()
-        if self.waiting and not self.latch.is_set():  # the clock starts with the first drag
-            self._anchor = (now, world.t)
-            if self.stats.frames == 0:
-                self._frame(world, now)  # the pose at t = 0, once
-            return
-        wall0, sim0 = self._anchor
-        target = sim0 + (now - wall0) * self._speed
-        lag = target - world.t
-        if lag > MAX_CATCH_UP_S * self._speed:  # stalled (e.g. the machine was busy): give it up
-            self.stats.stalls += 1
-            self._anchor = (now, world.t)
-            target = world.t
-        self.stats.max_lag_s = max(self.stats.max_lag_s, lag)
-        while world.t + 0.5 * dt <= target and not world.done:
-            world.step()
-            self.stats.steps += 1
-        if now >= self._next_frame or world.done:
-            self._frame(world, now)
-        if self.on_live is not None and now >= self._next_live and not world.done:
-            self._live(world, now)
-        if world.done:
-            self._end(store=True)
-
-    def _frame(self, world: World, now: float) -> None:
+        self._snap = snap
+        self.world.show(snap)
+        self.stats.steps, self.stats.max_lag_s = snap.k, snap.worst_lateness
+        if snap.state is LoopState.PAUSED and self.state is LoopState.RUNNING:
+            return  # an older snapshot than the resume
         try:
-            self.on_frame(world.pose())
+            self.on_frame(snap.pose)
         except Exception:  # drawing is best effort; the simulation goes on
             log.exception("drawing a frame failed")
         self.stats.frames += 1
-        self._next_frame = max(self._next_frame + self.frame_period, now)
+        now = time.perf_counter()
+        live = self.mode is not None and not self.waiting  # (the clock waits: nothing to plot)
+        if self.on_live is not None and now >= self._next_live and live:
+            self._live(now)
 
-    def _live(self, world: World, now: float) -> None:
+    def _event(self, event) -> None:
+        if isinstance(event, m.Ended):
+            self._ended(event)
+        elif isinstance(event, m.Fault):
+            log.error("the real-time run failed: %s", event.message)
+            self._ended(m.Ended(event.run_id, None, event.timing))
+            self.on_fault(RuntimeError(f"the simulation failed: {event.message}"))
+
+    def _live(self, now: float) -> None:
         start = time.perf_counter()
         try:
-            self.on_live(world, self.request)
+            self.on_live(self.world, self.request)
         except Exception:  # plotting is best effort too
             log.exception("drawing the live plots failed")
         self.stats.live_updates += 1
         self.stats.live_s += time.perf_counter() - start
         self._next_live = max(self._next_live + 1.0 / LIVE_RATE_HZ, now)
 
-    def _reanchor(self) -> None:
-        self._anchor = (time.perf_counter(), self.world.t)
+    def _end_with(self, command: m.Command) -> None:
+        process, run_id = self.process, self._run_id
+        process.send(command)
+        try:
+            ended = process.wait_for(
+                lambda e: isinstance(e, m.Ended | m.Fault) and e.run_id == run_id
+            )  # fmt: skip
+        except RuntimeError:
+            self.latch.set()  # the loop does not answer: nothing may move
+            self._ended(m.Ended(run_id, None, self.last_timing or _no_timing()))
+            raise RuntimeError("the real-time loop did not answer: the E-stop was set") from None
+        self._event(ended)
 
-    def _end(self, store: bool) -> None:
+    def _ended(self, ended: m.Ended) -> None:
         """The run is over: its record to ``on_finished`` (stored, or halted), then idle."""
-        world, request = self.world, self.request
-        if self.latch.is_set():  # pressed meanwhile, even after a Cancel: the halt is recorded
-            world.emergency_stop()
-            store = True
+        request, process = self.request, self.process
+        snap = process.latest
+        if snap is not None and snap.run_id == ended.run_id:
+            self.world.show(snap)
+        try:
+            record = process.record(ended)
+        finally:
+            process.release(ended.run_id)
+        self.world.ended(record)
+        self.last_timing = ended.timing
         self.state = LoopState.STORING
         try:
-            if store:
-                self.on_finished(world.record(), request)
+            if record is not None:
+                self.on_finished(record, request)
         finally:
             self.state = LoopState.HALTED if self.latch.is_set() else LoopState.IDLE
             self.request = None
@@ -289,3 +375,8 @@ class RealTimeLoop:
                 self.on_idle(request)
             except Exception:
                 log.exception("the end of a run was not handled")
+
+
+def _no_timing() -> LoopTiming:
+    return LoopTiming(loop="process", periods=0, period=1e-3, p50=0.0, p99=0.0, p999=0.0,
+                      max=0.0, missed=0, late=0)  # fmt: skip

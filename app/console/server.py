@@ -24,6 +24,7 @@ from app.console.access import (
 )
 from app.console.app import Console
 from app.console.guard import guard_gui_updates, limit_uploads
+from app.console.loop import LoopKind
 from app.console.state import IMPORT_LIMIT_BYTES, ConsoleState
 from app.store import SessionStore
 
@@ -64,6 +65,7 @@ def build_console(
     host: str = "127.0.0.1",
     port: int = 8080,
     secret: str | None = None,
+    loop: LoopKind = LoopKind.PROCESS,
 ) -> Console:
     """A viser server (share tunnel removed, only its own page with ``secret`` let in:
     app/console/access.py) with the console on the session ``session`` (default: the most
@@ -80,7 +82,7 @@ def build_console(
         disable_share_tunnel(server)
         guard_gui_updates(server)
         state = ConsoleState.open(store, session)
-        console = Console(server, state)
+        console = Console(server, state, loop)
         limit_uploads(server, IMPORT_LIMIT_BYTES, console.upload_refused)
         console.url = f"{url_of(host, server.get_port())}/?token={gate.secret}"
         return console

@@ -11,7 +11,7 @@ viser: scripts and tests use it as they would the pipeline.
 from __future__ import annotations
 
 import logging
-import threading
+import multiprocessing
 from collections.abc import Callable
 from concurrent.futures import Future
 
@@ -33,7 +33,8 @@ from app.pipeline import (
     with_k,
 )
 from app.pseudonyms import new_pseudonym
-from app.session import Session, SessionEvent, now_iso, replace
+from app.realtime.timing import LoopTiming
+from app.session import Session, SessionEvent, now_iso, replace, with_timing
 from app.sim.world import SimRun
 from app.store import MAX_FILE_BYTES, SessionFileError, SessionStore, parse_session
 
@@ -64,7 +65,9 @@ class ConsoleState(ScriptedBatches):
         self.store = store
         self.session = session
         self.owner = Owner()
-        self.latch = threading.Event()  # the emergency stop: set from any thread, read per step
+        # the emergency stop: set from any thread, read at every step by the loop's process (a
+        # multiprocessing event: shared with that process) and by scripted trials
+        self.latch = multiprocessing.get_context("spawn").Event()
         self.gains: AssistGains = starting_gains(session)
         self.unsaved = False
         self.interrupted: list[recovery.Interrupted] = []  # set by open()
@@ -205,13 +208,20 @@ class ConsoleState(ScriptedBatches):
         return self.owner.job(lambda: change(start), then)
 
     @owned
-    def add_trial(self, record: SimRun, seed: int | None = None, learn: bool = False) -> Future:
-        """Store a finished demonstration; then re-learn from all trials if ``learn``.
+    def add_trial(
+        self,
+        record: SimRun,
+        seed: int | None = None,
+        learn: bool = False,
+        timing: LoopTiming | None = None,
+    ) -> Future:
+        """Store a finished demonstration (with the loop's deadline figures ``timing``, if it
+        was stepped live); then re-learn from all trials if ``learn``.
 
         The trial is saved before learning: if learning fails (the error is raised), the trial
         is kept all the same. Returns a future of the learning (done at once without it).
         """
-        self.apply(lambda s: add_trial(s, record, seed), TRIALS)
+        self.apply(lambda s: with_timing(add_trial(s, record, seed), "trials", timing), TRIALS)
         if learn:
             return self.learn()
         done: Future = Future()
@@ -252,8 +262,10 @@ class ConsoleState(ScriptedBatches):
         self.apply(lambda s: with_k(s, n_components), SETTINGS)
 
     @owned
-    def set_baseline(self, record: SimRun) -> None:
-        self.apply(lambda s: set_baseline(s, record), BASELINE)
+    def set_baseline(self, record: SimRun, timing: LoopTiming | None = None) -> None:
+        self.apply(
+            lambda s: with_timing(set_baseline(s, record), "baseline", timing), BASELINE
+        )  # fmt: skip
 
     @owned
     def add_run(
@@ -262,11 +274,17 @@ class ConsoleState(ScriptedBatches):
         gains: AssistGains,
         model: TrajectoryModel | None = None,
         scenario: Scenario | None = None,
+        timing: LoopTiming | None = None,
     ) -> None:
         """Store an assisted run, evaluated against the model it followed (default: current),
-        with the law of the scenario it ran in (default: the session's)."""
+        with the law of the scenario it ran in (default: the session's) and the loop's deadline
+        figures ``timing``."""
         version = None if model is None else model.version
-        self.apply(lambda s: add_run(s, record, gains, model, version, scenario), RUNS)
+        self.apply(
+            lambda s: with_timing(add_run(s, record, gains, model, version, scenario), "runs",
+                                  timing),
+            RUNS,
+        )  # fmt: skip
 
     @owned
     def set_assistance(self, assistance: AssistanceConfig) -> bool:

@@ -308,6 +308,7 @@ class Loop:
         except Exception:
             log.exception("braking after a fault failed")
         self.state = LoopState.IDLE
+        self._snapshot()  # braked
         self.out.send(Fault(self.run_id, f"{type(e).__name__}: {e}", self.counter.figures()))
         self._detach()
 

@@ -9,6 +9,7 @@ import viser
 from app.config import SafetyConfig, bounds
 from app.console.owner import owned
 from app.console.state import SAFETY, SESSION
+from app.realtime.timing import LoopTiming
 
 if TYPE_CHECKING:
     from app.console.app import Console
@@ -33,6 +34,7 @@ class SafetyPanel:
         self.stop_button = self.add_stop_button()
         self.release_button = self.release_buttons[0]
         self.status = gui.add_markdown("")
+        self.timing = gui.add_markdown("_Real-time loop: no run yet._")
         with gui.add_folder("Safety limits", expand_by_default=False):
             self.force = gui.add_slider(
                 "Hardest push of the robot on the hand", *FORCE_RANGE, limits.master_force_limit,
@@ -86,6 +88,14 @@ class SafetyPanel:
         done.add_done_callback(
             lambda d: d.exception() and console.report(d.exception(), event.client, "release")
         )
+
+    def show_timing(self, timing: LoopTiming | None) -> None:
+        """(Owner.) The last run's deadline figures, as the loop counted them."""
+        if timing is None:
+            return
+        late = timing.late
+        head = "**Real-time loop**" if not late else "**Real-time loop: late periods**"
+        self.timing.content = f"{head} — last run: {timing.words()}"
 
     @owned
     def apply_limits(self, client: viser.ClientHandle | None = None) -> None:
