@@ -92,16 +92,46 @@ class DemonstratePanel:
         self.scripted_button.on_click(cb(self.scripted_demonstrations))
         self.discard_button.on_click(cb(self.discard_clicked))
         self._armed: tuple[str, float] | None = None  # (trial picked, when) after a first click
+        self.let_go_at: float | None = None  # when a vanished tab's hand last let go (monotonic)
         self._clock_due = 0.0
+
+        self._dragger: int | None = None  # the client id of the tab that dragged last
 
         async def _dragged(event: viser.TransformControlsEvent) -> None:
             # async: drag messages are handled in order on viser's loop (the work is tiny)
+            if event.client is not None:
+                self._dragger = event.client.client_id
             self.dragged(event.target.position, event.target.wxyz, event.client)
             hand = self.hand
             if event.phase == "end" and hand is not None:
                 hand.release()  # the button is up: the hand rests where it was let go
 
         console.scene.set_drag_handler(_dragged)
+        console.server.on_client_disconnect(self._tab_gone)
+
+    async def _tab_gone(self, client: viser.ClientHandle) -> None:
+        """(viser's event loop.) A tab disconnected (closed, or its pings unanswered for
+        ``access.PING_TIMEOUT_S``): if it dragged the running demonstration's hand, the hand
+        lets go at once (no force on the slave). The trial goes on: its clock runs, a drag from
+        any tab takes hold again, and at its time limit it is stored as failed unless the token
+        is in B (docs/therapist-guide.md)."""
+        hand = self.hand
+        if (
+            client.client_id != self._dragger
+            or hand is None
+            or not hand.holding
+            or self.console.loop.mode is not RecordingKind.DEMONSTRATION
+        ):
+            return
+        hand.let_go()  # handed to the loop's process at once: it applies no coupling force
+        self.let_go_at = time.monotonic()
+        self.owner.submit(
+            self.console.notify, "The dragging tab is gone",
+            "the tab that dragged the therapist's square closed or lost its connection: the "
+            "hand let go (no force on the robot). The trial goes on: drag the square to take "
+            "hold again, or press Cancel trial.",
+            "warning",
+        )  # fmt: skip
 
     @property
     def hand(self) -> DraggedHand | None:
