@@ -8,7 +8,8 @@ STAMP  := $(VENV)/.installed
 LOCK   := requirements/test.lock
 UV     := uv==0.13.8
 
-.PHONY: run test test-fast lint format demo bench bench-sweep bench-storage bench-suggest lock \
+.PHONY: run test test-fast lint format demo bench bench-sweep bench-storage bench-suggest \
+	bench-realtime lock \
 	reference clean
 
 # --no-build-isolation: the editable install builds with the lock's setuptools, nothing unhashed
@@ -71,6 +72,12 @@ bench-sweep: $(STAMP)
 bench-storage: $(STAMP)
 	OPENBLAS_NUM_THREADS=1 $(PY) bench/storage_bench.py
 	OPENBLAS_NUM_THREADS=1 $(PY) bench/console_storage_bench.py
+
+## bench-realtime: the loop's deadlines (lateness p50/p99/p99.9/max, periods > 5 ms late) during
+##                 assisted runs while a learn, a save into a 300-recording session, a samples CSV
+##                 download and 3 tabs run: the loop's process, then the old in-thread loop
+bench-realtime: $(STAMP)
+	OPENBLAS_NUM_THREADS=1 $(PY) bench/realtime_bench.py
 
 ## bench-suggest: Suggest gains latency (7 settings previewed, the pick), median and max of 10
 bench-suggest: $(STAMP)

@@ -183,3 +183,48 @@ def test_throttled_mouse_moves_place_the_token_and_end_over_b(chromium, console)
         results.append(demonstrate(page, console, client, 3.0, every=0.5, let_go=False))
     _check(results, console, "throttled to a move every 0.5 s")
     assert HAND_HEIGHT < 0.005  # the square lies on the table: what is seen on B is on B
+
+
+def test_a_tab_closed_mid_drag_lets_go_of_the_hand_within_a_second(chromium, console):
+    """The therapist's tab is closed with the mouse button still down on the square: the hand
+    lets go (no force on the slave) within a second, the trial goes on, and the other tab is
+    told. Before that, the same page frozen for 2 s by a busy script (as software WebGL can)
+    keeps hold: the browser answers the server's pings, not the page's script."""
+    with console_page(chromium, console) as watcher:
+        watcher.add_style_tag(content=NO_NOTICES)
+        context = chromium.new_context(viewport={"width": 1440, "height": 900})
+        page = context.new_page()
+        page.goto(console.url)
+        wait_until(lambda: len(console.server.get_clients()) == 2, 30, "the second tab")
+        page.add_style_tag(content=NO_NOTICES)
+        page.wait_for_timeout(1500)
+        client = next(c for c in console.server.get_clients().values()
+                      if c.client_id == max(console.server.get_clients()))  # fmt: skip
+        page.get_by_role("button", name="Start trial").click(timeout=20_000)
+        wait_until(lambda: console.loop.mode == "demonstration", 10, "the trial to start")
+        page.wait_for_timeout(500)
+        start = press_point(page, console, client)
+        (x0, y0), (x1, y1) = start, b_centre_px(page, console, client)
+        drag(page, start, ((x0 + x1) / 2, (y0 + y1) / 2), 1.5)  # halfway, the button down
+        process = console.loop.process
+        wait_until(lambda: console.loop.sim_time() > 0.5, 10, "the trial's clock")
+        assert not process.latest.let_go
+        page.evaluate("setTimeout(() => { const t = Date.now(); while (Date.now() - t < 2000); })")
+        page.wait_for_timeout(2500)  # frozen for 2 s: still connected, still holding
+        assert console.demonstrate.let_go_at is None and not process.latest.let_go
+        closed = time.monotonic()
+        page.close()  # the tab goes, the mouse button still down in it
+        wait_until(lambda: console.demonstrate.let_go_at is not None, 5, "the hand to let go")
+        took = console.demonstrate.let_go_at - closed
+        wait_until(lambda: process.latest.let_go, 2, "the loop to let go")
+        let_go_t = console.loop.sim_time()
+        wait_until(lambda: console.loop.sim_time() > let_go_t + 0.3, 5, "the trial to go on")
+        s = console.loop.world.samples(0)
+        f = np.hypot(*s["f_therapist_xy"].T)
+        assert f[s["t"] < let_go_t - 0.5].max() > 0.1  # the hand pulled the slave while held
+        assert (f[s["t"] >= let_go_t + 0.021] == 0.0).all()  # then no force at all
+        assert console.loop.mode == "demonstration"
+        assert any(m.title == "The dragging tab is gone" for m in console.messages)
+        print(f"closed tab: let go {took * 1e3:.0f} ms after page.close()")
+        assert took <= 1.0
+        context.close()
