@@ -15,6 +15,7 @@ import collections
 import contextlib
 import logging
 import multiprocessing
+import sys
 import threading
 import time
 from typing import Any
@@ -29,8 +30,25 @@ from app.sim.world import COMMON, EXTRA, SimRun
 
 log = logging.getLogger(__name__)
 
-START_WAIT_S = 20.0  # the process (spawned: a fresh interpreter) is up within this [s]
+START_WAIT_S = 60.0  # the process (spawned: a fresh interpreter) is up within this [s]
 ANSWER_WAIT_S = 5.0  # a command that waits for the process's answer gives up after this [s]
+
+
+@contextlib.contextmanager
+def _without_main():
+    """While the process is spawned, the caller's main module is hidden from multiprocessing,
+    so that the new interpreter does not import it again (``python -m app serve`` would import
+    the whole console: seconds on a loaded machine); the loop needs nothing from it."""
+    main_module = sys.modules["__main__"]
+    saved = {
+        k: main_module.__dict__[k] for k in ("__spec__", "__file__") if k in main_module.__dict__
+    }
+    main_module.__spec__ = None
+    main_module.__dict__.pop("__file__", None)
+    try:
+        yield
+    finally:
+        main_module.__dict__.update(saved)
 
 
 class LoopProcess:
@@ -46,7 +64,8 @@ class LoopProcess:
         if factory is not None:
             args += (factory,)
         self.process = ctx.Process(target=main, args=args, name="realtime-loop", daemon=True)
-        self.process.start()
+        with _without_main():
+            self.process.start()
         theirs_in.close()
         theirs_out.close()
         if not self._out.poll(START_WAIT_S):
