@@ -27,6 +27,7 @@ SLOW_MODULES = {
     "test_console.py": "replays and drags in real time on a live console",
     "test_console_laws.py": "assisted runs and series in real time on a live console",
     "test_console_safety.py": "E-stops during real-time runs and scripted batches",
+    "test_tab_gone.py": "tabs that vanish mid-drag on a live console",
     "test_report.py": "renders the paper's figures of whole sessions",
     "test_console_close.py": "closes a console in the middle of an export and a fit",
     "test_report_record.py": "renders whole sessions' reports and records a series",

@@ -2,15 +2,17 @@
 
 Every change of the open session, of the real-time run and of the panels happens on this thread:
 GUI callbacks, scripts and tests *submit* commands (:meth:`Owner.call`), which run one after the
-other, so nothing the owner holds needs a lock. Between commands the owner steps the live run
-(:meth:`Owner.tick`, every 2 ms while one is loaded). Work that takes long and changes nothing
+other, so nothing the owner holds needs a lock. Between commands the owner takes what the live
+run's process sent (:meth:`Owner.tick`, every 2 ms while one is loaded: the robots themselves are
+stepped by that process, :mod:`app.realtime`). Work that takes long and changes nothing
 (fitting a model, simulating the preview or a scripted trial) runs on one job thread
 (:meth:`Owner.job`); its result comes back as a command, which applies it. After each command the
 listeners are told what changed, on the owner thread, holding no lock.
 
-The only things shared with other threads are the emergency-stop latch (a
-:class:`threading.Event` the simulated world reads at every step), the command queue, and the
-therapist's dragged hand (:class:`~app.sim.therapist.DraggedHand`, with its own lock).
+The only things shared with other threads are the emergency-stop latch (a ``multiprocessing``
+event the simulated world reads at every step, in the loop's process too), the command queue,
+the therapist's dragged hand (:class:`~app.sim.therapist.DraggedHand`, with its own lock) and the
+loop process's client (:class:`~app.realtime.client.LoopProcess`, with its own condition).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from typing import Any, TypeVar
 log = logging.getLogger(__name__)
 
 T = TypeVar("T")
-TICK_S = 0.002  # while a run is loaded, the owner wakes this often to step it
+TICK_S = 0.002  # while a run is loaded, the owner wakes this often to draw it
 
 
 EXPORTS_AT_ONCE = 4  # downloads to several tabs at a time (the others run their work in order)
