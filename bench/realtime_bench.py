@@ -62,7 +62,7 @@ def _under_load(console, runs: int) -> dict:
     def learning() -> None:
         while not stop.is_set():
             try:
-                console.state.learn().result(60)
+                console.state.learn()  # waits for the fit and its save to be handed on
                 counts["learnt"] += 1
             except Exception as e:
                 counts["errors"].append(f"learn: {e!r}")
@@ -94,6 +94,8 @@ def _under_load(console, runs: int) -> dict:
     stop.set()
     for w in workers:
         w.join(120)
+    counts["errors"] = sorted(set(counts["errors"]))
+    counts["tabs_left"] = len(console.server.get_clients())
     return {"runs": figures, **counts}
 
 
@@ -145,6 +147,7 @@ def summary(answer: dict) -> dict:
         "learnt": answer["learnt"],
         "csv": answer["csv"],
         "errors": answer["errors"][:3],
+        "tabs_left": answer["tabs_left"],
     }
 
 
