@@ -188,7 +188,7 @@ def main() -> int:
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
         SessionStore(tmp).save(grown(run_demo(Scenario(), seed=0, name="bench"), args.recordings))
-        seconds = args.runs * (Scenario().trial.time_limit + 3.0) + 30.0
+        seconds = 1200.0  # the tabs stay until the console is done (then they are ended)
         for loop in ("process", "thread"):
             rows[loop] = summary(measure(tmp, loop, args.runs, seconds))
             print(loop, json.dumps(rows[loop]), flush=True)

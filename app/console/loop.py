@@ -302,6 +302,11 @@ class RealTimeLoop:
         for event in process.events():
             if getattr(event, "run_id", None) == self._run_id:
                 self._event(event)
+        if self.state in (LoopState.RUNNING, LoopState.PAUSED) and not process.process.is_alive():
+            self.latch.set()  # the loop is gone: nothing may move until a person releases it
+            self._ended(m.Ended(self._run_id, None, self.last_timing or _no_timing()))
+            self.on_fault(RuntimeError("the real-time loop's process ended: the E-stop was set"))
+            return
         snap = process.latest
         if snap is None or snap.run_id != self._run_id or snap is self._snap:
             return
