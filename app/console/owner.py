@@ -9,8 +9,8 @@ stepped by that process, :mod:`app.realtime`). Work that takes long and changes 
 (:meth:`Owner.job`); its result comes back as a command, which applies it. After each command the
 listeners are told what changed, on the owner thread, holding no lock.
 
-The only things shared with other threads are the emergency-stop latch (a ``multiprocessing``
-event the simulated world reads at every step, in the loop's process too), the command queue,
+The only things shared with other threads are the emergency-stop latch (a byte of shared
+memory the simulated world reads at every step, in the loop's process too), the command queue,
 the therapist's dragged hand (:class:`~app.sim.therapist.DraggedHand`, with its own lock) and the
 loop process's client (:class:`~app.realtime.client.LoopProcess`, with its own condition).
 """

@@ -11,7 +11,6 @@ viser: scripts and tests use it as they would the pipeline.
 from __future__ import annotations
 
 import logging
-import multiprocessing
 from collections.abc import Callable
 from concurrent.futures import Future
 
@@ -33,6 +32,7 @@ from app.pipeline import (
     with_k,
 )
 from app.pseudonyms import new_pseudonym
+from app.realtime.latch import SharedLatch
 from app.realtime.timing import LoopTiming
 from app.session import Session, SessionEvent, now_iso, replace, with_timing
 from app.sim.world import SimRun
@@ -66,8 +66,8 @@ class ConsoleState(ScriptedBatches):
         self.session = session
         self.owner = Owner()
         # the emergency stop: set from any thread, read at every step by the loop's process (a
-        # multiprocessing event: shared with that process) and by scripted trials
-        self.latch = multiprocessing.get_context("spawn").Event()
+        # byte of shared memory) and by scripted trials
+        self.latch = SharedLatch()
         self.gains: AssistGains = starting_gains(session)
         self.unsaved = False
         self.interrupted: list[recovery.Interrupted] = []  # set by open()

@@ -4,9 +4,10 @@
 :class:`~app.realtime.ring.SampleRing`, and runs one reader thread that takes whatever the
 process sends off the pipe at once (so the process never waits on a full pipe): the newest
 :class:`Snapshot` is kept, the rest (a run started, ended, refused, failed) is queued for
-:meth:`events`. Nothing here waits for the console's owner thread, and the E-stop ``latch`` (a
-``multiprocessing`` event) is read by the process's world at every step: setting it from any
-thread of any process halts the robots from their next control step on.
+:meth:`events`. Nothing here waits for the console's owner thread. The E-stop ``latch`` (a
+:class:`~app.realtime.latch.SharedLatch`: one byte of shared memory) is read by the process's
+world at every step: setting it from any thread of any process halts the robots from their
+next control step on.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import numpy as np
 
 from app.kinds import RecordingKind
 from app.realtime import messages as m
+from app.realtime.latch import SharedLatch
 from app.realtime.process import Options, Started, main
 from app.realtime.ring import SampleRing
 from app.sim.world import COMMON, EXTRA, SimRun
@@ -57,7 +59,7 @@ class LoopProcess:
     def __init__(self, options: Options | None = None, latch: Any | None = None,
                  factory=None) -> None:  # fmt: skip
         ctx = multiprocessing.get_context("spawn")
-        self.latch = latch if latch is not None else ctx.Event()
+        self.latch = latch if latch is not None else SharedLatch()
         self._commands, theirs_in = ctx.Pipe(duplex=False)[::-1]
         theirs_out, self._out = ctx.Pipe(duplex=False)[::-1]
         args = (theirs_in, theirs_out, self.latch, options or Options())
