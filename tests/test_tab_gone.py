@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from viser_client import RawClient, wait_until
 
-from app.console.access import CLOSE_TIMEOUT_S, PING_INTERVAL_S, PING_TIMEOUT_S
+from app.console.heartbeat import BEAT_S, PONG_WITHIN_S
 from app.console.server import build_console
 from app.store import SessionStore
 
@@ -103,9 +103,9 @@ CLIENT = textwrap.dedent(
 
 def test_a_tab_that_stops_answering_lets_go_within_a_second(console):
     """Off the network: the tab's process is stopped (SIGSTOP), its socket stays open; the
-    server's pings (every PING_INTERVAL_S, PING_TIMEOUT_S to answer, CLOSE_TIMEOUT_S to close)
-    find it gone."""
-    assert PING_INTERVAL_S + PING_TIMEOUT_S + CLOSE_TIMEOUT_S <= 0.8  # the worst case
+    heartbeat on the dragging tab (a ping BEAT_S after each pong, PONG_WITHIN_S to answer)
+    finds it silent. It is not disconnected: resumed, its next drag takes hold again."""
+    assert BEAT_S + PONG_WITHIN_S <= 0.8  # the worst case
     console.demonstrate.start_trial()
     code = CLIENT.format(tests=str(TESTS), hand=HAND)
     proc = subprocess.Popen([sys.executable, "-c", code, console.url], stdout=subprocess.PIPE,
@@ -119,6 +119,7 @@ def test_a_tab_that_stops_answering_lets_go_within_a_second(console):
         took = console.demonstrate.let_go_at - stopped
         assert took <= 1.0, f"let go {took:.2f} s after the tab stopped answering"
         assert wait_until(lambda: not _holding(console), timeout=1.0)
+        assert len(console.server.get_clients()) == 1  # let go, not disconnected
         console.demonstrate.cancel_trial()
     finally:
         os.kill(proc.pid, signal.SIGKILL)

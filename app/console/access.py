@@ -369,28 +369,15 @@ class _QuietHandshakes(logging.Filter):
 logging.getLogger("websockets.server").addFilter(_QuietHandshakes())
 
 
-# A tab that vanishes (closed, network lost) is noticed by websocket pings: one every
-# PING_INTERVAL_S, the tab gone when its pong is PING_TIMEOUT_S late, its socket dropped
-# CLOSE_TIMEOUT_S later (websockets' defaults: 20 s + 20 s + 10 s). The browser's network stack
-# answers pings, not the page's script, so a page frozen by software WebGL stays connected
-# (docs/architecture.md).
-PING_INTERVAL_S = 0.2
-PING_TIMEOUT_S = 0.4
-CLOSE_TIMEOUT_S = 0.2
-
-
 @contextlib.contextmanager
 def gated_start(gate: Gate) -> Iterator[None]:
     """Construct a ``ViserServer`` inside this block: its websockets server gets ``gate`` in
-    front of viser's request handler (then call ``gate.require_installed()``), and pings every
-    ``PING_INTERVAL_S`` with a ``PING_TIMEOUT_S`` timeout (and ``CLOSE_TIMEOUT_S`` to close)."""
+    front of viser's request handler (then call ``gate.require_installed()``)."""
     module = websockets.asyncio.server
     with _SERVE_LOCK:
         original = module.serve
 
         def serve(*args, process_request=None, **kwargs):
-            kwargs.update(ping_interval=PING_INTERVAL_S, ping_timeout=PING_TIMEOUT_S,
-                          close_timeout=CLOSE_TIMEOUT_S)  # fmt: skip
             return original(*args, process_request=gate.wrap(process_request), **kwargs)
 
         module.serve = serve

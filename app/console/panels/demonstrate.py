@@ -13,6 +13,7 @@ import numpy as np
 import viser
 
 from app.config import TrialConfig, bounds
+from app.console.heartbeat import DragHeartbeat
 from app.console.loop import RunRequest
 from app.console.owner import owned
 from app.console.panels.child import ChildBox
@@ -99,38 +100,42 @@ class DemonstratePanel:
 
         async def _dragged(event: viser.TransformControlsEvent) -> None:
             # async: drag messages are handled in order on viser's loop (the work is tiny)
-            if event.client is not None:
-                self._dragger = event.client.client_id
             self.dragged(event.target.position, event.target.wxyz, event.client)
+            if event.client is not None and self._held():  # its heartbeat while it holds
+                self._dragger = event.client.client_id
+                self.heartbeat.watch(self._dragger)
             hand = self.hand
             if event.phase == "end" and hand is not None:
                 hand.release()  # the button is up: the hand rests where it was let go
 
         console.scene.set_drag_handler(_dragged)
         console.server.on_client_disconnect(self._tab_gone)
+        self.heartbeat = DragHeartbeat(console.server, self._held, self._tab_lost)
+
+    def _held(self) -> bool:
+        """A demonstration runs and its dragged hand holds the slave."""
+        hand = self.hand
+        demonstrating = self.console.loop.mode is RecordingKind.DEMONSTRATION
+        return demonstrating and hand is not None and hand.holding
 
     async def _tab_gone(self, client: viser.ClientHandle) -> None:
-        """(viser's event loop.) A tab disconnected (closed, or its pings unanswered for
-        ``access.PING_TIMEOUT_S``): if it dragged the running demonstration's hand, the hand
-        lets go at once (no force on the slave). The trial goes on: its clock runs, a drag from
-        any tab takes hold again, and at its time limit it is stored as failed unless the token
-        is in B (docs/therapist-guide.md)."""
-        hand = self.hand
-        if (
-            client.client_id != self._dragger
-            or hand is None
-            or not hand.holding
-            or self.console.loop.mode is not RecordingKind.DEMONSTRATION
-        ):
+        if client.client_id == self._dragger:  # closed: noticed at once
+            self._tab_lost(client.client_id)
+
+    def _tab_lost(self, client_id: int) -> None:
+        """(viser's event loop.) The dragging tab closed or stopped answering its heartbeat
+        (:mod:`app.console.heartbeat`): the hand lets go at once (no force on the slave). The
+        trial goes on: a drag from any tab takes hold again; at its time limit it is stored as
+        failed unless the token is in B (docs/architecture.md)."""
+        if client_id != self._dragger or not self._held():
             return
-        hand.let_go()  # handed to the loop's process at once: it applies no coupling force
+        self.hand.let_go()  # handed to the loop's process at once: no coupling force
         self.let_go_at = time.monotonic()
         self.owner.submit(
             self.console.notify, "The dragging tab is gone",
-            "the tab that dragged the therapist's square closed or lost its connection: the "
-            "hand let go (no force on the robot). The trial goes on: drag the square to take "
-            "hold again, or press Cancel trial.",
-            "warning",
+            "the tab that dragged the therapist's square closed or stopped answering: the hand "
+            "let go (no force on the robot). The trial goes on: drag the square to take hold "
+            "again, or press Cancel trial.", "warning",
         )  # fmt: skip
 
     @property
