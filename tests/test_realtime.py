@@ -187,26 +187,29 @@ def test_the_ring_round_trips_and_refuses_rows_written_over():
         ring.close()
 
 
-def test_a_console_run_stores_its_deadline_figures_and_older_files_load_without(tmp_path):
+@pytest.mark.parametrize("kind", ["process", "thread"])
+def test_a_console_run_stores_its_deadline_figures_and_older_files_load_without(tmp_path, kind):
+    """With the loop's process (the console's) and the old in-thread loop (the bench's
+    baseline) alike."""
     from pathlib import Path
 
     from app.console.server import build_console
     from app.store import SessionStore, parse_session
 
-    console = build_console(SessionStore(tmp_path / "sessions"), "timed", port=0)
+    console = build_console(SessionStore(tmp_path / "sessions"), "timed", port=0, loop=kind)
     try:
         console.replay.speed.value = "×4"
         console.replay.play_baseline()
         assert console.loop.wait_idle(20)
         baseline = console.state.session.baseline
         timing = baseline.timing
-        assert timing is not None and timing.loop == "process"
+        assert timing is not None and timing.loop == kind
         assert timing.periods == len(baseline.t)  # one lateness per stored sample
         assert timing.period == pytest.approx(console.state.scenario.control.dt / 4.0)
         console.owner.flush_saves()
         stored = console.state.store.load("timed").baseline
         assert stored.timing == timing  # round-tripped through the session folder
-        assert "periods (process loop)" in console.safety.timing.content
+        assert f"periods ({kind} loop)" in console.safety.timing.content
     finally:
         console.close()
         console.server.stop()
