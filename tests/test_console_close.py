@@ -43,6 +43,14 @@ def test_a_console_closed_mid_work_leaves_nothing_that_reads_its_files(
 
     monkeypatch.setattr(folder_mod.RecordingFile, "load", load)
     me = psutil.Process()
+    loop_pid = console.loop.process.pid  # the real-time loop's process (started with it)
+    from multiprocessing import resource_tracker
+
+    # multiprocessing's resource tracker serves the whole test process, not one console
+    tracker = {resource_tracker._resource_tracker._pid}
+
+    def children() -> set[int]:
+        return {p.pid for p in me.children()} - tracker - {loop_pid}
 
     # work under way when the console closes: a samples export (a process of its own), a fit
     # on the job thread, and a command due later (a typed number's check) that reads a run
@@ -56,7 +64,7 @@ def test_a_console_closed_mid_work_leaves_nothing_that_reads_its_files(
 
     exporter = threading.Thread(target=export)
     exporter.start()
-    assert _wait_for(lambda: bool(me.children())), "the export process never started"
+    assert _wait_for(lambda: bool(children())), "the export process never started"
     console.owner.submit(console.learn.learn_now)
     console.owner.later(0.3, lambda: console.state.session.runs[0].master_xy)
     assert _wait_for(lambda: any(name.startswith("console-job") for _, name in reads), 10)
@@ -69,7 +77,10 @@ def test_a_console_closed_mid_work_leaves_nothing_that_reads_its_files(
 
     assert not exporter.is_alive()
     assert export_error and "closed" in str(export_error[0])  # stopped, and says why
-    assert me.children() == [], "an export process outlived the console"
+    assert children() == set(), "an export process outlived the console"
+    assert not psutil.pid_exists(loop_pid) or psutil.Process(loop_pid).status() == "zombie", (
+        "the loop's process outlived the console"
+    )
     late = [name for at, name in reads if at > closed_at]
     assert late == [], f"read after close by {sorted(set(late))}"
     assert _wait_for(lambda: not (set(threading.enumerate()) - threads_before), 5), sorted(
