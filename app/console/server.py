@@ -27,6 +27,7 @@ from app.console.access import (
 from app.console.app import Console
 from app.console.guard import guard_gui_updates, limit_uploads, restrict_roles
 from app.console.login import LoginGate, RemoteSetup, tls_context, tls_start
+from app.console.loop import LoopKind
 from app.console.state import IMPORT_LIMIT_BYTES, ConsoleState
 from app.console.tls import fingerprint
 from app.store import SessionStore
@@ -69,6 +70,7 @@ def build_console(
     port: int = 8080,
     secret: str | None = None,
     remote: RemoteSetup | None = None,
+    loop: LoopKind = LoopKind.PROCESS,
 ) -> Console:
     """A viser server (share tunnel removed, only its own page with ``secret`` let in:
     app/console/access.py) with the console on the session ``session`` (default: the most
@@ -98,7 +100,7 @@ def build_console(
         disable_share_tunnel(server)
         guard_gui_updates(server)
         state = ConsoleState.open(store, session)
-        console = Console(server, state)
+        console = Console(server, state, loop)
         limit_uploads(server, IMPORT_LIMIT_BYTES, console.upload_refused)
         address = url_of(host, server.get_port())
         console.gate = gate
