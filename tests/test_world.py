@@ -244,3 +244,37 @@ def test_a_stored_recording_replays_the_live_pose(scenario, demo_session):
     assert before.heading == pytest.approx(live.heading, abs=1e-6)
     assert replay.token_state is TokenState.CARRIED
     assert pose_at(scenario, rec, len(rec.t) - 1).token_state is TokenState.PLACED
+
+
+class _FixedHand:
+    """A hand held still at (x, y); ``holding`` False: let go (its tab vanished)."""
+
+    finished_at = 0.0
+
+    def __init__(self, x: float, y: float, holding: bool) -> None:
+        self.x, self.y, self.holding = x, y, holding
+
+    def hand(self, t, sx, sy, dt):
+        return self.x, self.y, 0.0, 0.0
+
+
+def _slave_after(scenario, hand, steps=300):
+    world = World(scenario)
+    world.reset("demonstration", hand=hand)
+    for _ in range(steps):
+        world.step()
+    return world.samples()
+
+
+def test_a_hand_that_let_go_pulls_the_slave_nowhere(scenario):
+    """A hand that let go touches nothing: wherever it is, the slave moves as with no hand at all
+    (the master still drives it), and nothing is reflected; a holding hand 5 cm away pulls."""
+    ax, ay = scenario.field.box_a.center
+    far = _slave_after(scenario, _FixedHand(ax + 0.05, ay, holding=False))
+    other = _slave_after(scenario, _FixedHand(ax - 0.05, ay + 0.05, holding=False))
+    held = _slave_after(scenario, _FixedHand(ax + 0.05, ay, holding=True))
+    assert np.array_equal(far["slave_xy"], other["slave_xy"])  # the same arithmetic
+    assert np.all(far["f_therapist_xy"] == 0)  # nothing felt, so nothing reflected:
+    assert np.array_equal(far["f_master_xy"], other["f_master_xy"])  # (the safety layer's own)
+    moved = np.linalg.norm(held["slave_xy"] - far["slave_xy"], axis=1).max()
+    assert moved > 0.01  # a hand that holds pulls the slave (and, reflected, the master)

@@ -21,7 +21,6 @@ import os
 import time
 from dataclasses import dataclass
 
-from app.kinds import RecordingKind
 from app.realtime.messages import (
     SPEEDS,
     Cancel,
@@ -40,7 +39,7 @@ from app.realtime.messages import (
     Snapshot,
     Start,
 )
-from app.realtime.plant import LetGoCoupling, WorldFactory, make_world
+from app.realtime.plant import WorldFactory, make_world
 from app.realtime.ring import SampleRing, columns_of
 from app.realtime.timing import DeadlineCounter
 
@@ -94,7 +93,6 @@ class Loop:
         self.options, self.factory = options, factory
         self.frame_period = 1.0 / options.frame_rate_hz
         self.world = None
-        self.coupling = None  # the world's own therapist coupling
         self.state = LoopState.IDLE
         self.run_id = 0
         self.request: RunRequest | None = None
@@ -223,16 +221,9 @@ class Loop:
         try:
             if self.world is None or request.scenario != self.world.scenario:
                 self.world = self.factory(request.scenario, self.latch)
-                self.coupling = self.world.coupling
             world = self.world
             world.reset(request.kind, hand=request.hand, controller=request.controller,
                         time_limit=request.time_limit)  # fmt: skip
-            dragged = request.kind is RecordingKind.DEMONSTRATION and hasattr(
-                request.hand, "holding"
-            )
-            world.coupling = (
-                LetGoCoupling(self.coupling, request.hand) if dragged else self.coupling
-            )
             self.ring = SampleRing.attach(c.ring)
         except Exception as e:
             self.out.send(Refused(c.run_id, str(e)))

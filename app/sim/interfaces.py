@@ -22,7 +22,11 @@ class Latch(Protocol):
 
 
 class HandSource(Protocol):
-    """Where the therapist's hand is: a script, or the browser drag."""
+    """Where the therapist's hand is: a script, or the browser drag.
+
+    A source may also have ``holding``: while it is False the hand touches nothing (no force on
+    the slave, none reflected; a dragged hand whose tab vanished). Without it the hand holds.
+    """
 
     finished_at: float
 

@@ -187,11 +187,16 @@ class World:
         fcx, fcy = st.f_child  # F_ch on the master, (3), as the device senses it
         # Slave tracks the master in every mode: x_des,s = x_m (30)
         fsx, fsy = self.slave_pid.command(mx - sx, my - sy, mvx - svx, mvy - svy, dt)
-        mode, hand = self.mode, None
+        mode, touch = self.mode, None  # touch: the hand the device couples to the slave
         if mode is D:
-            hx, hy, hvx, hvy = hand = self.hand_source.hand(t, sx, sy, dt)
-            # the emulated hand's force on the slave, (4): the device couples the same hand
-            ftx, fty = self.coupling.force(hx, hy, hvx, hvy, sx, sy, svx, svy)
+            source = self.hand_source
+            hx, hy, hvx, hvy = hand = source.hand(t, sx, sy, dt)
+            if getattr(source, "holding", True):
+                touch = hand
+                # the emulated hand's force on the slave, (4): the device couples the same hand
+                ftx, fty = self.coupling.force(hx, hy, hvx, hvy, sx, sy, svx, svy)
+            else:  # a dragged hand that let go (its tab vanished): it touches nothing, F_th = 0
+                ftx = fty = 0.0
             fmx, fmy = self.reflection * ftx, self.reflection * fty  # DFR, Fig. 2
             fmx, fmy = self.safety.limit_force(fmx, fmy, mx, my, mvx, mvy)
             self._rows.extend((t, mx, my, sx, sy, kx, ky, fcx, fcy, fmx, fmy, hx, hy, ftx, fty))
@@ -210,7 +215,7 @@ class World:
             fmx = fmy = 0.0
             self._rows.extend((t, mx, my, sx, sy, kx, ky, fcx, fcy, fmx, fmy))
         self.f_child, self.f_master = (fcx, fcy), (fmx, fmy)
-        command = Command(self.k, time.monotonic(), (fmx, fmy), (fsx, fsy), False, hand)
+        command = Command(self.k, time.monotonic(), (fmx, fmy), (fsx, fsy), False, touch)
         self.k += 1
         self.t = self.k * dt
         try:  # (1), (2) and the token over this period, in the device
