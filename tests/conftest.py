@@ -4,6 +4,7 @@ the ``slow`` marker."""
 from __future__ import annotations
 
 import pytest
+from emulators import Emulators
 from hypothesis import is_hypothesis_test
 
 from app.config import Scenario
@@ -77,3 +78,11 @@ def chromium():
             yield browser
         finally:
             browser.close()
+
+
+@pytest.fixture
+def emulators():
+    """Emulator processes (``python -m app emulator``) started by a test, killed at its end."""
+    e = Emulators()
+    yield e
+    e.stop()

@@ -9,8 +9,6 @@ import math
 import os
 import re
 import signal
-import subprocess
-import sys
 import threading
 import time
 
@@ -33,37 +31,6 @@ from app.sim.world import World
 BACKENDS = ["sim", "emulator"]
 SC = Scenario()
 A = SC.field.box_a.center
-
-
-class Emulators:
-    """Emulator processes started by a test, killed (by their pid) at its end."""
-
-    def __init__(self) -> None:
-        self.procs: list[subprocess.Popen] = []
-
-    def start(self, *args: str) -> tuple[subprocess.Popen, int]:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "app", "emulator", "--port", "0", *args],
-            stdout=subprocess.PIPE,
-            text=True,
-        )
-        self.procs.append(proc)
-        line = proc.stdout.readline()
-        found = re.search(r"udp://[\d.]+:(\d+),", line)
-        assert found, f"the emulator did not start: {line!r}"
-        return proc, int(found.group(1))
-
-    def stop(self) -> None:
-        for proc in self.procs:
-            proc.kill()
-            proc.wait(5)
-
-
-@pytest.fixture
-def emulators():
-    e = Emulators()
-    yield e
-    e.stop()
 
 
 @pytest.fixture(params=BACKENDS)
@@ -330,6 +297,9 @@ def test_device_specs_and_the_emulator_command_line_say_what_is_wrong(capsys):
             make_device(spec)
     assert cli_main(["emulator", "--port", "0", "--loss", "1.5"]) == 1
     assert "--loss" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # serve checks its --device before anything starts
+        cli_main(["serve", "--no-browser", "--device", "emulator:nowhere"])
+    assert "emulator:HOST:PORT" in capsys.readouterr().err
     dev = make_device("emulator:127.0.0.1:9", DeviceConfig(reply_timeout=0.2))
     with pytest.raises(DeviceFaultError, match="no answer"):
         dev.configure(SC)  # nothing listens there

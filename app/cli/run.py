@@ -16,6 +16,17 @@ from app.cli.common import (
 from app.store import SessionStore
 
 
+def device_arg(text: str) -> str:
+    """``--device``: ``sim`` or ``emulator:HOST:PORT`` (checked now, with what is wrong)."""
+    from app.device import DeviceSpecError, device_words
+
+    try:
+        device_words(text)
+    except DeviceSpecError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text.strip()
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     """Start the console and block until Ctrl-C."""
     from app.console.server import check_host, is_loopback, serve  # viser: the console only
@@ -34,6 +45,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         port=args.port,
         open_browser=not args.no_browser,
         remote=remote,
+        device=args.device,
     )
     return 0
 
@@ -118,6 +130,10 @@ def add(sub: argparse._SubParsersAction) -> None:
     )
     serve.add_argument("--no-browser", action="store_true", help="do not open a browser")
     serve.add_argument("--session", type=session_name_arg, help="session to open or create by name")
+    serve.add_argument(
+        "--device", type=device_arg, default="sim",
+        help="the robots: sim (simulated, the default) or emulator:HOST:PORT (docs/devices.md)",
+    )  # fmt: skip
     add_sessions(serve)
     remote = serve.add_argument_group(
         "remote sessions", "over TLS, with a login (implied by a --host beyond this machine)"

@@ -57,8 +57,13 @@ class Console:
     """The console on a viser server around one :class:`ConsoleState`."""
 
     def __init__(
-        self, server: viser.ViserServer, state: ConsoleState, loop: LoopKind = LoopKind.PROCESS
+        self,
+        server: viser.ViserServer,
+        state: ConsoleState,
+        loop: LoopKind = LoopKind.PROCESS,
+        device: str = "sim",
     ) -> None:
+        """``device``: what the runs drive (:func:`app.device.make_device`'s spec)."""
         from app.console.panels.demonstrate import DemonstratePanel
         from app.console.panels.exports import ExportsPanel
         from app.console.panels.gains import GainsPanel
@@ -83,15 +88,16 @@ class Console:
         server.gui.set_panel_label("Robot-assisted play")
         self.scene = RobotScene(server, state.scenario)
         self.layers = ModelLayers(server)
-        loop_class: type = RealTimeLoop
+        loop_class, extra = RealTimeLoop, {"device": device}
         if LoopKind(loop) is LoopKind.THREAD:  # the old in-thread loop (a bench's baseline)
             from app.console.thread_loop import ThreadLoop
 
-            loop_class = ThreadLoop
+            loop_class, extra = ThreadLoop, {}
+        self.device = device
         self.loop = loop_class(
             self.owner, state.scenario, state.latch, self._draw_frame,
             self._run_finished, self._run_idle,
-            on_fault=lambda e: self.report(e, None, "the real-time run"),
+            on_fault=lambda e: self.report(e, None, "the real-time run"), **extra,
         )  # fmt: skip
         state.on_save_error = lambda e: self.report(e, None, "saving")
         self.preview = Preview(self.owner, self._preview_ready)
@@ -356,6 +362,9 @@ class Console:
             if record.stopped == "estop":
                 self._store_estop(record)
                 return
+            if record.stopped == "fault":
+                self._store_fault(record)
+                return
             if request.session_name != self.state.session.name:  # opening waits for runs
                 raise RuntimeError(
                     f"the run belonged to session {request.session_name!r}, which is no longer "
@@ -385,6 +394,21 @@ class Console:
         self.state.record_stop(
             during=record.mode, sim_time=halted,
             detail=f"the {record.mode.noun} was halted at {halted:.2f} s and not stored", **fields,
+        )  # fmt: skip
+
+    def _store_fault(self, record: SimRun) -> None:
+        """A run ended by a device fault (the link went silent, the device refused): not stored
+        as a trial or run; the event is, with why, and every tab is told what to check."""
+        halted = float(record.t[-1]) if len(record.t) else 0.0
+        why = record.fault or "the device reported a fault"
+        detail = f"the {record.mode.noun} was ended by a device fault and not stored: {why}"
+        self.state.record_event(
+            "device_fault", by=LOCAL, during=record.mode, sim_time=halted, detail=detail[:500]
+        )
+        self.notify(
+            "Device fault: both robots held",
+            f"{why}. Check the device's cable, power and link, then release the emergency stop "
+            "to run again.", "error",
         )  # fmt: skip
 
     def _run_idle(self, request: RunRequest) -> None:

@@ -33,6 +33,7 @@ from app.kinds import RecordingKind
 from app.realtime import messages as m
 from app.realtime.client import LoopProcess
 from app.realtime.messages import SPEEDS, LoopState, RunRequest
+from app.realtime.plant import world_factory
 from app.realtime.process import Options
 from app.realtime.timing import LoopTiming
 from app.sim.field import TokenState
@@ -153,8 +154,12 @@ class RealTimeLoop:
         frame_rate_hz: float = FRAME_RATE_HZ,
         on_fault: Callable[[Exception], None] | None = None,
         options: Options | None = None,
+        device: str = "sim",
     ) -> None:
+        """``device``: what the process drives (:func:`app.device.make_device`'s spec)."""
         self.owner = owner
+        self.device = device
+        self._factory = world_factory(device)  # a bad spec raises here, before the process
         self.latch = latch
         self.on_frame, self.on_finished, self.on_idle = on_frame, on_finished, on_idle
         self.on_fault = on_fault or (lambda e: None)
@@ -176,7 +181,7 @@ class RealTimeLoop:
 
     def _spawn(self) -> None:
         try:
-            self._process = LoopProcess(self._options, self.latch)
+            self._process = LoopProcess(self._options, self.latch, self._factory)
         except Exception:
             log.exception("the real-time loop's process did not start")
 

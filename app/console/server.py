@@ -30,6 +30,7 @@ from app.console.login import LoginGate, RemoteSetup, tls_context, tls_start
 from app.console.loop import LoopKind
 from app.console.state import IMPORT_LIMIT_BYTES, ConsoleState
 from app.console.tls import fingerprint
+from app.device import device_words
 from app.store import SessionStore
 
 log = logging.getLogger(__name__)
@@ -71,6 +72,7 @@ def build_console(
     secret: str | None = None,
     remote: RemoteSetup | None = None,
     loop: LoopKind = LoopKind.PROCESS,
+    device: str = "sim",
 ) -> Console:
     """A viser server (share tunnel removed, only its own page with ``secret`` let in:
     app/console/access.py) with the console on the session ``session`` (default: the most
@@ -100,7 +102,7 @@ def build_console(
         disable_share_tunnel(server)
         guard_gui_updates(server)
         state = ConsoleState.open(store, session)
-        console = Console(server, state, loop)
+        console = Console(server, state, loop, device)
         limit_uploads(server, IMPORT_LIMIT_BYTES, console.upload_refused)
         address = url_of(host, server.get_port())
         console.gate = gate
@@ -175,12 +177,14 @@ def serve(
     open_browser: bool = True,
     say=print,
     remote: RemoteSetup | None = None,
+    device: str = "sim",
 ) -> None:
-    """Run the console until interrupted (Ctrl-C); ``remote``: over TLS, behind a login."""
+    """Run the console until interrupted (Ctrl-C); ``remote``: over TLS, behind a login;
+    ``device``: what the runs drive (``sim`` or ``emulator:HOST:PORT``)."""
     if remote is None and not is_loopback(host):
         raise OSError(f"--host {host}: a console for other machines needs TLS and a login "
                       "(serve --remote)")  # fmt: skip
-    console = build_console(store, session, host, port, remote=remote)
+    console = build_console(store, session, host, port, remote=remote, device=device)
     freeze_startup_objects()
     url = console.url
     if remote is not None:
@@ -191,6 +195,7 @@ def serve(
                 f"{console.server.get_port()}/")  # fmt: skip
     for item in console.state.interrupted:
         say(f"{item.describe()} The console offers to continue it.")
+    say(f"robots: {device_words(device)}")
     say(f"console: {url}  (session {console.state.session.name!r}, files in {store.directory})")
     if open_browser:
         threading.Thread(target=webbrowser.open, args=(url,), daemon=True).start()

@@ -24,14 +24,16 @@ class DeviceSpecError(ValueError):
     """A device spec that names no backend."""
 
 
-def make_device(spec: str = "sim", config: DeviceConfig | None = None) -> Device:
-    """The device ``spec`` names: ``sim`` or ``emulator:HOST:PORT``; raises
-    :class:`DeviceSpecError` saying what is wrong."""
+def device_words(spec: str) -> str:
+    """What ``spec`` drives, in a therapist's words (checked: raises :class:`DeviceSpecError`)."""
+    kind, host, port = _parse(spec)
+    return "the simulated robots" if kind == "sim" else f"the emulator at {host}:{port}"
+
+
+def _parse(spec: str) -> tuple[str, str, str]:
     kind, _, rest = spec.strip().partition(":")
     if kind == "sim" and not rest:
-        from app.device.sim import SimDevice
-
-        return SimDevice()
+        return kind, "", ""
     if kind == "emulator":
         host, sep, port = rest.rpartition(":")
         if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
@@ -39,9 +41,20 @@ def make_device(spec: str = "sim", config: DeviceConfig | None = None) -> Device
                 f"device {spec!r}: an emulator is named emulator:HOST:PORT, e.g. "
                 "emulator:127.0.0.1:47000 (PORT 1-65535)"
             )
-        from app.device.udp import UdpDevice
-
-        return UdpDevice(host, int(port), config or DeviceConfig())
+        return kind, host, port
     raise DeviceSpecError(
         f"device {spec!r}: unknown; use 'sim' (the simulated robots) or emulator:HOST:PORT"
     )
+
+
+def make_device(spec: str = "sim", config: DeviceConfig | None = None) -> Device:
+    """The device ``spec`` names: ``sim`` or ``emulator:HOST:PORT``; raises
+    :class:`DeviceSpecError` saying what is wrong."""
+    kind, host, port = _parse(spec)
+    if kind == "sim":
+        from app.device.sim import SimDevice
+
+        return SimDevice()
+    from app.device.udp import UdpDevice
+
+    return UdpDevice(host, int(port), config or DeviceConfig())

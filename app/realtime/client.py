@@ -166,7 +166,7 @@ class LoopProcess:
         rec = ended.record
         signals = self.samples(ended.run_id)
         return SimRun(rec.mode, rec.dt, signals, rec.pick_time, rec.drop_time, rec.token_in_b,
-                      rec.stopped)  # fmt: skip
+                      rec.stopped, rec.fault)  # fmt: skip
 
     def release(self, run_id: int) -> None:
         """Free run ``run_id``'s ring (after its record was read)."""

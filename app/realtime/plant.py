@@ -8,6 +8,7 @@ as ``World(scenario, latch, device)`` by a factory with the same signature.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 from app.config import Scenario
@@ -19,3 +20,19 @@ WorldFactory = Callable[[Scenario, Latch], World]
 def make_world(scenario: Scenario, latch: Latch) -> World:
     """The simulated robots (the default plant) for ``scenario``, halted by ``latch``."""
     return World(scenario, latch)
+
+
+def world_on(spec: str, scenario: Scenario, latch: Latch) -> World:
+    """The host side over the device ``spec`` names (:func:`app.device.make_device`)."""
+    from app.device import make_device
+
+    return World(scenario, latch, device=make_device(spec))
+
+
+def world_factory(spec: str = "sim") -> WorldFactory:
+    """The factory of the process's world for the device ``spec`` (picklable: the process is
+    spawned); ``sim`` is :func:`make_world`. A bad spec raises ``DeviceSpecError`` here."""
+    from app.device import device_words
+
+    device_words(spec)  # checked before any process starts
+    return make_world if spec.strip() == "sim" else functools.partial(world_on, spec.strip())

@@ -210,6 +210,21 @@ class Loop:
             case Shutdown():
                 self._shutdown()
 
+    def _drop_world(self) -> None:
+        """Let go of the world's device (a fault cleared first, where it is latched)."""
+        world, self.world = self.world, None
+        if world is None:
+            return
+        device = world.device
+        releases = (
+            (device.clear_fault, device.close) if world.fault is not None else (device.close,)
+        )
+        for release in releases:
+            try:
+                release()
+            except Exception as e:  # a device that is gone cannot be cleared: connected anew
+                log.warning("the device's %s failed: %s", release.__name__, e)
+
     def _start(self, c: Start) -> None:
         request = c.request
         if self.state is not LoopState.IDLE:
@@ -219,7 +234,13 @@ class Loop:
             self.out.send(Refused(c.run_id, "the emergency stop is engaged: release it first"))
             return
         try:
+            if self.world is not None and self.world.fault is not None:
+                # the last run ended in a device fault and a person has since released the
+                # E-stop (a start is refused while it is set): that release clears the latched
+                # fault, and the device is connected anew
+                self._drop_world()
             if self.world is None or request.scenario != self.world.scenario:
+                self._drop_world()
                 self.world = self.factory(request.scenario, self.latch)
             world = self.world
             world.reset(request.kind, hand=request.hand, controller=request.controller,

@@ -9,6 +9,7 @@ import viser
 from app.config import SafetyConfig, bounds
 from app.console.owner import owned
 from app.console.state import SAFETY, SESSION
+from app.device import device_words
 from app.realtime.timing import LoopTiming
 
 if TYPE_CHECKING:
@@ -34,6 +35,7 @@ class SafetyPanel:
         self.stop_button = self.add_stop_button()
         self.release_button = self.release_buttons[0]
         self.status = gui.add_markdown("")
+        self.device = gui.add_markdown(f"**Robots:** {device_words(console.device)}")
         self.timing = gui.add_markdown("_Real-time loop: no run yet._")
         with gui.add_folder("Safety limits", expand_by_default=False):
             self.force = gui.add_slider(
