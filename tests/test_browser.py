@@ -218,5 +218,5 @@ def test_the_default_view_frames_the_play_table(chromium, console, tmp_path):
             wait_until(
                 lambda w=want: np.allclose(client.camera.position, w.position, atol=1e-3)
                 and np.allclose(client.camera.look_at, w.look_at, atol=1e-3),
-                10, f"the {label}",
+                30, f"the {label}",  # the camera's glide and its report back, on a loaded VM
             )  # fmt: skip

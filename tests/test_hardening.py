@@ -127,6 +127,7 @@ def test_a_session_file_holds_no_identity_but_the_pseudonym(demo_session):
         "fade",
         "waiting",
         "after_miss",
+        "turns",
         "after_series",
         "notes",
     }, kinds  # fmt: skip (notes: the therapist's; the others: names of laws and choices)
