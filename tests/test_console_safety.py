@@ -70,15 +70,17 @@ def test_estop_halts_a_dragged_demonstration_within_one_step_and_is_recorded(con
         time.sleep(0.05)
     loop = console.loop
     assert loop.mode == "demonstration"
-    world = loop.world
+    world = loop.world  # the process's newest snapshot (at most a frame old)
     console.emergency_stop()
-    k = world.k
-    assert world.halted
+    assert wait_until(lambda: world.halted, timeout=2.0)
     assert loop.wait_idle(2.0)
-    assert world.k - k <= 1  # at most the step under way when it was pressed
+    # halted from the step the latch was read in (World.step reads it every period; the
+    # process's own test times it): no command and no motion from there on
+    k = round(world.halted_at / world.dt)
     assert world.master.vx == world.master.vy == world.slave.vx == world.slave.vy == 0.0
     s = world.samples()
-    assert (s["f_master_xy"][k:] == 0.0).all()
+    assert len(s["f_master_xy"]) > k and (s["f_master_xy"][k:] == 0.0).all()
+    assert (s["master_xy"][k:] == s["master_xy"][k]).all()
     assert console.state.session.trials == [], "a halted demonstration is not a trial"
     (stop,) = events(console, "estop")
     assert stop.during == "demonstration" and stop.sim_time >= 0.5
