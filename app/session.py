@@ -236,8 +236,9 @@ def check_sample_times(label: str, rec: Recording, dt: float) -> None:
 class SessionEvent(_Base):
     """Something the session must remember that is not a recording: an emergency stop, its
     release, a change of the safety limits or of the assistance law, a console that stopped
-    during a run, a device fault that ended one (``device_fault``: an addition within schema
-    version 4, files without it load as they are)."""
+    during a run, a device fault that ended one (``device_fault``), the robots the runs drive
+    changed in the console (``device_changed``): additions within schema version 4, files
+    without them load as they are."""
 
     time: IsoTime = Field(description="ISO 8601 time of the event")
     kind: Literal[
@@ -248,6 +249,7 @@ class SessionEvent(_Base):
         "interrupted",
         "migrated",
         "device_fault",
+        "device_changed",
     ]
     during: RecordingKind | None = Field(
         default=None, description="the kind of run in progress, if any"

@@ -33,8 +33,9 @@ metrics | split | sweep | emulator``.
 - ``sweep SPEC.json --out DIR [--workers N] [--backend loky|dask] [--scheduler ADDRESS]
   [--resume]``: the method on a population of scenarios (docs/sweeps.md).
 - ``emulator --port P [--delay MS --jitter MS --loss F --stall-at S --stall-ms MS
-  --disconnect-at S --seed N --no-realtime]``: the simulated robots in their own process behind
-  the UDP protocol (docs/devices.md), until killed.
+  --disconnect-at S --seed N --no-realtime --max-force N --max-stiffness N/M]``: the simulated
+  robots in their own process behind the UDP protocol (docs/devices.md), until killed; the last
+  two make it a smaller master.
 
 User errors end with a one-paragraph message and a non-zero exit, never a traceback.
 """

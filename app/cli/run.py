@@ -113,8 +113,15 @@ def cmd_emulator(args: argparse.Namespace) -> int:
         stall_at=args.stall_at, stall=args.stall_ms / 1e3, disconnect_at=args.disconnect_at,
         seed=args.seed,
     )  # fmt: skip
+    master = {}
+    for name in ("max_force", "max_stiffness"):
+        value = getattr(args, name)
+        if value is not None:
+            if not value > 0.0:  # (NaN too)
+                raise UserError(f"--{name.replace('_', '-')} must be a positive number")
+            master[name] = value
     try:
-        return main(args.port, args.host, faults, realtime=not args.no_realtime)
+        return main(args.port, args.host, faults, realtime=not args.no_realtime, master=master)
     except OSError as e:
         raise UserError(f"cannot listen on udp://{args.host}:{args.port}: {e.strerror}") from None
 
@@ -160,6 +167,13 @@ def add(sub: argparse._SubParsersAction) -> None:
     emu.add_argument(
         "--no-realtime", action="store_true", help="do not ask for real-time scheduling"
     )
+    emu.add_argument(
+        "--max-force", type=float, help="report (and clamp to) a master of at most this force [N]"
+    )
+    emu.add_argument(
+        "--max-stiffness", type=float,
+        help="report a master that renders at most this stiffness [N/m]",
+    )  # fmt: skip
     emu.set_defaults(func=cmd_emulator)
     from app.sweep.engine import Backend
 

@@ -32,6 +32,7 @@ from app.console.owner import owned
 from app.console.preview import Preview, PreviewResult
 from app.console.scene import RobotScene
 from app.console.state import CONTROLS, MODEL, SESSION, TRIALS, ConsoleState
+from app.console.stops import store_estop, store_fault
 from app.console.style import add_page_extras
 from app.kinds import RecordingKind
 from app.pipeline import TooShortError
@@ -119,6 +120,8 @@ class Console:
         self.owner.busy = lambda: self.loop.state in (LoopState.RUNNING, LoopState.PAUSED)
         state.listeners.append(self.refresh)
         self.owner.call(self.refresh, {SESSION})
+        if device != "sim":  # connected now: its state and capabilities are shown at once
+            self.owner.submit(self.safety.robots.connect_to, device)
 
     # --- shared services for the panels ------------------------------------------------------
     @property
@@ -359,11 +362,8 @@ class Console:
         timing = self.loop.last_timing  # the run's deadline figures, stored with it
         self.safety.show_timing(timing)
         try:
-            if record.stopped == "estop":
-                self._store_estop(record)
-                return
-            if record.stopped == "fault":
-                self._store_fault(record)
+            if record.stopped in ("estop", "fault"):  # not stored: the event is
+                (store_estop if record.stopped == "estop" else store_fault)(self, record)
                 return
             if request.session_name != self.state.session.name:  # opening waits for runs
                 raise RuntimeError(
@@ -383,33 +383,6 @@ class Console:
                 self.notify("Baseline stored", self.replay.summary(record), "success")
         except Exception as e:
             self.report(e, None, "storing the run")
-
-    def _store_estop(self, record: SimRun) -> None:
-        """A run halted by the E-stop: not stored as a trial or run; the event is."""
-        halted, fields = 0.0, {}
-        if len(record.t):  # where both robots were held
-            halted = float(record.t[-1])
-            fields = {name: tuple(map(float, record.signals[name][-1]))
-                      for name in ("master_xy", "slave_xy")}  # fmt: skip
-        self.state.record_stop(
-            during=record.mode, sim_time=halted,
-            detail=f"the {record.mode.noun} was halted at {halted:.2f} s and not stored", **fields,
-        )  # fmt: skip
-
-    def _store_fault(self, record: SimRun) -> None:
-        """A run ended by a device fault (the link went silent, the device refused): not stored
-        as a trial or run; the event is, with why, and every tab is told what to check."""
-        halted = float(record.t[-1]) if len(record.t) else 0.0
-        why = record.fault or "the device reported a fault"
-        detail = f"the {record.mode.noun} was ended by a device fault and not stored: {why}"
-        self.state.record_event(
-            "device_fault", by=LOCAL, during=record.mode, sim_time=halted, detail=detail[:500]
-        )
-        self.notify(
-            "Device fault: both robots held",
-            f"{why}. Check the device's cable, power and link, then release the emergency stop "
-            "to run again.", "error",
-        )  # fmt: skip
 
     def _run_idle(self, request: RunRequest) -> None:
         """The run is over: its marker goes; hide what belonged to it, enable buttons."""

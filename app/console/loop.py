@@ -169,6 +169,8 @@ class RealTimeLoop:
         self.request: RunRequest | None = None
         self.last_timing: LoopTiming | None = None  # the deadline figures of the last run
         self.on_live: Callable[[WorldView, RunRequest], None] | None = None
+        # the device's lifecycle, fault and latency from each snapshot (the panel paces itself)
+        self.on_device: Callable[[m.DeviceStatus], None] | None = None
         self._speed = 1.0
         self._run_id: int | None = None
         self._snap: m.Snapshot | None = None
@@ -290,6 +292,19 @@ class RealTimeLoop:
         if self.state in (LoopState.RUNNING, LoopState.PAUSED):
             self._end_with(m.Cancel())
 
+    @owned
+    def set_device(self, spec: str, scenario: Scenario) -> m.DeviceReady:
+        """Drive ``spec``'s device from now on (connected at once, for ``scenario``): the
+        process's answer; :attr:`device` follows only if it connected. Refused while a run is
+        loaded; a spec that names no backend raises DeviceSpecError (nothing is sent)."""
+        if self.running:
+            raise RuntimeError("a run is in progress: the robots change between runs")
+        factory = world_factory(spec)
+        answer = self.process.set_device(spec.strip(), scenario)
+        if answer.error is None:
+            self.device, self._factory = spec.strip(), factory
+        return answer
+
     def wait_idle(self, timeout: float = 30.0) -> bool:
         """Block until no run is loaded and nothing is pending (for scripts and tests)."""
         return self.owner.wait_idle(lambda: not self.running, timeout)
@@ -317,6 +332,7 @@ class RealTimeLoop:
             return
         self._snap = snap
         self.world.show(snap)
+        self._device(snap)
         self.stats.steps, self.stats.max_lag_s = snap.k, snap.worst_lateness
         if snap.state is LoopState.PAUSED and self.state is LoopState.RUNNING:
             return  # an older snapshot than the resume
@@ -337,6 +353,13 @@ class RealTimeLoop:
             log.error("the real-time run failed: %s", event.message)
             self._ended(m.Ended(event.run_id, None, event.timing))
             self.on_fault(RuntimeError(f"the simulation failed: {event.message}"))
+
+    def _device(self, snap: m.Snapshot) -> None:
+        if snap.device is not None and self.on_device is not None:
+            try:
+                self.on_device(snap.device)
+            except Exception:  # showing it is best effort; the run goes on
+                log.exception("showing the device's state failed")
 
     def _live(self, now: float) -> None:
         start = time.perf_counter()
@@ -367,6 +390,7 @@ class RealTimeLoop:
         snap = process.latest
         if snap is not None and snap.run_id == ended.run_id:
             self.world.show(snap)
+            self._device(snap)
         try:
             record = process.record(ended)
         finally:

@@ -8,7 +8,8 @@ takes the newest command that arrived, applies it (clamped; zero unless active; 
 command came for ``watchdog_periods`` periods: the device-side watchdog), steps the robots and
 sends one STATE. Delay, jitter and loss act on the periodic stream (COMMAND and STATE) in both
 directions; lifecycle requests are answered at once. Times of --stall-at and --disconnect-at
-are seconds after the first ACTIVATE.
+are seconds after the first ACTIVATE. ``--max-force`` and ``--max-stiffness`` make it report
+(and clamp to) a smaller master than the simulated robots' (a device of another size).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from pydantic import ValidationError
 from app.config import Scenario
 from app.device import protocol as p
 from app.device.plant import Guard, SimPlant, sim_capabilities
-from app.device.types import Command
+from app.device.types import Command, RobotCapabilities
 
 
 @dataclass(frozen=True)
@@ -48,9 +49,14 @@ class Faults:
 class Emulator:
     """One emulated device on one UDP socket (one host at a time: the last one that wrote)."""
 
-    def __init__(self, sock: socket.socket, faults: Faults) -> None:
+    def __init__(
+        self, sock: socket.socket, faults: Faults, master: dict[str, float] | None = None
+    ) -> None:
+        """``master``: capabilities of the master it reports instead of the simulated robots'
+        (``max_force`` [N], ``max_stiffness`` [N/m]): a smaller device, also clamped to them."""
         self.sock = sock
         self.faults = faults
+        self.master = dict(master or {})
         self.rng = random.Random(faults.seed)
         self.plant: SimPlant | None = None
         self.guard: Guard | None = None
@@ -131,6 +137,10 @@ class Emulator:
                 self._reply(kind, seq, False, {"error": f"configuration refused: {e}"})
                 return
             caps = sim_capabilities(scenario)
+            if self.master:  # a smaller device (command line): reported and clamped to
+                smaller = {**caps.master.model_dump(), **self.master}
+                master = RobotCapabilities.model_validate(smaller)
+                caps = caps.model_copy(update={"master": master})
             old, self.guard = self.guard, Guard(caps)
             if old is not None and old.reason is not None:  # a fault outlives a new host
                 self.guard.trip(old.fault, old.reason)
@@ -259,13 +269,20 @@ def realtime_priority(priority: int = 10) -> str:
     return f"real-time scheduling (SCHED_FIFO {priority})"
 
 
-def main(port: int, host: str, faults: Faults, realtime: bool = True) -> int:
-    """Bind and serve; prints one line when ready (tests wait for it)."""
+def main(
+    port: int,
+    host: str,
+    faults: Faults,
+    realtime: bool = True,
+    master: dict[str, float] | None = None,
+) -> int:
+    """Bind and serve; prints one line when ready (tests wait for it). ``master``: see
+    :class:`Emulator`."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind((host, port))
     sock.setblocking(False)
     how = realtime_priority() if realtime else "normal scheduling"
     print(f"emulator listening on udp://{host}:{sock.getsockname()[1]}, {how}", flush=True)
     with contextlib.suppress(KeyboardInterrupt):
-        Emulator(sock, faults).serve()
+        Emulator(sock, faults, master).serve()
     return 0

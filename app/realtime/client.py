@@ -34,6 +34,8 @@ log = logging.getLogger(__name__)
 
 START_WAIT_S = 60.0  # the process (spawned: a fresh interpreter) is up within this [s]
 ANSWER_WAIT_S = 5.0  # a command that waits for the process's answer gives up after this [s]
+DEVICE_WAIT_S = 10.0  # a device is connected (configure, activate, reset: each up to
+# DeviceConfig.reply_timeout, with retries) within this [s]
 
 
 @contextlib.contextmanager
@@ -113,6 +115,13 @@ class LoopProcess:
             self.release(run_id)
             raise RuntimeError(answer.message)
         return run_id
+
+    def set_device(self, spec: str, scenario, timeout: float = DEVICE_WAIT_S) -> m.DeviceReady:
+        """Drive the device ``spec`` names from now on (connected now, for ``scenario``); the
+        process's answer (``error`` set: not connected, the device before stays). Raises
+        RuntimeError if the process does not answer within ``timeout``."""
+        self.send(m.SetDevice(spec, scenario))
+        return self.wait_for(lambda e: isinstance(e, m.DeviceReady) and e.spec == spec, timeout)
 
     def send(self, command: m.Command) -> None:
         """Hand ``command`` to the process (in order; never waits for it to be carried out)."""

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 from app.config import AssistGains, Scenario
+from app.device.types import Capabilities, Lifecycle
 from app.kinds import RecordingKind
 from app.learn.trajectory import TrajectoryModel
 from app.realtime.timing import LoopTiming
@@ -95,16 +96,69 @@ class HandLetGo:
 
 
 @dataclass(frozen=True)
+class SetDevice:
+    """Drive the device ``spec`` names (``app.device.make_device``) from now on: the world is
+    built over it at once (connected, configured for ``scenario``, activated) and the answer is
+    a :class:`DeviceReady`. Refused while a run is loaded."""
+
+    spec: str
+    scenario: Scenario
+
+
+@dataclass(frozen=True)
 class Shutdown:
     """Stop the process (a run still loaded is dropped; a halted one is sent back)."""
 
 
 Command = (
-    Start | SetPaused | SetSpeed | Finish | Cancel | HandAt | HandReleased | HandLetGo | Shutdown
+    Start
+    | SetPaused
+    | SetSpeed
+    | Finish
+    | Cancel
+    | HandAt
+    | HandReleased
+    | HandLetGo
+    | SetDevice
+    | Shutdown
 )
 
 
 # --- what comes out --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DeviceStatus:
+    """The device as the loop last saw it (in every snapshot: a few bytes)."""
+
+    lifecycle: Lifecycle
+    reason: str | None  # why it is in fault (latched until a person clears it), or None
+    round_trip: float | None  # mean time from a command sent to the first state that shows it
+    # applied (its ``command_seq``), over the run so far [s]; None: no link (in-process) or none yet
+    states: int  # states received in this run over the link (0: in-process)
+
+    @classmethod
+    def of(cls, device) -> DeviceStatus:
+        """The status of ``device`` (an :class:`app.device.types.Device`)."""
+        stats = getattr(device, "stats", None)  # a link's (app.device.udp.LinkStats)
+        n = getattr(stats, "rtt_n", 0)
+        return cls(
+            lifecycle=Lifecycle(device.lifecycle),
+            reason=device.fault_reason,
+            round_trip=stats.rtt_sum / n if n else None,
+            states=getattr(stats, "states", 0),
+        )
+
+
+@dataclass(frozen=True)
+class DeviceReady:
+    """The answer to :class:`SetDevice`: connected (``error`` None, the device's ``capabilities``
+    and ``status``), or not (``error`` says why; the device in use before stays in use)."""
+
+    spec: str
+    capabilities: Capabilities | None
+    status: DeviceStatus | None
+    error: str | None = None
+
+
 @dataclass(frozen=True)
 class Snapshot:
     """The loop at one instant of a run (sent at the frame rate, and at every change of state)."""
@@ -124,6 +178,7 @@ class Snapshot:
     let_go: bool  # the dragged hand holds no force (its tab vanished)
     speed: float
     worst_lateness: float  # the run's largest lateness so far [s]
+    device: DeviceStatus | None = None  # the device's lifecycle, fault and link latency
 
 
 @dataclass(frozen=True)

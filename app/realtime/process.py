@@ -24,6 +24,8 @@ from dataclasses import dataclass
 from app.realtime.messages import (
     SPEEDS,
     Cancel,
+    DeviceReady,
+    DeviceStatus,
     Ended,
     Fault,
     Finish,
@@ -33,13 +35,14 @@ from app.realtime.messages import (
     LoopState,
     Refused,
     RunRequest,
+    SetDevice,
     SetPaused,
     SetSpeed,
     Shutdown,
     Snapshot,
     Start,
 )
-from app.realtime.plant import WorldFactory, make_world
+from app.realtime.plant import WorldFactory, make_world, world_factory
 from app.realtime.ring import SampleRing, columns_of
 from app.realtime.timing import DeadlineCounter
 
@@ -207,6 +210,8 @@ class Loop:
                 if (hand := self._dragged()) is not None:
                     hand.let_go()
                     self._snapshot()
+            case SetDevice():
+                self._set_device(c)
             case Shutdown():
                 self._shutdown()
 
@@ -224,6 +229,25 @@ class Loop:
                 release()
             except Exception as e:  # a device that is gone cannot be cleared: connected anew
                 log.warning("the device's %s failed: %s", release.__name__, e)
+
+    def _set_device(self, c: SetDevice) -> None:
+        """Drop the world and build the next over ``c.spec``'s device now (connected,
+        configured, active); if that fails, the device in use before stays (built at the next
+        run). The answer says which, with the new device's capabilities."""
+        if self.state is not LoopState.IDLE:
+            self.out.send(DeviceReady(c.spec, None, None, "a run is in progress: the robots "
+                                      "change between runs"))  # fmt: skip
+            return
+        self._drop_world()  # (first: a device serves one host at a time)
+        try:
+            factory = world_factory(c.spec)
+            world = factory(c.scenario, self.latch)
+        except Exception as e:
+            self.out.send(DeviceReady(c.spec, None, None, str(e) or type(e).__name__))
+            return
+        self.world, self.factory = world, factory
+        device = world.device
+        self.out.send(DeviceReady(c.spec, device.capabilities, DeviceStatus.of(device)))
 
     def _start(self, c: Start) -> None:
         request = c.request
@@ -296,6 +320,7 @@ class Loop:
             waiting=self.state is not LoopState.IDLE and self._waiting(),
             let_go=hand is not None and not hand.holding, speed=self.speed,
             worst_lateness=self.counter.worst if self.counter else 0.0,
+            device=DeviceStatus.of(w.device),
         ))  # fmt: skip
 
     def _end(self, store: bool) -> None:

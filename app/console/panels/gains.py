@@ -21,6 +21,7 @@ from app.console.owner import owned
 from app.console.panels.laws import LawsBox
 from app.console.panels.suggest import SuggestBox
 from app.console.state import MODEL, SESSION
+from app.device.limits import DeviceLimits
 
 if TYPE_CHECKING:
     from app.console.app import Console
@@ -68,6 +69,7 @@ class GainsPanel:
         self.sliders: dict[tuple[str, str], viser.GuiSliderHandle] = {}
         self.scales: dict[str, viser.GuiSliderHandle] = {}
         self.readouts: dict[str, viser.GuiMarkdownHandle] = {}
+        self.ranges = dict(RANGES)  # k's ends at what the device renders (set_bounds)
         with gui.add_folder("Gains"):
             self.preview_md = gui.add_markdown("")  # would the child reach B? (the preview)
             self.preset = gui.add_dropdown(
@@ -145,7 +147,7 @@ class GainsPanel:
         for direction in DIRECTIONS:
             values = {}
             for name in "mck":
-                lo, hi, _ = RANGES[name]
+                lo, hi, _ = self.ranges[name]
                 fallback = getattr(getattr(old, direction), name)
                 values[name] = self.console.clamp_number(
                     self.sliders[direction, name], lo, hi, fallback, client
@@ -176,7 +178,7 @@ class GainsPanel:
         directions = {}
         for direction in DIRECTIONS:
             base = getattr(self._base, direction)
-            s_lo, s_hi = _scale_limits(base)
+            s_lo, s_hi = _scale_limits(base, self.ranges)
             s = self.console.clamp_number(self.scales[direction], lo, hi, 1.0, client)
             if not s_lo <= s <= s_hi:  # a value would leave its slider's range: stop there
                 s = min(max(s, s_lo), s_hi)
@@ -187,6 +189,17 @@ class GainsPanel:
                     self._syncing = False
             directions[direction] = ImpedanceGains(m=base.m * s, c=base.c * s, k=base.k * s)
         self._use(AssistGains(**directions))
+
+    def set_bounds(self, limits: DeviceLimits) -> None:
+        """(Owner.) The stiffness sliders (k_T, k_N) end at what the device renders stably."""
+        lo, hi, step = RANGES["k"]
+        top = max(min(hi, limits.stiffness), lo + step)
+        self.ranges["k"] = (lo, top, step)
+        for direction in DIRECTIONS:
+            handle = self.sliders[direction, "k"]
+            if handle.max != top:
+                handle.max = top
+        self.laws.set_bounds(limits)
 
     # --- view ---------------------------------------------------------------------------------
     def _reset_scales(self) -> None:
@@ -203,7 +216,7 @@ class GainsPanel:
             for direction in DIRECTIONS:
                 values = getattr(gains, direction)
                 for name in "mck" if sliders else "":
-                    lo, hi, _ = RANGES[name]
+                    lo, hi, _ = self.ranges[name]
                     self.sliders[direction, name].value = min(max(getattr(values, name), lo), hi)
                 self.readouts[direction].content = _settles(values)
             self.preset.value = _option(gains)
@@ -254,8 +267,8 @@ def _settles(g: ImpedanceGains) -> str:
     )
 
 
-def _scale_limits(base: ImpedanceGains) -> tuple[float, float]:
+def _scale_limits(base: ImpedanceGains, ranges: dict = RANGES) -> tuple[float, float]:
     """The factors that keep each of m, c and k of ``base`` within its slider's range."""
-    lo = max(RANGES[name][0] / getattr(base, name) for name in "mck")
-    hi = min(RANGES[name][1] / getattr(base, name) for name in "mck")
+    lo = max(ranges[name][0] / getattr(base, name) for name in "mck")
+    hi = min(ranges[name][1] / getattr(base, name) for name in "mck")
     return lo, hi

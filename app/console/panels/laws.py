@@ -44,6 +44,7 @@ from app.console.plots import (
     show_ranged,
     x_range,
 )
+from app.device.limits import DeviceLimits
 from app.kinds import RecordingKind
 from app.session import Recording
 from app.suggest import LeastHelp, least_help
@@ -92,6 +93,7 @@ class LawsBox:
         self.owner = console.owner
         self._series_left = 0  # runs still to play in the series under way
         self._in_series = False  # a series is under way (its last run too)
+        self.k_range = K_N_RANGE  # its top at what the device renders (set_bounds)
         gui, cb = console.server.gui, console.callback
         law = console.state.scenario.assistance
         with gui.add_folder("How the help works", expand_by_default=False):
@@ -201,6 +203,14 @@ class LawsBox:
         value = limit if allowance is None else allowance
         return min(max(value, ALLOWANCE_S[0]), ALLOWANCE_S[1])
 
+    def set_bounds(self, limits: DeviceLimits) -> None:
+        """(Owner.) The k_N range's sliders end at what the device renders stably."""
+        lo, hi = K_N_RANGE
+        self.k_range = (lo, max(min(hi, limits.stiffness), lo + 5.0))
+        for handle in (self.k_min, self.k_max):
+            if handle.max != self.k_range[1]:
+                handle.max = self.k_range[1]
+
     # --- callbacks (on the owner thread) ------------------------------------------------------
     def chosen(self) -> AssistanceConfig:
         """The law the controls describe (not yet in use)."""
@@ -210,8 +220,8 @@ class LawsBox:
             raise ValueError("pick one of the listed targets and stiffnesses")
         c = self.console.clamp_number
         lead = c(self.lead, *LEAD_CM, 100.0 * law.max_lead) / 100.0
-        k_min = c(self.k_min, *K_N_RANGE, law.k_normal_min)
-        k_max = c(self.k_max, *K_N_RANGE, law.k_normal_max)
+        k_min = c(self.k_min, *self.k_range, law.k_normal_min)
+        k_max = c(self.k_max, *self.k_range, law.k_normal_max)
         if k_min > k_max:
             raise ValueError(
                 f"the softest stiffness ({k_min:g} N/m) is above the firmest ({k_max:g} N/m)"

@@ -7,9 +7,10 @@ from typing import TYPE_CHECKING
 import viser
 
 from app.config import SafetyConfig, bounds
+from app.console.device_panel import DevicePanel
 from app.console.owner import owned
 from app.console.state import SAFETY, SESSION
-from app.device import device_words
+from app.device.limits import DeviceLimits
 from app.realtime.timing import LoopTiming
 
 if TYPE_CHECKING:
@@ -35,7 +36,8 @@ class SafetyPanel:
         self.stop_button = self.add_stop_button()
         self.release_button = self.release_buttons[0]
         self.status = gui.add_markdown("")
-        self.device = gui.add_markdown(f"**Robots:** {device_words(console.device)}")
+        self.robots = DevicePanel(console)  # which robots, their state; the picker (folded)
+        self.device = self.robots.line
         self.timing = gui.add_markdown("_Real-time loop: no run yet._")
         with gui.add_folder("Safety limits", expand_by_default=False):
             self.force = gui.add_slider(
@@ -52,6 +54,18 @@ class SafetyPanel:
             )  # fmt: skip
             self.apply_button = gui.add_button("Apply limits")
         self.apply_button.on_click(cb(self.apply_limits))
+        self.ranges = {"force": FORCE_RANGE, "margin": MARGIN_RANGE}  # what the device allows
+
+    def set_bounds(self, limits: DeviceLimits) -> None:
+        """(Owner.) The force and margin sliders end at what the device allows."""
+        for name, handle, (lo, hi, step), allowed in (
+            ("force", self.force, FORCE_RANGE, limits.force),
+            ("margin", self.margin, MARGIN_RANGE, limits.margin),
+        ):
+            top = max(min(hi, allowed), lo + step)
+            self.ranges[name] = (lo, top, step)
+            if handle.max != top:
+                handle.max = top
 
     def add_stop_button(self) -> viser.GuiButtonHandle:
         """An E-stop button where it is created (the top of the panel, and in the folders used
@@ -106,9 +120,10 @@ class SafetyPanel:
         """Use the sliders' limits from the next run on (recorded in the session)."""
         c = self.console
         old = c.state.scenario.safety
-        force = c.clamp_number(self.force, *FORCE_RANGE[:2], old.master_force_limit, client)
+        force_range, margin_range = self.ranges["force"], self.ranges["margin"]
+        force = c.clamp_number(self.force, *force_range[:2], old.master_force_limit, client)
         speed = c.clamp_number(self.speed, *SPEED_RANGE[:2], old.master_speed_limit, client)
-        margin = c.clamp_number(self.margin, *MARGIN_RANGE[:2], old.workspace_margin, client)
+        margin = c.clamp_number(self.margin, *margin_range[:2], old.workspace_margin, client)
         new = SafetyConfig.model_validate(
             {**old.model_dump(), "master_force_limit": force, "master_speed_limit": speed,
              "workspace_margin": margin}
@@ -118,6 +133,7 @@ class SafetyPanel:
 
     def refresh(self, what: set[str]) -> None:
         c = self.console
+        self.robots.refresh(what)
         stopped = c.loop.stopped or c.state.stopped
         for release in self.release_buttons:
             release.visible = stopped
