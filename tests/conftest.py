@@ -22,6 +22,7 @@ SLOW_MODULES = {
     "test_browser_words.py": "drives Chromium",
     "test_browser_plots.py": "drives Chromium through runs in real time",
     "test_browser_drag.py": "drags demonstrations with the mouse in Chromium",
+    "test_browser_device.py": "picks the emulator with the mouse in Chromium and runs over it",
     "test_access.py": "pages of another origin in Chromium",
     "test_remote.py": "remote consoles over TLS, Argon2 hashes of 64 MiB each",
     "test_browser_remote.py": "logins and a demonstration through a lossy proxy in Chromium",
