@@ -78,6 +78,7 @@ def test_after_a_stall_the_release_clears_the_fault_and_the_next_run_is_stored(t
 
 
 # --- the device picker, the bounds it sets, the state line (issue 21, item 5) ------------------
+from app.assist.presets import preset_words, table1_presets  # noqa: E402
 from app.config import AssistGains, ImpedanceGains, SafetyConfig, bounds  # noqa: E402
 from app.console.device_panel import AT_ADDRESS, SIM, STATUS_EVERY_S  # noqa: E402
 from app.console.panels.gains import RANGES  # noqa: E402
@@ -147,7 +148,12 @@ def test_a_real_devices_workspace_bounds_the_margin_and_its_stiffness_the_gains(
     assert bound_safety(safety, limits) == (safety, [])  # within: unchanged, nothing said
 
 
-def test_the_emulators_smaller_master_is_reported_and_clamped_to(emulators):
+def test_the_emulators_smaller_master_is_reported_and_clamped_to(emulators, capsys):
+    from app.cli import main as cli_main
+
+    for option in ("--max-force", "--max-stiffness"):
+        assert cli_main(["emulator", "--port", "0", option, "0"]) == 1
+        assert f"{option} must be a positive number" in capsys.readouterr().err
     _, port = emulators.start(*SMALL)
     device = make_device(f"emulator:127.0.0.1:{port}")
     try:
@@ -157,10 +163,12 @@ def test_the_emulators_smaller_master_is_reported_and_clamped_to(emulators):
         assert device.capabilities.slave == sim_capabilities(SHORT).slave  # the slave is as it was
         device.activate()
         device.reset(*SHORT.field.box_a.center)
-        for k in range(20):
-            state = device.exchange(Command(k, 0.0, (30.0, 0.0), (0.0, 0.0)))
-        fx, fy = state.f_master_applied
-        assert state.clamped and fx == pytest.approx(10.0, abs=1e-9) and fy == 0.0
+        states = [device.exchange(Command(k, 0.0, (30.0, 0.0), (0.0, 0.0))) for k in range(50)]
+        # (a loaded machine may hold a period back: then the device's watchdog applies zero)
+        applied = [st.f_master_applied for st in states]
+        assert max(abs(fx) + abs(fy) for fx, fy in applied) <= 10.0 + 1e-9  # never more
+        assert any(st.clamped and st.f_master_applied == pytest.approx((10.0, 0.0), abs=1e-9)
+                   for st in states)  # fmt: skip
     finally:
         device.close()
 
@@ -205,6 +213,13 @@ def test_picking_the_emulator_connects_bounds_the_sliders_and_shows_the_link(tmp
         # a value beyond the bound, as a hostile client would send it, is not used
         console.gains.sliders["normal", "k"].value = 900.0
         assert console.state.gains.normal.k == 500.0
+        # a Table 1 setting stiffer than the device is used lowered to it, and said
+        name, firm = max(table1_presets().items(), key=lambda p: p[1].normal.k)
+        assert firm.normal.k > 500.0
+        console.gains.preset.value = preset_words(name)
+        assert console.state.gains.normal.k == 500.0
+        assert console.state.gains.normal.m == firm.normal.m  # only the stiffness is bounded
+        assert console.messages[-1].title == "Gains lowered for these robots"
 
         console.replay.play_baseline()  # a run over the link: the round trip is shown
         assert wait_until(lambda: console.state.session.baseline is not None, timeout=15)

@@ -121,7 +121,10 @@ class Console:
         state.listeners.append(self.refresh)
         self.owner.call(self.refresh, {SESSION})
         if device != "sim":  # connected now: its state and capabilities are shown at once
-            self.owner.submit(self.safety.robots.connect_to, device)
+            done = self.owner.submit(self.safety.robots.connect_to, device)
+            done.add_done_callback(
+                lambda d: d.exception() and self.report(d.exception(), None, "connecting")
+            )
 
     # --- shared services for the panels ------------------------------------------------------
     @property

@@ -184,7 +184,7 @@ class DevicePanel:
 
     def show_status(self, status: DeviceStatus) -> None:
         """(Owner, from the loop's snapshots.) The device's state as the loop last saw it."""
-        old, self.status = self.status, status
+        old, self.status, self.error = self.status, status, None  # (a run: it drives these)
         changed = old is None or (old.lifecycle, old.reason) != (status.lifecycle, status.reason)
         self._render(force=changed)
 

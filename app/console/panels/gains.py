@@ -21,7 +21,7 @@ from app.console.owner import owned
 from app.console.panels.laws import LawsBox
 from app.console.panels.suggest import SuggestBox
 from app.console.state import MODEL, SESSION
-from app.device.limits import DeviceLimits
+from app.device.limits import DeviceLimits, bound_gains
 
 if TYPE_CHECKING:
     from app.console.app import Console
@@ -70,6 +70,7 @@ class GainsPanel:
         self.scales: dict[str, viser.GuiSliderHandle] = {}
         self.readouts: dict[str, viser.GuiMarkdownHandle] = {}
         self.ranges = dict(RANGES)  # k's ends at what the device renders (set_bounds)
+        self.limits: DeviceLimits | None = None  # what the device allows (set_bounds)
         with gui.add_folder("Gains"):
             self.preview_md = gui.add_markdown("")  # would the child reach B? (the preview)
             self.preset = gui.add_dropdown(
@@ -117,6 +118,16 @@ class GainsPanel:
         self._use(gains)
 
     def _use(self, gains: AssistGains, sliders: bool = True) -> None:
+        limits = self.limits
+        if limits is not None:  # whatever set them (a slider, a preset, a suggestion, a series)
+            gains, lowered = bound_gains(gains, limits)
+            if lowered:
+                sliders = True
+                self.console.notify(
+                    "Gains lowered for these robots",
+                    f"{limits.who} allow a stiffness of at most {limits.stiffness:g}{NBSP}N/m, "
+                    "so: " + "; ".join(lowered), "warning",
+                )  # fmt: skip
         self.console.state.set_gains(gains)
         self._show(gains, sliders)
         self.console.request_preview()
@@ -191,7 +202,9 @@ class GainsPanel:
         self._use(AssistGains(**directions))
 
     def set_bounds(self, limits: DeviceLimits) -> None:
-        """(Owner.) The stiffness sliders (k_T, k_N) end at what the device renders stably."""
+        """(Owner.) The stiffness sliders (k_T, k_N) end at what the device renders stably;
+        gains set from now on are bounded by it."""
+        self.limits = limits
         lo, hi, step = RANGES["k"]
         top = max(min(hi, limits.stiffness), lo + step)
         self.ranges["k"] = (lo, top, step)
