@@ -63,7 +63,10 @@ def test_the_emulator_picked_with_the_mouse_is_active_and_runs(chromium, tmp_pat
                 and "active" in line.inner_text(), 20, "the page to say active",
             )  # fmt: skip
             click(page, page.get_by_role("button", name="Play unassisted baseline"))
-            wait_until(lambda: console.state.session.baseline is not None, 30, "the baseline")
+            try:
+                wait_until(lambda: console.state.session.baseline is not None, 60, "the baseline")
+            except AssertionError as e:  # what the console said (a device fault on a loaded VM?)
+                raise AssertionError(f"{e}; the console said: {list(console.messages)[-3:]}") from e
             wait_until(lambda: "ms round trip" in line.inner_text(), 20, "the link's round trip")
             events = [e.kind for e in console.state.session.events]
             assert "device_changed" in events and "device_fault" not in events

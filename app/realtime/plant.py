@@ -26,7 +26,12 @@ def world_on(spec: str, scenario: Scenario, latch: Latch) -> World:
     """The host side over the device ``spec`` names (:func:`app.device.make_device`)."""
     from app.device import make_device
 
-    return World(scenario, latch, device=make_device(spec))
+    device = make_device(spec)
+    try:
+        return World(scenario, latch, device=device)
+    except BaseException:  # not connected (nothing answers there): its socket is let go
+        device.close()
+        raise
 
 
 def world_factory(spec: str = "sim") -> WorldFactory:
