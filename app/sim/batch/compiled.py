@@ -7,6 +7,18 @@ expressions are those of the reference classes, in their order (``PlanarArm.step
 ``CartesianPID.command``, ``MasterSafety``, ``SpringChild``/``ActiveChild``, ``TNImpedance``,
 ``PlayField``); ``math`` here is the C library's, as numpy's is. Used when numba is installed
 (:data:`AVAILABLE`); the numpy engine otherwise.
+
+Two expressions differ from the reference's, to a rounding (measured in bench/batch_bench.py and
+docs/sweeps.md; the step costs ~40 % less): a vector's length is ``sqrt(x² + y²)``
+(:func:`_norm`, within an ulp of ``math.hypot``) and the elbow's sin q2, cos q2 come from the
+angle-difference identity on sin/cos of q1 and q1 + q2, which the step needs anyway (two fewer
+trigonometric calls). Both move a run by ~1e-16 m, far inside the tolerances of
+tests/test_batch.py. ``fastmath`` is not used: it assumes no NaN, and the kernel marks events
+not (yet) seen with NaN.
+
+The kernel is compiled once and cached on disk by numba (``cache=True``): a fresh process loads
+it in well under a second instead of compiling it (~7 s quiet, more on a loaded machine);
+:func:`app.sim.batch.runs.warm_up` does that on purpose, e.g. in a thread when the console starts.
 """
 
 from __future__ import annotations
@@ -14,6 +26,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from app.sim.therapist import minimum_jerk
 
 try:
     from numba import njit
@@ -35,6 +49,13 @@ RESULT = ("n", "pick", "drop", "in_b", "placed", "peak", "contact", "ckx", "cky"
 
 
 @njit(cache=True)
+def _norm(x, y):
+    """|(x, y)| = sqrt(x² + y²): within an ulp of ``math.hypot`` (no over/underflow at the
+    magnitudes of metres, newtons and seconds here), at a fraction of its cost."""
+    return math.sqrt(x * x + y * y)
+
+
+@njit(cache=True)
 def _scaled(x, y, norm, limit):
     """app.sim.safety._scaled."""
     s = limit / norm
@@ -43,15 +64,24 @@ def _scaled(x, y, norm, limit):
     return x * s, y * s
 
 
+# the minimum-jerk phase s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 and ds/dtau (Flash and Hogan
+# 1985): the reference's own function, compiled
+_mj = njit(cache=True)(minimum_jerk)
+
+
 @njit(cache=True)
-def _mj(tau):
-    """app.sim.therapist.minimum_jerk."""
-    if tau <= 0.0:
-        return 0.0, 0.0
-    if tau >= 1.0:
-        return 1.0, 0.0
-    t2 = tau * tau
-    return t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2), 30.0 * t2 * (1.0 - 2.0 * tau + t2)
+def _pid(kp, ki, kd, limit, ix, iy, ex, ey, dex, dey, dt):
+    """``CartesianPID.command`` (30): F = kp e + ki int(e) + kd e', saturated at ``limit``
+    with conditional integration; (fx, fy, ix, iy) with the integral after this period."""
+    nix, niy = ix + ex * dt, iy + ey * dt
+    fx = kp * ex + ki * nix + kd * dex
+    fy = kp * ey + ki * niy + kd * dey
+    n = _norm(fx, fy)
+    if not n > limit or ex * fx + ey * fy <= 0.0:
+        ix, iy = nix, niy
+    if n > limit:
+        fx, fy = fx * limit / n, fy * limit / n
+    return fx, fy, ix, iy
 
 
 @njit(cache=True)
@@ -63,7 +93,7 @@ def _near_wall(walls, r, reach, x, y, vx, vy):
         u = ((x - ax) * ex + (y - ay) * ey) / (ex * ex + ey * ey)
         u = min(max(u, 0.0), 1.0)
         nx, ny = ax + u * ex - x, ay + u * ey - y
-        if math.hypot(nx, ny) < reach + 1e-9 and nx * vx + ny * vy > 0.0:
+        if _norm(nx, ny) < reach + 1e-9 and nx * vx + ny * vy > 0.0:
             return True
     return False
 
@@ -81,7 +111,7 @@ def _limit_force(fmx, fmy, mx, my, mvx, mvy, w_x0, w_x1, w_y0, w_y1, wall_k, wal
     if depth != 0.0:
         f = 0.0 if fmy * depth > 0.0 else fmy
         fmy = f - (wall_k * depth + wall_c * (mvy if mvy * depth > 0.0 else 0.0))
-    speed = math.hypot(mvx, mvy)
+    speed = _norm(mvx, mvy)
     if speed > v_lim:
         ux, uy = mvx / speed, mvy / speed
         along = fmx * ux + fmy * uy
@@ -89,7 +119,7 @@ def _limit_force(fmx, fmy, mx, my, mvx, mvy, w_x0, w_x1, w_y0, w_y1, wall_k, wal
             fmx, fmy = fmx - along * ux, fmy - along * uy
         brake = brake_c * (speed - v_lim)
         fmx, fmy = fmx - brake * ux, fmy - brake * uy
-    n = math.hypot(fmx, fmy)
+    n = _norm(fmx, fmy)
     if not math.isfinite(n):
         fmx = fmy = 0.0
     elif n > f_lim:
@@ -133,7 +163,7 @@ def run_all(p, tables, walls, reach, damp, s0, dt, record, rec, rec_off, res):  
         off, nrows, nmax, base = int(offset), int(n_rows), int(n_max), rec_off[r]
         # World.reset's first look of the coil: the token under it at A is picked at t = 0
         near = abs(sx - a_cx) <= a_h and abs(sy - a_cy) <= a_h
-        if near and math.hypot(sx - kx, sy - ky) <= tok_r:
+        if near and _norm(sx - kx, sy - ky) <= tok_r:
             ts, smass, pick = CARRIED, s_mass + tok_mass, 0.0
         s1, c1 = math.sin(q1), math.cos(q1)  # kept from the handle's update to the next step
         s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
@@ -144,7 +174,7 @@ def run_all(p, tables, walls, reach, damp, s0, dt, record, rec, rec_off, res):  
             rkx, rky = (sx, sy) if ts == CARRIED else (kx, ky)
             # F_ch (3): springs, tremor, voluntary effort, spasticity
             dx1, dy1, dx2, dy2 = p1x - mx, p1y - my, p2x - mx, p2y - my
-            d1, d2 = math.hypot(dx1, dy1), math.hypot(dx2, dy2)
+            d1, d2 = _norm(dx1, dy1), _norm(dx2, dy2)
             pull1 = k1 * (d1 - r1) / d1 if d1 > 1e-12 else 0.0
             pull2 = k2 * (d2 - r2) / d2 if d2 > 1e-12 else 0.0
             fcx = pull1 * dx1 + pull2 * dx2
@@ -161,26 +191,19 @@ def run_all(p, tables, walls, reach, damp, s0, dt, record, rec, rec_off, res):  
                 ux = k_v * (px - mx) + c_v * (pvx - mvx)
                 uy = k_v * (py - my) + c_v * (pvy - mvy)
                 lim = strength if fat_rate <= 0.0 else strength * math.exp(-fat_rate * (prior + t))
-                n = math.hypot(ux, uy)
+                n = _norm(ux, uy)
                 if n > lim:
                     sc = lim / n if n > 0 else 0.0
                     ux, uy = ux * sc, uy * sc
                 fcx, fcy = fcx + ux, fcy + uy
             if sp_on > 0.0:  # Lance 1980
-                speed = math.hypot(mvx, mvy)
+                speed = _norm(mvx, mvy)
                 if speed > v_th:
                     f = -b_sp * (speed - v_th) / speed
                     fcx, fcy = fcx + f * mvx, fcy + f * mvy
             # the slave tracks the master (30)
-            e1, e2, de1, de2 = mx - sx, my - sy, mvx - svx, mvy - svy
-            nix, niy = six + e1 * dt, siy + e2 * dt
-            fsx = s_kp * e1 + s_ki * nix + s_kd * de1
-            fsy = s_kp * e2 + s_ki * niy + s_kd * de2
-            n = math.hypot(fsx, fsy)
-            if not n > s_lim or e1 * fsx + e2 * fsy <= 0.0:
-                six, siy = nix, niy
-            if n > s_lim:
-                fsx, fsy = fsx * s_lim / n, fsy * s_lim / n
+            fsx, fsy, six, siy = _pid(s_kp, s_ki, s_kd, s_lim, six, siy, mx - sx, my - sy,
+                                      mvx - svx, mvy - svy, dt)  # fmt: skip
             if mode == 0:  # assisted (Fig. 5)
                 # x_des = mu_t + x~ (29), then the deviation advances (23)-(24) in R_t (19)
                 i = off + (k if k < nrows else nrows)
@@ -204,26 +227,19 @@ def run_all(p, tables, walls, reach, damp, s0, dt, record, rec, rec_off, res):  
                     if cy != dy:
                         dvy = 0.0
                     qx, qy = cx - lx, cy - ly
-                    step = math.hypot(qx, qy)
+                    step = _norm(qx, qy)
                     if step > v_lim * dt:
                         ddx, ddy = _scaled(qx, qy, step, v_lim * dt)
                         cx, cy = lx + ddx, ly + ddy
                         dvx, dvy = _scaled(qx, qy, step, v_lim)
-                    speed = math.hypot(dvx, dvy)
+                    speed = _norm(dvx, dvy)
                     if speed > v_lim:
                         dvx, dvy = _scaled(dvx, dvy, speed, v_lim)
                     dx, dy = cx, cy
                 lx, ly = dx, dy
                 # the master tracks x_des (Fig. 5)
-                e1, e2, de1, de2 = dx - mx, dy - my, dvx - mvx, dvy - mvy
-                nix, niy = mix + e1 * dt, miy + e2 * dt
-                fmx = m_kp * e1 + m_ki * nix + m_kd * de1
-                fmy = m_kp * e2 + m_ki * niy + m_kd * de2
-                n = math.hypot(fmx, fmy)
-                if not n > m_lim or e1 * fmx + e2 * fmy <= 0.0:
-                    mix, miy = nix, niy
-                if n > m_lim:
-                    fmx, fmy = fmx * m_lim / n, fmy * m_lim / n
+                fmx, fmy, mix, miy = _pid(m_kp, m_ki, m_kd, m_lim, mix, miy, dx - mx, dy - my,
+                                          dvx - mvx, dvy - mvy, dt)  # fmt: skip
                 fmx, fmy = _limit_force(fmx, fmy, mx, my, mvx, mvy, w_x0, w_x1, w_y0, w_y1, wall_k,
                                         wall_c, v_lim, brake_c, f_lim)  # fmt: skip
             elif mode == 1:  # demonstration: the scripted hand, direct force reflection (Fig. 2)
@@ -237,14 +253,14 @@ def run_all(p, tables, walls, reach, damp, s0, dt, record, rec, rec_off, res):  
                 dex, dey = (px - sx) / h_ct, (py - sy) / h_ct  # LagCorrection.apply
                 cex += dex * dt
                 cey += dey * dt
-                n = math.hypot(cex, cey)
+                n = _norm(cex, cey)
                 if n > h_cl:
                     cex, cey = cex * h_cl / n, cey * h_cl / n
                     dex = dey = 0.0
                 hx, hy, hvx, hvy = px + cex, py + cey, pvx + dex, pvy + dey
                 ftx = c_k * (hx - sx) + c_c * (hvx - svx)  # TherapistCoupling.force
                 fty = c_k * (hy - sy) + c_c * (hvy - svy)
-                n = math.hypot(ftx, fty)
+                n = _norm(ftx, fty)
                 if n > c_lim:
                     ftx, fty = ftx * c_lim / n, fty * c_lim / n
                 fmx, fmy = _limit_force(reflect * ftx, reflect * fty, mx, my, mvx, mvy, w_x0,
@@ -255,7 +271,7 @@ def run_all(p, tables, walls, reach, damp, s0, dt, record, rec, rec_off, res):  
             else:  # unassisted: the master's actuators off
                 fmx = fmy = 0.0
                 tmx = tmy = dx = dy = 0.0
-            peak = max(peak, math.hypot(fmx, fmy))
+            peak = max(peak, _norm(fmx, fmy))
             if record:
                 row = rec[base + k]
                 row[0], row[1], row[2], row[3], row[4], row[5], row[6] = t, mx, my, sx, sy, rkx, rky
@@ -263,7 +279,7 @@ def run_all(p, tables, walls, reach, damp, s0, dt, record, rec, rec_off, res):  
                 row[13], row[14], row[15] = dx, dy, k * dt
             # the master arm (1) under F_m + F_ch
             fx, fy = fmx + fcx, fmy + fcy  # s1, c1, s12, c12: those of the handle at q
-            s2, c2 = math.sin(q2), math.cos(q2)
+            s2, c2 = s12 * c1 - c12 * s1, c12 * c1 + s12 * s1  # sin, cos of (q1 + q2) - q1
             tq1 = (-(l1 * s1) - l2 * s12) * fx + (l1 * c1 + l2 * c12) * fy - b1 * dq1
             tq2 = -l2 * s12 * fx + l2 * c12 * fy - b2 * dq2
             h = mb * s2
@@ -289,7 +305,7 @@ def run_all(p, tables, walls, reach, damp, s0, dt, record, rec, rec_off, res):  
             # the loose token: floor friction, then pymunk's free step
             if ts != CARRIED and (kvx != 0.0 or kvy != 0.0):
                 kx0, ky0, kvx0, kvy0 = kx, ky, kvx, kvy
-                speed, dv = math.hypot(kvx, kvy), slide_decel * dt
+                speed, dv = _norm(kvx, kvy), slide_decel * dt
                 scale = 0.0 if speed <= dv else (speed - dv) / speed
                 kvx, kvy = kvx * scale, kvy * scale
                 kx, ky = kx + kvx * dt, ky + kvy * dt
@@ -301,7 +317,7 @@ def run_all(p, tables, walls, reach, damp, s0, dt, record, rec, rec_off, res):  
             # the coil: pick over A near the token, drop over B
             if ts == READY:
                 near = abs(sx - a_cx) <= a_h and abs(sy - a_cy) <= a_h
-                if near and math.hypot(sx - kx, sy - ky) <= tok_r:
+                if near and _norm(sx - kx, sy - ky) <= tok_r:
                     ts, smass, pick = CARRIED, s_mass + tok_mass, t
             elif ts == CARRIED and abs(sx - b_cx) <= b_h and abs(sy - b_cy) <= b_h:
                 ts, smass, drop, placed = PLACED, s_mass, t, t
