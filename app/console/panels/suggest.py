@@ -1,6 +1,10 @@
 """*Suggest gains* in the Gains folder: the current setting, Table 1 and a map of k_T x k_N
 previewed for this child and model (:func:`app.suggest.suggest_gains` with ``grid``, a job), a
-small table, the map's picture (:mod:`app.suggest_map`), and the pick applied."""
+small table, the map's picture (:mod:`app.suggest_map`), and the pick applied.
+
+When the box is built, the batch simulator's compiled kernel is loaded on a thread of its own
+(:func:`app.sim.batch.runs.start_warm_up`, once per process; it touches no console state), so
+the first Suggest does not wait for numba."""
 
 from __future__ import annotations
 
@@ -16,6 +20,7 @@ from app.console.changes import Changed
 from app.console.owner import owned
 from app.evaluate import end_note
 from app.learn.trajectory import TrajectoryModel
+from app.sim.batch.runs import start_warm_up
 from app.suggest import GRID_N, SEARCHED, Suggestion, suggest_gains
 from app.suggest_map import map_rgb
 
@@ -46,6 +51,7 @@ class SuggestBox:
         self.table = gui.add_markdown("")
         self.image = gui.add_image(np.zeros((1, 1, 3), np.uint8), label=MAP_LABEL, visible=False)
         self.button.on_click(console.callback(self.suggest))
+        start_warm_up()  # the batch kernel loaded meanwhile, off the owner thread
 
     @owned
     def suggest(self, client: viser.ClientHandle | None = None) -> Future:

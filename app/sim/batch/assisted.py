@@ -77,6 +77,15 @@ def _walls(scenario: Scenario) -> list[tuple[float, float, float, float]]:
     return segs
 
 
+def _once(items: list, f) -> dict:
+    """f(item) for each distinct item (by identity), keyed by id."""
+    out: dict = {}
+    for item in items:
+        if id(item) not in out:
+            out[id(item)] = f(item)
+    return out
+
+
 def _approaching_wall(walls: np.ndarray, reach: np.ndarray, x, y, vx, vy) -> np.ndarray:
     """Per run: within ``reach`` (token radius + wall radius) of a wall segment and moving
     towards it. ``walls`` is (R, n_segments, 4)."""
@@ -108,12 +117,18 @@ class AssistedBatch:
         self.n = len(specs)
         self.assisted_only = all(r.mode is RecordingKind.ASSISTED for r in specs)
         scenarios = [r.scenario for r in specs]
-        self.walls = np.array([_walls(s) for s in scenarios], dtype=float)
+        walls = _once(scenarios, _walls)  # runs of one scenario share its walls and start
+        self.walls = np.array([walls[id(s)] for s in scenarios], dtype=float)
         self.reach = np.array([s.field.token_radius + _WALL_THICKNESS for s in scenarios])
         self.damp = np.array(  # pymunk's space damping over one step, damping ** dt
             [math.exp(-s.field.token_friction / s.field.token_mass) ** self.dt for s in scenarios]
         )
-        self._start = [self._reset(r.scenario, r.table) for r in specs]
+        starts: dict[tuple[int, int], dict[str, float]] = {}
+        for r in specs:
+            key = (id(r.scenario), id(r.table))
+            if key not in starts:
+                starts[key] = self._reset(r.scenario, r.table)
+        self._start = [starts[id(r.scenario), id(r.table)] for r in specs]
 
     def _reset(self, scenario: Scenario, table: TargetTable | None) -> dict[str, float]:
         """World.reset for an assisted run: everything at A at rest, then the coil's first

@@ -65,6 +65,7 @@ class RunSpec:
 
 
 INDEX = {name: i for i, name in enumerate(NAMES)}
+_ZOH = slice(INDEX["t11"], INDEX["ng2"] + 1)  # the gains' rows: T's and N's transitions
 
 
 @dataclass(frozen=True)
@@ -152,16 +153,25 @@ def build(runs: list[RunSpec]) -> tuple[np.ndarray, Tables]:
     blocks: list[np.ndarray] = [np.zeros((1, 6))]
     total = 1
     cols, zoh = [], {}
+    done: dict[tuple, list[float]] = {}  # runs that differ by their gains only share the rest
     for run in runs:
         table = run.table
-        if table is None:
-            cols.append(run_constants(run, 0, 0, zoh))
-            continue
-        key = id(table)
-        if key not in offsets:
-            rows = np.asarray(table.rows + [table.hold], dtype=float)
-            offsets[key] = total
-            blocks.append(rows)
-            total += len(rows)
-        cols.append(run_constants(run, offsets[key], len(table.rows), zoh))
+        offset = n_rows = 0
+        if table is not None:
+            key = id(table)
+            if key not in offsets:
+                rows = np.asarray(table.rows + [table.hold], dtype=float)
+                offsets[key] = total
+                blocks.append(rows)
+                total += len(rows)
+            offset, n_rows = offsets[key], len(table.rows)
+        same = (id(run.scenario), run.mode, id(table), id(run.script), run.gains is None)
+        if same not in done:
+            done[same] = col = run_constants(run, offset, n_rows, zoh)
+        else:
+            col = list(done[same])
+            if run.gains is not None:
+                dt = run.scenario.control.dt
+                col[_ZOH] = [*_zoh(run.gains.tangential, dt, zoh), *_zoh(run.gains.normal, dt, zoh)]
+        cols.append(col)
     return np.array(cols, dtype=float).T.copy(), Tables(np.concatenate(blocks))

@@ -21,6 +21,7 @@ samples, its end and its peak force stay the batch's; its success and token sign
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -39,6 +40,7 @@ from app.sim.field import PlayField, TokenState
 from app.sim.slave import SlaveRobot
 from app.sim.world import _PAIRS, SimRun, World
 
+REST_STEPS = 10  # a loose token unmoved and at rest this many steps stays so (finish_token)
 LAW_REASON = "the assistance law is not the paper's (the batch steps the paper's law only)"
 
 
@@ -60,6 +62,38 @@ class BatchRun:
 def compiled_available() -> bool:
     """numba is installed: the compiled kernel steps every mode."""
     return AVAILABLE
+
+
+_WARM = threading.Lock()  # held by the one warm-up of the process
+_warmed = False
+
+
+def warm_up() -> bool:
+    """Load the compiled kernel into this process now (numba's on-disk cache, or a compile
+    the first time on a machine: ~7 s), so that the first batch run does not pay for it: one
+    unassisted run of the default scenario. Once per process (later calls return at once);
+    True if this call did it."""
+    global _warmed
+    if not compiled_available() or not _WARM.acquire(blocking=False):
+        return False
+    try:
+        if _warmed:
+            return False
+        AssistedBatch([RunSpec(Scenario(), RecordingKind.UNASSISTED)]).run()
+        _warmed = True
+        return True
+    finally:
+        _WARM.release()
+
+
+def start_warm_up() -> threading.Thread | None:
+    """:func:`warm_up` on a thread of its own (``batch-warm-up``; it touches nothing but
+    numba's dispatcher), unless done or under way; the thread, or None."""
+    if _warmed or not compiled_available() or _WARM.locked():
+        return None
+    thread = threading.Thread(target=warm_up, name="batch-warm-up", daemon=True)
+    thread.start()
+    return thread
 
 
 def fallback_reason(scenario: Scenario) -> str | None:
@@ -128,18 +162,33 @@ def _reference_record(spec: RunSpec) -> SimRun:
 def finish_token(scenario: Scenario, result: RunResult) -> None:
     """The loose token from its first wall contact to the run's end in pymunk
     (:class:`PlayField`, as the reference steps it): the run's success and, if recorded, its
-    token samples from then on."""
+    token samples from then on. Once the token has come to rest (the floor's friction stops it
+    exactly) and pymunk's contact has left it unmoved for :data:`REST_STEPS` steps, nothing
+    moves it again (no force acts on a resting token): the rest of the run is not stepped."""
     x, y, vx, vy, k0 = result.contact_state
     field = PlayField(scenario.field, SlaveRobot(scenario.slave))
     field.token.position, field.token.velocity = (x, y), (vx, vy)
     field.token.angular_velocity = 0.0
     field.state = TokenState.PLACED
     dt, n = scenario.control.dt, result.n_samples
+    last, still = field.token_position, 0
     for k in range(k0, n):  # the field's step of step k gives sample k + 1's token
         field.step(dt)
+        pos = field.token_position
         if result.samples is not None and k + 1 < n:
-            result.samples[k + 1, 5:7] = field.token_position
+            result.samples[k + 1, 5:7] = pos
+        still = still + 1 if pos == last and _at_rest(field) else 0
+        last = pos
+        if still >= REST_STEPS:  # at rest, and pymunk no longer moves it: it stays
+            if result.samples is not None:
+                result.samples[k + 2 : n, 5:7] = pos
+            break
     result.token_in_b = field.token_in_box_b()
+
+
+def _at_rest(field: PlayField) -> bool:
+    body = field.token
+    return body.velocity == (0.0, 0.0) and body.angular_velocity == 0.0
 
 
 def _reference(scenario: Scenario, model: TrajectoryModel, gains: AssistGains, reason: str,
