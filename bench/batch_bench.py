@@ -2,9 +2,10 @@
 reference engine's measured in the same run:
 
 1. one assisted step per run at 1,000 runs in a batch (compiled and numpy), and the reference
-   World's step (target: <= 0.2 µs per run);
-2. *Suggest gains* over the 441-setting map, median of ``--repeat`` (target: <= 1 s), and the
-   picture drawn after it;
+   ``World.step`` of one run, warm, its set-up outside the clock (target: <= 0.2 µs per run);
+2. *Suggest gains* over the 441-setting map, median of ``--repeat`` (target: <= 1 s), its
+   parts, the picture drawn after it, and the first Suggest in a fresh process with and
+   without the console's warm-up of the kernel;
 3. ``--cases`` cases of the default method (baseline, 5 demonstrations, learning, the six
    Table 1 runs) swept with 2 loky workers on either engine (target: 10,000 cases <= 10 min,
    i.e. >= 17 cases/s), and with ``--dask`` on a 2-worker Dask LocalCluster too.
@@ -16,20 +17,27 @@ from __future__ import annotations
 
 import argparse
 import io
+import math
 import os
+import pickle
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 
 from threadpoolctl import threadpool_limits
 
 from app.assist.presets import table1
+from app.assist.reference import reference_for
 from app.config import Scenario
-from app.pipeline import record_assisted, run_demo
+from app.kinds import RecordingKind
+from app.pipeline import make_controller, run_demo
 from app.sim.batch import Engine
 from app.sim.batch.assisted import AssistedBatch
 from app.sim.batch.runs import target_table
+from app.sim.world import World
 from app.suggest import gain_map, grid_values, rule_gains
 from app.suggest_map import map_rgb
 from app.sweep.engine import Backend
@@ -46,39 +54,68 @@ def _load() -> str:
     return f"load average {os.getloadavg()[0]:.2f}"
 
 
-def step_figures(scenario: Scenario, model, n_runs: int) -> None:
-    """µs per run and step: the batch at ``n_runs`` runs against one reference run."""
+def _reference_step_us(scenario: Scenario, model, gains, repeat: int) -> float:
+    """µs per ``World.step`` of one assisted run, warm: the World, its controller and reset
+    built outside the clock (best of ``repeat`` runs; a first run untimed warms the caches)."""
+    best = math.inf
+    for i in range(repeat + 1):
+        world = World(scenario)
+        reference = reference_for(model, scenario.control.heading_speed)
+        controller = make_controller(reference, gains, scenario.assistance, world.dt)
+        world.reset(RecordingKind.ASSISTED, controller=controller)
+        step, n = world.step, world._n_max
+        start = time.process_time()
+        while world.k < n:
+            step()
+            if world.placed_at is not None and world._ready_to_stop():
+                break
+        seconds = time.process_time() - start
+        if i:
+            best = min(best, seconds / world.k * 1e6)
+    return best
+
+
+def step_figures(scenario: Scenario, model, n_runs: int, repeat: int) -> None:
+    """µs per run and step: the batch at ``n_runs`` runs against one reference run, each the
+    best of ``repeat`` (CPU time of this process, so the other jobs' share of the core is not
+    counted; the set-up of the batch and of the World is outside the clock)."""
     ks = grid_values(scenario, 32)
     runs = [(scenario, target_table(scenario, model), rule_gains(kt, kn)) for kt in ks
             for kn in ks][:n_runs]  # fmt: skip
     batch = AssistedBatch(runs)
     batch.run(compiled=True)  # the kernel compiled (or loaded from numba's cache)
     rows = []
-    for label, compiled in (("batch, compiled (numba)", True), ("batch, numpy", False)):
-        start = time.perf_counter()
-        out = batch.run(compiled=compiled)
-        seconds = time.perf_counter() - start
-        rows.append((label, seconds / sum(r.n_samples for r in out) * 1e6))
-    start = time.perf_counter()
-    rec = record_assisted(scenario, model, runs[0][2])
-    ref = (time.perf_counter() - start) / len(rec.t) * 1e6
+    for label, compiled, times in (("batch, compiled (numba)", True, repeat),
+                                   ("batch, numpy", False, 1)):  # fmt: skip
+        best = math.inf
+        for _ in range(times):
+            start = time.process_time()
+            out = batch.run(compiled=compiled)
+            best = min(best, time.process_time() - start)
+        rows.append((label, best / sum(r.n_samples for r in out) * 1e6))
+    ref = _reference_step_us(scenario, model, runs[0][2], min(repeat, 3))
     print(f"\n### Assisted step per run, {len(runs)} runs in a batch ({_load()})\n")
     print("| engine | µs per run and step | × reference | target |")
     print("|---|---|---|---|")
     for label, us in rows:
         print(f"| {label} | {us:.3f} | {ref / us:.0f}× | ≤ {STEP_TARGET_US} µs |")
-    print(f"| reference World (one run) | {ref:.2f} | 1× | |")
+    print(f"| reference World.step (one run, warm, set-up excluded) | {ref:.2f} | 1× | |")
 
 
 def suggest_figures(scenario: Scenario, model, repeat: int) -> None:
-    """Seconds of the 441-setting map, and of its picture."""
+    """Seconds of the 441-setting map (wall clock, as the therapist waits), split into its
+    parts, and of its picture; then the first Suggest of a fresh process, with and without
+    the console's warm-up."""
     current = table1("T<N", 2)
     gain_map(scenario, model, current)
-    times, draw = [], []
+    map_rgb(gain_map(scenario, model, current))  # matplotlib's fonts loaded
+    times, draw, parts = [], [], []
     for _ in range(repeat):
-        start = time.perf_counter()
-        gmap = gain_map(scenario, model, current)
-        times.append(time.perf_counter() - start)
+        with _parts() as part:
+            start = time.perf_counter()
+            gmap = gain_map(scenario, model, current)
+            times.append(time.perf_counter() - start)
+        parts.append(part)
         start = time.perf_counter()
         map_rgb(gmap)
         draw.append(time.perf_counter() - start)
@@ -87,9 +124,84 @@ def suggest_figures(scenario: Scenario, model, repeat: int) -> None:
     print("| what | median | max | target |")
     print("|---|---|---|---|")
     print(f"| the map's previews | {med:.2f} s | {max(times):.2f} s | ≤ {SUGGEST_TARGET_S:g} s |")
-    print(f"| its picture (matplotlib) | {statistics.median(draw):.2f} s | {max(draw):.2f} s | |")
+    for name in PARTS:
+        got = [p[name] for p in parts]
+        print(f"| … of which {name} | {statistics.median(got):.3f} s | {max(got):.3f} s | |")
+    print(f"| its picture (matplotlib, Agg) | {statistics.median(draw):.2f} s | {max(draw):.2f} s "
+          "| |")  # fmt: skip
     print(f"\n{int(gmap.reaches.sum())} of {gmap.size} reach B; pick: "
           f"{gmap.pick.name if gmap.pick else 'none'}")  # fmt: skip
+    print("\nThe first Suggest (previews + picture) in a fresh process, numba's cache on disk:\n")
+    print("| console start | first Suggest |")
+    print("|---|---|")
+    for warm in (False, True):
+        label = "warm-up thread started, done before the press" if warm else "no warm-up"
+        print(f"| {label} | {_fresh_suggest(warm):.2f} s |")
+
+
+PARTS = ("settings and target table", "batch set-up", "stepping", "run ends (pymunk)")
+
+
+@contextmanager
+def _parts():
+    """Seconds spent in each part of :func:`gain_map` (wrapping the functions it calls)."""
+    import app.sim.batch.runs as runs_mod
+    import app.suggest as suggest_mod
+
+    spent = dict.fromkeys(PARTS, 0.0)
+    wrapped = [(suggest_mod, "rule_gains", PARTS[0]), (runs_mod, "target_table", PARTS[0]),
+               (AssistedBatch, "__init__", PARTS[1]), (AssistedBatch, "run", PARTS[2]),
+               (runs_mod, "finish_token", PARTS[3])]  # fmt: skip
+    saved = [(owner, name, getattr(owner, name)) for owner, name, _ in wrapped]
+
+    def timed(f, part):
+        def g(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return f(*args, **kwargs)
+            finally:
+                spent[part] += time.perf_counter() - start
+
+        return g
+
+    for (owner, name, part), (_, _, f) in zip(wrapped, saved, strict=True):
+        setattr(owner, name, timed(f, part))
+    try:
+        yield spent
+    finally:
+        for owner, name, f in saved:
+            setattr(owner, name, f)
+
+
+_FRESH = """
+import pickle, sys, time
+from app.assist.presets import table1
+from app.config import Scenario
+from app.suggest import suggest_gains
+from app.suggest_map import map_rgb
+from app.sim.batch.runs import start_warm_up
+model = pickle.load(open(sys.argv[1], "rb"))
+if sys.argv[2] == "1":
+    start_warm_up().join()  # the console's start; the press comes after it
+start = time.perf_counter()
+map_rgb(suggest_gains(Scenario(), model, table1("T<N", 2), grid=True).map)
+print(time.perf_counter() - start)
+"""
+
+
+def _fresh_suggest(warm: bool) -> float:
+    """Seconds of the first Suggest (previews and picture) in a new interpreter."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "model.pkl")
+        with open(path, "wb") as f:
+            pickle.dump(_MODEL[0], f)
+        env = os.environ | {"OPENBLAS_NUM_THREADS": "1"}
+        out = subprocess.run([sys.executable, "-c", _FRESH, path, "1" if warm else "0"],
+                             capture_output=True, text=True, env=env, check=True)  # fmt: skip
+    return float(out.stdout.split()[-1])
+
+
+_MODEL: list = []  # the bench's model, for the fresh processes
 
 
 def sweep_spec(n: int) -> dict:
@@ -140,8 +252,9 @@ def main() -> int:
     scenario = Scenario()
     with threadpool_limits(limits=1):
         model = run_demo(scenario, seed=0, name="bench").model
+        _MODEL.append(model)
         if "step" not in args.skip:
-            step_figures(scenario, model, args.runs)
+            step_figures(scenario, model, args.runs, args.repeat)
         if "suggest" not in args.skip:
             suggest_figures(scenario, model, args.repeat)
     if "sweep" not in args.skip:
