@@ -182,3 +182,20 @@ def test_baselines_and_scripted_demonstrations_match_the_reference(demo_session)
             tol = FORCE_TOL if name.startswith("f_") else POS_TOL
             np.testing.assert_allclose(got.signals[name], want, rtol=0, atol=tol, err_msg=name)
     assert any(r.mode is RecordingKind.DEMONSTRATION and r.token_in_b for r in refs)
+
+
+def test_the_warm_up_loads_the_kernel_the_runs_use(demo_session, monkeypatch) -> None:
+    """After the console's warm-up (once per process), assisted runs, recorded or not, find
+    the compiled kernel of their argument types already there: they compile nothing."""
+    from app.sim.batch import compiled, runs
+
+    monkeypatch.setattr(runs, "_warmed", False)
+    assert runs.warm_up() is True
+    assert runs.warm_up() is False and runs.start_warm_up() is None  # once per process
+    kernels = len(compiled.run_all.overloads)
+    assert kernels >= 1
+    gains = table1_presets()["T<N ST=2"]
+    for record in (False, True):
+        out = assisted_runs([(demo_session.scenario, demo_session.model, gains)], record=record)
+        assert out[0].engine is Engine.BATCH
+    assert len(compiled.run_all.overloads) == kernels
