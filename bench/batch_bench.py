@@ -131,12 +131,14 @@ def suggest_figures(scenario: Scenario, model, repeat: int) -> None:
           "| |")  # fmt: skip
     print(f"\n{int(gmap.reaches.sum())} of {gmap.size} reach B; pick: "
           f"{gmap.pick.name if gmap.pick else 'none'}")  # fmt: skip
-    print("\nThe first Suggest (previews + picture) in a fresh process, numba's cache on disk:\n")
-    print("| console start | first Suggest |")
-    print("|---|---|")
-    for warm in (False, True):
-        label = "warm-up thread started, done before the press" if warm else "no warm-up"
-        print(f"| {label} | {_fresh_suggest(warm):.2f} s |")
+    print("\nThe first Suggest (previews + picture) in a fresh process, and its second:\n")
+    print("| numba's cache | console start | first Suggest | second |")
+    print("|---|---|---|---|")
+    for cache, warm in ((False, False), (False, True), (True, False), (True, True)):
+        first, second = _fresh_suggest(warm, cache)
+        where = "on disk" if cache else "empty (a fresh install)"
+        how = "warm-up thread, done before the press" if warm else "no warm-up"
+        print(f"| {where} | {how} | {first:.2f} s | {second:.2f} s |")
 
 
 PARTS = ("settings and target table", "batch set-up", "stepping", "run ends (pymunk)")
@@ -183,22 +185,27 @@ from app.sim.batch.runs import start_warm_up
 model = pickle.load(open(sys.argv[1], "rb"))
 if sys.argv[2] == "1":
     start_warm_up().join()  # the console's start; the press comes after it
-start = time.perf_counter()
-map_rgb(suggest_gains(Scenario(), model, table1("T<N", 2), grid=True).map)
-print(time.perf_counter() - start)
+for _ in range(2):
+    start = time.perf_counter()
+    map_rgb(suggest_gains(Scenario(), model, table1("T<N", 2), grid=True).map)
+    print(time.perf_counter() - start)
 """
 
 
-def _fresh_suggest(warm: bool) -> float:
-    """Seconds of the first Suggest (previews and picture) in a new interpreter."""
+def _fresh_suggest(warm: bool, cache: bool) -> tuple[float, float]:
+    """Seconds of the first and second Suggest (previews and picture) in a new interpreter;
+    without ``cache``, numba's cache is an empty folder (what a fresh install has)."""
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "model.pkl")
         with open(path, "wb") as f:
             pickle.dump(_MODEL[0], f)
         env = os.environ | {"OPENBLAS_NUM_THREADS": "1"}
+        if not cache:
+            env["NUMBA_CACHE_DIR"] = os.path.join(tmp, "numba")
         out = subprocess.run([sys.executable, "-c", _FRESH, path, "1" if warm else "0"],
                              capture_output=True, text=True, env=env, check=True)  # fmt: skip
-    return float(out.stdout.split()[-1])
+    first, second = (float(v) for v in out.stdout.split()[-2:])
+    return first, second
 
 
 _MODEL: list = []  # the bench's model, for the fresh processes
