@@ -64,33 +64,31 @@ def compiled_available() -> bool:
     return AVAILABLE
 
 
-_WARM = threading.Lock()  # held by the one warm-up of the process
-_warmed = False
+_warmed = False  # the kernel is loaded in this process (warm_up)
+_started = False  # start_warm_up's thread was started
 
 
 def warm_up() -> bool:
     """Load the compiled kernel into this process now (numba's on-disk cache, or a compile
     the first time on a machine: ~7 s), so that the first batch run does not pay for it: one
-    unassisted run of the default scenario. Once per process (later calls return at once);
-    True if this call did it."""
+    unassisted run of the default scenario. Once per process (later calls return at once;
+    two at the same time would both only wait for numba's own compile lock); True if this call
+    did it."""
     global _warmed
-    if not compiled_available() or not _WARM.acquire(blocking=False):
+    if _warmed or not compiled_available():
         return False
-    try:
-        if _warmed:
-            return False
-        AssistedBatch([RunSpec(Scenario(), RecordingKind.UNASSISTED)]).run()
-        _warmed = True
-        return True
-    finally:
-        _WARM.release()
+    AssistedBatch([RunSpec(Scenario(), RecordingKind.UNASSISTED)]).run()
+    _warmed = True
+    return True
 
 
 def start_warm_up() -> threading.Thread | None:
     """:func:`warm_up` on a thread of its own (``batch-warm-up``; it touches nothing but
-    numba's dispatcher), unless done or under way; the thread, or None."""
-    if _warmed or not compiled_available() or _WARM.locked():
+    numba's dispatcher), unless done or started before; the thread, or None."""
+    global _started
+    if _warmed or _started or not compiled_available():
         return None
+    _started = True
     thread = threading.Thread(target=warm_up, name="batch-warm-up", daemon=True)
     thread.start()
     return thread
