@@ -3,8 +3,10 @@
 Tolerances (docs/sweeps.md): positions within 1e-9 m and forces within 1e-6 N over every sample
 of the whole run, the same success, pick and drop times within one control period. The two
 engines do the same operations in the same order, so they differ only where numpy's sin, cos or
-hypot round differently from the C library's (an ulp, ~1e-17 m): the bounds leave 8 orders of
-magnitude for that, while any change to a rule moves a run by micrometres at least.
+hypot round differently from the C library's, and where the compiled step takes a length as
+sqrt(x² + y²) and the elbow's sin/cos from an identity (an ulp each, ~1e-16 m on a run): the
+bounds leave 6 orders of magnitude for that, while any change to a rule moves a run by
+micrometres at least.
 """
 
 from __future__ import annotations
