@@ -83,6 +83,11 @@ def test_a_console_closed_mid_work_leaves_nothing_that_reads_its_files(
     )
     late = [name for at, name in reads if at > closed_at]
     assert late == [], f"read after close by {sorted(set(late))}"
-    assert _wait_for(lambda: not (set(threading.enumerate()) - threads_before), 5), sorted(
-        t.name for t in set(threading.enumerate()) - threads_before
-    )
+
+    # the batch kernel's warm-up serves the whole process (numba's dispatcher), not one console:
+    # on a machine with no numba cache yet it may still be compiling here
+    def left() -> set[threading.Thread]:
+        now = set(threading.enumerate()) - threads_before
+        return {t for t in now if t.name != "batch-warm-up"}
+
+    assert _wait_for(lambda: not left(), 5), sorted(t.name for t in left())
