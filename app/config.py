@@ -280,6 +280,15 @@ class TherapistConfig(_Model):
         description="time constant with which a hand dragged in the console pushes harder "
         "until the slave is where the handle is (the child's pull held back) [s]",
     )
+    drag_speed_limit: float = Field(
+        default=2.8,
+        gt=0.0,
+        le=20.0,
+        description="fastest a hand dragged in the console moves: a human hand's fastest reach in "
+        "the task, a minimum-jerk reach (peak speed 1.875 D/T, Flash and Hogan 1985) across the "
+        "default table's diagonal (D = 0.42 m) in the fastest arm movement time of healthy "
+        "adults (T = 0.28 s, DeGoede et al. 2001, J Gerontol A 56:M584) [m/s]",
+    )
 
 
 class ScriptConfig(_Model):

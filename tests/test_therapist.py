@@ -245,3 +245,84 @@ def test_letting_go_over_b_ends_the_trial_without_the_window():
     assert hand.finished_at < 2.0 + hand.delay + 0.5  # when the slave settled, no window added
     assert rec.duration == pytest.approx(hand.finished_at + s.trial.hold_time, abs=2e-3)
     assert rec.duration < 2.0 + s.trial.rest_window
+
+
+@pytest.mark.parametrize("gap_at", [0.75, 1.1])
+def test_a_gap_in_the_drag_messages_neither_makes_the_hand_leap_nor_its_pull_spike(gap_at):
+    """A drag from A to B in 2.5 s (a minimum-jerk pointer, 20 Hz messages) with no message for
+    0.3 s (a slow browser, a lossy link), early in the reach or at its fastest: over every control
+    step the hand stays under its speed limit, and its pull on the slave (F_th, recorded and
+    learnt from) is no larger than in the same drag without the gap. The hand still ends where
+    the mouse ended, and the token is placed."""
+    s = Scenario()
+    a, b = np.array(s.field.box_a.center), np.array(s.field.box_b.center)
+
+    def path(t):
+        u = min(1.0, t / 2.5)
+        return tuple(a + (10 * u**3 - 15 * u**4 + 6 * u**5) * (b - a))
+
+    every = np.arange(0.05, 3.0, 0.05)
+    gapped = [t for t in every if not gap_at + 1e-6 < t < gap_at + 0.3 - 1e-6]
+    assert max(np.diff(gapped)) == pytest.approx(0.3)
+    runs = {}
+    for name, times in (("smooth", every), ("gap", gapped)):
+        rec, hand = _drag(s, path, times)
+        sig = rec.signals
+        speed = np.hypot(*np.diff(sig["handle_xy"], axis=0).T) / np.diff(rec.t)
+        runs[name] = (rec, speed, np.hypot(*sig["f_therapist_xy"].T), hand)
+    rec, speed, f_th, hand = runs["gap"]
+    _, smooth_speed, smooth_f, _ = runs["smooth"]
+    limit = s.therapist.drag_speed_limit
+    # (before: 28-92 m/s over one step, F_th up to the 20 N force limit)
+    assert speed.max() <= limit + 1e-9
+    assert speed.max() <= 1.1 * smooth_speed.max()  # the mouse's own pace, no catching up
+    # 1 %: the same motion sampled 0.3 s later at other instants of the 1 kHz loop
+    assert f_th.max() <= 1.01 * smooth_f.max()
+    assert rec.token_in_b and rec.stopped == "placed"
+    # the hand (before its correction of the child's pull) ends where the mouse ended
+    plain = DraggedHand(tuple(a), bounds=hand.bounds)
+    times = list(gapped)
+    for k in range(4000):
+        while times and times[0] <= k * 1e-3:
+            plain.set(*path(times.pop(0)), k * 1e-3)
+        end = plain.hand(k * 1e-3, 0.0, 0.0, 1e-3)
+    assert end == pytest.approx((*path(3.0), 0.0, 0.0), abs=1e-12)
+
+
+def test_a_burst_of_late_positions_moves_the_hand_at_most_at_its_speed_limit():
+    """Five positions held back by a retransmission arrive within 4 ms: the hand goes on to the
+    newest at the speed limit, not in one step, and ends there."""
+    limit = 0.5  # [m/s]
+    hand = DraggedHand((0.0, 0.0), bounds=(-1, 1, -1, 1), delay=0.1, speed_limit=limit)
+    t, k, xs = 0.0, 0, []
+    for i in range(1, 4):
+        hand.set(0.01 * i, 0.0, 0.05 * i)  # 0.2 m/s, then nothing until 0.5 s
+    while t < 1.5:
+        if t >= 0.5 and k < 5:
+            hand.set(0.03 + 0.01 * (k + 1), 0.0, t)  # 0.04 .. 0.08 m, 1 ms apart
+            k += 1
+        xs.append(hand.hand(t, 0.0, 0.0, 1e-3)[0])
+        t = round(t + 1e-3, 9)
+    step = np.abs(np.diff(xs)) / 1e-3
+    assert step.max() <= limit + 1e-9
+    assert step.max() == pytest.approx(limit)  # the burst would have been faster
+    assert xs[-1] == pytest.approx(0.08)
+    with pytest.raises(ValueError, match="speed limit"):
+        DraggedHand((0.0, 0.0), bounds=(-1, 1, -1, 1), speed_limit=0.0)
+
+
+def test_the_loop_s_copy_of_a_paced_hand_plays_on_where_the_console_s_left_off():
+    """The hand pickled into the loop's process mid-drag (its playback clock and the held
+    positions with it) gives the same hand at the next steps as the original."""
+    import pickle
+
+    hand = DraggedHand((0.0, 0.0), bounds=(-1, 1, -1, 1), delay=0.1)
+    for i in range(1, 4):
+        hand.set(0.01 * i, 0.0, 0.05 * i)
+    for k in range(300):
+        hand.hand(k * 1e-3, 0.0, 0.0, 1e-3)
+    hand.set(0.1, 0.0, 0.45)  # after a 0.3 s gap
+    copy = pickle.loads(pickle.dumps(hand))
+    assert copy.forward is None
+    for k in range(300, 900):
+        assert copy.hand(k * 1e-3, 0.0, 0.0, 1e-3) == hand.hand(k * 1e-3, 0.0, 0.0, 1e-3)
