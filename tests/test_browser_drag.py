@@ -228,3 +228,27 @@ def test_a_tab_closed_mid_drag_lets_go_of_the_hand_within_a_second(chromium, con
         print(f"closed tab: let go {took * 1e3:.0f} ms after page.close()")
         assert took <= 1.0
         context.close()
+
+
+def _fastest_hand(trial) -> float:
+    """The hand's fastest speed over one control step of a stored trial [m/s]."""
+    xy, t = np.asarray(trial.handle_xy, float), np.asarray(trial.t, float)
+    return float((np.hypot(*np.diff(xy, axis=0).T) / np.diff(t)).max())
+
+
+def test_a_drag_with_mouse_moves_0_3_s_apart_moves_the_hand_at_a_hand_s_pace(chromium, console):
+    """One mouse move every 0.3 s (gaps longer than the hand's 0.1 s delay, as a slow browser
+    leaves): the token is placed and the hand, which leapt tens of m/s over one step at each
+    gap before, stays under its speed limit. (On a loaded machine the loop's process can take
+    several moves in one step of its clock: the limit is then what holds the hand back.)"""
+    limit = console.state.scenario.therapist.drag_speed_limit
+    with console_page(chromium, console) as page:
+        page.add_style_tag(content=NO_NOTICES)
+        page.wait_for_timeout(1500)
+        client = next(iter(console.server.get_clients().values()))
+        results = [demonstrate(page, console, client, 3.0, bend, every=0.3) for bend in (0, 50)]
+    fastest = [_fastest_hand(r["trial"]) for r in results]
+    print(f"mouse moves 0.3 s apart: fastest hand {np.round(fastest, 3)} m/s (limit {limit})")
+    assert any(r["placed"] for r in results)
+    # 1e-3 m/s: the stored positions are float32 (~1e-8 m at 0.1 m), over 1 ms steps
+    assert max(fastest) <= limit + 1e-3

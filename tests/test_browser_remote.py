@@ -12,8 +12,9 @@ from browser import number_input, wait_until
 from lossy_proxy import LossyProxy
 from test_browser import NO_NOTICES
 from test_browser_drag import demonstrate
-from test_remote import LOCKOUT_S, OBSERVER, THERAPIST, remote_console
+from test_remote import LOCKOUT_S, OBSERVER, THERAPIST, client_for, remote_console
 
+from app.console.login import login_cookie
 from app.sim.therapist import drop_zone_half
 
 # [m/s]: faster than a hand carries a token (these drags: ~0.1 m/s on average; a child's reach
@@ -144,9 +145,43 @@ def test_a_demonstration_dragged_through_a_slow_lossy_network_places_the_token(c
     assert len(placed) >= 2
     for r in placed:
         assert np.all(np.abs(np.asarray(r["trial"].slave_xy[-1]) - b) <= zone + 1e-9)
-    for r in results:  # late positions do not make the slave leap
+    limit = console.state.scenario.therapist.drag_speed_limit
+    for r in results:  # late positions make neither the slave nor the hand leap
         assert _fastest(r["trial"], "slave_xy") < HAND_SPEED_MAX
-    # (The hand itself, app/sim/therapist.py's DraggedHand, does leap when a drag position comes
-    # more than its delay after the one before: measured with and without the proxy alike, at
-    # 36-92 m/s over one step, a slow software-rendered browser's gaps being as long as the
-    # network's. The coupling and the slave's dynamics smooth it; its speed is printed above.)
+        # (the hand leapt 36-92 m/s over one step before it played late positions back at the
+        # drag's pace; 1e-3 m/s: float32 positions over 1 ms steps)
+        assert _fastest(r["trial"], "handle_xy") <= limit + 1e-3
+
+
+def test_log_out_ends_the_login_and_brings_the_page_to_the_login_page(chromium, tmp_path):
+    """The therapist presses *Log out* at the bottom of the panel: the page is the login page,
+    reloading it stays there, the console has no client left, and the login's old cookie no
+    longer opens a websocket."""
+    from websockets.exceptions import InvalidStatus
+
+    with remote_console(tmp_path) as (console, trust):
+        context, page = new_page(chromium)
+        try:
+            log_in(page, console.url, *THERAPIST)
+            wait_until(lambda: len(console.server.get_clients()) == 1, 30, "the console to open")
+            page.add_style_tag(content=NO_NOTICES)
+            name = login_cookie(console.server.get_port())
+            (kept,) = [c for c in context.cookies() if c["name"] == name]
+            link = page.get_by_role("link", name="Log out")
+            assert "anna" in link.locator("xpath=..").inner_text(timeout=20_000)
+            link.click(timeout=20_000)
+            page.wait_for_url("**/login", timeout=20_000)
+            wait_until(lambda: console.server.get_clients() == {}, 10, "the tab to be closed")
+            assert [c for c in context.cookies() if c["name"] == name] == []
+            page.reload()
+            assert page.url.endswith("/login")
+            assert page.get_by_role("heading", name="Log in to the console").is_visible()
+            try:  # the old cookie, as a copy of it would be sent
+                client_for(console, trust, f"{name}={kept['value']}")
+            except InvalidStatus as refused:
+                assert refused.response.status_code == 403
+            else:
+                raise AssertionError("the logged-out cookie opened a websocket")
+            assert console.server.get_clients() == {}
+        finally:
+            context.close()

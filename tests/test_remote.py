@@ -13,6 +13,7 @@ import json
 import ssl
 import time
 
+import numpy as np
 import pytest
 import viser
 from viser import _messages as vm
@@ -32,7 +33,7 @@ from app.accounts import (
 )
 from app.cli import main
 from app.config import LoginConfig
-from app.console.login import LOGIN_PATH, RemoteSetup, login_cookie
+from app.console.login import CHECK_S, LOGIN_PATH, LOGOUT_PATH, RemoteSetup, login_cookie
 from app.console.server import build_console, serve
 from app.console.tls import self_signed
 from app.report.html import UNKNOWN_ACTOR, render_report
@@ -289,6 +290,78 @@ def test_an_observer_changes_nothing_but_the_emergency_stop_which_works(remote):
     therapist.close()
 
 
+def _camera_positions(client: RawClient, since: int) -> list[tuple[float, ...]]:
+    """The camera positions the console sent ``client`` after its ``since``-th message."""
+    return [tuple(m["position"]) for m in client.received[since:]
+            if m.get("type") == "SetCameraPositionMessage"]  # fmt: skip
+
+
+def test_an_observer_s_view_buttons_move_its_own_camera_and_nothing_else(remote):
+    """Reset view and Top view move the pressing tab's camera; an observer may press them (they
+    change nothing for anyone else), and still cannot change a gain."""
+    from app.console import camera
+    from app.console.camera import View
+
+    console, trust = remote
+    _, _, dad = log_in(console, trust, *OBSERVER)
+    _, _, anna = log_in(console, trust, *THERAPIST)
+    watcher = client_for(console, trust, dad)
+    assert wait_until(lambda: len(console.server.get_clients()) == 1, 10)
+    watcher_id = next(iter(console.server.get_clients()))
+    therapist = client_for(console, trust, anna)
+    assert wait_until(lambda: len(console.server.get_clients()) == 2, 10)
+    therapist_id = next(c for c in console.server.get_clients() if c != watcher_id)
+    clients = console.server.get_clients()
+    time.sleep(1.0)  # the connection's own camera set-up has been sent
+    buttons, scenario = console.view.buttons, console.state.scenario
+    top, task = camera.view_of(scenario, View.TOP), camera.view_of(scenario, View.TASK)
+    seen = (len(watcher.received), len(therapist.received))
+    gain = next(iter(console.gains.sliders.values()))
+    before = gain.value
+    _press(watcher, buttons, "Top view")
+    assert wait_until(lambda: np.allclose(clients[watcher_id].camera.position, top.position), 5)
+    assert wait_until(lambda: any(np.allclose(p, top.position)
+                                  for p in _camera_positions(watcher, seen[0])), 5)  # fmt: skip
+    _press(watcher, buttons, "Reset view")
+    assert wait_until(lambda: np.allclose(clients[watcher_id].camera.position, task.position), 5)
+    _press(watcher, gain, before / 2 if before else 1.0)  # a gain: still dropped
+    time.sleep(1.0)
+    assert gain.value == before
+    assert _camera_positions(therapist, seen[1]) == []  # the therapist's view did not move
+    assert not np.allclose(clients[therapist_id].camera.position, top.position)
+    assert console.state.session.events == []  # nothing recorded
+    # the therapist's own press moves hers, not the observer's
+    seen = (len(watcher.received), len(therapist.received))
+    _press(therapist, buttons, "Top view")
+    assert wait_until(lambda: np.allclose(clients[therapist_id].camera.position, top.position), 5)
+    time.sleep(0.5)
+    assert _camera_positions(watcher, seen[0]) == []
+    watcher.close()
+    therapist.close()
+
+
+def test_logging_out_ends_the_login_and_closes_its_websocket_at_once(remote):
+    console, trust = remote
+    _, _, cookie = log_in(console, trust, *OBSERVER)
+    _, _, other = log_in(console, trust, *OBSERVER)  # the same account in another browser
+    watcher = client_for(console, trust, cookie)
+    assert wait_until(lambda: len(console.server.get_clients()) == 1, 10)
+    status, headers, _ = https_get(console, trust, LOGOUT_PATH, {"Cookie": cookie})
+    assert status == 303 and headers["Location"] == LOGIN_PATH
+    assert "Max-Age=0" in headers["Set-Cookie"] and headers["Set-Cookie"].startswith(
+        f"{login_cookie(port(console))}=;"
+    )
+    began = time.monotonic()
+    assert watcher.closed.wait(5)
+    # closed by the log-out itself, not at the next check (every CHECK_S = 2 s) of ended logins
+    assert time.monotonic() - began < CHECK_S / 2
+    with pytest.raises(InvalidStatus) as refused:  # the old cookie opens no websocket
+        client_for(console, trust, cookie)
+    assert refused.value.response.status_code == 403
+    assert https_get(console, trust, "/", {"Cookie": cookie})[0] == 303
+    assert https_get(console, trust, "/", {"Cookie": other})[0] == 200  # only that login ended
+
+
 def test_a_login_that_expires_or_whose_account_goes_disconnects(remote, tmp_path):
     console, trust = remote
     _, _, cookie = log_in(console, trust, *OBSERVER)
@@ -317,3 +390,24 @@ def test_events_of_a_local_console_say_local_and_of_old_files_unknown(console, d
     old = Session.model_validate(data)  # a file from before accounts: no "by"
     assert old.events[0].by is None
     assert UNKNOWN_ACTOR in render_report(old)
+
+
+def _html_of(client: RawClient) -> str:
+    return " ".join(m["props"]["content"] for m in client.received
+                    if m.get("type") == "GuiHtmlMessage")  # fmt: skip
+
+
+def test_only_a_logged_in_tab_is_offered_log_out(remote, console):
+    """A remote tab's panel has a *Log out* link naming its account; a local console (no
+    login) has none."""
+    remote_console_, trust = remote
+    _, _, cookie = log_in(remote_console_, trust, *OBSERVER)
+    watcher = client_for(remote_console_, trust, cookie)
+    assert wait_until(lambda: 'href="/logout"' in _html_of(watcher), 10)
+    assert "<b>dad</b> (observer)" in _html_of(watcher)
+    local = RawClient(console.url)
+    assert wait_until(lambda: len(console.server.get_clients()) == 1, 10)
+    time.sleep(1.0)  # the panels have been sent
+    assert "Colour key" in str(local.received) and "/logout" not in _html_of(local)
+    watcher.close()
+    local.close()

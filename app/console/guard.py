@@ -211,15 +211,19 @@ def restrict_roles(
     server: viser.ViserServer,
     may_control: Callable[[int], bool],
     stop_uuids: Callable[[], set[str]],
+    own_view_uuids: Callable[[], set[str]] = frozenset,
 ) -> None:
     """Drop every message of a client that may not control (an observer, or a client whose
-    login is unknown) except a press of an emergency stop (a button in ``stop_uuids()``).
+    login is unknown) except a press of an emergency stop (a button in ``stop_uuids()``) or of
+    a button that moves the pressing tab's own camera (``own_view_uuids()``: the view buttons,
+    whose callback acts on ``event.client.camera`` only and changes nothing for anyone else).
 
     viser dispatches each client message to the server's handlers (GUI values, button
     presses, drags of the transform controls, uploads, scene clicks) and to the client's own
     (its camera, which an observer keeps). The filter is put in front of the first: nothing an
-    observer sends reaches a console callback but the stop. A dropped value is sent back to
-    that client alone, so that its page shows the server's value again.
+    observer sends reaches a console callback but the stop and its own view's buttons. A
+    dropped value is sent back to that client alone, so that its page shows the server's value
+    again.
     """
     interface = server._websock_server  # viser 1.1.1's WebsockServer
     original = interface._handle_incoming_message
@@ -231,10 +235,10 @@ def restrict_roles(
             return
         if (
             isinstance(message, _messages.GuiUpdateMessage)
-            and message.uuid in stop_uuids()
+            and (message.uuid in stop_uuids() or message.uuid in own_view_uuids())
             and set(message.updates) == {"value"}
         ):
-            await original(client_id, message)  # the E-stop: on through guard_gui_updates
+            await original(client_id, message)  # the E-stop, its own view: on through the guard
             return
         log.warning("%s from client %s (an observer) dropped", type(message).__name__, client_id)
         if isinstance(message, _messages.GuiUpdateMessage):

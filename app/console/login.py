@@ -16,7 +16,9 @@ A remote console is reached over the network, so the launch's secret of app/cons
   ``LoginConfig.session_s``; every other request (the page, its files, the websocket) needs it,
   else an HTTP page is sent on to ``/login`` and a websocket is refused (403) before any
   message;
-- ``/logout`` ends the login;
+- ``/logout`` ends the login (the server forgets it, its websockets are closed, the cookie is
+  cleared) and sends the page on to ``/login``; every logged-in tab has a *Log out* link to it
+  at the bottom of its panel (:func:`offer_log_out`), with the account it is logged in as;
 - each accepted websocket keeps its login (:meth:`LoginGate.login_of`); every
   ``CHECK_S`` seconds a websocket whose login expired, or whose account was removed from the
   file, is closed.
@@ -115,7 +117,8 @@ LOGIN_PAGE = """<!doctype html><html lang="en"><head><meta charset="utf-8">
 <body style="font: 16px sans-serif; margin: 3em; max-width: 28em">
 <h1>Log in to the console</h1>
 <p>With the name and password the therapist gave you. A parent or a colleague who watches
-sees the robots, the plots and the table, and can press only the emergency stop.</p>
+sees the robots, the plots and the table, can move their own view, and can press only the
+emergency stop.</p>
 <form id="login">
 <p><label for="name">Name</label><br><input id="name" name="name" autocomplete="username"
 required style="font-size: 16px; width: 100%"></p>
@@ -264,7 +267,7 @@ class LoginGate:
             )
         token = _cookie_token(request.headers, login_cookie(port))
         if not websocket and path == LOGOUT_PATH:
-            self.logins.end(token)
+            self.log_out(token)
             return _to_login(clear=login_cookie(port))
         login = self.logins.find(token)
         if login is None:
@@ -276,6 +279,20 @@ class LoginGate:
                 asyncio.get_running_loop().call_later(CHECK_S, self._watch)
             return None
         return console_files(connection, request, viser_handler)
+
+    def log_out(self, token: str | None) -> None:
+        """End the login of ``token`` (none: nothing) and close its websockets now (on viser's
+        event loop), not at the next check."""
+        login = self.logins.find(token)
+        self.logins.end(token)
+        if login is None:
+            return
+        log.info("console: %s logged out", login.name)
+        loop = asyncio.get_running_loop()
+        for connection, held in list(self._by_connection.items()):
+            if held is login:
+                self._by_connection.pop(connection, None)
+                loop.create_task(connection.close(CLOSE_EXPIRED, "logged out"))
 
     async def _log_in(self, connection: ServerConnection, given: str, port: int) -> Response:
         pair = _basic(given)
@@ -331,6 +348,35 @@ class LoginGate:
                 log.info("console: the login of %s ended: disconnected", login.name)
                 loop.create_task(connection.close(CLOSE_EXPIRED, "login ended"))
         loop.call_later(CHECK_S, self._watch)
+
+
+LOG_OUT_ORDER = 1e9  # after every folder: the bottom of the panel
+LOG_OUT_HTML = (
+    '<p style="margin: 0.5em 0; font-size: 0.875rem">Logged in as <b>{name}</b> ({role}). '
+    '<a id="console-log-out" href="{path}" style="margin-left: 0.5em; padding: 0.25em 0.75em; '
+    "border: 1px solid #868e96; border-radius: 4px; color: inherit; text-decoration: none; "
+    'white-space: nowrap">Log out</a></p>'
+)
+
+
+def offer_log_out(server, login_of: Callable[[int], Login | None]) -> None:
+    """Give each tab that connects with a login (``login_of(client_id)``) a *Log out* link at the
+    bottom of its own panel, naming the account: following it (``LOGOUT_PATH``) ends the login
+    and brings the page to the login page. A tab without a login (a local console) gets none."""
+
+    def offer(client) -> None:
+        login = login_of(client.client_id)
+        if login is None:
+            return
+        text = LOG_OUT_HTML.format(
+            name=html.escape(login.name), role=html.escape(str(login.role)), path=LOGOUT_PATH
+        )
+        try:
+            client.gui.add_html(text, order=LOG_OUT_ORDER)
+        except Exception:  # the tab left at once
+            log.debug("log-out link to a gone client dropped")
+
+    server.on_client_connect(offer)
 
 
 def _refused(why: str) -> Response:

@@ -26,7 +26,7 @@ from app.console.access import (
 )
 from app.console.app import Console
 from app.console.guard import guard_gui_updates, limit_uploads, restrict_roles
-from app.console.login import LoginGate, RemoteSetup, tls_context, tls_start
+from app.console.login import LoginGate, RemoteSetup, offer_log_out, tls_context, tls_start
 from app.console.loop import LoopKind
 from app.console.state import IMPORT_LIMIT_BYTES, ConsoleState
 from app.console.tls import fingerprint
@@ -110,7 +110,9 @@ def build_console(
             console.account_of = _accounts_of(server, gate)
             controls = _controls(server, gate)
             restrict_roles(server, controls,
-                           lambda: {b._impl.uuid for b in console.safety.stop_buttons})  # fmt: skip
+                           lambda: {b._impl.uuid for b in console.safety.stop_buttons},
+                           lambda: console.view.own_view_uuids)  # fmt: skip
+            offer_log_out(server, lambda client_id: _login(server, gate, client_id))
             server.on_client_connect(lambda client: controls(client.client_id) or console.notify(
                 "Watching", OBSERVER_NOTICE, "info", client))  # fmt: skip
             console.url = "https" + address.removeprefix("http") + "/"
@@ -123,8 +125,8 @@ def build_console(
 
 
 OBSERVER_NOTICE = (
-    "You are logged in as an observer: you see the session as it goes, and only the "
-    "emergency stop works here."
+    "You are logged in as an observer: you see the session as it goes; only the emergency "
+    "stop and your own view's buttons (Reset view, Top view) work here."
 )
 
 

@@ -357,9 +357,10 @@ class DraggedHand:
         return x, y
 
     def _pace_gap(self, samples: deque, t: float, x: float, y: float) -> None:
-        """(Under the lock.) A sample (t, x, y) more than the delay after the one before: the
-        hand holds there until the time the mouse took to come at the pace of the drag before
-        the gap (at least a drag period, at most the gap), so it moves at that pace."""
+        """(Under the lock.) A sample (t, x, y) more than the delay (and two drag periods) after
+        the one before: the hand holds there until the time the mouse took to come at the pace
+        of the drag before the gap (at least a drag period, at most the gap), so it moves at
+        that pace."""
         tp, xp, yp = samples[-1]
         gap = t - tp
         if gap <= max(self.delay, 2.0 * self.FIRST_SAMPLE_BEFORE):

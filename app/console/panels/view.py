@@ -95,13 +95,21 @@ class ViewPanel:
         except Exception as e:  # the tab left at once
             self.console.report(e, client, "setting up the view")
 
+    @property
+    def own_view_uuids(self) -> set[str]:
+        """The buttons that move only the pressing tab's camera (an observer may press them:
+        guard.restrict_roles)."""
+        return {self.buttons._impl.uuid}
+
     def _clicked(self, event: viser.GuiEvent) -> None:
         # the camera is the clicking tab's own: nothing shared changes, so not on the owner
         view = VIEW_BUTTONS.get(event.target.value)
         try:
             if view is None:
                 raise ValueError(f"no such view: {event.target.value!r}")
-            self.show(view, event.client)
+            if event.client is None:  # a press with no tab: no camera of its own to move
+                raise ValueError("a view button pressed with no tab: no camera moved")
+            self.show(view, event.client)  # that tab's camera only, never every tab's
         except Exception as e:
             self.console.report(e, event.client, "view")
 
