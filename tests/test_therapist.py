@@ -273,6 +273,9 @@ def test_a_gap_in_the_drag_messages_neither_makes_the_hand_leap_nor_its_pull_spi
     rec, speed, f_th, hand = runs["gap"]
     _, smooth_speed, smooth_f, _ = runs["smooth"]
     limit = s.therapist.drag_speed_limit
+    print(f"gap at {gap_at} s: fastest hand {speed.max():.3f} m/s (smooth "
+          f"{smooth_speed.max():.3f}), F_th at most {f_th.max():.2f} N (smooth "
+          f"{smooth_f.max():.2f})")  # fmt: skip
     # (before: 28-92 m/s over one step, F_th up to the 20 N force limit)
     assert speed.max() <= limit + 1e-9
     assert speed.max() <= 1.1 * smooth_speed.max()  # the mouse's own pace, no catching up
