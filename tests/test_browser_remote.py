@@ -146,6 +146,14 @@ def test_a_demonstration_dragged_through_a_slow_lossy_network_places_the_token(c
     for r in placed:
         assert np.all(np.abs(np.asarray(r["trial"].slave_xy[-1]) - b) <= zone + 1e-9)
     limit = console.state.scenario.therapist.drag_speed_limit
+    for r in results:  # where the hand was fastest: [s] into the trial, and its step [mm]
+        xy, t = np.asarray(r["trial"].handle_xy, float), np.asarray(r["trial"].t, float)
+        step = np.hypot(*np.diff(xy, axis=0).T)
+        i = int(np.argmax(step))
+        print(
+            f"trial {r['trial'].id}: fastest hand at {t[i]:.3f} s of {t[-1]:.1f} s, "
+            f"{1e3 * step[i]:.2f} mm; steps over 1 m/s: {int((step / np.diff(t) > 1).sum())}"
+        )
     for r in results:  # late positions make neither the slave nor the hand leap
         assert _fastest(r["trial"], "slave_xy") < HAND_SPEED_MAX
         # (the hand leapt 36-92 m/s over one step before it played late positions back at the

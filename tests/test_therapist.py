@@ -88,8 +88,8 @@ def test_the_dragged_hand_starts_on_its_first_move_and_ramps_to_it():
     x, _, vx, _ = hand.drag_position(0.1 - ramp / 2)
     assert x == pytest.approx(0.005) and vx == pytest.approx(0.01 / ramp)
     assert hand.drag_position(0.1)[:2] == (0.01, 0.0)
-    hand.set(0.02, 0.0, 0.001)  # the next drag, a millisecond later, is followed
-    assert hand.drag_position(0.101)[:2] == (0.02, 0.0)
+    hand.set(0.02, 0.0, 0.05)  # the next drag, a drag period later, is followed
+    assert hand.drag_position(0.15)[:2] == pytest.approx((0.02, 0.0))
 
 
 def _held_on_b(scenario: Scenario, corrected: bool, seconds: float = 2.0):
@@ -292,24 +292,34 @@ def test_a_gap_in_the_drag_messages_neither_makes_the_hand_leap_nor_its_pull_spi
     assert end == pytest.approx((*path(3.0), 0.0, 0.0), abs=1e-12)
 
 
-def test_a_burst_of_late_positions_moves_the_hand_at_most_at_its_speed_limit():
-    """Five positions held back by a retransmission arrive within 4 ms: the hand goes on to the
-    newest at the speed limit, not in one step, and ends there."""
-    limit = 0.5  # [m/s]
-    hand = DraggedHand((0.0, 0.0), bounds=(-1, 1, -1, 1), delay=0.1, speed_limit=limit)
-    t, k, xs = 0.0, 0, []
-    for i in range(1, 4):
-        hand.set(0.01 * i, 0.0, 0.05 * i)  # 0.2 m/s, then nothing until 0.5 s
-    while t < 1.5:
-        if t >= 0.5 and k < 5:
-            hand.set(0.03 + 0.01 * (k + 1), 0.0, t)  # 0.04 .. 0.08 m, 1 ms apart
-            k += 1
+def _steps(hand: DraggedHand, arrivals, until: float) -> np.ndarray:
+    """The hand's x at every 1 ms step to ``until``, positions (t, x) set as they come."""
+    t, xs, pending = 0.0, [], list(arrivals)
+    while t < until:
+        while pending and pending[0][0] <= t:
+            hand.set(pending.pop(0)[1], 0.0, t)
         xs.append(hand.hand(t, 0.0, 0.0, 1e-3)[0])
         t = round(t + 1e-3, 9)
-    step = np.abs(np.diff(xs)) / 1e-3
-    assert step.max() <= limit + 1e-9
-    assert step.max() == pytest.approx(limit)  # the burst would have been faster
+    return np.asarray(xs)
+
+
+def test_a_burst_of_late_positions_is_followed_at_the_drag_s_pace_and_never_faster_than_a_hand():
+    """Positions held back by a retransmission arrive together, 1 ms apart: the hand follows
+    them at the pace the drag had before (0.2 m/s), not in one step, and ends at the newest; a
+    position too far for that pace (0.5 m at once) is followed at the speed limit."""
+    limit = 0.5  # [m/s]
+    hand = DraggedHand((0.0, 0.0), bounds=(-1, 1, -1, 1), delay=0.1, speed_limit=limit)
+    before = [(0.05 * i, 0.01 * i) for i in range(1, 4)]  # 0.2 m/s, then nothing until 0.5 s
+    burst = [(0.5 + 1e-3 * k, 0.04 + 0.01 * k) for k in range(5)]  # 0.04 .. 0.08 m
+    xs = _steps(hand, before + burst, 1.5)
+    speed = np.abs(np.diff(xs)) / 1e-3
+    assert speed.max() == pytest.approx(0.2, rel=0.02)  # the drag's pace (before: 10 m/s)
     assert xs[-1] == pytest.approx(0.08)
+    far = DraggedHand((0.0, 0.0), bounds=(-1, 1, -1, 1), delay=0.1, speed_limit=limit)
+    xs = _steps(far, [*before, (0.5, 0.04), (0.501, 0.54)], 2.5)
+    speed = np.abs(np.diff(xs)) / 1e-3
+    assert speed.max() <= limit + 1e-9 and speed.max() == pytest.approx(limit)
+    assert xs[-1] == pytest.approx(0.54)
     with pytest.raises(ValueError, match="speed limit"):
         DraggedHand((0.0, 0.0), bounds=(-1, 1, -1, 1), speed_limit=0.0)
 

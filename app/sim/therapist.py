@@ -217,10 +217,11 @@ class DraggedHand:
     first move; the whole gap at most), so it neither leaps nor crawls. The lag so gained is
     made up only where the drag is still or nearly so (played up to ``CATCH_UP_RATE`` times
     faster while the hand stays under half the rest speed): where it moves, the hand moves at
-    the mouse's pace and pulls the slave as the same drag without the gap would. Whatever
-    arrives (a burst of samples after a retransmission), the hand never moves faster than
-    ``speed_limit`` (``TherapistConfig.drag_speed_limit``, a human hand's fastest reach) over a
-    control step: it goes on at that speed until it is back on the drag.
+    the mouse's pace and pulls the slave as the same drag without the gap would. A sample that
+    comes too soon after the one before for any hand (a burst after a retransmission) is given
+    the time the mouse took at the drag's pace (``_paced``). Whatever arrives, the hand never
+    moves faster than ``speed_limit`` (``TherapistConfig.drag_speed_limit``, a human hand's
+    fastest reach) over a control step: it goes on at that speed until it is back on the drag.
 
     The trial starts when the hand first moves (``moved``: a drag more than ``MOVE_THRESHOLD``
     from the start); the hand ramps from the start to that first sample over one drag period.
@@ -273,6 +274,7 @@ class DraggedHand:
         self.start = (x, y)
         self.moved = False  # set once, by the drag that starts the trial
         self._released = False  # the mouse button is up: no drag message can come
+        self._arrived = -math.inf  # when the newest accepted sample came [s]
         self._samples: deque[tuple[float, float, float]] = deque([(0.0, x, y)], maxlen=100_000)
         # (control loop only) the slave's last position, and since when hand and slave rest
         self._slave: tuple[float, float] | None = None
@@ -340,10 +342,11 @@ class DraggedHand:
                 # to it instead of jumping, and later samples (t on) are never stale
                 samples[0] = (float(t) - self.FIRST_SAMPLE_BEFORE, *self.start)
                 self.moved = True
-            if t < samples[-1][0]:
+            if t < self._arrived:
                 return x, y  # stale: a newer position is already known
-            self._pace_gap(samples, float(t), x, y)
-            samples.append((float(t), x, y))
+            self._arrived = t = float(t)
+            self._pace_gap(samples, t, x, y)
+            samples.append((self._paced(samples, t, x, y), x, y))
             self._released = False  # a drag moves it: the button is down
             self.holding = True  # a drag takes hold again after a let-go
             keep = t - 2.0 * self.delay  # what a query up to a delay late may still need
@@ -374,6 +377,26 @@ class DraggedHand:
         move = min(max(move, self.FIRST_SAMPLE_BEFORE), gap)
         if move < gap:
             samples.append((t - move, xp, yp))  # held until then
+
+    def _paced(self, samples: deque, t: float, x: float, y: float) -> float:
+        """(Under the lock.) The drag time of a sample (x, y) that came at t: t, unless it came
+        too soon after the one before for any hand (faster than ``speed_limit``: held back and
+        delivered with others, a burst). Then it is given the time the mouse took at the pace of
+        the drag before it (one drag period after a still mouse, two delays at most), so the
+        hand follows the burst at that pace, not at its speed limit."""
+        tp, xp, yp = samples[-1]
+        dist = math.hypot(x - xp, y - yp)
+        if t > tp and dist <= self.speed_limit * (t - tp):
+            return t
+        if dist == 0.0:
+            return max(t, tp)
+        pace = 0.0
+        if len(samples) > 1 and tp > samples[-2][0]:
+            tb, xb, yb = samples[-2]
+            pace = math.hypot(xp - xb, yp - yb) / (tp - tb)
+        move = dist / pace if pace > 0.0 else self.FIRST_SAMPLE_BEFORE
+        move = min(max(move, dist / self.speed_limit), 2.0 * self.delay)
+        return max(t, tp + move)
 
     def release(self) -> None:
         """The mouse button is up (the drag's end): no message can move the hand until the next
