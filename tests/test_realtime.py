@@ -19,7 +19,7 @@ from app.realtime.client import LoopProcess
 from app.realtime.process import Options
 from app.realtime.ring import SampleRing
 from app.realtime.timing import LATE_S, DeadlineCounter, LoopTiming
-from app.sim.therapist import DraggedHand
+from app.sim.dragged import DraggedHand
 from app.sim.world import World
 
 U, D = RecordingKind.UNASSISTED, RecordingKind.DEMONSTRATION

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from app.config import Scenario
-from app.sim.therapist import DraggedHand, TherapistCoupling, drop_zone_half, scripted_therapist
+from app.sim.dragged import DraggedHand
+from app.sim.therapist import TherapistCoupling, drop_zone_half, scripted_therapist
 from app.sim.world import World
 
 

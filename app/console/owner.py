@@ -11,7 +11,7 @@ listeners are told what changed, on the owner thread, holding no lock.
 
 The only things shared with other threads are the emergency-stop latch (a byte of shared
 memory the simulated world reads at every step, in the loop's process too), the command queue,
-the therapist's dragged hand (:class:`~app.sim.therapist.DraggedHand`, with its own lock) and the
+the therapist's dragged hand (:class:`~app.sim.dragged.DraggedHand`, with its own lock) and the
 loop process's client (:class:`~app.realtime.client.LoopProcess`, with its own condition).
 """
 

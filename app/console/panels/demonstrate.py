@@ -22,7 +22,7 @@ from app.console.state import SESSION, SETTINGS, TRIALS
 from app.kinds import RecordingKind
 from app.pipeline import next_id
 from app.session import Recording
-from app.sim.therapist import DraggedHand
+from app.sim.dragged import DraggedHand
 from app.sim.world import Pose
 
 if TYPE_CHECKING:
