@@ -48,11 +48,11 @@ class Role(StrEnum):
     """What an account may do in the console."""
 
     THERAPIST = "therapist"  # every control
-    OBSERVER = "observer"  # sees the view, the plots and the table; only the emergency stop
+    OBSERVER = "observer"  # sees the view, plots and table; may press the E-stop and its own view
 
     @property
     def controls(self) -> bool:
-        """True if this role may change anything (an observer may only press the E-stop)."""
+        """True if this role may change anything (an observer: the E-stop and its own camera)."""
         return self is Role.THERAPIST
 
 
