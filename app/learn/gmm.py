@@ -1,4 +1,4 @@
-"""GMM of the demonstrations over [x1, x2, t], (6)-(9), fitted by EM with scikit-learn.
+"""GMM of the demonstrations over [x1, x2, t], (6)-(9), fitted by EM.
 
 Regularisation is given in physical units: ``reg_position**2`` (m^2) is added to each position
 variance and ``reg_time**2`` (s^2) to the time variance of every component. scikit-learn adds one
@@ -6,17 +6,56 @@ scalar ``reg_covar`` to every diagonal entry, so the data are fitted in units of
 (x / reg_position, t / reg_time) with ``reg_covar = 1``, and the parameters are mapped back.
 Initialisation is deterministic: the time axis is cut into K equal slices and each
 component starts at its slice's mean and covariance (the usual start for trajectory GMMs).
+
+The EM is :func:`app.learn.em.fit_em`: scikit-learn's ``GaussianMixture`` algorithm (full
+covariances, this start, one initialisation, its stopping rule) with the sums over the
+components vectorised, several times faster on a trajectory's few thousand samples.
+``TrajectoryGMM(em=EM.SKLEARN)`` fits with scikit-learn itself (the tests and
+``bench/batch_bench.py`` compare the two).
 """
 
 from __future__ import annotations
 
 import warnings
+from enum import StrEnum
 
 import numpy as np
-from sklearn.exceptions import ConvergenceWarning
-from sklearn.mixture import GaussianMixture
 
 from app.learn.dataset import LearningInputError
+from app.learn.em import EMResult, fit_em
+
+
+class EM(StrEnum):
+    """Which implementation of the same EM fits the GMM."""
+
+    NUMPY = "numpy"  # app.learn.em, the default
+    SKLEARN = "sklearn"  # scikit-learn's GaussianMixture: the reference of the tests
+
+
+def fit_sklearn(
+    z: np.ndarray, weights, means, precisions, *, reg_covar: float, max_iter: int, tol: float
+) -> EMResult:
+    """:func:`app.learn.em.fit_em`'s fit done by scikit-learn's ``GaussianMixture``."""
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.mixture import GaussianMixture
+
+    gm = GaussianMixture(
+        n_components=len(weights),
+        covariance_type="full",
+        reg_covar=reg_covar,
+        max_iter=max_iter,
+        tol=tol,
+        weights_init=weights,
+        means_init=means,
+        precisions_init=precisions,
+        init_params="random_from_data",  # unused: every initial parameter is given
+        random_state=0,
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        gm.fit(z)
+    return EMResult(gm.weights_.copy(), gm.means_, gm.covariances_, float(gm.score(z)),
+                    bool(gm.converged_), int(gm.n_iter_))  # fmt: skip
 
 
 def max_components(n_times: int) -> int:
@@ -39,12 +78,14 @@ class TrajectoryGMM:
         reg_time: float = 1e-2,
         max_iter: int = 300,
         tol: float = 1e-4,
+        em: EM = EM.NUMPY,
     ) -> None:
         self.n_components = n_components
         self.reg_position = reg_position
         self.reg_time = reg_time
         self.max_iter = max_iter
         self.tol = tol
+        self.em = EM(em)
 
     def _scale(self) -> np.ndarray:
         return np.array([self.reg_position, self.reg_position, self.reg_time])
@@ -86,25 +127,15 @@ class TrajectoryGMM:
         scale = self._scale()
         z = data / scale
         weights, means, precisions = self._time_slices(z, k)
-        gm = GaussianMixture(
-            n_components=k,
-            covariance_type="full",
-            reg_covar=1.0,
-            max_iter=self.max_iter,
-            tol=self.tol,
-            weights_init=weights,
-            means_init=means,
-            precisions_init=precisions,
-            init_params="random_from_data",  # unused: every initial parameter is given
-            random_state=0,
-        )
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ConvergenceWarning)
-            gm.fit(z)
-        self.priors_ = gm.weights_.copy()
-        self.means_ = gm.means_ * scale
-        self.covariances_ = gm.covariances_ * np.outer(scale, scale)
-        self.log_likelihood_ = float(gm.score(z) * len(z) - len(z) * np.log(scale).sum())
-        self.converged_ = bool(gm.converged_)
-        self.n_iter_ = int(gm.n_iter_)
+        fit = fit_sklearn if self.em is EM.SKLEARN else fit_em
+        res = fit(z, weights, means, precisions, reg_covar=1.0, max_iter=self.max_iter,
+                  tol=self.tol)  # fmt: skip
+        self.priors_ = res.weights.copy()
+        self.means_ = res.means * scale
+        self.covariances_ = res.covariances * np.outer(scale, scale)
+        # the density of the physical data: that of z over the Jacobian prod(scale)
+        self.log_likelihood_ = float(res.mean_log_likelihood * len(z)
+                                     - len(z) * np.log(scale).sum())  # fmt: skip
+        self.converged_ = res.converged
+        self.n_iter_ = res.n_iter
         return self
