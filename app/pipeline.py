@@ -7,13 +7,16 @@ console run the same steps. ``run_demo`` chains them and saves the session after
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
 
 from app.assist.adapt import next_gains, series_end_gains
 from app.assist.presets import table1, table1_presets
 from app.assist.reference import reference_for
 from app.assist.waiting import make_controller
 from app.config import AdaptConfig, AssistGains, Scenario
-from app.evaluate import learn, to_recording, with_model
+from app.evaluate import _as_stored, learn, to_recording, with_model
 from app.kinds import RecordingKind
 from app.learn.dataset import LearningInputError
 from app.learn.trajectory import TrajectoryModel
@@ -177,19 +180,24 @@ class TooShortError(ValueError):
     """A demonstration shorter than ``scenario.trial.min_length``: not stored."""
 
 
+def check_length(scenario: Scenario, record: SimRun) -> None:
+    """Raise :class:`TooShortError` for a demonstration shorter than ``trial.min_length``."""
+    length = record.duration if len(record.t) else 0.0
+    shortest = scenario.trial.min_length
+    if length < shortest:
+        raise TooShortError(
+            f"the trial lasted {length:.2f} s; a demonstration needs {shortest:g} s or more "
+            "(trial.min_length): it was not stored"
+        )
+
+
 def add_trial(session: Session, record: SimRun, seed: int | None = None) -> Session:
     """The session with one more demonstration (T-N signals against the current model, if any).
 
     A demonstration shorter than ``trial.min_length`` (a slip of the mouse) raises
     :class:`TooShortError`.
     """
-    length = record.duration if len(record.t) else 0.0
-    shortest = session.scenario.trial.min_length
-    if length < shortest:
-        raise TooShortError(
-            f"the trial lasted {length:.2f} s; a demonstration needs {shortest:g} s or more "
-            "(trial.min_length): it was not stored"
-        )
+    check_length(session.scenario, record)
     rec = to_recording(
         session.scenario, record, next_id(session.trials), seed=seed, model=current_model(session)
     )
@@ -224,6 +232,47 @@ def relearn(
     baseline = session.baseline and with_model(scenario, session.baseline, model)
     trials = [with_model(scenario, t, model) for t in trials]
     return replace(session, model=model, models_learnt=version, baseline=baseline, trials=trials)
+
+
+@dataclass(frozen=True)
+class _Demonstration:
+    """What learning reads of a trial (``evaluate.learn``): its times, its stored master
+    positions and its id."""
+
+    t: np.ndarray
+    master_xy: np.ndarray
+    id: int
+
+
+def learn_records(
+    session: Session, baseline: SimRun | None, trials: Sequence[SimRun], seed: int | None = None
+) -> tuple[Session, Exception | None]:
+    """The empty ``session`` with ``baseline``, the demonstrations ``trials`` (each as long as
+    ``trial.min_length``: :func:`check_length`) and the model learnt from those that placed the
+    token in B: what :func:`set_baseline`, :func:`add_trial` for each trial and
+    :func:`learn_placed` give, with each recording evaluated once (against the model) instead
+    of before and again after learning. The error that learning raised (nothing placed, a
+    :class:`LearningInputError`) is returned with the session without a model, as those
+    calls leave it."""
+    scenario = session.scenario
+    stored = [_Demonstration(r.t, _as_stored(r.signals["master_xy"]), i + 1)
+              for i, r in enumerate(trials)]  # fmt: skip
+    model, error = None, None
+    try:
+        if not trials:
+            raise NothingToLearnError("there is no demonstration to learn from")
+        placed = [d for d, r in zip(stored, trials, strict=True) if r.token_in_b]
+        if not placed:
+            raise NothingToLearnError("no trial placed the token in B")
+        model = learn(scenario, placed, session.models_learnt + 1)  # type: ignore[arg-type]
+    except (ValueError, ArithmeticError) as e:
+        error = e
+    base = baseline and to_recording(scenario, baseline, 1, model=model)
+    recs = [to_recording(scenario, r, d.id, seed=seed, model=model)
+            for d, r in zip(stored, trials, strict=True)]  # fmt: skip
+    version = session.models_learnt + (model is not None)
+    session = replace(session, baseline=base, trials=recs, model=model, models_learnt=version)
+    return with_effort(session), error
 
 
 def discard_trial(session: Session, trial_id: int) -> Session:

@@ -448,3 +448,46 @@ def test_a_block_mixes_batched_runs_with_laws_the_batch_does_not_step():
                 else:
                     assert a[key] == b[key], key
     assert any(r["success"] for _, rows in batch for r in rows if r["phase"] == "assisted")
+
+
+def test_learning_from_records_gives_the_step_by_step_session():
+    """``learn_records`` (each recording evaluated once, the sweep's) against set_baseline,
+    add_trial and learn_placed (the console's and the CLI's steps): the same model and the
+    same metrics, with one trial that missed B left out of the learning."""
+    from tolerances import MODEL_TOL
+
+    from app.pipeline import (
+        add_trial,
+        learn_placed,
+        learn_records,
+        record_baseline,
+        record_scripted_trial,
+        set_baseline,
+    )
+    from app.session import Session
+
+    scenario = Scenario()
+    baseline = record_baseline(scenario)
+    trials = [record_scripted_trial(scenario, 3, i) for i in range(3)]
+    trials[1].token_in_b = False  # as if it had missed: not learnt from, still stored
+    steps = set_baseline(Session.new("steps", scenario), baseline)
+    for trial in trials:
+        steps = add_trial(steps, trial, seed=3)
+    steps = learn_placed(steps)
+    once, error = learn_records(Session.new("once", scenario), baseline, trials, seed=3)
+    assert error is None and once.model.trial_ids == steps.model.trial_ids == [1, 3]
+    assert once.models_learnt == steps.models_learnt == 1
+    for name, tol in MODEL_TOL.items():
+        np.testing.assert_allclose(getattr(once.model, name), getattr(steps.model, name),
+                                   rtol=0, atol=tol)  # fmt: skip
+    pairs = [(once.baseline, steps.baseline), *zip(once.trials, steps.trials, strict=True)]
+    for a, b in pairs:
+        assert (a.id, a.seed) == (b.id, b.seed)
+        for name, value in b.metrics.model_dump().items():
+            got = getattr(a.metrics, name)
+            if isinstance(value, float):
+                assert got == pytest.approx(value, rel=METRIC_REL, abs=METRIC_ABS), name
+            else:
+                assert got == value, name
+    none, error = learn_records(Session.new("none", scenario), baseline, [trials[1]])
+    assert none.model is None and "placed" in str(error)

@@ -27,8 +27,10 @@ from app.pipeline import (
     NothingToLearnError,
     add_run,
     add_trial,
+    check_length,
     current_model,
     learn_placed,
+    learn_records,
     record_assisted,
     record_baseline,
     record_scripted_trial,
@@ -213,25 +215,29 @@ def _case_rows(
         seed = therapist_seed(case.entropy, case.index, demo_seed)
         ids = {"demo_seed": demo_seed, "therapist_seed": seed}
 
-        session = Session.new(f"case-{case.index}", scenario)
-        if baseline is not None:
-            session = set_baseline(session, baseline)
+        trials: dict[int, SimRun] = {}
         trial_errors: dict[int, str] = {}
         for i in range(scenario.n_demonstrations):
             try:
                 trial = pre.get((case.index, seed, i))
                 if trial is None:
                     trial = record_scripted_trial(scenario, seed, i, world)
-                session = add_trial(session, trial, seed=seed)
+                check_length(scenario, trial)  # add_trial's rule
+                trials[i] = trial
             except CASE_ERRORS as e:
                 trial_errors[i] = _error(e)
+        # the console's and the CLI's rule: learnt from the trials that placed the token in B
+        # (learn_placed), each recording evaluated once, against the model
+        new = Session.new(f"case-{case.index}", scenario)
+        try:
+            session, learn_error = learn_records(new, baseline, list(trials.values()), seed)
+        except CASE_ERRORS:  # a recording that does not validate: step by step, into its row
+            session, learn_error = _stepwise(new, baseline, trials, seed, trial_errors)
         learn_note = None
-        try:  # the console's and the CLI's rule: the trials that placed the token in B
-            session = learn_placed(session)  # re-evaluates baseline and trials in T-N
-        except NothingToLearnError:
+        if isinstance(learn_error, NothingToLearnError):
             learn_note = "no demonstration placed the token in B: nothing to learn"
-        except CASE_ERRORS as e:
-            learn_note = f"cannot learn: {_error(e)}"
+        elif learn_error is not None:
+            learn_note = f"cannot learn: {_error(learn_error)}"
         base = session.baseline
         rows.append(
             _row(case, ids, RecordingKind.UNASSISTED, base and base.metrics, baseline_error)
@@ -247,6 +253,28 @@ def _case_rows(
             for law in case.laws:
                 rows += _series(case, ids, session, world, name, law, learn_note, pending)
     return rows
+
+
+def _stepwise(
+    session: Session,
+    baseline: SimRun | None,
+    trials: dict[int, SimRun],
+    seed: int,
+    trial_errors: dict[int, str],
+) -> tuple[Session, Exception | None]:
+    """``learn_records`` one call at a time (set_baseline, add_trial, learn_placed), so that a
+    trial that raises is left out with its error in ``trial_errors``."""
+    if baseline is not None:
+        session = set_baseline(session, baseline)
+    for i, trial in trials.items():
+        try:
+            session = add_trial(session, trial, seed=seed)
+        except CASE_ERRORS as e:
+            trial_errors[i] = _error(e)
+    try:
+        return learn_placed(session), None
+    except CASE_ERRORS as e:
+        return session, e
 
 
 def _series(
