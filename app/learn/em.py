@@ -21,6 +21,7 @@ regularisation); ``tests/test_gmm.py`` compares both on many data sets.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
@@ -40,6 +41,7 @@ class EMResult:
     n_iter: int
 
 
+@cache
 def _pairs(d: int) -> tuple[np.ndarray, np.ndarray]:
     """Index pairs (i, j), i <= j: the diagonal first, then the upper triangle."""
     upper = np.triu_indices(d, 1)
