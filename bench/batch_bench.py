@@ -6,8 +6,10 @@ reference engine's measured in the same run:
 2. *Suggest gains* over the 441-setting map, median of ``--repeat`` (target: <= 1 s), and the
    picture drawn after it;
 3. ``--cases`` cases of the default method (baseline, 5 demonstrations, learning, the six
-   Table 1 runs) swept with 2 loky workers on either engine (target: 10,000 cases <= 10 min,
-   i.e. >= 17 cases/s), and with ``--dask`` on a 2-worker Dask LocalCluster too.
+   Table 1 runs) swept with 2 loky workers on either engine side by side, with their ratio
+   (target: 10,000 cases <= 10 min, i.e. >= 17 cases/s), and with ``--dask`` on a 2-worker
+   Dask LocalCluster too (``--reference-cases``: fewer cases for the slower reference engine);
+   ``--split`` adds the EM (vectorised against scikit-learn's) and where a block's time goes.
 
 The machine's other load moves every figure: the load average is printed with them.
 """
@@ -15,8 +17,10 @@ The machine's other load moves every figure: the load average is printed with th
 from __future__ import annotations
 
 import argparse
+import cProfile
 import io
 import os
+import pstats
 import statistics
 import sys
 import tempfile
@@ -32,6 +36,7 @@ from app.sim.batch.assisted import AssistedBatch
 from app.sim.batch.runs import target_table
 from app.suggest import gain_map, grid_values, rule_gains
 from app.suggest_map import map_rgb
+from app.sweep.case import run_block
 from app.sweep.engine import Backend
 from app.sweep.run import run_sweep
 from app.sweep.spec import make_cases, parse_spec
@@ -105,28 +110,119 @@ def sweep_spec(n: int) -> dict:
     }
 
 
-def sweep_figures(n_cases: int, dask: bool) -> None:
-    """Cases per second with 2 workers on either engine (and on Dask)."""
+# where a block's time goes: label -> the functions (file suffix, name) whose cumulative time
+# it is, in the order of a case; "learning" and "evaluation" overlap the phases that call them
+SPLIT = {
+    "baselines + demonstrations stepped (batch: recorded_runs)": [
+        ("batch/runs.py", "recorded_runs")
+    ],
+    "learning + baseline and demonstrations evaluated (learn_records)": [
+        ("app/pipeline.py", "learn_records")
+    ],
+    "  learning (data set D (5), checks, EM, tube)": [("app/evaluate.py", "learn")],
+    "    EM (6)-(9)": [("learn/gmm.py", "fit")],
+    "assisted runs: target tables + stepping (assisted_runs)": [("batch/runs.py", "assisted_runs")],
+    "  target tables (GMR on the 1 kHz grid)": [("batch/runs.py", "target_table")],
+    "assisted runs evaluated (add_run)": [("app/pipeline.py", "add_run")],
+    "rows built": [("sweep/case.py", "_row"), ("sweep/case.py", "_metric_cells")],
+    "in all recordings: movement metrics": [("app/metrics.py", "movement_metrics")],
+    "in all recordings and tables: GMR (12)-(16)": [("learn/gmr.py", "gmr")],
+}
+
+
+def _split(stats: pstats.Stats) -> dict[str, float]:
+    """Cumulative seconds of SPLIT's functions (a function called from itself counted once)."""
+    out = dict.fromkeys(SPLIT, 0.0)
+    for (path, _line, name), (_cc, _nc, _tt, cum, _callers) in stats.stats.items():
+        for label, functions in SPLIT.items():
+            if any(path.endswith(f) and name == n for f, n in functions):
+                out[label] += cum
+    return out
+
+
+def block_split(n_cases: int = 8) -> None:
+    """Where a block of ``n_cases`` cases' time goes on the batch engine (cProfile, one core;
+    the profiler's overhead inflates Python-heavy parts)."""
+    spec, base = parse_spec(sweep_spec(n_cases + 2))
+    cases = make_cases(spec, base)
+    with threadpool_limits(limits=1):
+        run_block(cases[:2], Engine.BATCH)  # imports, numba's kernel loaded
+        profile = cProfile.Profile()
+        start, cpu = time.perf_counter(), time.process_time()
+        profile.enable()
+        run_block(cases[2:], Engine.BATCH)
+        profile.disable()
+        wall, cpu = time.perf_counter() - start, time.process_time() - cpu
+    stats = pstats.Stats(profile)
+    total = stats.total_tt
+    print(f"\n### Where a block of {n_cases} cases goes, batch engine, one process ({_load()})\n")
+    print(f"{wall:.2f} s wall, {cpu:.2f} s CPU ({cpu / n_cases:.3f} core-s per case) under the "
+          "profiler\n")  # fmt: skip
+    print("| part | seconds | share |")
+    print("|---|---|---|")
+    for label, seconds in _split(stats).items():
+        print(f"| {label} | {seconds:.2f} | {seconds / total:.0%} |")
+
+
+def em_figures() -> None:
+    """The default model's EM: this package's vectorised EM against scikit-learn's."""
+    from app.learn.dataset import common_time_base
+    from app.learn.gmm import EM, TrajectoryGMM
+
+    scenario = Scenario()
+    with threadpool_limits(limits=1):
+        session = run_demo(scenario, seed=0, name="bench")
+        data = common_time_base([(r.t, r.master_xy) for r in session.trials],
+                                scenario.learn.fit_rate_hz).data  # fmt: skip
+        rows = {}
+        for em in (EM.NUMPY, EM.SKLEARN):
+            gmm = TrajectoryGMM(em=em)
+            times = []
+            for _ in range(7):
+                start = time.process_time()
+                gmm.fit(data)
+                times.append(time.process_time() - start)
+            rows[em] = (statistics.median(times), gmm.n_iter_)
+    print(f"\n### EM of the default model, {len(data)} samples, K = 6 ({_load()})\n")
+    print("| EM | ms (CPU, median of 7) | iterations | × scikit-learn |")
+    print("|---|---|---|---|")
+    for em, (seconds, n_iter) in rows.items():
+        print(f"| {em} | {seconds * 1e3:.1f} | {n_iter} | {rows[EM.SKLEARN][0] / seconds:.1f}× |")
+
+
+def _sweep_seconds(spec, base, cases, backend: Backend, engine: Engine) -> float:
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        run_sweep(spec, base, cases, out, workers=2, backend=backend, engine=engine,
+                  stderr=io.StringIO())  # fmt: skip
+        return time.perf_counter() - start
+
+
+def sweep_figures(n_cases: int, dask: bool, n_reference: int | None = None) -> None:
+    """Cases per second with 2 workers on either engine, side by side (and on Dask); the
+    reference engine on the first ``n_reference`` cases (default all: it is ~6x slower)."""
+    n_reference = n_cases if n_reference is None else min(n_reference, n_cases)
     spec, base = parse_spec(sweep_spec(n_cases))
     cases = make_cases(spec, base)
     backends = [Backend.LOKY] + ([Backend.DASK] if dask else [])
-    print(f"\n### {n_cases} cases of the default method, 2 workers ({_load()})\n")
-    print("| backend | engine | seconds | cases/s | per case (core s) | 10,000 cases | × ref |")
-    print("|---|---|---|---|---|---|---|")
+    load = _load()
+    print(f"\n### {n_cases} cases of the default method, 2 workers ({load} at the start)\n")
+    print(f"Each figure includes the workers' start-up; the reference engine ran "
+          f"{n_reference} of the cases.\n")  # fmt: skip
+    print(
+        "| backend | batch: s | cases/s | core-s per case | 10,000 cases | reference: "
+        "cases/s | core-s per case | batch × ref | target |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
     for backend in backends:
-        rate = {}
-        for engine in (Engine.REFERENCE, Engine.BATCH):
-            with tempfile.TemporaryDirectory() as out:
-                start = time.perf_counter()
-                run_sweep(spec, base, cases, out, workers=2, backend=backend, engine=engine,
-                          stderr=io.StringIO())  # fmt: skip
-                seconds = time.perf_counter() - start
-            rate[engine] = n_cases / seconds
-            ratio = rate[engine] / rate[Engine.REFERENCE]
-            print(f"| {backend} | {engine} | {seconds:.1f} | {rate[engine]:.2f} | "
-                  f"{2 * seconds / n_cases:.3f} | {10_000 / rate[engine] / 60:.0f} min | "
-                  f"{ratio:.2f}× |")  # fmt: skip
-    print(f"\ntarget: ≥ {CASES_TARGET:.1f} cases/s (10,000 cases ≤ 10 min)")
+        batch = _sweep_seconds(spec, base, cases, backend, Engine.BATCH)
+        ref = _sweep_seconds(spec, base, cases[:n_reference], backend, Engine.REFERENCE)
+        b_rate, r_rate = n_cases / batch, n_reference / ref
+        print(f"| {backend} | {batch:.1f} | {b_rate:.2f} | {2 * batch / n_cases:.3f} | "
+              f"{10_000 / b_rate / 60:.1f} min | {r_rate:.2f} | {2 * ref / n_reference:.3f} | "
+              f"{b_rate / r_rate:.2f}× | ≥ {CASES_TARGET:.1f} cases/s |")  # fmt: skip
+    print(f"\n({_load()} at the end; target: 10,000 cases ≤ 10 min, i.e. ≥ "
+          f"{CASES_TARGET:.1f} cases/s)")  # fmt: skip
 
 
 def main() -> int:
@@ -135,6 +231,13 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=5, help="Suggest gains repetitions")
     parser.add_argument("--cases", type=int, default=10_000, help="sweep cases per engine")
     parser.add_argument("--dask", action="store_true", help="the sweep on Dask as well")
+    parser.add_argument("--reference-cases", type=int, help="cases on the reference engine "
+                        "(default --cases)")  # fmt: skip
+    parser.add_argument(
+        "--split",
+        action="store_true",
+        help="the sweep part: also where a block's time goes, and the EM",
+    )
     parser.add_argument("--skip", nargs="*", default=[], choices=["step", "suggest", "sweep"])
     args = parser.parse_args()
     scenario = Scenario()
@@ -145,7 +248,10 @@ def main() -> int:
         if "suggest" not in args.skip:
             suggest_figures(scenario, model, args.repeat)
     if "sweep" not in args.skip:
-        sweep_figures(args.cases, args.dask)
+        if args.split:
+            em_figures()
+            block_split()
+        sweep_figures(args.cases, args.dask, args.reference_cases)
     sys.stdout.flush()
     return 0
 
