@@ -141,13 +141,13 @@ def _split(stats: pstats.Stats) -> dict[str, float]:
 
 
 def block_split(n_cases: int = 8) -> None:
-    """Where a block of ``n_cases`` cases' time goes on the batch engine (cProfile, one core;
-    the profiler's overhead inflates Python-heavy parts)."""
+    """Where a block of ``n_cases`` cases' CPU time goes on the batch engine (cProfile timing
+    this process's CPU time; its overhead inflates Python-heavy parts)."""
     spec, base = parse_spec(sweep_spec(n_cases + 2))
     cases = make_cases(spec, base)
     with threadpool_limits(limits=1):
         run_block(cases[:2], Engine.BATCH)  # imports, numba's kernel loaded
-        profile = cProfile.Profile()
+        profile = cProfile.Profile(time.process_time)  # CPU time: the machine's load aside
         start, cpu = time.perf_counter(), time.process_time()
         profile.enable()
         run_block(cases[2:], Engine.BATCH)
