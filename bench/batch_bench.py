@@ -208,10 +208,11 @@ def sweep_figures(n_cases: int, dask: bool, n_reference: int | None = None) -> N
     load = _load()
     print(f"\n### {n_cases} cases of the default method, 2 workers ({load} at the start)\n")
     print(f"Each figure includes the workers' start-up; the reference engine ran "
-          f"{n_reference} of the cases.\n")  # fmt: skip
+          f"{n_reference} of the cases; 2 x s per case: a case's core-seconds when both "
+          "cores are the workers' alone.\n")  # fmt: skip
     print(
-        "| backend | batch: s | cases/s | core-s per case | 10,000 cases | reference: "
-        "cases/s | core-s per case | batch × ref | target |"
+        "| backend | batch: s | cases/s | 2 x s per case | 10,000 cases | reference: "
+        "cases/s | 2 x s per case | batch × ref | target |"
     )
     print("|---|---|---|---|---|---|---|---|---|")
     for backend in backends:
