@@ -13,7 +13,13 @@ from app.config import AssistGains, Scenario
 from app.kinds import RecordingKind
 from app.learn.model import learn_trajectory
 from app.learn.trajectory import TrajectoryModel
-from app.metrics import STORED_MOVEMENT, MovementMetrics, compute_metrics, movement_metrics
+from app.metrics import (
+    STORED_MOVEMENT,
+    MovementMetrics,
+    compute_metrics,
+    handle_velocity,
+    movement_metrics,
+)
 from app.session import Recording, now_iso, replace
 from app.sim.world import SimRun
 
@@ -40,22 +46,21 @@ def model_time(
 
 
 def _movement(
-    scenario: Scenario, kind: str, fields: Mapping[str, Any], model: TrajectoryModel | None
+    scenario: Scenario,
+    fields: Mapping[str, Any],
+    tube: tuple[np.ndarray, np.ndarray] | None,
+    velocity: np.ndarray,
 ) -> MovementMetrics | None:
     """The movement metrics of the master handle (the child's hand) with the master's force on
-    it, F_m; the tube is the GMR (16) at each sample's model time. None if the handle does not
-    move enough to measure: its peak speed stays within the settings' ``speed_dead_band`` (the
-    speed at which a handle counts as standing still), or too few samples, or a speed profile
-    without curvature."""
-    t = fields["t"]
-    tube = None
-    if model is not None:
-        gmr = model.regress(model_time(kind, t, model, fields.get("phase")))
-        tube = (gmr.mean, gmr.covariance)
+    it, F_m; ``tube`` the GMR (16) at each sample's model time, ``velocity`` the handle's
+    :func:`~app.metrics.handle_velocity`. None if the handle does not move enough to measure:
+    its peak speed stays within the settings' ``speed_dead_band`` (the speed at which a handle
+    counts as standing still), or too few samples, or a speed profile without curvature."""
     a, b = (np.array(box.center) for box in (scenario.field.box_a, scenario.field.box_b))
     try:
-        found = movement_metrics(t, fields["master_xy"], fields["f_child_xy"],
-                                 fields["f_master_xy"], a, b, tube, STORED_MOVEMENT)  # fmt: skip
+        found = movement_metrics(fields["t"], fields["master_xy"], fields["f_child_xy"],
+                                 fields["f_master_xy"], a, b, tube, STORED_MOVEMENT,
+                                 velocity)  # fmt: skip
     except ValueError:  # the arrays are valid (a Recording's): there is no movement to measure
         return None
     # a handle at rest has a speed of rounding noise, whose smoothness means nothing
@@ -65,16 +70,28 @@ def _movement(
 def _evaluate(
     scenario: Scenario, kind: str, fields: Mapping[str, Any], model: TrajectoryModel | None
 ) -> dict[str, Any]:
-    """T-N signals against ``model`` (None without one) and the metrics of a recording."""
+    """T-N signals against ``model`` (None without one) and the metrics of a recording.
+
+    The GMR (16) at the samples' model times is regressed once, for the T-N frame's target and
+    the tube; the handle's velocity is filtered once, for the movement metrics and the time
+    against the child."""
     out: dict[str, Any] = {"dev_tn": None, "f_child_tn": None, "f_therapist_tn": None}
+    tube = None
     if model is not None:
         forces = {"f_child_tn": fields["f_child_xy"]}
         if fields.get("f_therapist_xy") is not None:
             forces["f_therapist_tn"] = fields["f_therapist_xy"]
         reference = reference_for(model, scenario.control.heading_speed)
         tm = model_time(kind, fields["t"], model, fields.get("phase"))
-        out["dev_tn"], tn = reference.to_tn(tm, fields["master_xy"], forces)
+        gmr = model.regress(tm)  # its mean is the one regress(tm, covariance=False) gives
+        tube = (gmr.mean, gmr.covariance)
+        out["dev_tn"], tn = reference.to_tn(tm, fields["master_xy"], forces, gmr.mean)
         out |= tn
+    try:
+        velocity = handle_velocity(fields["t"], fields["master_xy"], STORED_MOVEMENT.lowpass_hz)
+    except ValueError:  # too few samples to filter: no movement metrics
+        velocity = None
+    movement = None if velocity is None else _movement(scenario, fields, tube, velocity)
     out["metrics"] = compute_metrics(
         t=fields["t"],
         master_xy=fields["master_xy"],
@@ -87,9 +104,10 @@ def _evaluate(
         dev_tn=out["dev_tn"],
         f_child_tn=out["f_child_tn"],
         f_therapist_xy=fields.get("f_therapist_xy"),
-        movement=_movement(scenario, kind, fields, model),
+        movement=movement,
         token_xy=fields["token_xy"],
         placement_speed=scenario.trial.placement_speed,
+        velocity=velocity,
     )
     return out
 

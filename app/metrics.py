@@ -8,6 +8,7 @@ are given are taken in the frame of the learnt GMR mean (the controller's frame,
 
 from __future__ import annotations
 
+import functools
 import math
 from enum import StrEnum
 from typing import Any
@@ -370,10 +371,13 @@ def compute_metrics(
     movement: MovementMetrics | None = None,
     token_xy: np.ndarray | None = None,
     placement_speed: float | None = None,
+    velocity: np.ndarray | None = None,
 ) -> Metrics:
     """All metrics of one recording; the movement metrics are copied from ``movement`` (from
     :func:`movement_metrics` on ``master_xy``), left None without it; the drop's from
-    :func:`drop_metrics` (``placement_speed``: the scenario's ``trial.placement_speed``)."""
+    :func:`drop_metrics` (``placement_speed``: the scenario's ``trial.placement_speed``).
+    ``velocity``: the handle's :func:`handle_velocity` with :data:`STORED_MOVEMENT`'s low-pass
+    if already computed (it is then not filtered again)."""
     a, b = np.array(field.box_a.center), np.array(field.box_b.center)
     step = np.diff(master_xy, axis=0)
     out = dict(
@@ -392,7 +396,8 @@ def compute_metrics(
     )
     out |= drop_metrics(t, slave_xy, token_xy, drop_time, success, placement_speed)
     if movement is not None:  # the handle moved enough to have a speed (as for the others)
-        velocity = handle_velocity(t, master_xy, STORED_MOVEMENT.lowpass_hz)
+        if velocity is None:
+            velocity = handle_velocity(t, master_xy, STORED_MOVEMENT.lowpass_hz)
         out["time_against_child"] = time_against(
             f_master_xy, f_child_xy, velocity, float(t[1] - t[0]),
             STORED_MOVEMENT.speed_dead_band, AGAINST_DEAD_BAND,
@@ -421,6 +426,18 @@ def compute_metrics(
 # --- everything for one recording ---------------------------------------------------------------
 
 
+@functools.lru_cache(maxsize=64)
+def _butter(order: int, wn: float) -> tuple[np.ndarray, np.ndarray]:
+    """``scipy.signal.butter(order, wn)`` (b, a) designed once per order and normalised cut-off
+    (a sweep's recordings share one rate and cut-off); read-only, as they are shared."""
+    from scipy.signal import butter
+
+    bb, aa = butter(order, wn)
+    bb.setflags(write=False)
+    aa.setflags(write=False)
+    return bb, aa
+
+
 def handle_velocity(t: np.ndarray, xy: np.ndarray, lowpass_hz: float | None) -> np.ndarray:
     """Velocity [m/s] of ``xy`` sampled uniformly at ``t``: central differences
     (``np.gradient``) of the positions, low-pass filtered first if ``lowpass_hz`` is given."""
@@ -434,9 +451,9 @@ def handle_velocity(t: np.ndarray, xy: np.ndarray, lowpass_hz: float | None) -> 
         nyquist = 0.5 / dt
         if not 0 < lowpass_hz < nyquist:
             raise ValueError(f"lowpass_hz: must lie in (0, {nyquist:g}) Hz, got {lowpass_hz}")
-        from scipy.signal import butter, filtfilt  # 0.7 s to import: loaded when used
+        from scipy.signal import filtfilt  # 0.7 s to import: loaded when used
 
-        bb, aa = butter(2, lowpass_hz / nyquist)
+        bb, aa = _butter(2, lowpass_hz / nyquist)
         if len(xy) <= 3 * max(len(aa), len(bb)):  # filtfilt's default padding
             raise ValueError(f"xy: {len(xy)} samples are too few to low-pass filter")
         xy = filtfilt(bb, aa, xy, axis=0)
@@ -452,6 +469,7 @@ def movement_metrics(
     b: np.ndarray,
     tube: tuple[np.ndarray, np.ndarray] | None = None,
     settings: MovementSettings | None = None,
+    velocity: np.ndarray | None = None,
 ) -> MovementMetrics:
     """All movement metrics of one recording (arrays as a Recording holds them).
 
@@ -463,13 +481,18 @@ def movement_metrics(
     offset (:func:`movement_span`), the other metrics on the whole recording. SPARC hardly
     depends on that segmentation; LDLJ does, through T: a minimum-jerk reach gives -5.32 over
     its whole duration, -4.41 between the 5 % crossings and -4.03 between the 10 % crossings.
+    ``velocity``: :func:`handle_velocity` of ``t``, ``xy`` with the settings' low-pass if
+    already computed (it is then not filtered again).
     """
     s = settings or MovementSettings()
     t = as_series("t", t, 3)
     xy = as_planar("xy", xy, n=len(t), min_len=3)
     f_child_xy = as_planar("f_child_xy", f_child_xy, n=len(t))
     f_robot_xy = as_planar("f_robot_xy", f_robot_xy, n=len(t))
-    velocity = handle_velocity(t, xy, s.lowpass_hz)
+    if velocity is None:
+        velocity = handle_velocity(t, xy, s.lowpass_hz)
+    else:
+        velocity = as_planar("velocity", velocity, n=len(t), min_len=3)
     speed = np.linalg.norm(velocity, axis=1)
     fs = 1.0 / float(np.mean(np.diff(t)))
     i, j = movement_span(speed, s.onset_share)

@@ -271,11 +271,20 @@ def share_in_tube(xy: np.ndarray, mean: np.ndarray, cov: np.ndarray, n_sigma: fl
         raise ValueError(f"cov: must have shape ({len(xy)}, 2, 2), a 2x2 per sample, has {c.shape}")
     if not np.all(np.isfinite(c)):
         raise ValueError("cov: holds NaN or infinite values")
-    if not np.allclose(c, np.swapaxes(c, 1, 2)) or np.any(np.linalg.eigvalsh(c) <= 0):
+    c00, c01, c10, c11 = c[:, 0, 0], c[:, 0, 1], c[:, 1, 0], c[:, 1, 1]
+    # symmetric as np.allclose(c, c^T) judges it (rtol 1e-5, atol 1e-8, both ways); positive
+    # definite as np.linalg.eigvalsh (lower triangle) judges it: a symmetric 2x2 has both
+    # eigenvalues > 0 iff c00 > 0 and det = c00 c11 - c10^2 > 0 (Sylvester's criterion)
+    gap = np.abs(c01 - c10)
+    if np.any(gap > 1e-8 + 1e-5 * np.minimum(np.abs(c01), np.abs(c10))) or np.any(
+        (c00 <= 0) | (c00 * c11 - c10 * c10 <= 0)
+    ):
         raise ValueError("cov: every covariance must be symmetric positive definite")
     n_sigma = _positive("n_sigma", n_sigma)
-    d = xy - mean
-    d2 = np.einsum("ni,ni->n", d, np.linalg.solve(c, d[:, :, None])[:, :, 0])
+    dx, dy = (xy - mean).T
+    # d^T Sigma^-1 d with Sigma^-1 = adj(Sigma) / det(Sigma), adj = [[c11, -c01], [-c10, c00]]:
+    # the same quadratic form as a linear solve, without one per sample
+    d2 = (c11 * dx * dx - (c01 + c10) * dx * dy + c00 * dy * dy) / (c00 * c11 - c01 * c10)
     return float(np.mean(d2 <= n_sigma**2))
 
 

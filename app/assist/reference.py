@@ -74,11 +74,18 @@ class ReferenceTrajectory:
         return self.model.regress(t, covariance=False).mean, self.heading_at(t)
 
     def to_tn(
-        self, t: np.ndarray, master_xy: np.ndarray, forces_xy: dict[str, np.ndarray]
+        self,
+        t: np.ndarray,
+        master_xy: np.ndarray,
+        forces_xy: dict[str, np.ndarray],
+        mean: np.ndarray | None = None,
     ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Deviation of the master from mu_t (22) and each force (21) in the T-N frame at model
-        times t, (n, 2) each."""
-        mean, theta = self.at(t)
+        times t, (n, 2) each; ``mean``: mu_t at t if already regressed (the same GMR mean)."""
+        if mean is None:
+            mean, theta = self.at(t)
+        else:
+            theta = self.heading_at(t)
         forces = {name: to_tn_vector(theta, f) for name, f in forces_xy.items()}
         return to_tn_vector(theta, master_xy - mean), forces
 
