@@ -104,11 +104,15 @@ def sparc(
         raise ValueError(f"fc: must be > 0 and at most fs/2 = {fs / 2:g} Hz, got {fc!r}")
     amp_th = _share("amp_th", amp_th)
     nfft = 2 ** (math.ceil(math.log2(len(v))) + int(padlevel))
-    f = np.arange(nfft // 2 + 1) * fs / nfft  # the speed is real: bins 0..fs/2 say it all
-    mag = np.abs(np.fft.rfft(v, nfft))
+    # the speed is real: bins 0..fs/2 say it all, and only those up to fc are kept (k fs / nfft
+    # <= fc); the rest of the spectrum is never normalised or searched
+    n_keep = min(nfft // 2, math.floor(fc * nfft / fs)) + 1
+    f = np.arange(n_keep) * fs / nfft
+    n_keep = int(np.count_nonzero(f <= fc))  # the same test as on the whole axis, if fc rounds
+    f = f[:n_keep]
+    spectrum = np.fft.rfft(v, nfft)[:n_keep]
+    mag = np.abs(spectrum)
     mag = mag / mag[0]  # V^(f) = V(f) / V(0)
-    keep = f <= fc
-    f, mag = f[keep], mag[keep]
     last = np.flatnonzero(mag >= amp_th)[-1]  # adaptive cut-off (V^(0) = 1 >= amp_th)
     f, mag = f[: last + 1], mag[: last + 1]
     if len(f) < 2:
