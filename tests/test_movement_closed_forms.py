@@ -119,3 +119,29 @@ def test_a_given_velocity_gives_the_metrics_of_the_filtered_one():
     assert compute_metrics(**common, movement=movement, velocity=velocity) == compute_metrics(
         **common, movement=movement
     )
+
+
+def _sparc_whole_spectrum(v: np.ndarray, fs: float, fc: float, amp_th: float = 0.05) -> float:
+    """SPARC as Balasubramanian et al. 2015 state it, the whole spectrum normalised first."""
+    nfft = 2 ** (int(np.ceil(np.log2(len(v)))) + 4)
+    f = np.arange(nfft // 2 + 1) * fs / nfft
+    mag = np.abs(np.fft.rfft(v, nfft))
+    mag = mag / mag[0]
+    f, mag = f[f <= fc], mag[f <= fc]
+    last = np.flatnonzero(mag >= amp_th)[-1]
+    f, mag = f[: last + 1], mag[: last + 1]
+    return float(-np.sum(np.hypot(np.diff(f) / (f[-1] - f[0]), np.diff(mag))))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_sparc_on_the_kept_bins_is_the_whole_spectrum_s(seed):
+    from app.movement import sparc
+
+    rng = np.random.default_rng(seed)
+    for _ in range(25):
+        n = int(rng.integers(50, 6000))
+        fs = float(rng.choice([100.0, 250.0, 1000.0 / 3, 1000.0]))
+        fc = float(rng.choice([10.0, fs / 2, rng.uniform(1.0, fs / 2)]))
+        v = np.sin(np.linspace(0, np.pi, n)) * (1 + 0.3 * rng.random(n))
+        # the same bins and the same operations on them: equal to the last bit
+        assert sparc(v, fs, fc=fc) == _sparc_whole_spectrum(v, fs, fc)
