@@ -19,6 +19,7 @@ from app.cli import main as cli_main
 from app.config import DeviceConfig, Scenario
 from app.device import DeviceSpecError, make_device
 from app.device import protocol as p
+from app.device.emulator import DOWNLINK, UPLINK, Faults, impair
 from app.device.events import fault_event
 from app.device.sim import SimDevice
 from app.device.types import Command, DeviceFaultError, FaultCode, Lifecycle
@@ -237,32 +238,73 @@ def realtime_host():
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
+def link_silences(faults: Faults, run: int, periods: int, dt: float) -> float:
+    """The longest time without a state arriving that the emulator's link itself gives one run
+    (:func:`~app.device.emulator.impair`'s fates of its states, sent on time every period):
+    what a perfectly punctual emulator and host would see [s]."""
+    arrivals = sorted(
+        k * dt + d for k in range(periods) if (d := impair(faults, DOWNLINK, run, k)) is not None
+    )
+    return max(np.diff(arrivals))
+
+
+LOSSY_RUNS = 6
+
+
 @pytest.mark.slow
-def test_with_loss_and_jitter_a_demonstration_and_an_assisted_run_complete(emulators, demo_session):
-    """10 % of the packets lost each way, each delayed 0-10 ms (5 +- 5 ms) at 1 kHz. The host's
-    watchdog is 20 ms here: at 10 ms such a link leaves no state for 10 ms in about one run in
-    six (bench/devices.py measures it; docs/devices.md)."""
+def test_with_loss_and_jitter_demonstrations_and_assisted_runs_complete(emulators, demo_session):
+    """10 % of the packets lost each way, each delayed 0-10 ms (5 +- 5 ms) at 1 kHz, the host's
+    watchdog at its default 10 ms: 6 demonstrations and 6 assisted runs, each placed, no E-stop.
+    Such a link can itself be silent for 10 ms (about one run in 180: docs/devices.md); the
+    seed's runs are checked first to be clear of it, so a trip here is the emulator's or the
+    host's own delay."""
+    faults = Faults(delay=0.005, jitter=0.005, loss=0.1, seed=1)
     _, port = emulators.start("--delay", "5", "--jitter", "5", "--loss", "0.1", "--seed", "1")
-    dev = make_device(f"emulator:127.0.0.1:{port}", DeviceConfig(host_watchdog=0.02))
+    config = DeviceConfig()
+    assert config.host_watchdog == 0.01
+    dev = make_device(f"emulator:127.0.0.1:{port}", config)
     latch = threading.Event()
     world = World(SC, latch, dev)
     model = demo_session.model
     gains = next(r.gains for r in demo_session.runs if r.metrics.success)
+    done = []
     with realtime_host():
-        demo = record_scripted_trial(SC, 0, 0, world)
-        demo_stats = dev.stats
-        run = record_assisted(SC, model, gains, world)
-    assert not latch.is_set(), world.fault
-    for rec, stats in ((demo, demo_stats), (run, dev.stats)):
+        for _ in range(LOSSY_RUNS):
+            for record in (lambda: record_scripted_trial(SC, 0, 0, world),
+                           lambda: record_assisted(SC, model, gains, world)):  # fmt: skip
+                rec = record()
+                done.append((rec, dev.stats, dev.run))
+                assert not latch.is_set(), (len(done), world.fault)
+    dt = SC.control.dt
+    for rec, stats, run in done:
         assert rec.stopped == "placed" and rec.token_in_b
         f = np.linalg.norm(rec.signals["f_master_xy"], axis=1)  # (its rounding: 1e-15)
         assert f.max() <= SC.safety.master_force_limit * (1 + 1e-12)
         assert stats.skipped > 0.05 * len(rec.t)  # the loss was there
+        # the link's own longest silence in this run (the premise: below the watchdog)
+        assert link_silences(faults, run, len(rec.t), dt) < config.host_watchdog - 1e-3
     # the same trial in-process: the slave's path differs by the link's delay (up to 10 ms
     # at the slave's ~0.3 m/s, plus the PID's answer to it), within 3 cm
     ref = record_scripted_trial(SC, 0, 0)
+    demo = done[0][0]
     n = min(len(ref.t), len(demo.t))
     assert np.abs(ref.signals["slave_xy"][:n] - demo.signals["slave_xy"][:n]).max() < 0.03
+
+
+def test_the_emulators_link_draws_each_packets_fate_from_its_seed():
+    """Loss and delay per packet: the fraction lost and the delays' range as asked, the same
+    fate for the same packet, another for another seed."""
+    f = Faults(delay=0.005, jitter=0.005, loss=0.1, seed=4)
+    fates = [impair(f, DOWNLINK, 1, k) for k in range(20000)]
+    delays = np.array([d for d in fates if d is not None])
+    lost = 1 - len(delays) / len(fates)
+    assert lost == pytest.approx(0.1, abs=4 * math.sqrt(0.1 * 0.9 / 20000))  # 4 sigma
+    assert delays.min() >= 0.0 and delays.max() <= 0.010
+    assert delays.mean() == pytest.approx(0.005, abs=4 * 0.01 / math.sqrt(12 * len(delays)))
+    assert fates == [impair(f, DOWNLINK, 1, k) for k in range(20000)]
+    other = Faults(delay=0.005, jitter=0.005, loss=0.1, seed=5)
+    assert fates[:100] != [impair(other, DOWNLINK, 1, k) for k in range(100)]
+    assert fates[:100] != [impair(f, UPLINK, 1, k) for k in range(100)]
 
 
 def test_protocol_round_trip_and_damaged_packets():

@@ -14,12 +14,13 @@ are seconds after the first ACTIVATE.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import heapq
 import json
 import os
-import random
 import select
 import socket
+import struct
 import sys
 import time
 from dataclasses import dataclass
@@ -30,6 +31,11 @@ from app.config import Scenario
 from app.device import protocol as p
 from app.device.plant import Guard, SimPlant, sim_capabilities
 from app.device.types import Command
+from app.realtime.timing import SPIN_S, collect_young, lock_memory, quiet_gc
+
+UPLINK, DOWNLINK = 0, 1  # COMMAND (host -> device), STATE (device -> host)
+DRAW = struct.Struct("<qBHI")  # seed, direction, run, seq: one packet's draw
+U53 = 2.0**-53  # 53 random bits -> [0, 1)
 
 
 @dataclass(frozen=True)
@@ -51,7 +57,6 @@ class Emulator:
     def __init__(self, sock: socket.socket, faults: Faults) -> None:
         self.sock = sock
         self.faults = faults
-        self.rng = random.Random(faults.seed)
         self.plant: SimPlant | None = None
         self.guard: Guard | None = None
         self.watchdog_periods = 2
@@ -69,13 +74,9 @@ class Emulator:
         self.clamped = False
 
     # --- the link -------------------------------------------------------------------------
-    def _impaired(self) -> float | None:
-        """When a periodic packet passes (from now), or None if it is lost."""
-        f = self.faults
-        if f.loss > 0.0 and self.rng.random() < f.loss:
-            return None
-        d = f.delay + (self.rng.uniform(-f.jitter, f.jitter) if f.jitter > 0.0 else 0.0)
-        return max(d, 0.0)
+    def _impaired(self, direction: int, seq: int) -> float | None:
+        """When a periodic packet passes (from now), or None if it is lost: see :func:`impair`."""
+        return impair(self.faults, direction, self.run, seq)
 
     def _disconnected(self, now: float) -> bool:
         at = self.faults.disconnect_at
@@ -113,7 +114,7 @@ class Emulator:
                     command = p.unpack_command(seq, stamp, payload)
                 except p.PacketError:
                     continue
-                delay = self._impaired()
+                delay = self._impaired(UPLINK, command.seq)
                 if delay is not None:
                     self._order += 1
                     heapq.heappush(self.inbox, (now + delay, self._order, command))
@@ -137,6 +138,7 @@ class Emulator:
             self.plant = SimPlant(scenario)
             self.next_tick = None  # the clock starts at the first reset
             self._reply(kind, seq, True, {"capabilities": caps.model_dump(mode="json")})
+            quiet_gc()  # what configuring left, collected while no clock runs (see serve)
             return
         if self.plant is None or self.guard is None:
             self._reply(kind, seq, False, {"error": "not configured: send CONFIGURE first"})
@@ -166,6 +168,8 @@ class Emulator:
             self.inbox.clear()
             self.outbox.clear()
             self.command, self.applied_seq, self.missed, self.clamped = None, -1, 0, False
+            collect_young()  # between runs (see serve)
+            now = time.monotonic()
             self.next_tick = now + self.plant.dt
             self._reply(kind, seq, True, {"run": self.run})
             self._emit(now)  # state 0
@@ -182,7 +186,7 @@ class Emulator:
             self.guard, now, self.applied_seq, self.missed >= self.watchdog_periods, self.clamped
         )
         data = p.pack_state(state, self.run)
-        delay = self._impaired()
+        delay = self._impaired(DOWNLINK, state.seq)
         if delay is None or self._disconnected(now):
             return
         if delay == 0.0:
@@ -210,19 +214,33 @@ class Emulator:
         plant.apply(fm, fs, hand, guard.braked)
         self._emit(now)
 
+    def _due(self) -> float | None:
+        """The next instant something must happen: a period, or a delayed state's release (a
+        delayed command needs no wake-up: the period takes what is due by then)."""
+        due = self.next_tick
+        if self.outbox and (due is None or self.outbox[0][0] < due):
+            due = self.outbox[0][0]
+        return due
+
     def serve(self) -> None:
-        """Run until killed."""
+        """Run until killed. Between instants it sleeps in ``select`` (woken by a packet) until
+        ``SPIN_S`` before the next one, then spins to it, as the host's loop does: a period
+        and a delayed state's release happen within microseconds of their time unless the
+        machine takes the core away. Automatic garbage collection is off (a full one takes
+        5-80 ms here): a period allocates no reference cycles, and what the requests leave is
+        collected when there is time (after CONFIGURE, at each RESET)."""
         sock = self.sock
+        clock = time.monotonic
+        quiet_gc()
         while True:
-            now = time.monotonic()
-            due = [t for t in (self.next_tick,) if t is not None]
-            if self.inbox:
-                due.append(self.inbox[0][0])
-            if self.outbox:
-                due.append(self.outbox[0][0])
-            timeout = max(0.0, min(due) - now) if due else 0.5
-            select.select([sock], [], [], timeout)
-            now = time.monotonic()
+            due = self._due()
+            left = 0.5 if due is None else due - clock()
+            if left > SPIN_S:
+                select.select([sock], [], [], left - SPIN_S if due is not None else left)
+            else:
+                while clock() < due:
+                    pass
+            now = clock()
             self.receive(now)
             while self.outbox and self.outbox[0][0] <= now:
                 _, _, data = heapq.heappop(self.outbox)
@@ -239,13 +257,29 @@ class Emulator:
             ):
                 self.stalled = True
                 time.sleep(f.stall)  # the device hangs: no period, no state
-                now = time.monotonic()
+                now = clock()
                 self.next_tick = now
             dt = self.plant.dt
             self.tick(now)
             self.next_tick += dt
             if now - self.next_tick > 5 * dt:  # far behind (the OS): skip, do not burst
                 self.next_tick = now + dt
+
+
+def impair(faults: Faults, direction: int, run: int, seq: int) -> float | None:
+    """The link's fate for one periodic packet: None (lost, with probability ``loss``) or its
+    one-way delay, ``delay`` + uniform(-jitter, +jitter), never below 0 [s]. Drawn from a hash
+    of (seed, direction, run, seq), not from a stream: the same packet meets the same fate
+    whatever order the packets come in, so a link of a given seed can be replayed exactly
+    (tests/test_devices.py computes its silences from it)."""
+    h = hashlib.blake2b(DRAW.pack(faults.seed, direction, run & 0xFFFF, seq & 0xFFFFFFFF),
+                        digest_size=16).digest()  # fmt: skip
+    a, b = struct.unpack("<QQ", h)
+    if faults.loss > 0.0 and (a >> 11) * U53 < faults.loss:
+        return None
+    jitter = faults.jitter * (2.0 * (b >> 11) * U53 - 1.0) if faults.jitter > 0.0 else 0.0
+    d = faults.delay + jitter
+    return max(d, 0.0)
 
 
 def realtime_priority(priority: int = 10) -> str:
@@ -264,7 +298,7 @@ def main(port: int, host: str, faults: Faults, realtime: bool = True) -> int:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind((host, port))
     sock.setblocking(False)
-    how = realtime_priority() if realtime else "normal scheduling"
+    how = f"{realtime_priority()}, {lock_memory()}" if realtime else "normal scheduling"
     print(f"emulator listening on udp://{host}:{sock.getsockname()[1]}, {how}", flush=True)
     with contextlib.suppress(KeyboardInterrupt):
         Emulator(sock, faults).serve()

@@ -1,14 +1,17 @@
 """The default backend: the simulated robots in this process, stepped in lock step with the
-host (no clock of its own, no link: the headless pipeline runs as fast as it computes)."""
+host (no clock of its own, no link: the headless pipeline runs as fast as it computes). Its
+states carry no wall-clock stamp (``t_device`` is NaN): it has no clock, and reading one twice a
+period cost ~1 µs of a ~5 µs step on this VM."""
 
 from __future__ import annotations
 
 import math
-import time
 
 from app.config import Scenario
 from app.device.plant import Guard, SimPlant, sim_capabilities
 from app.device.types import Capabilities, Command, DeviceFaultError, FaultCode, Lifecycle, State
+
+NO_CLOCK = math.nan  # t_device of a device without a clock
 
 
 class SimDevice:
@@ -64,7 +67,7 @@ class SimDevice:
 
     def _state(self) -> State:
         plant, guard = self._need()
-        return plant.state(guard, time.monotonic(), self._command_seq, False, self._clamped)
+        return plant.state(guard, NO_CLOCK, self._command_seq, False, self._clamped)
 
     def reset(self, x: float, y: float) -> State:
         """Both robots, the token and the child at (x, y): state 0."""
@@ -95,7 +98,7 @@ class SimDevice:
             raise DeviceFaultError(guard.fault, guard.reason or "fault")
         plant.apply(fm, fs, command.hand, guard.braked)
         self._command_seq = command.seq
-        return plant.state(guard, time.monotonic(), command.seq, False, self._clamped)
+        return plant.state(guard, NO_CLOCK, command.seq, False, self._clamped)
 
     def halt(self) -> State:
         """The brakes now: both robots still, the child's force as felt by the held handle."""

@@ -90,7 +90,7 @@ class Command:
     """
 
     seq: int  # the host's sequence number, one per period
-    t_host: float  # the host's monotonic clock when sent [s]
+    t_host: float  # the host's monotonic clock when sent [s] (stamped by the sending device)
     f_master: tuple[float, float]  # [N]
     f_slave: tuple[float, float]  # [N]
     brake: bool = False
@@ -113,7 +113,7 @@ class State:
 
     seq: int  # the device's period number since the run's reset
     t: float  # device time: seq / rate [s]
-    t_device: float  # the device's monotonic clock when measured [s]
+    t_device: float  # the device's monotonic clock when measured [s] (NaN: it has none)
     lifecycle: Lifecycle
     fault: FaultCode
     command_seq: int  # the last command it applied (-1: none yet)
@@ -170,7 +170,8 @@ class Device(Protocol):
 
     def exchange(self, command: Command) -> State:
         """Apply ``command`` over one period; return the next period's state. Raises
-        :class:`DeviceFaultError` if the device is or goes in fault."""
+        :class:`DeviceFaultError` if the device is or goes in fault. The command is lent: the
+        host fills the same object in the next period, so a device copies what it keeps."""
         ...
 
     def halt(self) -> State:

@@ -232,9 +232,10 @@ class UdpDevice:
         behind). Raises :class:`DeviceFaultError` in fault or when the watchdog fires."""
         if self._lifecycle is Lifecycle.FAULT:
             raise DeviceFaultError(self._code, self._reason or "fault")
+        command.t_host = sent = time.monotonic()  # stamped as it is sent
         with contextlib.suppress(OSError):  # e.g. refused (ICMP): the watchdog below decides
             self.sock.send(p.pack_command(command, self.run))
-        self._sent[command.seq] = time.monotonic()
+        self._sent[command.seq] = sent
         if len(self._sent) > 1000:
             self._sent.clear()
         self._recv(0.0)

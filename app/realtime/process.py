@@ -41,11 +41,17 @@ from app.realtime.messages import (
 )
 from app.realtime.plant import WorldFactory, make_world
 from app.realtime.ring import SampleRing, columns_of
-from app.realtime.timing import DeadlineCounter
+from app.realtime.timing import (
+    SPIN_S,
+    DeadlineCounter,
+    collect_young,
+    lock_memory,
+    quiet_gc,
+    sleep_until,
+)
 
 log = logging.getLogger(__name__)
 
-SPIN_S = 0.0001  # wake this long before a deadline and spin to it [s]
 MAX_CATCH_UP_S = 0.25  # after a stall longer than this the run is slowed instead of jumping [s]
 FLUSH_S = 0.01  # the ring gets the new samples this often (wall clock) [s]
 IDLE_POLL_S = 0.02  # with no run, commands are waited for this long at a time [s]
@@ -79,8 +85,17 @@ def raise_priority() -> str:
 
 
 def main(commands, out, latch, options: Options, factory: WorldFactory = make_world) -> None:
-    """The process's body: run until :class:`Shutdown` or the console's end of the pipe closes."""
+    """The process's body: run until :class:`Shutdown` or the console's end of the pipe closes.
+
+    With ``priority``: SCHED_FIFO and the memory locked (no page fault waits on the disk),
+    where permitted. Always: what start-up left is collected and frozen, and automatic garbage
+    collection is off (a full collection took 5-80 ms in a process that imported numpy and
+    pydantic on this VM); the loop collects the young generation at frame boundaries and
+    everything between runs (:func:`~app.realtime.timing.quiet_gc`)."""
     policy = raise_priority() if options.priority else "normal"
+    if options.priority:
+        policy = f"{policy}, {lock_memory()}"
+    quiet_gc()
     out.send(("ready", os.getpid(), policy))
     Loop(commands, out, latch, options, factory).run()
 
@@ -162,12 +177,7 @@ class Loop:
         return min(due, self.next_frame, self.next_flush)
 
     def _sleep_until(self, due: float) -> None:
-        clock, spin = time.perf_counter, self.options.spin_s
-        left = due - clock()
-        if left > spin:
-            time.sleep(left - spin)
-        while clock() < due:
-            pass
+        sleep_until(due, self.options.spin_s)
 
     # --- commands ------------------------------------------------------------------------------
     def _commands(self) -> None:
@@ -278,6 +288,7 @@ class Loop:
     def _frame_if_due(self, now: float) -> None:
         if now >= self.next_frame:
             self._snapshot()
+            collect_young()  # what the frame's periods left (automatic collection is off)
             self.next_frame = max(self.next_frame + self.frame_period, now)
 
     def _flush(self) -> None:
@@ -329,6 +340,7 @@ class Loop:
         if self.ring is not None:
             self.ring.close()
             self.ring = None
+        quiet_gc()  # between runs: a full collection, what survives frozen
 
     def _shutdown(self) -> None:
         if self.state in (LoopState.RUNNING, LoopState.PAUSED):

@@ -11,7 +11,12 @@ the periods missed, and those more than ``LATE_S`` late; they are stored with th
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+import gc
 import math
+import os
+import time
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -89,3 +94,47 @@ class DeadlineCounter:
             missed=int(np.count_nonzero(v >= self.period)),
             late=int(np.count_nonzero(v > LATE_S)),
         )
+
+
+# --- keeping time in a process of its own (the loop's, the emulator's) -------------------------
+SPIN_S = 0.0001  # wake this long before a deadline and spin to it [s]
+MCL_CURRENT, MCL_FUTURE = 1, 2  # mlockall(2)'s flags (Linux)
+
+
+def sleep_until(due: float, spin: float = SPIN_S, clock=time.perf_counter) -> None:
+    """Sleep until ``spin`` before ``due`` (``clock``'s seconds), then spin to it: ``time.sleep``
+    alone overshoots by ~60-100 µs on this VM, the spin costs ``spin`` of CPU per wake-up."""
+    left = due - clock()
+    if left > spin:
+        time.sleep(left - spin)
+    while clock() < due:
+        pass
+
+
+def lock_memory() -> str:
+    """mlockall(MCL_CURRENT | MCL_FUTURE) when permitted (root or CAP_IPC_LOCK): no page of the
+    process is paged out, so no period waits for a page fault from disk; what it got."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+            return f"memory not locked ({os.strerror(ctypes.get_errno())})"
+    except (OSError, AttributeError) as e:
+        return f"memory not locked ({e})"
+    return "memory locked"
+
+
+def quiet_gc() -> None:
+    """Collect everything now, move what survives out of the collector's sight (gc.freeze) and
+    switch automatic collection off: a full collection of a process that imported numpy and
+    pydantic takes 5-80 ms on this VM, more than a watchdog's 10 ms. The caller collects
+    (:func:`collect_young`) at its own boundaries (a frame, a run's end), where time is free."""
+    gc.unfreeze()  # what an earlier call froze and has since died is collected too
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+
+
+def collect_young() -> None:
+    """A collection of the youngest generation (what the periods allocated since the last one:
+    microseconds when nothing leaks into cycles)."""
+    gc.collect(0)

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import time
 
 import numpy as np
 
@@ -95,6 +94,9 @@ class World:
         self.hand_source: HandSource | None = None
         self.controller: AssistController | None = None
         self.fault: str | None = None
+        # the command of every period, filled in place (a device copies what it keeps; the
+        # device that sends it stamps t_host): no allocation, no clock read per period here
+        self._command = Command(0, math.nan, (0.0, 0.0), (0.0, 0.0), False, None)
         self.device.configure(scenario)
         self.device.activate()
         self.reset()
@@ -215,7 +217,9 @@ class World:
             fmx = fmy = 0.0
             self._rows.extend((t, mx, my, sx, sy, kx, ky, fcx, fcy, fmx, fmy))
         self.f_child, self.f_master = (fcx, fcy), (fmx, fmy)
-        command = Command(self.k, time.monotonic(), (fmx, fmy), (fsx, fsy), False, touch)
+        command = self._command
+        command.seq, command.f_master, command.f_slave = self.k, (fmx, fmy), (fsx, fsy)
+        command.brake, command.hand = False, touch
         self.k += 1
         self.t = self.k * dt
         try:  # (1), (2) and the token over this period, in the device
@@ -269,7 +273,9 @@ class World:
             self.x_des = (mx, my)
         self._rows.extend(row)
         self.f_child, self.f_master = (fcx, fcy), (0.0, 0.0)
-        command = Command(self.k, time.monotonic(), (0.0, 0.0), (0.0, 0.0), True, None)
+        command = self._command
+        command.seq, command.f_master, command.f_slave = self.k, (0.0, 0.0), (0.0, 0.0)
+        command.brake, command.hand = True, None
         self.k += 1
         self.t = self.k * self.dt
         if self.fault is None and not self._device_lost:  # braked periods go on
