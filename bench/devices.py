@@ -29,6 +29,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from app.config import DeviceConfig, Scenario  # noqa: E402
 from app.device import make_device  # noqa: E402
+from app.device.emulator import DOWNLINK, Faults, impair  # noqa: E402
+from app.device.sim import SimDevice  # noqa: E402
 from app.device.types import Command  # noqa: E402
 from app.pipeline import record_scripted_trial  # noqa: E402
 from app.sim.therapist import scripted_therapist  # noqa: E402
@@ -151,34 +153,116 @@ def latency(periods: int) -> None:
         proc.kill()
 
 
-def lossy(n: int, label: str, *args: str) -> None:
-    outcomes, gaps = [], []
-    proc, port = start(*args)
+def silence_odds(
+    delay: float,
+    jitter: float,
+    loss: float,
+    limit: float,
+    periods: int,
+    dt: float = 1e-3,
+    grid: int = 2000,
+) -> float:
+    """The expected number of silences of ``limit`` or more (no state arriving) in a run of
+    ``periods`` on a link that loses each state with probability ``loss`` and delays it by
+    max(0, delay + U(-jitter, jitter)): the sum over the states of P(it arrives and none of the
+    others arrives within ``limit`` after it). The others are independent of it, so for an
+    arrival at a (the state of period 0 delayed by d) that is prod_j (1 - (1-loss) P(j dt + d_j
+    in (a, a + limit])), averaged over d. When small: the probability of a false trip."""
+    lo, hi = delay - jitter, delay + jitter
+
+    def cdf(x: np.ndarray) -> np.ndarray:  # P(max(0, U(lo, hi)) <= x)
+        return np.where(x < 0.0, 0.0, np.clip((x - lo) / (hi - lo), 0.0, 1.0))
+
+    d = np.maximum(lo + (np.arange(grid) + 0.5) / grid * (hi - lo), 0.0)  # quantiles of d
+    js = np.arange(-int(hi / dt) - 2, int((limit + hi) / dt) + 3)
+    js = js[js != 0]
+    a = d[:, None]  # the arrival; state j arrives in (a, a + limit] with probability
+    p_in = cdf(a + limit - js * dt) - cdf(a - js * dt)
+    quiet = np.prod(1.0 - (1.0 - loss) * p_in, axis=1).mean()
+    return periods * (1.0 - loss) * quiet
+
+
+def lossy(n: int, label: str, delay_ms: float, jitter_ms: float, loss: float) -> None:
+    """``n`` demonstrations over one emulator with this link, the default 10 ms watchdog; per
+    run the link's own longest silence (from the emulator's draws), the emulator's latest
+    period and how late a delayed state was read after it was due (its release + the host)."""
+    faults = Faults(delay=delay_ms * 1e-3, jitter=jitter_ms * 1e-3, loss=loss, seed=7)
+    proc, port = start("--delay", str(delay_ms), "--jitter", str(jitter_ms), "--loss",
+                       str(loss), "--seed", "7")  # fmt: skip
+    outcomes, own, late_tick, late_read, periods = [], [], [], [], []
+    dt = SC.control.dt
     try:
         for _ in range(n):
             dev = make_device(f"emulator:127.0.0.1:{port}", DeviceConfig())
+            seen: list = []
+            take = dev._take
+
+            def keep(state, now, seen=seen, take=take) -> None:
+                seen.append(state)
+                take(state, now)
+
+            dev._take = keep
             rec = record_scripted_trial(SC, 0, 0, World(SC, threading.Event(), dev))
             outcomes.append(rec.stopped)
-            gaps.append(dev.stats.max_silence * 1e3)
+            run = dev.run
             dev.close()
+            periods.append(len(rec.t))
+            arrivals = sorted(k * dt + d for k in range(len(rec.t))
+                              if (d := impair(faults, DOWNLINK, run, k)) is not None)  # fmt: skip
+            own.append(np.diff(arrivals).max() * 1e3)
+            seq = np.array([s.seq for s in seen])
+            t_dev = np.array([s.t_device for s in seen])
+            t_rx = np.array([s.t_received for s in seen])
+            offset = t_dev - seq * dt
+            late_tick.append((offset - offset.min()).max() * 1e3)
+            due = t_dev + np.array([impair(faults, DOWNLINK, run, int(k)) for k in seq])
+            late_read.append(np.percentile(t_rx - due, 99.9) * 1e3)
     finally:
         proc.kill()
     trips = outcomes.count("fault")
+    odds = silence_odds(faults.delay, faults.jitter, loss, DeviceConfig().host_watchdog,
+                        int(np.mean(periods)))  # fmt: skip
     print(f"{label}, 10 ms host watchdog: {n - trips}/{n} demonstrations complete "
-          f"({outcomes.count('placed')} placed), {trips} watchdog trips; longest gap between "
-          f"states per run, ms: {pct(gaps)}")  # fmt: skip
+          f"({outcomes.count('placed')} placed), {trips} watchdog trips. Per run, ms: the "
+          f"link's own longest silence {pct(own)}; the emulator's latest period {pct(late_tick)}; "
+          f"a delayed state read after it was due, p99.9 {pct(late_read)}. A >= 10 ms silence "
+          f"of the link itself: {odds:.2e} per {np.mean(periods) / 1e3:.1f} s run "
+          f"(1 in {1 / max(odds, 1e-300):.0f})")  # fmt: skip
 
 
-def sim_step(n: int = 3000) -> None:
-    world = World(SC)
-    best = np.inf
-    for _ in range(5):
-        world.reset("demonstration", hand=scripted_therapist(SC, 0, 0).new_hand())
-        t0 = time.perf_counter()
-        for _ in range(n):
-            world.step()
-        best = min(best, (time.perf_counter() - t0) / n)
-    print(f"in-process simulated robots: {best * 1e6:.1f} us per World.step (best of 5)")
+class MainSim(SimDevice):
+    """The simulated robots as main drove them before the step was made cheap: a new Command
+    per period stamped with the clock, and a clock read for each state."""
+
+    def exchange(self, command: Command):
+        command = Command(command.seq, time.monotonic(), command.f_master, command.f_slave,
+                          command.brake, command.hand)  # fmt: skip
+        state = super().exchange(command)
+        state.t_device = time.monotonic()
+        return state
+
+
+def sim_step(n: int = 3000, rounds: int = 7) -> None:
+    """CPU time per World.step of a demonstration, this branch's simulated device against
+    main's way (MainSim) in the same process, alternated, best of ``rounds`` each."""
+    names = ("this", "main's way")
+    best = dict.fromkeys(names, np.inf)
+    worlds = {names[0]: World(SC), names[1]: World(SC, None, MainSim())}
+    for _ in range(rounds):
+        for name, world in worlds.items():
+            world.reset("demonstration", hand=scripted_therapist(SC, 0, 0).new_hand())
+            t0 = time.process_time()
+            for _ in range(n):
+                world.step()
+            best[name] = min(best[name], (time.process_time() - t0) / n)
+    a, b = (worlds[name].samples() for name in names)
+    same = all(np.array_equal(a[c], b[c]) for c in a)
+    this, main = (best[name] * 1e6 for name in names)
+    print(
+        f"in-process simulated robots, CPU per World.step (best of {rounds}): {this:.2f} us; "
+        f"main's way (a Command and two clock reads per period) {main:.2f} us; "
+        f"samples identical: {same}"
+    )
 
 
 def main() -> None:
@@ -194,10 +278,8 @@ def main() -> None:
     device_watchdog(k)
     host_watchdog_kill(k)
     host_watchdog_stall(k)
-    lossy(2 if quick else 6, "5 +- 5 ms delay, 10 % loss", "--delay", "5", "--jitter", "5",
-          "--loss", "0.1")  # fmt: skip
-    lossy(2 if quick else 6, "0-5 ms delay (+-5 ms jitter, none below 0), 10 % loss",
-          "--jitter", "5", "--loss", "0.1")  # fmt: skip
+    lossy(2 if quick else 12, "5 +- 5 ms delay, 10 % loss", 5, 5, 0.1)
+    lossy(2 if quick else 6, "0-5 ms delay (+-5 ms jitter, none below 0), 10 % loss", 0, 5, 0.1)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
 """The real-time loop's deadlines under load (``make bench-realtime``): the loop's own process
-against the old in-thread loop, in the same run.
+(free, and pinned to one CPU with everything else on the others) against the old in-thread
+loop, in the same run.
 
 For each loop the console runs in a process of its own (as ``python -m app serve`` does) on a
 session grown to 300 recordings, with 3 tabs connected (websocket clients in processes of their
@@ -11,12 +12,14 @@ CSV is downloaded to a tab again and again. Each run's deadline figures are the 
 
 Printed per loop: the runs' lateness p50 (median over runs), p99, p99.9 and max (the worst run),
 periods more than 5 ms late and periods missed (summed), against the goals p99.9 <= 1 ms,
-max <= 5 ms, none more than 5 ms late. ``--write`` appends the table to bench/RESULTS.md.
+max <= 5 ms, none more than 5 ms late; and the hypervisor's steal time meanwhile (/proc/stat,
+vmstat's st: time no priority inside the VM can win back). ``--write`` appends the table to bench/RESULTS.md.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import statistics
@@ -107,7 +110,69 @@ def _answer(proc: subprocess.Popen) -> dict:
     raise RuntimeError(f"the console ended (exit code {proc.wait()})")
 
 
+def cpu_times() -> list[int]:
+    """The machine's CPU time counters (/proc/stat's first line: user ... steal) [ticks]."""
+    with open("/proc/stat") as f:
+        return [int(v) for v in f.readline().split()[1:9]]
+
+
+def steal(before: list[int], after: list[int]) -> float:
+    """The share of CPU time the hypervisor took away between two readings (vmstat's st)."""
+    d = [b - a for a, b in zip(before, after, strict=True)]
+    return d[7] / max(sum(d), 1)
+
+
+def _family(pid: int) -> list[int]:
+    """``pid`` and all its descendants."""
+    parents: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            parents.setdefault(ppid, []).append(int(entry))
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        todo.extend(parents.get(p, []))
+    return out
+
+
+def _pin(pid: int, cpus: set[int]) -> None:
+    """Every thread of process ``pid`` on ``cpus``."""
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        with contextlib.suppress(OSError):  # a thread that ended meanwhile
+            os.sched_setaffinity(int(tid), cpus)
+
+
+def pin(console: int, tabs: list[int]) -> str:
+    """The loop's process (the console's SCHED_FIFO descendant) on the last CPU, the console,
+    its other processes and the tabs on the others; what was done."""
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        return "not pinned (one CPU)"
+    loop_cpu, rest = {cpus[-1]}, set(cpus[:-1])
+    family = _family(console)
+    loops = [p for p in family if _fifo(p)]
+    for p in family + tabs:
+        _pin(p, loop_cpu if p in loops else rest)
+    others = len(family) + len(tabs) - len(loops)
+    return f"loop process(es) {loops} on CPU {cpus[-1]}, {others} others on {sorted(rest)}"
+
+
+def _fifo(pid: int) -> bool:
+    try:
+        return os.sched_getscheduler(pid) == os.SCHED_FIFO
+    except OSError:
+        return False
+
+
 def measure(directory: str, loop: str, runs: int, seconds: float) -> dict:
+    pinned = loop == "pinned"
+    loop = "process" if pinned else loop
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
     console = subprocess.Popen(
         [sys.executable, __file__, "--serve", directory, "--loop", loop, "--runs", str(runs)],
@@ -122,9 +187,13 @@ def measure(directory: str, loop: str, runs: int, seconds: float) -> dict:
             if tab.stdout.readline().strip() != "ready":
                 raise RuntimeError("a tab did not connect")
             tabs.append(tab)
+        how = pin(console.pid, [t.pid for t in tabs]) if pinned else "not pinned"
+        before = cpu_times()
         console.stdin.write("go\n")
         console.stdin.flush()
         answer = _answer(console)
+        answer["steal"] = steal(before, cpu_times())
+        answer["pinned"] = how
         console.wait(60)
     finally:
         for p in (console, *tabs):
@@ -148,14 +217,16 @@ def summary(answer: dict) -> dict:
         "csv": answer["csv"],
         "errors": answer["errors"][:3],
         "tabs_left": answer["tabs_left"],
+        "steal": answer["steal"],
+        "pinned": answer["pinned"],
     }
 
 
 def table(rows: dict[str, dict]) -> str:
     lines = [
         "| loop | runs (periods) | p50 | p99 | p99.9 | max | > 5 ms late | missed | "
-        "learnt / CSVs meanwhile | goals met |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "learnt / CSVs meanwhile | steal | goals met |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for loop, s in rows.items():
         met = s["p999"] <= GOALS["p999"] and s["max"] <= GOALS["max"] and s["late"] == 0
@@ -163,7 +234,7 @@ def table(rows: dict[str, dict]) -> str:
             f"| {loop} | {s['runs']} ({s['periods']}) | {s['p50'] * 1e3:.3f} ms | "
             f"{s['p99'] * 1e3:.3f} ms | {s['p999'] * 1e3:.3f} ms | {s['max'] * 1e3:.2f} ms | "
             f"{s['late']} | {s['missed']} | {s['learnt']} / {s['csv']} | "
-            f"{'yes' if met else 'no'} |"
+            f"{s['steal'] * 100:.1f} % | {'yes' if met else 'no'} |"
         )
     return "\n".join(lines)
 
@@ -175,6 +246,10 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=3, help="assisted runs at x1 per loop")
     parser.add_argument("--recordings", type=int, default=300)
     parser.add_argument("--write", action="store_true", help="append the table to RESULTS.md")
+    parser.add_argument("--loops", default="process,pinned,thread",
+                        help="which loops, in order: process (the loop's own process), pinned "
+                        "(the same, on the last CPU, everything else on the others), thread "
+                        "(the old in-thread loop, the baseline)")  # fmt: skip
     args = parser.parse_args()
     if args.serve:
         serve(args.serve, args.loop, args.runs)
@@ -189,7 +264,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         SessionStore(tmp).save(grown(run_demo(Scenario(), seed=0, name="bench"), args.recordings))
         seconds = 1200.0  # the tabs stay until the console is done (then they are ended)
-        for loop in ("process", "thread"):
+        for loop in args.loops.split(","):
             rows[loop] = summary(measure(tmp, loop, args.runs, seconds))
             print(loop, json.dumps(rows[loop]), flush=True)
     after = os.getloadavg()[0]

@@ -282,7 +282,8 @@ def test_with_loss_and_jitter_demonstrations_and_assisted_runs_complete(emulator
         assert f.max() <= SC.safety.master_force_limit * (1 + 1e-12)
         assert stats.skipped > 0.05 * len(rec.t)  # the loss was there
         # the link's own longest silence in this run (the premise: below the watchdog)
-        assert link_silences(faults, run, len(rec.t), dt) < config.host_watchdog - 1e-3
+        own = link_silences(faults, run, len(rec.t), dt)
+        assert own < config.host_watchdog - 1e-3, f"run {run} of seed 1 is silent {own} s itself"
     # the same trial in-process: the slave's path differs by the link's delay (up to 10 ms
     # at the slave's ~0.3 m/s, plus the PID's answer to it), within 3 cm
     ref = record_scripted_trial(SC, 0, 0)
