@@ -20,6 +20,7 @@ from app.device.types import (
     Lifecycle,
     State,
 )
+from app.realtime.timing import SPIN_S
 
 RETRY = 0.05  # a lifecycle request is sent again after this long without a reply [s]
 DEVICE_REASONS = {
@@ -224,7 +225,9 @@ class UdpDevice:
                     f"watchdog is {limit * 1e3:g} ms): check the cable, the device's power "
                     "and its process",
                 )
-            self._recv(limit - silent)
+            # select until SPIN_S before the limit, then poll (spin): the trip is on time to
+            # microseconds instead of the OS's wake-up (~0.1 ms, more on a loaded machine)
+            self._recv(limit - silent - SPIN_S)
         return self.newest
 
     def exchange(self, command: Command) -> State:
