@@ -13,7 +13,8 @@ CSV is downloaded to a tab again and again. Each run's deadline figures are the 
 Printed per loop: the runs' lateness p50 (median over runs), p99, p99.9 and max (the worst run),
 periods more than 5 ms late and periods missed (summed), against the goals p99.9 <= 1 ms,
 max <= 5 ms, none more than 5 ms late; and the hypervisor's steal time meanwhile (/proc/stat,
-vmstat's st: time no priority inside the VM can win back). ``--write`` appends the table to bench/RESULTS.md.
+vmstat's st: time no priority inside the VM can win back). ``--write`` appends the table to
+bench/RESULTS.md.
 """
 
 from __future__ import annotations

@@ -4,6 +4,7 @@ cancel, the E-stop set from another thread, the deadline figures, and the same s
 
 from __future__ import annotations
 
+import gc
 import threading
 import time
 
@@ -18,7 +19,7 @@ from app.realtime import messages as m
 from app.realtime.client import LoopProcess
 from app.realtime.process import Options
 from app.realtime.ring import SampleRing
-from app.realtime.timing import LATE_S, DeadlineCounter, LoopTiming
+from app.realtime.timing import LATE_S, DeadlineCounter, LoopTiming, quiet_gc
 from app.sim.therapist import DraggedHand
 from app.sim.world import World
 
@@ -166,6 +167,29 @@ def test_percentiles_are_nearest_rank_and_late_periods_are_counted():
     assert f.max == values.max() and f.periods == 5000
     assert f.missed == int((values >= 0.001).sum()) and f.late == 2 == int((values > LATE_S).sum())
     assert LoopTiming.model_validate_json(f.model_dump_json()) == f
+
+
+def test_quiet_gc_collects_freezes_and_stops_automatic_collection():
+    """The loop's and the emulator's collector: a cycle made before it is gone, what lives is
+    frozen, automatic collection is off."""
+
+    class Node:
+        pass
+
+    a, b = Node(), Node()
+    a.other, b.other = b, a  # a cycle only the collector frees
+    probe = gc.get_objects()  # (kept alive: frozen below)
+    del a, b
+    was = gc.isenabled()
+    try:
+        quiet_gc()
+        assert not gc.isenabled()
+        assert not any(type(o) is Node for o in gc.get_objects())  # collected
+        assert gc.get_freeze_count() >= len(probe) // 2  # the survivors are frozen
+    finally:
+        gc.unfreeze()
+        if was:
+            gc.enable()
 
 
 def test_the_ring_round_trips_and_refuses_rows_written_over():

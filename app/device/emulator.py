@@ -138,7 +138,7 @@ class Emulator:
             self.plant = SimPlant(scenario)
             self.next_tick = None  # the clock starts at the first reset
             self._reply(kind, seq, True, {"capabilities": caps.model_dump(mode="json")})
-            quiet_gc()  # what configuring left, collected while no clock runs (see serve)
+            collect_young()  # what configuring left, while no clock runs (see serve)
             return
         if self.plant is None or self.guard is None:
             self._reply(kind, seq, False, {"error": "not configured: send CONFIGURE first"})
@@ -227,8 +227,9 @@ class Emulator:
         ``SPIN_S`` before the next one, then spins to it, as the host's loop does: a period
         and a delayed state's release happen within microseconds of their time unless the
         machine takes the core away. Automatic garbage collection is off (a full one takes
-        5-80 ms here): a period allocates no reference cycles, and what the requests leave is
-        collected when there is time (after CONFIGURE, at each RESET)."""
+        5-80 ms here): start-up's objects are frozen, a period allocates no reference cycles,
+        and what the requests leave is collected when there is time (after CONFIGURE, at each
+        RESET)."""
         sock = self.sock
         clock = time.monotonic
         quiet_gc()

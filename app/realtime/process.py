@@ -340,7 +340,7 @@ class Loop:
         if self.ring is not None:
             self.ring.close()
             self.ring = None
-        quiet_gc()  # between runs: a full collection, what survives frozen
+        quiet_gc()  # between runs: what the run left collected, what survives frozen
 
     def _shutdown(self) -> None:
         if self.state in (LoopState.RUNNING, LoopState.PAUSED):

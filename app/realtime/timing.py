@@ -124,11 +124,13 @@ def lock_memory() -> str:
 
 
 def quiet_gc() -> None:
-    """Collect everything now, move what survives out of the collector's sight (gc.freeze) and
-    switch automatic collection off: a full collection of a process that imported numpy and
-    pydantic takes 5-80 ms on this VM, more than a watchdog's 10 ms. The caller collects
-    (:func:`collect_young`) at its own boundaries (a frame, a run's end), where time is free."""
-    gc.unfreeze()  # what an earlier call froze and has since died is collected too
+    """Collect what is not frozen, freeze what survives (gc.freeze: out of the collector's
+    sight) and switch automatic collection off: a full collection of a process that imported
+    numpy and pydantic takes 5-80 ms on this VM, more than a watchdog's 10 ms. The caller
+    collects (:func:`collect_young`) at its own boundaries (a frame, a run's end), where time is
+    free. After the first call this scans only what came since the last (a run's objects:
+    milliseconds). A cycle among frozen objects that later dies is not freed (a world replaced
+    when the scenario changes: kilobytes)."""
     gc.collect()
     gc.freeze()
     gc.disable()
