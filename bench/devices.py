@@ -15,6 +15,7 @@ The host thread asks for real-time scheduling, as the emulator does (docs/device
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import subprocess
@@ -33,6 +34,7 @@ from app.device.emulator import DOWNLINK, Faults, impair  # noqa: E402
 from app.device.sim import SimDevice  # noqa: E402
 from app.device.types import Command  # noqa: E402
 from app.pipeline import record_scripted_trial  # noqa: E402
+from app.realtime.process import FIFO_PRIORITY  # noqa: E402
 from app.sim.therapist import scripted_therapist  # noqa: E402
 from app.sim.world import World  # noqa: E402
 
@@ -109,6 +111,8 @@ def host_watchdog_kill(n: int) -> None:
         killed: list[float] = []
 
         def cut(proc: subprocess.Popen = proc, killed: list[float] = killed) -> None:
+            with contextlib.suppress(OSError):  # (this thread: not held between the two)
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY + 1))
             killed.append(time.monotonic())
             proc.kill()
 
@@ -197,8 +201,8 @@ def lossy(n: int, label: str, delay_ms: float, jitter_ms: float, loss: float) ->
             seen: list = []
             take = dev._take
 
-            def keep(state, now, seen=seen, take=take) -> None:
-                seen.append(state)
+            def keep(state, now, seen=seen, take=take, dev=dev) -> None:
+                seen.append((dev.run, state))
                 take(state, now)
 
             dev._take = keep
@@ -210,6 +214,7 @@ def lossy(n: int, label: str, delay_ms: float, jitter_ms: float, loss: float) ->
             arrivals = sorted(k * dt + d for k in range(len(rec.t))
                               if (d := impair(faults, DOWNLINK, run, k)) is not None)  # fmt: skip
             own.append(np.diff(arrivals).max() * 1e3)
+            seen = [s for r, s in seen if r == run]  # (the world's first reset: another run)
             seq = np.array([s.seq for s in seen])
             t_dev = np.array([s.t_device for s in seen])
             t_rx = np.array([s.t_received for s in seen])
@@ -267,9 +272,9 @@ def sim_step(n: int = 3000, rounds: int = 7) -> None:
 
 def main() -> None:
     quick = "--quick" in sys.argv
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(5))
-        print("host: real-time scheduling (SCHED_FIFO 5)")
+    try:  # as the loop's process does
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))
+        print(f"host: real-time scheduling (SCHED_FIFO {FIFO_PRIORITY})")
     except (AttributeError, OSError) as e:
         print(f"host: normal scheduling ({e})")
     k = 3 if quick else 10

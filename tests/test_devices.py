@@ -26,6 +26,7 @@ from app.device.types import Command, DeviceFaultError, FaultCode, Lifecycle
 from app.evaluate import to_recording
 from app.kinds import RecordingKind
 from app.pipeline import record_assisted, record_scripted_trial
+from app.realtime.process import FIFO_PRIORITY
 from app.session import Session
 from app.sim.world import World
 
@@ -229,7 +230,7 @@ def realtime_host():
     shared machine holds a normal process for tens of ms: its commands stop, the device's
     watchdog lets go); skipped where the OS refuses."""
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(5))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))  # the loop's
     except (AttributeError, OSError) as e:
         pytest.skip(f"real-time scheduling refused: {e}")
     try:

@@ -90,8 +90,8 @@ def main(commands, out, latch, options: Options, factory: WorldFactory = make_wo
     With ``priority``: SCHED_FIFO and the memory locked (no page fault waits on the disk),
     where permitted. Always: what start-up left is collected and frozen, and automatic garbage
     collection is off (a full collection took 5-80 ms in a process that imported numpy and
-    pydantic on this VM); the loop collects the young generation at frame boundaries and
-    everything between runs (:func:`~app.realtime.timing.quiet_gc`)."""
+    pydantic on this VM); the loop collects the young generation at frame boundaries and what a
+    run left between runs (:func:`~app.realtime.timing.quiet_gc`)."""
     policy = raise_priority() if options.priority else "normal"
     if options.priority:
         policy = f"{policy}, {lock_memory()}"
