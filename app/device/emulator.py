@@ -283,10 +283,16 @@ def impair(faults: Faults, direction: int, run: int, seq: int) -> float | None:
     return max(d, 0.0)
 
 
-def realtime_priority(priority: int = 10) -> str:
+FIFO_PRIORITY = 20  # above the host's loop (10): a device's clock is its own hardware's
+
+
+def realtime_priority(priority: int = FIFO_PRIORITY) -> str:
     """Ask the OS for the FIFO real-time scheduler (the emulator sleeps between periods, so
     it takes little CPU); what it got, for people. Without it a busy machine may hold the
-    process for tens of milliseconds (docs/devices.md, "Measured")."""
+    process for tens of milliseconds (docs/devices.md, "Measured"). Above the host's loop: a
+    real device keeps its period on hardware of its own, whatever the host does; at the
+    loop's priority, a host on the same core (SCHED_FIFO does not preempt an equal) held the
+    emulator's periods back until the host's watchdog fired (seen in the lossy test)."""
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except (AttributeError, OSError) as e:
