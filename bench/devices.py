@@ -206,6 +206,15 @@ def lossy(n: int, label: str, delay_ms: float, jitter_ms: float, loss: float) ->
                 take(state, now)
 
             dev._take = keep
+            first: list[float] = []  # when the trial's first command went out
+            send = dev.exchange
+
+            def exchange(command, first=first, send=send):
+                if not first:
+                    first.append(time.monotonic())
+                return send(command)
+
+            dev.exchange = exchange
             rec = record_scripted_trial(SC, 0, 0, World(SC, threading.Event(), dev))
             outcomes.append(rec.stopped)
             run = dev.run
@@ -214,7 +223,9 @@ def lossy(n: int, label: str, delay_ms: float, jitter_ms: float, loss: float) ->
             arrivals = sorted(k * dt + d for k in range(len(rec.t))
                               if (d := impair(faults, DOWNLINK, run, k)) is not None)  # fmt: skip
             own.append(np.diff(arrivals).max() * 1e3)
-            seen = [s for r, s in seen if r == run]  # (the world's first reset: another run)
+            # this run's states (the world's first reset is another), read once the trial
+            # commands (before, the host prepares the trial while the device's clock runs)
+            seen = [s for r, s in seen if r == run and s.t_received >= first[0]]
             seq = np.array([s.seq for s in seen])
             t_dev = np.array([s.t_device for s in seen])
             t_rx = np.array([s.t_received for s in seen])
@@ -230,7 +241,8 @@ def lossy(n: int, label: str, delay_ms: float, jitter_ms: float, loss: float) ->
     print(f"{label}, 10 ms host watchdog: {n - trips}/{n} demonstrations complete "
           f"({outcomes.count('placed')} placed), {trips} watchdog trips. Per run, ms: the "
           f"link's own longest silence {pct(own)}; the emulator's latest period {pct(late_tick)}; "
-          f"a delayed state read after it was due, p99.9 {pct(late_read)}. A >= 10 ms silence "
+          f"a delayed state read after it was due (once the trial commands), p99.9 "
+          f"{pct(late_read)}. A >= 10 ms silence "
           f"of the link itself: {odds:.2e} per {np.mean(periods) / 1e3:.1f} s run "
           f"(1 in {1 / max(odds, 1e-300):.0f})")  # fmt: skip
 
