@@ -35,6 +35,7 @@ from app.device.sim import SimDevice  # noqa: E402
 from app.device.types import Command  # noqa: E402
 from app.pipeline import record_scripted_trial  # noqa: E402
 from app.realtime.process import FIFO_PRIORITY  # noqa: E402
+from app.realtime.timing import quiet_gc  # noqa: E402
 from app.sim.therapist import scripted_therapist  # noqa: E402
 from app.sim.world import World  # noqa: E402
 
@@ -289,6 +290,7 @@ def main() -> None:
         print(f"host: real-time scheduling (SCHED_FIFO {FIFO_PRIORITY})")
     except (AttributeError, OSError) as e:
         print(f"host: normal scheduling ({e})")
+    quiet_gc()  # as the loop's process (a full collection held this host ~70 ms)
     k = 3 if quick else 10
     sim_step()
     latency(2000 if quick else 5000)

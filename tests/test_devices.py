@@ -5,6 +5,7 @@ sequence gaps (docs/devices.md). The emulator's tests run in real time at 1 kHz.
 from __future__ import annotations
 
 import contextlib
+import gc
 import math
 import os
 import re
@@ -27,6 +28,7 @@ from app.evaluate import to_recording
 from app.kinds import RecordingKind
 from app.pipeline import record_assisted, record_scripted_trial
 from app.realtime.process import FIFO_PRIORITY
+from app.realtime.timing import quiet_gc
 from app.session import Session
 from app.sim.world import World
 
@@ -228,15 +230,19 @@ def test_a_stalled_emulator_trips_the_host_watchdog(emulators):
 def realtime_host():
     """This thread on the FIFO real-time scheduler while a run goes over the emulator (a busy
     shared machine holds a normal process for tens of ms: its commands stop, the device's
-    watchdog lets go); skipped where the OS refuses."""
+    watchdog lets go), its garbage collector as the loop's process keeps it (a full collection
+    of the test process's heap held the host for ~70 ms); skipped where the OS refuses."""
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))  # the loop's
     except (AttributeError, OSError) as e:
         pytest.skip(f"real-time scheduling refused: {e}")
+    quiet_gc()  # as the loop's process: no automatic collection of this big heap mid-run
     try:
         yield
     finally:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        gc.unfreeze()
+        gc.enable()
 
 
 def link_silences(faults: Faults, run: int, periods: int, dt: float) -> float:
