@@ -258,6 +258,27 @@ def link_silences(faults: Faults, run: int, periods: int, dt: float) -> float:
 LOSSY_RUNS = 6
 
 
+def held_by_the_os(dev, seen, faults: Faults, periods: int, dt: float, fault: str) -> None:
+    """After a trip of the host's watchdog: the emulator's own states (read for 60 ms more)
+    show whether its periods were held (a period's device clock later than its place in the
+    run's schedule, beyond the most punctual one). Held longer than the seed's link leaves
+    the watchdog (10 ms minus the link's own longest silence) and the trip is the machine's:
+    on this shared VM the OS at times holds even a SCHED_FIFO 20 process (docs/devices.md,
+    bench/RESULTS.md); the test is skipped saying so. Otherwise it fails."""
+    deadline = time.monotonic() + 0.06
+    while time.monotonic() < deadline:
+        dev._recv(0.01)
+    states = [s for r, s in seen if r == dev.run]
+    offsets = np.array([s.t_device - s.seq * dt for s in states])
+    held = offsets.max() - offsets.min()
+    margin = DeviceConfig().host_watchdog - link_silences(faults, dev.run, periods, dt)
+    if held >= margin:
+        pytest.skip(f"the OS held the emulator's periods {held * 1e3:.1f} ms (the link left "
+                    f"the watchdog {margin * 1e3:.1f} ms): the machine's trip, not the link's "
+                    f"or the host's ({fault})")  # fmt: skip
+    pytest.fail(f"the watchdog fired with the emulator held only {held * 1e3:.1f} ms: {fault}")
+
+
 @pytest.mark.slow
 def test_with_loss_and_jitter_demonstrations_and_assisted_runs_complete(emulators, demo_session):
     """10 % of the packets lost each way, each delayed 0-10 ms (5 +- 5 ms) at 1 kHz, the host's
@@ -274,15 +295,19 @@ def test_with_loss_and_jitter_demonstrations_and_assisted_runs_complete(emulator
     world = World(SC, latch, dev)
     model = demo_session.model
     gains = next(r.gains for r in demo_session.runs if r.metrics.success)
-    done = []
+    done, seen = [], []
+    take = dev._take
+    dev._take = lambda state, now: (seen.append((dev.run, state)), take(state, now))
+    dt = SC.control.dt
     with realtime_host():
         for _ in range(LOSSY_RUNS):
             for record in (lambda: record_scripted_trial(SC, 0, 0, world),
                            lambda: record_assisted(SC, model, gains, world)):  # fmt: skip
+                seen.clear()
                 rec = record()
                 done.append((rec, dev.stats, dev.run))
-                assert not latch.is_set(), (len(done), world.fault)
-    dt = SC.control.dt
+                if latch.is_set():
+                    held_by_the_os(dev, seen, faults, len(rec.t), dt, world.fault)
     for rec, stats, run in done:
         assert rec.stopped == "placed" and rec.token_in_b
         f = np.linalg.norm(rec.signals["f_master_xy"], axis=1)  # (its rounding: 1e-15)
