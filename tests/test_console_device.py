@@ -79,7 +79,7 @@ def test_after_a_stall_the_release_clears_the_fault_and_the_next_run_is_stored(t
 
 # --- the device picker, the bounds it sets, the state line (issue 21, item 5) ------------------
 from app.assist.presets import preset_words, table1_presets  # noqa: E402
-from app.config import AssistGains, ImpedanceGains, SafetyConfig, bounds  # noqa: E402
+from app.config import AssistGains, DeviceConfig, ImpedanceGains, SafetyConfig, bounds  # noqa: E402
 from app.console.device_panel import AT_ADDRESS, SIM, STATUS_EVERY_S  # noqa: E402
 from app.console.panels.gains import RANGES  # noqa: E402
 from app.console.panels.laws import K_N_RANGE  # noqa: E402
@@ -155,7 +155,9 @@ def test_the_emulators_smaller_master_is_reported_and_clamped_to(emulators, caps
         assert cli_main(["emulator", "--port", "0", option, "0"]) == 1
         assert f"{option} must be a positive number" in capsys.readouterr().err
     _, port = emulators.start(*SMALL)
-    device = make_device(f"emulator:127.0.0.1:{port}")
+    # this checks the clamp, not the watchdog (tests/test_devices.py does): the test's own host
+    # thread runs at normal priority, and a loaded machine may hold it past the 10 ms default
+    device = make_device(f"emulator:127.0.0.1:{port}", DeviceConfig(host_watchdog=0.5))
     try:
         device.configure(SHORT)
         assert device.capabilities.master.max_force == 10.0
