@@ -340,6 +340,57 @@ def test_the_emulators_link_draws_each_packets_fate_from_its_seed():
     assert fates[:100] != [impair(f, UPLINK, 1, k) for k in range(100)]
 
 
+def test_a_reset_sent_again_starts_no_second_run(emulators):
+    """A host whose RESET reply is late sends the same packet again: the emulator answers it
+    with the run it started and keeps counting that run's periods (a second run would restart
+    its states at 0 under a run number the host does not follow: a false watchdog trip)."""
+    import json
+    import socket
+
+    _, port = emulators.start()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.settimeout(1.0)
+    sock.connect(("127.0.0.1", port))
+
+    def replies_to(kind: p.Kind, seq: int) -> tuple[int, dict]:
+        """The (run, body) of the reply to request ``seq``; states meanwhile are kept."""
+        while True:
+            got, run, seq_, stamp, payload = p.unpack(sock.recv(p.MAX_PACKET))
+            if got is p.Kind.STATE:
+                states.append((run, p.unpack_state(seq_, stamp, payload, 0.0)))
+            elif got is p.Kind.REPLY and p.unpack_reply(payload)[:2] == (kind, seq):
+                request, _, ok, body = p.unpack_reply(payload)
+                assert ok, body
+                return run, body
+
+    states: list = []
+    try:
+        body = json.dumps({"scenario": SC.model_dump(mode="json"), "watchdog_periods": 2})
+        sock.send(p.pack(p.Kind.CONFIGURE, 0, 1, time.monotonic(), body.encode()))
+        replies_to(p.Kind.CONFIGURE, 1)
+        reset = p.pack(p.Kind.RESET, 0, 2, time.monotonic(), p.RESET.pack(*A))
+        sock.send(reset)
+        first, _ = replies_to(p.Kind.RESET, 2)
+        time.sleep(0.05)  # ~50 periods of that run
+        sock.send(reset)  # the very same packet again
+        again, _ = replies_to(p.Kind.RESET, 2)
+        assert again == first
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline and len(states) < 80:
+            got, run, seq_, stamp, payload = p.unpack(sock.recv(p.MAX_PACKET))
+            if got is p.Kind.STATE:
+                states.append((run, p.unpack_state(seq_, stamp, payload, 0.0)))
+        seqs = [st.seq for run, st in states if run == first]
+        assert {run for run, _ in states} == {first}  # one run only
+        assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)  # never back to 0
+        assert seqs[-1] >= 60
+        a_new = p.pack(p.Kind.RESET, 0, 3, time.monotonic(), p.RESET.pack(*A))
+        sock.send(a_new)  # a new request (another seq) is a new run
+        assert replies_to(p.Kind.RESET, 3)[0] == (first + 1) & 0xFFFF
+    finally:
+        sock.close()
+
+
 def test_protocol_round_trip_and_damaged_packets():
     cmd = Command(7, 12.5, (1.0, -2.0), (0.5, 0.25), True, (0.1, 0.2, 0.3, 0.4))
     kind, run, seq, stamp, payload = p.unpack(p.pack_command(cmd, 3))

@@ -68,6 +68,7 @@ class Emulator:
         self.watchdog_periods = 2
         self.peer: tuple[str, int] | None = None
         self.run = 0
+        self._last_reset: tuple[tuple[str, int], int, float] | None = None  # (peer, seq, stamp)
         self.next_tick: float | None = None
         self.activated_at: float | None = None
         self.stalled = False
@@ -124,8 +125,15 @@ class Emulator:
                 if delay is not None:
                     self._order += 1
                     heapq.heappush(self.inbox, (now + delay, self._order, command))
+            elif kind is p.Kind.RESET and (addr, seq, stamp) == self._last_reset:
+                # the same RESET sent again (its reply was late or lost): answered again, with
+                # the run it started, not a second run the host would not follow
+                self._reply(kind, seq, True, {"run": self.run})
             else:
+                run_before = self.run
                 self.request(kind, seq, payload, now)
+                if kind is p.Kind.RESET and self.run != run_before:
+                    self._last_reset = (addr, seq, stamp)
 
     def request(self, kind: p.Kind, seq: int, payload: bytes, now: float) -> None:
         """A lifecycle request, answered at once."""
