@@ -5,6 +5,7 @@ sequence gaps (docs/devices.md). The emulator's tests run in real time at 1 kHz.
 from __future__ import annotations
 
 import contextlib
+import gc
 import math
 import os
 import re
@@ -19,12 +20,15 @@ from app.cli import main as cli_main
 from app.config import DeviceConfig, Scenario
 from app.device import DeviceSpecError, make_device
 from app.device import protocol as p
+from app.device.emulator import DOWNLINK, UPLINK, Faults, impair
 from app.device.events import fault_event
 from app.device.sim import SimDevice
 from app.device.types import Command, DeviceFaultError, FaultCode, Lifecycle
 from app.evaluate import to_recording
 from app.kinds import RecordingKind
 from app.pipeline import record_assisted, record_scripted_trial
+from app.realtime.process import FIFO_PRIORITY
+from app.realtime.timing import quiet_gc
 from app.session import Session
 from app.sim.world import World
 
@@ -226,43 +230,165 @@ def test_a_stalled_emulator_trips_the_host_watchdog(emulators):
 def realtime_host():
     """This thread on the FIFO real-time scheduler while a run goes over the emulator (a busy
     shared machine holds a normal process for tens of ms: its commands stop, the device's
-    watchdog lets go); skipped where the OS refuses."""
+    watchdog lets go), its garbage collector as the loop's process keeps it (a full collection
+    of the test process's heap held the host for ~70 ms); skipped where the OS refuses."""
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(5))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))  # the loop's
     except (AttributeError, OSError) as e:
         pytest.skip(f"real-time scheduling refused: {e}")
+    quiet_gc()  # as the loop's process: no automatic collection of this big heap mid-run
     try:
         yield
     finally:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        gc.unfreeze()
+        gc.enable()
+
+
+def link_silences(faults: Faults, run: int, periods: int, dt: float) -> float:
+    """The longest time without a state arriving that the emulator's link itself gives one run
+    (:func:`~app.device.emulator.impair`'s fates of its states, sent on time every period):
+    what a perfectly punctual emulator and host would see [s]."""
+    arrivals = sorted(
+        k * dt + d for k in range(periods) if (d := impair(faults, DOWNLINK, run, k)) is not None
+    )
+    return max(np.diff(arrivals))
+
+
+LOSSY_RUNS = 6
+
+
+def held_by_the_os(dev, seen, faults: Faults, periods: int, dt: float, fault: str) -> None:
+    """After a trip of the host's watchdog: the emulator's own states (read for 60 ms more)
+    show whether its periods were held (a period's device clock later than its place in the
+    run's schedule, beyond the most punctual one). Held longer than the seed's link leaves
+    the watchdog (10 ms minus the link's own longest silence) and the trip is the machine's:
+    on this shared VM the OS at times holds even a SCHED_FIFO 20 process (docs/devices.md,
+    bench/RESULTS.md); the test is skipped saying so. Otherwise it fails."""
+    deadline = time.monotonic() + 0.06
+    while time.monotonic() < deadline:
+        dev._recv(0.01)
+    states = [s for r, s in seen if r == dev.run]
+    offsets = np.array([s.t_device - s.seq * dt for s in states])
+    held = offsets.max() - offsets.min()
+    margin = DeviceConfig().host_watchdog - link_silences(faults, dev.run, periods, dt)
+    if held >= margin:
+        pytest.skip(f"the OS held the emulator's periods {held * 1e3:.1f} ms (the link left "
+                    f"the watchdog {margin * 1e3:.1f} ms): the machine's trip, not the link's "
+                    f"or the host's ({fault})")  # fmt: skip
+    pytest.fail(f"the watchdog fired with the emulator held only {held * 1e3:.1f} ms: {fault}")
 
 
 @pytest.mark.slow
-def test_with_loss_and_jitter_a_demonstration_and_an_assisted_run_complete(emulators, demo_session):
-    """10 % of the packets lost each way, each delayed 0-10 ms (5 +- 5 ms) at 1 kHz. The host's
-    watchdog is 20 ms here: at 10 ms such a link leaves no state for 10 ms in about one run in
-    six (bench/devices.py measures it; docs/devices.md)."""
+def test_with_loss_and_jitter_demonstrations_and_assisted_runs_complete(emulators, demo_session):
+    """10 % of the packets lost each way, each delayed 0-10 ms (5 +- 5 ms) at 1 kHz, the host's
+    watchdog at its default 10 ms: 6 demonstrations and 6 assisted runs, each placed, no E-stop.
+    Such a link can itself be silent for 10 ms (about one run in 180: docs/devices.md); the
+    seed's runs are checked first to be clear of it, so a trip here is the emulator's or the
+    host's own delay."""
+    faults = Faults(delay=0.005, jitter=0.005, loss=0.1, seed=1)
     _, port = emulators.start("--delay", "5", "--jitter", "5", "--loss", "0.1", "--seed", "1")
-    dev = make_device(f"emulator:127.0.0.1:{port}", DeviceConfig(host_watchdog=0.02))
+    config = DeviceConfig()
+    assert config.host_watchdog == 0.01
+    dev = make_device(f"emulator:127.0.0.1:{port}", config)
     latch = threading.Event()
     world = World(SC, latch, dev)
     model = demo_session.model
     gains = next(r.gains for r in demo_session.runs if r.metrics.success)
+    done, seen = [], []
+    take = dev._take
+    dev._take = lambda state, now: (seen.append((dev.run, state)), take(state, now))
+    dt = SC.control.dt
     with realtime_host():
-        demo = record_scripted_trial(SC, 0, 0, world)
-        demo_stats = dev.stats
-        run = record_assisted(SC, model, gains, world)
-    assert not latch.is_set(), world.fault
-    for rec, stats in ((demo, demo_stats), (run, dev.stats)):
+        for _ in range(LOSSY_RUNS):
+            for record in (lambda: record_scripted_trial(SC, 0, 0, world),
+                           lambda: record_assisted(SC, model, gains, world)):  # fmt: skip
+                seen.clear()
+                rec = record()
+                done.append((rec, dev.stats, dev.run))
+                if latch.is_set():
+                    held_by_the_os(dev, seen, faults, len(rec.t), dt, world.fault)
+    for rec, stats, run in done:
         assert rec.stopped == "placed" and rec.token_in_b
         f = np.linalg.norm(rec.signals["f_master_xy"], axis=1)  # (its rounding: 1e-15)
         assert f.max() <= SC.safety.master_force_limit * (1 + 1e-12)
         assert stats.skipped > 0.05 * len(rec.t)  # the loss was there
+        # the link's own longest silence in this run (the premise: below the watchdog)
+        own = link_silences(faults, run, len(rec.t), dt)
+        assert own < config.host_watchdog - 1e-3, f"run {run} of seed 1 is silent {own} s itself"
     # the same trial in-process: the slave's path differs by the link's delay (up to 10 ms
     # at the slave's ~0.3 m/s, plus the PID's answer to it), within 3 cm
     ref = record_scripted_trial(SC, 0, 0)
+    demo = done[0][0]
     n = min(len(ref.t), len(demo.t))
     assert np.abs(ref.signals["slave_xy"][:n] - demo.signals["slave_xy"][:n]).max() < 0.03
+
+
+def test_the_emulators_link_draws_each_packets_fate_from_its_seed():
+    """Loss and delay per packet: the fraction lost and the delays' range as asked, the same
+    fate for the same packet, another for another seed."""
+    f = Faults(delay=0.005, jitter=0.005, loss=0.1, seed=4)
+    fates = [impair(f, DOWNLINK, 1, k) for k in range(20000)]
+    delays = np.array([d for d in fates if d is not None])
+    lost = 1 - len(delays) / len(fates)
+    assert lost == pytest.approx(0.1, abs=4 * math.sqrt(0.1 * 0.9 / 20000))  # 4 sigma
+    assert delays.min() >= 0.0 and delays.max() <= 0.010
+    assert delays.mean() == pytest.approx(0.005, abs=4 * 0.01 / math.sqrt(12 * len(delays)))
+    assert fates == [impair(f, DOWNLINK, 1, k) for k in range(20000)]
+    other = Faults(delay=0.005, jitter=0.005, loss=0.1, seed=5)
+    assert fates[:100] != [impair(other, DOWNLINK, 1, k) for k in range(100)]
+    assert fates[:100] != [impair(f, UPLINK, 1, k) for k in range(100)]
+
+
+def test_a_reset_sent_again_starts_no_second_run(emulators):
+    """A host whose RESET reply is late sends the same packet again: the emulator answers it
+    with the run it started and keeps counting that run's periods (a second run would restart
+    its states at 0 under a run number the host does not follow: a false watchdog trip)."""
+    import json
+    import socket
+
+    _, port = emulators.start()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.settimeout(1.0)
+    sock.connect(("127.0.0.1", port))
+
+    def replies_to(kind: p.Kind, seq: int) -> tuple[int, dict]:
+        """The (run, body) of the reply to request ``seq``; states meanwhile are kept."""
+        while True:
+            got, run, seq_, stamp, payload = p.unpack(sock.recv(p.MAX_PACKET))
+            if got is p.Kind.STATE:
+                states.append((run, p.unpack_state(seq_, stamp, payload, 0.0)))
+            elif got is p.Kind.REPLY and p.unpack_reply(payload)[:2] == (kind, seq):
+                request, _, ok, body = p.unpack_reply(payload)
+                assert ok, body
+                return run, body
+
+    states: list = []
+    try:
+        body = json.dumps({"scenario": SC.model_dump(mode="json"), "watchdog_periods": 2})
+        sock.send(p.pack(p.Kind.CONFIGURE, 0, 1, time.monotonic(), body.encode()))
+        replies_to(p.Kind.CONFIGURE, 1)
+        reset = p.pack(p.Kind.RESET, 0, 2, time.monotonic(), p.RESET.pack(*A))
+        sock.send(reset)
+        first, _ = replies_to(p.Kind.RESET, 2)
+        time.sleep(0.05)  # ~50 periods of that run
+        sock.send(reset)  # the very same packet again
+        again, _ = replies_to(p.Kind.RESET, 2)
+        assert again == first
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline and len(states) < 80:
+            got, run, seq_, stamp, payload = p.unpack(sock.recv(p.MAX_PACKET))
+            if got is p.Kind.STATE:
+                states.append((run, p.unpack_state(seq_, stamp, payload, 0.0)))
+        seqs = [st.seq for run, st in states if run == first]
+        assert {run for run, _ in states} == {first}  # one run only
+        assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)  # never back to 0
+        assert seqs[-1] >= 60
+        a_new = p.pack(p.Kind.RESET, 0, 3, time.monotonic(), p.RESET.pack(*A))
+        sock.send(a_new)  # a new request (another seq) is a new run
+        assert replies_to(p.Kind.RESET, 3)[0] == (first + 1) & 0xFFFF
+    finally:
+        sock.close()
 
 
 def test_protocol_round_trip_and_damaged_packets():
