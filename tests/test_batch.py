@@ -129,7 +129,10 @@ def test_laws_the_batch_does_not_step_run_on_the_reference(demo_session) -> None
 
 
 def test_the_numpy_and_the_compiled_engines_agree(demo_session) -> None:
-    """The numpy arrays and the numba kernel do the same operations: the same samples."""
+    """The numpy arrays and the numba kernel do the same operations: the same samples, to
+    rounding (LLVM may fuse a multiply and an add where numpy rounds twice; a few ulps carried
+    over thousands of steps: 1.3e-12 N on a 4.6 N force was seen on a clean machine, so 1e-10
+    relative, far inside the reference's 1e-9 m and 1e-6 N)."""
     from app.sim.batch.assisted import AssistedBatch
     from app.sim.batch.runs import target_table
 
@@ -141,7 +144,7 @@ def test_the_numpy_and_the_compiled_engines_agree(demo_session) -> None:
     fast, slow = batch.run(record=True, compiled=True), batch.run(record=True, compiled=False)
     for a, b in zip(fast, slow, strict=True):
         assert (a.n_samples, a.token_in_b, a.drop_time) == (b.n_samples, b.token_in_b, b.drop_time)
-        np.testing.assert_allclose(a.samples, b.samples, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a.samples, b.samples, rtol=1e-10, atol=1e-12)
 
 
 def test_a_batch_needs_one_control_period() -> None:

@@ -18,7 +18,7 @@ import pytest
 import viser
 from viser import _messages as vm
 from viser_client import RawClient, wait_until
-from websockets.exceptions import InvalidStatus
+from websockets.exceptions import InvalidMessage, InvalidStatus
 from websockets.sync.client import connect as ws_connect
 from websockets.typing import Subprotocol
 
@@ -97,10 +97,18 @@ def log_in(console, trust, name: str, password: str):
 def client_for(console, trust, cookie: str | None, origin: str | None = None) -> RawClient:
     origin = origin or f"https://127.0.0.1:{port(console)}"
     extra = {"Cookie": cookie} if cookie else None
-    # 20 s to open: a TLS handshake on a loaded 2-core machine once took over 5 s
-    return RawClient(
-        console.url, ssl=trust, origin=origin, additional_headers=extra, open_timeout=20
-    )
+    # 20 s to open: a TLS handshake on a loaded 2-core machine once took over 5 s. The server
+    # gives a handshake 10 s (websockets' open_timeout) and then closes it without an answer
+    # (seen once in a full CI run): tried once more then, as viser's page reconnects by itself
+    for attempt in (1, 2):
+        try:
+            return RawClient(
+                console.url, ssl=trust, origin=origin, additional_headers=extra, open_timeout=20
+            )
+        except InvalidMessage:
+            if attempt == 2:
+                raise
+    raise AssertionError("unreachable")
 
 
 # --- accounts ---------------------------------------------------------------------------------
