@@ -541,9 +541,13 @@ def watch_plot(console, plot, poll_s: float = 0.01) -> list[tuple[float, float, 
     plot's data, read as a client would get it (the handle's props)."""
     seen, last = [], None
     while console.loop.running:
+        # the owner thread sends a plot's ranges, then its data: the ranges read on both sides of
+        # the data are the data's own only when they agree (else the owner wrote in between,
+        # e.g. cleared the plot at the run's end, and the next poll reads it again)
+        before = plot.ranges
         data = plot.handle.data
-        if data is not last:
-            seen.append((time.perf_counter(), console.loop.sim_time(), data, plot.ranges))
+        if data is not last and plot.ranges == before:
+            seen.append((time.perf_counter(), console.loop.sim_time(), data, before))
             last = data
         time.sleep(poll_s)
     return seen
